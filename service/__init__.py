@@ -1,0 +1,1 @@
+"""visplan service: the REST API, the job store and executor, and the `visplan` CLI."""
