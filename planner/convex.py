@@ -1,0 +1,204 @@
+"""Convex visibility: the occluded region of a convex occluder and the viewing region
+through a convex hole, for a convex target, as intersections of half-spaces.
+
+A half-space set is an ``(q, 4)`` float64 array of rows ``[nx, ny, nz, d]``; a point ``x``
+is inside when ``n · x <= d`` for every row (unit normals, so ``n · x - d`` is a signed
+distance in part units). The facts used are in ``docs/algorithm-notes.md``:
+
+- ``O(B, T)`` is the intersection, over the limiting separating planes of ``B`` and ``T``,
+  of the closed half-space on ``B``'s side (planes through an edge of one polygon and a
+  vertex of the other, the plane of ``B`` and the plane of ``T``);
+- ``V(H, T)`` is bounded by the planes through an edge of ``H`` and a vertex of ``T`` that
+  leave ``T`` and ``H`` on the same side, and by the plane of ``H``.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from itertools import combinations
+
+import numpy as np
+from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+
+from planner.polygon import newell_normal
+
+
+def clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """Keep the part of a convex polygon (k, 3) where ``normal · x >= offset``
+    (Sutherland–Hodgman); returns (j, 3), possibly empty."""
+    h = poly @ normal - offset
+    out: list[np.ndarray] = []
+    k = len(poly)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        ha, hb = h[i], h[(i + 1) % k]
+        if ha >= 0:
+            out.append(a)
+        if (ha >= 0) != (hb >= 0):
+            t = ha / (ha - hb)
+            out.append(a + t * (b - a))
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
+
+def _unit_rows(normals: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalise plane normals (q, 3) through points (q, 3); returns normals, offsets and a
+    mask of the non-degenerate planes."""
+    length = np.linalg.norm(normals, axis=1)
+    ok = length > 0
+    n = np.zeros_like(normals)
+    n[ok] = normals[ok] / length[ok, None]
+    d = np.einsum("ij,ij->i", n, points)
+    return n, d, ok
+
+
+def occluded_halfspaces(
+    occluder: np.ndarray, target: np.ndarray, target_normal: np.ndarray, *, tol: float, clip: float
+) -> np.ndarray | None:
+    """Half-spaces (q, 4) of ``O(B, T)`` for a convex occluder ``B`` (k, 3) and a convex target
+    ``T`` (m, 3) with outward unit normal ``target_normal``.
+
+    ``B`` is first clipped to ``clip`` in front of the target plane (only that part can
+    block a sight line to a viewpoint in front of ``T``). Returns None when nothing of ``B``
+    is left. ``tol`` is the distance below which a vertex counts as on a plane.
+    """
+    t_off = float(target[0] @ target_normal)
+    b = clip_polygon(np.asarray(occluder, dtype=np.float64), target_normal, t_off + clip)
+    if len(b) < 3:
+        return None
+    t = np.asarray(target, dtype=np.float64)
+    nt, nb = len(t), len(b)
+    t_next = np.roll(t, -1, axis=0)
+    b_next = np.roll(b, -1, axis=0)
+    # type 1: edge of T (a -> a') with vertex v of B; type 2: edge of B with vertex of T
+    e_t = (t_next - t)[:, None, :]
+    n1 = np.cross(e_t, b[None, :, :] - t[:, None, :]).reshape(-1, 3)
+    p1 = np.repeat(t, nb, axis=0)
+    e_b = (b_next - b)[:, None, :]
+    n2 = np.cross(e_b, t[None, :, :] - b[:, None, :]).reshape(-1, 3)
+    p2 = np.repeat(b, nt, axis=0)
+    # type 3: the plane of B; type 4: the plane of T
+    n3 = newell_normal(b)[None, :]
+    normals = np.vstack([n1, n2, n3, target_normal[None, :]])
+    points = np.vstack([p1, p2, b[:1], t[:1]])
+    n, d, ok = _unit_rows(normals, points)
+    n, d = n[ok], d[ok]
+    s_t = t @ n.T - d  # (m, q)
+    s_b = b @ n.T - d  # (k, q)
+    b_pos = (s_t.max(axis=0) <= tol) & (s_b.min(axis=0) >= -tol) & (s_b.max(axis=0) > tol)
+    b_neg = (s_t.min(axis=0) >= -tol) & (s_b.max(axis=0) <= tol) & (s_b.min(axis=0) < -tol)
+    # B's side: for b_pos that is n · x >= d, i.e. (-n) · x <= -d
+    rows_pos = np.column_stack([-n[b_pos], -d[b_pos]])
+    rows_neg = np.column_stack([n[b_neg & ~b_pos], d[b_neg & ~b_pos]])
+    # the plane of T itself: B lies in front, so the region is the front half-space
+    front = np.concatenate([-target_normal, [-t_off]])[None, :]
+    return dedupe_halfspaces(np.vstack([rows_pos, rows_neg, front]), tol)
+
+
+def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> np.ndarray | None:
+    """Half-spaces (q, 4) of ``V(H, T)``: the viewpoints beyond the convex hole ``H`` (k, 3)
+    from which every sight line to the convex target ``T`` (m, 3) crosses the hole's plane
+    inside ``H``. Returns None when ``T`` is not wholly behind the hole's plane."""
+    h = np.asarray(hole, dtype=np.float64)
+    t = np.asarray(target, dtype=np.float64)
+    hn = newell_normal(h)
+    hn /= np.linalg.norm(hn)
+    h_off = float(h[0] @ hn)
+    st = t @ hn - h_off
+    if st.max() <= tol and st.min() < -tol:
+        beyond = hn  # T behind (negative side): viewpoints on the positive side
+    elif st.min() >= -tol and st.max() > tol:
+        beyond = -hn
+        h_off = -h_off
+    else:
+        return None
+    if (t @ beyond - h_off).max() > tol:
+        return None  # T straddles the hole's plane
+    centre = h.mean(axis=0)
+    nt = len(t)
+    e = (np.roll(h, -1, axis=0) - h)[:, None, :]
+    normals = np.cross(e, t[None, :, :] - h[:, None, :]).reshape(-1, 3)
+    points = np.repeat(h, nt, axis=0)
+    n, d, ok = _unit_rows(normals, points)
+    n, d = n[ok], d[ok]
+    # orient each plane so that the hole's interior (its centre) is on the inside
+    side = centre @ n.T - d
+    flip = side > 0
+    n[flip], d[flip] = -n[flip], -d[flip]
+    rows = np.column_stack([n, d])
+    beyond_row = np.concatenate([-beyond, [-h_off]])[None, :]  # beyond · x >= h_off
+    return dedupe_halfspaces(np.vstack([rows, beyond_row]), tol)
+
+
+def dedupe_halfspaces(rows: np.ndarray, tol: float) -> np.ndarray:
+    """Drop repeated rows (same plane within ``tol``)."""
+    if len(rows) < 2:
+        return rows
+    scale = np.array([1e-9, 1e-9, 1e-9, tol])
+    key = np.round(rows / scale).astype(np.int64)
+    _, idx = np.unique(key, axis=0, return_index=True)
+    return rows[np.sort(idx)]
+
+
+def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The six half-spaces (6, 4) of an axis-aligned box."""
+    eye = np.eye(3)
+    return np.vstack([np.column_stack([eye, hi]), np.column_stack([-eye, -np.asarray(lo)])])
+
+
+def polytope_vertices(rows: np.ndarray, tol: float) -> np.ndarray | None:
+    """Vertices (k, 3) of the bounded polytope ``{x : n · x <= d}`` given by ``rows`` (q, 4),
+    or None when it is empty or has no volume. Rows must include a bounding box."""
+    q = len(rows)
+    if q <= 40:
+        trip = _triples(q)
+        if len(trip) == 0:
+            return None
+        a = rows[trip, :3]  # (N, 3, 3)
+        rhs = rows[trip, 3]
+        det = np.linalg.det(a)
+        good = np.abs(det) > 1e-12
+        if not np.any(good):
+            return None
+        x = np.linalg.solve(a[good], rhs[good][:, :, None])[:, :, 0]
+        inside = (x @ rows[:, :3].T - rows[:, 3] <= tol).all(axis=1)
+        pts = x[inside]
+    else:
+        pts = _scipy_vertices(rows, tol)
+        if pts is None:
+            return None
+    if len(pts) < 4:
+        return None
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:
+        return None  # flat: no volume
+    if hull.volume <= tol**3:
+        return None
+    return pts[hull.vertices]
+
+
+@lru_cache(maxsize=64)
+def _triples(q: int) -> np.ndarray:
+    """All index triples i < j < k < q, as an (N, 3) array."""
+    return np.array(list(combinations(range(q), 3)), dtype=np.int64).reshape(-1, 3)
+
+
+def _scipy_vertices(rows: np.ndarray, tol: float) -> np.ndarray | None:
+    # Chebyshev centre: the deepest interior point, by a small LP
+    norm = np.linalg.norm(rows[:, :3], axis=1)
+    res = linprog(
+        c=[0, 0, 0, -1],
+        A_ub=np.column_stack([rows[:, :3], norm]),
+        b_ub=rows[:, 3],
+        bounds=[(None, None)] * 3 + [(0, None)],
+        method="highs",
+    )
+    if not res.success or res.x[3] <= tol:
+        return None
+    centre = res.x[:3]
+    try:
+        hs = HalfspaceIntersection(np.column_stack([rows[:, :3], -rows[:, 3]]), centre)
+    except QhullError:
+        return None
+    return np.asarray(hs.intersections)

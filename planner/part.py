@@ -1,0 +1,285 @@
+"""Parts: a cleaned float64 triangle mesh and its planar faces.
+
+A *face* is a maximal set of edge-connected, coplanar triangles: the polygon a CAD face
+was tessellated into. Each face has loops (its outer boundary and its holes) as ordered
+3-D vertex cycles, and an id that is stable for the same file (faces are numbered by their
+lowest triangle index).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import BinaryIO
+
+import numpy as np
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from planner.errors import PartError
+from planner.exchange import read_mesh
+from planner.polygon import plane_frame, signed_area_2d
+
+#: default limit on the number of triangles of a part (configurable per call)
+DEFAULT_MAX_TRIANGLES = 500_000
+
+#: triangles whose normals differ by less than this angle (radians) may share a face
+COPLANAR_ANGLE = 1e-5
+
+
+@dataclass(frozen=True)
+class Face:
+    """A planar face of a part.
+
+    Attributes
+    ----------
+    id : int
+        Stable index of the face in ``part.faces``.
+    normal : (3,) float64
+        Outward unit normal.
+    area : float
+        Area in square part units.
+    centroid : (3,) float64
+        Area centroid, part units.
+    loops : list of (k, 3) float64
+        ``loops[0]`` is the outer boundary, counter-clockwise seen from the front; the
+        rest are holes, clockwise seen from the front.
+    triangles : (m,) int64
+        Indices into ``part.mesh.faces``.
+    """
+
+    id: int
+    normal: np.ndarray
+    area: float
+    centroid: np.ndarray
+    loops: list[np.ndarray]
+    triangles: np.ndarray
+
+    @property
+    def offset(self) -> float:
+        """Plane offset ``d`` with ``normal · x = d`` on the face."""
+        return float(self.normal @ self.centroid)
+
+
+@dataclass
+class Part:
+    """A part mesh ready for planning.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        float64 vertices, duplicate vertices merged, degenerate triangles removed.
+    units : str or None
+        Units of the coordinates, from the file or the caller.
+    sha256 : str
+        Digest of the source bytes.
+    name : str
+        A label (the file name when loaded from a path).
+    """
+
+    mesh: trimesh.Trimesh
+    units: str | None = None
+    sha256: str = ""
+    name: str = "part"
+    _faces: list[Face] | None = field(default=None, repr=False)
+
+    @property
+    def watertight(self) -> bool:
+        """True when every edge is shared by exactly two consistently wound triangles."""
+        return bool(self.mesh.is_watertight and self.mesh.is_winding_consistent)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) axis-aligned bounds, part units."""
+        return np.asarray(self.mesh.bounds, dtype=np.float64)
+
+    @property
+    def scale(self) -> float:
+        """Length of the bounding box diagonal, part units."""
+        return float(np.linalg.norm(np.ptp(self.bounds, axis=0)))
+
+    @property
+    def faces(self) -> list[Face]:
+        """The planar faces, computed once."""
+        if self._faces is None:
+            self._faces = extract_faces(self.mesh)
+        return self._faces
+
+    @cached_property
+    def triangle_face(self) -> np.ndarray:
+        """(n_triangles,) int64: the face id of each mesh triangle."""
+        out = np.empty(len(self.mesh.faces), dtype=np.int64)
+        for f in self.faces:
+            out[f.triangles] = f.id
+        return out
+
+
+def load_part(
+    source: str | os.PathLike[str] | bytes | BinaryIO | trimesh.Trimesh | trimesh.Scene,
+    *,
+    file_type: str | None = None,
+    units: str | None = None,
+    max_triangles: int = DEFAULT_MAX_TRIANGLES,
+    name: str | None = None,
+) -> Part:
+    """Load and check a part mesh.
+
+    Parameters
+    ----------
+    source
+        A path, the file's bytes (give ``file_type``), a binary file object, or a trimesh.
+    file_type
+        ``stl``, ``obj``, ``ply``, ``off``, ``glb``, ``gltf``, ``3mf`` or ``step``;
+        taken from the path's extension when not given.
+    units
+        Units of the coordinates, overriding what the file declares.
+    max_triangles
+        Refuse larger meshes (``PartError`` of kind ``too_large``).
+
+    Raises
+    ------
+    PartError
+        Empty, unreadable or unsupported file, NaN/inf coordinates, no faces, too large.
+    """
+    mesh, file_units, digest = read_mesh(source, file_type=file_type)
+    if len(mesh.vertices) == 0 and len(mesh.faces) == 0:
+        raise PartError("the mesh has no vertices and no faces", kind="no_faces")
+    if not np.all(np.isfinite(mesh.vertices)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(mesh.vertices), axis=1)))
+        raise PartError(
+            f"the mesh has {bad} vertices with NaN or infinite coordinates", kind="non_finite"
+        )
+    if len(mesh.faces) == 0:
+        raise PartError(
+            f"the mesh has {len(mesh.vertices)} vertices but no triangles (a point cloud?)",
+            kind="no_faces",
+        )
+    if len(mesh.faces) > max_triangles:
+        raise PartError(
+            f"the mesh has {len(mesh.faces)} triangles, more than the limit of {max_triangles}; "
+            "simplify it or raise the limit",
+            kind="too_large",
+        )
+    if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):
+        raise PartError("the mesh has triangles that index missing vertices", kind="unreadable")
+    mesh = clean_mesh(mesh)
+    if len(mesh.faces) == 0:
+        raise PartError("every triangle of the mesh has zero area", kind="no_faces")
+    label = name or (os.path.basename(os.fspath(source)) if isinstance(source, (str, os.PathLike)) else "part")
+    return Part(mesh=mesh, units=units or file_units, sha256=digest, name=label)
+
+
+def clean_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Merge duplicate vertices (within 1e-9 × size) and drop zero-area and repeated triangles."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    size = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
+    q = np.round(v / (size * 1e-9)).astype(np.int64)
+    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    v = v[first]
+    f = inverse.reshape(-1)[f]
+    tri = v[f]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2]) & (area2 > (size**2) * 1e-18)
+    f = f[ok]
+    # repeated triangles (same vertex set) contribute nothing new as occluders
+    _, uniq = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    f = f[np.sort(uniq)]
+    out = trimesh.Trimesh(vertices=v, faces=f, process=False)
+    out.remove_unreferenced_vertices()
+    return out
+
+
+def extract_faces(mesh: trimesh.Trimesh) -> list[Face]:
+    """Group coplanar, edge-connected triangles into planar faces with loops."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    n_tri = len(f)
+    tri = v[f]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(cross, axis=1)
+    normals = cross / np.maximum(area2, 1e-300)[:, None]
+    size = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
+
+    # connected components of the graph of triangle pairs that share an edge and one plane
+    pairs = np.zeros((0, 2), dtype=np.int64)
+    if n_tri > 1 and len(mesh.face_adjacency):
+        adj = mesh.face_adjacency
+        a, b = adj[:, 0], adj[:, 1]
+        same_dir = np.einsum("ij,ij->i", normals[a], normals[b]) > np.cos(COPLANAR_ANGLE)
+        far = v[mesh.face_adjacency_unshared[:, 1]]  # b's vertex off the shared edge
+        dist = np.abs(np.einsum("ij,ij->i", far - tri[a, 0], normals[a]))
+        pairs = adj[same_dir & (dist <= size * 1e-9)]
+    graph = coo_matrix(
+        (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n_tri, n_tri)
+    )
+    _, roots = connected_components(graph, directed=False)
+    order = np.argsort(roots, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(roots[order])) + 1)
+    groups.sort(key=lambda g: int(g.min()))
+
+    faces: list[Face] = []
+    for fid, g in enumerate(groups):
+        if len(g) == 1:  # a lone triangle (curved surfaces): no loop search needed
+            t = int(g[0])
+            faces.append(Face(id=fid, normal=normals[t], area=0.5 * float(area2[t]),
+                              centroid=tri[t].mean(axis=0), loops=[tri[t].copy()], triangles=g))
+            continue
+        g = np.sort(g)
+        w = area2[g]
+        area = 0.5 * float(w.sum())
+        nrm = (cross[g]).sum(axis=0)
+        nrm /= np.linalg.norm(nrm)
+        cen = (tri[g].mean(axis=1) * w[:, None]).sum(axis=0) / w.sum()
+        loops = _face_loops(v, f[g], nrm, cen)
+        faces.append(Face(id=fid, normal=nrm, area=area, centroid=cen, loops=loops, triangles=g))
+    return faces
+
+
+def _face_loops(v: np.ndarray, f: np.ndarray, normal: np.ndarray, centroid: np.ndarray) -> list[np.ndarray]:
+    """Boundary loops of a set of triangles: outer first (CCW from the front), then holes."""
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = edges[counts[inv.reshape(-1)] == 1]
+    frame = plane_frame(normal, centroid)
+    nxt: dict[int, list[int]] = {}
+    for a, b in boundary:
+        nxt.setdefault(int(a), []).append(int(b))
+    used: set[tuple[int, int]] = set()
+    loops: list[list[int]] = []
+    for a0, b0 in boundary:
+        a0, b0 = int(a0), int(b0)
+        if (a0, b0) in used:
+            continue
+        loop = [a0]
+        used.add((a0, b0))
+        cur = b0
+        prev = a0
+        guard = 0
+        while cur != a0 and guard <= len(boundary):
+            guard += 1
+            loop.append(cur)
+            cands = [c for c in nxt.get(cur, []) if (cur, c) not in used]
+            if not cands:
+                break
+            if len(cands) > 1:  # a pinch vertex: take the sharpest right turn to keep loops simple
+                p2 = frame.to_2d(v[[prev, cur] + cands])
+                din = p2[1] - p2[0]
+                angs = []
+                for k in range(len(cands)):
+                    dout = p2[2 + k] - p2[1]
+                    angs.append(np.arctan2(din[0] * dout[1] - din[1] * dout[0], din @ dout))
+                c = cands[int(np.argmin(angs))]
+            else:
+                c = cands[0]
+            used.add((cur, c))
+            prev, cur = cur, c
+        if len(loop) >= 3:
+            loops.append(loop)
+    pts = [v[lp] for lp in loops]
+    areas = [signed_area_2d(frame.to_2d(p)) for p in pts]
+    order = sorted(range(len(pts)), key=lambda k: -areas[k])
+    return [pts[k] for k in order]

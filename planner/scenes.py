@@ -1,0 +1,72 @@
+"""Built-in scenes: the seed paper's Figure-9 experiment, rebuilt from its description.
+
+An enclosure (a closed box with walls) whose top plate has a small square hole ``SH`` and
+a large non-convex (L-shaped) hole ``LH``; inside it a cube stands on the floor, and the
+target is the cube's top face. The viewing region has one component through each hole.
+Units are millimetres.
+"""
+
+from __future__ import annotations
+
+import manifold3d
+import numpy as np
+import trimesh
+
+from planner.part import Part, load_part
+from planner.region import Workspace
+from planner.target import Target
+
+#: enclosure outer size (x, y, z) and wall thickness, mm
+ENCLOSURE = (100.0, 100.0, 60.0)
+WALL = 5.0
+#: small square hole: centre (x, y) and side, mm
+SMALL_HOLE = ((25.0, 72.0), 14.0)
+#: large L-shaped hole, counter-clockwise (x, y) vertices, mm: a 40 x 40 square less its
+#: upper-right 18 x 18 corner
+LARGE_HOLE = ((42.0, 18.0), (82.0, 18.0), (82.0, 40.0), (64.0, 40.0), (64.0, 58.0), (42.0, 58.0))
+#: inner cube: min corner and side, mm; its top face is the target
+CUBE = ((40.0, 30.0, WALL), 20.0)
+
+
+def _prism(xy: np.ndarray, z0: float, z1: float) -> manifold3d.Manifold:
+    cs = manifold3d.CrossSection([np.asarray(xy, dtype=np.float64)])
+    return manifold3d.Manifold.extrude(cs, z1 - z0).translate([0.0, 0.0, z0])
+
+
+def figure9_mesh() -> trimesh.Trimesh:
+    """The Figure-9 object as one watertight mesh (enclosure with holes, and the cube)."""
+    sx, sy, sz = ENCLOSURE
+    outer = manifold3d.Manifold.cube([sx, sy, sz])
+    inner = manifold3d.Manifold.cube([sx - 2 * WALL, sy - 2 * WALL, sz - 2 * WALL]).translate([WALL] * 3)
+    shell = outer - inner
+    (cx, cy), side = SMALL_HOLE
+    h = side / 2
+    small = _prism([(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)], sz - 2 * WALL, sz + 1)
+    large = _prism(LARGE_HOLE, sz - 2 * WALL, sz + 1)
+    shell = shell - small - large
+    (x0, y0, z0), c = CUBE
+    cube = manifold3d.Manifold.cube([c, c, c]).translate([x0, y0, z0 - 1e-3])  # overlap the floor
+    solid = shell + cube
+    m = solid.to_mesh64()
+    return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64), process=False)
+
+
+def figure9_target_face(part: Part) -> int:
+    """Id of the cube's top face in the Figure-9 part."""
+    (x0, y0, z0), c = CUBE
+    want = np.array([x0 + c / 2, y0 + c / 2, z0 - 1e-3 + c])
+    best = min(part.faces, key=lambda f: np.linalg.norm(f.centroid - want) - 1e3 * (f.normal[2] > 0.99))
+    return best.id
+
+
+#: the camera's workspace: the space above the enclosure, as in the seed's experiment
+#: (the camera cannot enter the enclosure), mm
+FIGURE9_WORKSPACE = ((-100.0, -100.0, ENCLOSURE[2]), (200.0, 200.0, 260.0))
+
+
+def figure9() -> tuple[Part, Target, Workspace]:
+    """The Figure-9 scene: the part, the target (the cube's top face) and the workspace
+    above the enclosure."""
+    part = load_part(figure9_mesh(), units="mm", name="figure9")
+    target = Target.from_face(part, figure9_target_face(part))
+    return part, target, Workspace(*map(np.array, FIGURE9_WORKSPACE))
