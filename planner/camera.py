@@ -16,8 +16,10 @@ Conventions
 The default camera, :meth:`Camera.javelin`, models the seed paper's Javelin CCD, 480 x 384
 pixels. The paper gives no sensor size or lens; the model assumes a 1/2-inch-format sensor
 (6.4 mm x 4.8 mm, so the 480 x 384 array has 13.33 um x 12.5 um, non-square pixels, as CCDs of
-that generation had) behind a 16 mm C-mount lens at f/4 focused at 500 mm, with a permissible
-circle of confusion of 0.025 mm (two pixels).
+that generation had) behind a 16 mm C-mount lens at f/5.6 focused at 250 mm (about the
+standoff of the built-in Figure-9 scene, whose workspace reaches 235 mm above the target),
+with a permissible circle of confusion of 0.025 mm (two pixels): depth of field 221.6 mm to
+286.7 mm. Fields of view 22.6 deg x 17.1 deg.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def _as_float_array(x: Any, shape: tuple[int, ...] | None, name: str) -> np.ndar
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Camera:
     """A pinhole camera: image size, intrinsics, optional distortion, and lens for focus.
 
@@ -217,17 +219,17 @@ class Camera:
     def javelin(cls, **overrides: Any) -> "Camera":
         """The default camera: the seed's Javelin CCD, 480 x 384 px (see the module docstring).
 
-        1/2-inch format (6.4 mm x 4.8 mm) so pixels are 0.013333 mm x 0.0125 mm; 16 mm lens
-        at f/4 focused at 500 mm; circle of confusion 0.025 mm. Keyword overrides go to
-        :meth:`from_sensor`.
+        1/2-inch format (6.4 mm x 4.8 mm) so pixels are 0.013333 mm x 0.0125 mm
+        (``fx = 1200``, ``fy = 1280`` px); 16 mm lens at f/5.6 focused at 250 mm; circle of
+        confusion 0.025 mm. Keyword overrides go to :meth:`from_sensor`.
         """
         kw: dict[str, Any] = dict(
             width=480,
             height=384,
             focal_length_mm=16.0,
             pixel_size_mm=(6.4 / 480.0, 4.8 / 384.0),
-            f_number=4.0,
-            focus_distance_mm=500.0,
+            f_number=5.6,
+            focus_distance_mm=250.0,
             coc_mm=0.025,
             name="javelin-480x384",
         )
@@ -281,6 +283,11 @@ class Camera:
             if isinstance(e, CameraError):
                 raise
             raise CameraError(f"bad camera description: {e}") from e
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Camera) and self.to_dict() == other.to_dict()
+
+    __hash__ = object.__hash__
 
     def with_lens(self, **changes: Any) -> "Camera":
         """A copy with lens settings changed (``f_number``, ``focus_distance_mm``, ``coc_mm``...)."""
