@@ -1,0 +1,748 @@
+"""The visplan HTTP API (FastAPI), versioned under ``/v1``.
+
+:func:`create_app` builds the application around a :class:`~service.store.JobStore` and an
+:class:`~service.executor.Executor` (by default SQLite in the data folder and local worker
+processes); the executor is started and stopped by the app's lifespan.
+"""
+
+
+import hashlib
+import hmac
+import json
+import logging
+import mimetypes
+import os
+import re
+import threading
+import time
+import uuid
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from email.message import Message
+from typing import Annotated, Any, AsyncIterator, Literal, Optional
+
+from fastapi import APIRouter, Body, Depends, FastAPI, Header, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from starlette.datastructures import UploadFile
+from starlette.types import ASGIApp, Message as AsgiMessage, Receive, Scope, Send
+
+from service import planning
+from service.artifacts import ArtifactStore
+from service.config import Settings
+from service.executor import Executor, LocalProcessExecutor
+from service.metrics import Metrics
+from service.models import (FacePage, FaceInfo, Health, PartInfo, PartLinks, PlanError,
+                            PlanLinks, PlanPage, PlanRequest, PlanResult, PlanState, PlanStatus,
+                            Problem, Progress, Timings)
+from service.problems import (PROBLEM_MEDIA_TYPE, ApiProblem, PayloadTooLarge, install,
+                              problem, problem_responses)
+from service.store import (CANCELED, FINAL_STATUSES, RUNNING, SUCCEEDED, IdempotencyConflict,
+                           JobRecord, JobStore, NewJob, PartRecord, SqlJobStore)
+
+log = logging.getLogger("visplan.api")
+
+API_VERSION = "1.0.0"
+
+#: Part formats accepted by the upload, by file extension.
+EXTENSIONS: dict[str, str] = {
+    "stl": "stl", "obj": "obj", "ply": "ply", "off": "off", "glb": "glb", "gltf": "gltf",
+    "3mf": "3mf", "step": "step", "stp": "step",
+}
+#: Part formats by media type.
+MEDIA_TYPES: dict[str, str] = {
+    "model/stl": "stl", "application/sla": "stl", "application/vnd.ms-pki.stl": "stl",
+    "model/x.stl-binary": "stl", "model/x.stl-ascii": "stl", "model/obj": "obj",
+    "model/ply": "ply", "application/ply": "ply", "model/gltf-binary": "glb",
+    "model/gltf+json": "gltf", "model/3mf": "3mf",
+    "application/vnd.ms-package.3dmanufacturing-3dmodel+xml": "3mf",
+    "model/step": "step", "application/step": "step", "model/x-off": "off",
+}
+FORMAT_MEDIA: dict[str, str] = {"stl": "model/stl", "obj": "model/obj", "ply": "model/ply",
+                                "off": "application/octet-stream", "glb": "model/gltf-binary",
+                                "gltf": "model/gltf+json", "3mf": "model/3mf",
+                                "step": "model/step"}
+PartFormat = Literal["stl", "obj", "ply", "off", "glb", "gltf", "3mf", "step"]
+GLB_MEDIA_TYPE = "model/gltf-binary"
+JSON_BODY_LIMIT = 4 * 1024 * 1024
+
+
+def _iso(t: float | None) -> datetime | None:
+    return None if t is None else datetime.fromtimestamp(t, tz=timezone.utc)
+
+
+@dataclass
+class AppState:
+    """Everything the endpoints share."""
+
+    settings: Settings
+    store: JobStore
+    artifacts: ArtifactStore
+    executor: Executor
+    metrics: Metrics
+    parts: planning.PartCache
+    parts_lock: threading.Lock
+
+
+# ----------------------------------------------------------------------------- middleware
+class _BodyLimit:
+    """413 for request bodies over the limit: at once from Content-Length, else while reading."""
+
+    def __init__(self, app: ASGIApp, upload_limit: int) -> None:
+        self.app = app
+        self.upload_limit = upload_limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        limit = self.upload_limit if scope["path"].rstrip("/") == "/v1/parts" else JSON_BODY_LIMIT
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    too_big = int(value) > limit
+                except ValueError:
+                    too_big = False
+                if too_big:
+                    exc = PayloadTooLarge(limit)
+                    await problem(413, exc.code, str(exc.detail), scope["path"],
+                                  kind=exc.kind)(scope, receive, send)
+                    return
+        seen = 0
+
+        async def limited() -> AsgiMessage:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise PayloadTooLarge(limit)
+            return message
+
+        await self.app(scope, limited, send)
+
+
+class _HttpMetrics:
+    """Latency histogram of every request, labelled by route template and status."""
+
+    def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
+        self.app = app
+        self.metrics = metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        t0 = time.perf_counter()
+        status = [0]
+
+        async def send_(message: AsgiMessage) -> None:
+            if message["type"] == "http.response.start":
+                status[0] = int(message["status"])
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_)
+        except Exception as exc:
+            # Answer the 500 here rather than in Starlette's ServerErrorMiddleware, which
+            # re-raises and makes the server drop the keep-alive connection.
+            if status[0]:
+                raise
+            error_id = uuid.uuid4().hex[:12]
+            log.error("unhandled error %s on %s %s", error_id, scope["method"], scope["path"],
+                      exc_info=exc)
+            await problem(500, "internal",
+                          f"The server failed unexpectedly ({type(exc).__name__}); this is a "
+                          f"bug, not your request. Retry later; if it persists report error id "
+                          f"{error_id} to the operator.", scope["path"],
+                          error_id=error_id)(scope, receive, send_)
+        finally:
+            route = scope.get("route")
+            path = getattr(route, "path", None) or "unmatched"
+            self.metrics.http_latency.labels(scope["method"], path, str(status[0])).observe(
+                time.perf_counter() - t0)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _state(request: Request) -> AppState:
+    return request.app.state.visplan  # type: ignore[no-any-return]
+
+
+_bearer = HTTPBearer(auto_error=False, description="API key, when the server has "
+                     "VISPLAN_API_KEYS set.")
+
+
+def _owner(request: Request,
+           creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
+    """The owner id of the caller's API key ("" when authentication is off)."""
+    owners = _state(request).settings.owners
+    if not owners:
+        return ""
+    challenge = {"WWW-Authenticate": 'Bearer realm="visplan"'}
+    if creds is None:
+        raise ApiProblem(401, "unauthorized", "This server requires an API key: send the "
+                         "header 'Authorization: Bearer <key>'.", headers=challenge,
+                         kind="missing_api_key")
+    given = creds.credentials.encode()
+    for key, owner in owners.items():
+        if hmac.compare_digest(key.encode(), given):
+            return owner
+    raise ApiProblem(401, "unauthorized", "The API key is not valid on this server; check "
+                     "the key or ask the operator for one.", headers=challenge,
+                     kind="invalid_api_key")
+
+
+Owner = Annotated[str, Depends(_owner)]
+
+
+def _not_found(kind: str, ident: str, hint: str) -> ApiProblem:
+    return ApiProblem(404, "not-found", f"No {kind} {ident!r} (or it belongs to another API "
+                      f"key). {hint}", kind=f"unknown_{kind}")
+
+
+def _part_info(rec: PartRecord) -> PartInfo:
+    base = f"/v1/parts/{rec.id}"
+    return PartInfo(id=rec.id, sha256=rec.sha256, filename=rec.filename, format=rec.format,
+                    units=rec.units, size_bytes=rec.size_bytes, triangle_count=rec.triangle_count,
+                    vertex_count=rec.vertex_count, face_count=rec.face_count,
+                    bounds={"min": rec.bounds[0], "max": rec.bounds[1]},
+                    watertight=rec.watertight, created_at=_iso(rec.created_at),
+                    links=PartLinks(self=base, faces=f"{base}/faces",
+                                    mesh_glb=f"{base}/mesh.glb"))
+
+
+def plan_status(job: JobRecord) -> PlanStatus:
+    """The API view of a job."""
+    now = time.time()
+    base = f"/v1/plans/{job.id}"
+    started = job.started_at
+    if job.status == "queued" or started is None:
+        queued_s = (job.finished_at or now) - job.created_at
+        run_s = None
+    else:
+        queued_s = started - job.created_at
+        run_s = ((job.finished_at or now) if job.status != "queued" else now) - started
+    planner_t = job.stats.get("planner", {}) if isinstance(job.stats, dict) else {}
+    error = None
+    if job.error:
+        error = PlanError(kind=job.error_kind or "error", message=job.error)
+    return PlanStatus(
+        id=job.id, status=PlanState(job.status), part_id=job.part_id,
+        progress=Progress(fraction=min(max(job.fraction, 0.0), 1.0), stage=job.stage),
+        attempts=job.attempts,
+        timings=Timings(created_at=_iso(job.created_at), started_at=_iso(job.started_at),
+                        finished_at=_iso(job.finished_at), queued_seconds=max(queued_s, 0.0),
+                        run_seconds=None if run_s is None else max(run_s, 0.0),
+                        planner={k: float(v) for k, v in planner_t.items()
+                                 if isinstance(v, (int, float))}),
+        error=error, notes=list(job.notes), request=PlanRequest.model_validate(job.request),
+        links=PlanLinks(self=base, part=f"/v1/parts/{job.part_id}", cancel=f"{base}/cancel",
+                        result=f"{base}/result", regions_glb=f"{base}/regions.glb"))
+
+
+def _encode_cursor(doc: dict[str, int]) -> str:
+    import base64
+
+    return base64.urlsafe_b64encode(json.dumps(doc).encode()).decode().rstrip("=")
+
+
+def _decode_cursor(cursor: str, key: str) -> int:
+    import base64
+
+    try:
+        doc = json.loads(base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)))
+        value = doc[key]
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise ValueError
+        return value
+    except Exception:
+        raise ApiProblem(422, "invalid-cursor", "The cursor is not one this server issued; "
+                         "pass the next_cursor value of the previous page unchanged, or omit "
+                         "it to start from the first page.", kind="invalid_cursor") from None
+
+
+def _filename_from_disposition(value: str | None) -> str | None:
+    if not value:
+        return None
+    m = Message()
+    m["content-disposition"] = value
+    name = m.get_filename()
+    return os.path.basename(name) if name else None
+
+
+def _resolve_format(explicit: str | None, filename: str | None, media_type: str | None) -> str:
+    if explicit:
+        return explicit
+    if filename and "." in filename:
+        ext = filename.rsplit(".", 1)[1].lower()
+        if ext in EXTENSIONS:
+            return EXTENSIONS[ext]
+    mt = (media_type or "").split(";")[0].strip().lower()
+    if mt in MEDIA_TYPES:
+        return MEDIA_TYPES[mt]
+    raise ApiProblem(
+        422, "unknown-format",
+        f"Cannot tell the file format (file name {filename!r}, media type {mt or 'none'!r}). "
+        f"Give a file name with one of the extensions {', '.join(sorted(EXTENSIONS))}, a media "
+        f"type such as model/stl, or ?format=stl.", kind="unsupported_format")
+
+
+def _normalise_units(units: str | None) -> str | None:
+    if units is None or not units.strip():
+        return None
+    u = units.strip().lower()
+    if u not in planning.UNIT_METRES:
+        raise ApiProblem(422, "unknown-units", f"Unknown units {units!r}; use one of mm, cm, m, "
+                         f"in, ft, um (or leave units out).", kind="unknown_units")
+    return u
+
+
+# ----------------------------------------------------------------------------- the app
+def create_app(settings: Settings | None = None, *, store: JobStore | None = None,
+               executor: Executor | None = None) -> FastAPI:
+    """Build the visplan API.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Default: :meth:`Settings.from_env`.
+    store : JobStore, optional
+        Default: :class:`SqlJobStore` on ``settings.database_url``.
+    executor : Executor, optional
+        Default: :class:`LocalProcessExecutor` with ``settings.workers`` workers.
+    """
+    settings = (settings or Settings.from_env()).resolved()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    store = store or SqlJobStore(settings.database_url, settings.database_schema)
+    metrics = Metrics()
+    executor = executor or LocalProcessExecutor(store, settings, metrics)
+    metrics.watch_store(store, executor.worker_counts)
+    artifacts = ArtifactStore(settings.data_dir, store)
+    parts_lock = threading.Lock()
+
+    def load_stored(part_id: str) -> Any:
+        rec = store.get_part(part_id)
+        data = artifacts.read(part_id, "source")
+        if rec is None or data is None:
+            raise ApiProblem(404, "not-found", f"Part {part_id!r} has no stored file; upload "
+                             f"it again.", kind="unknown_part")
+        return planning.load_part(data, rec.format, rec.units, settings.max_triangles)
+
+    state = AppState(settings=settings, store=store, artifacts=artifacts, executor=executor,
+                     metrics=metrics, parts=planning.PartCache(load_stored, size=8),
+                     parts_lock=parts_lock)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await run_in_threadpool(store.create_schema)
+        removed = artifacts.sweep_temporary()
+        if removed:
+            log.warning("removed %d partial artifact file(s) left by a crash", removed)
+        await run_in_threadpool(executor.start)
+        try:
+            yield
+        finally:
+            await run_in_threadpool(executor.stop)
+            store.dispose()
+
+    app = FastAPI(
+        title="visplan",
+        version=API_VERSION,
+        description="Exact occlusion-free camera viewing regions of CAD parts. Upload a part, "
+                    "submit a plan job for a target face or polygon, poll it, download the "
+                    "regions as JSON or glTF. Every error is application/problem+json.",
+        lifespan=lifespan,
+    )
+    app.state.visplan = state
+    install(app)
+    app.add_middleware(_BodyLimit, upload_limit=settings.max_upload_bytes)
+    app.add_middleware(_HttpMetrics, metrics=metrics)
+
+    v1 = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
+
+    def cached_part(part_id: str) -> Any:
+        with parts_lock:
+            return state.parts.get(part_id)
+
+    # -- parts -----------------------------------------------------------------------------
+    upload_body = {
+        "required": True,
+        "description": "The mesh file: multipart/form-data with a 'file' field (and optional "
+                       "'units', 'format' fields), or the raw bytes with a media type such as "
+                       "model/stl or application/octet-stream plus ?filename=part.stl.",
+        "content": {
+            "multipart/form-data": {
+                "schema": {"type": "object", "required": ["file"], "properties": {
+                    "file": {"type": "string", "format": "binary"},
+                    "units": {"type": "string", "example": "mm"},
+                    "format": {"type": "string", "enum": sorted(set(EXTENSIONS.values()))}}},
+                "example": {"file": "solid part ... endsolid", "units": "mm"}},
+            "application/octet-stream": {"schema": {"type": "string", "format": "binary"},
+                                         "example": "solid part\nendsolid part\n"},
+            "model/stl": {"schema": {"type": "string", "format": "binary"},
+                          "example": "solid part\nendsolid part\n"},
+        },
+    }
+
+    @v1.post("/parts", status_code=201, response_model=PartInfo, tags=["parts"],
+             summary="Upload a part mesh",
+             responses={200: {"model": PartInfo,
+                              "description": "These bytes were uploaded before: that part."},
+                        **problem_responses(400, 413)},
+             openapi_extra={"requestBody": upload_body})
+    async def upload_part(
+        request: Request, response: Response, owner: Owner,
+        filename: Annotated[Optional[str], Query(max_length=255, description=
+                                                 "File name, for the format of a raw body.")] = None,
+        format: Annotated[Optional[PartFormat], Query(description="Force the file format.")] = None,
+        units: Annotated[Optional[str], Query(max_length=32, description=
+                                              "Length unit of the coordinates, e.g. mm.")] = None,
+    ) -> PartInfo:
+        """Store a mesh (STL, OBJ, PLY, OFF, GLB/glTF, 3MF, STEP) and list its planar faces.
+        Answers 201 for a new part, 200 when the same bytes were uploaded before."""
+        ctype = request.headers.get("content-type", "")
+        media_type = ctype
+        if ctype.split(";")[0].strip().lower() == "multipart/form-data":
+            form = await request.form(max_files=1, max_fields=8,
+                                      max_part_size=settings.max_upload_bytes)
+            upload = form.get("file")
+            if not isinstance(upload, UploadFile):
+                raise ApiProblem(422, "missing-file", "A multipart upload needs the mesh in a "
+                                 "form field named 'file'.", kind="missing_file")
+            data = await upload.read()
+            filename = filename or (os.path.basename(upload.filename) if upload.filename else None)
+            media_type = upload.content_type or ""
+            for field_name in ("units", "format"):
+                v = form.get(field_name)
+                if isinstance(v, str) and v.strip():
+                    if field_name == "units" and units is None:
+                        units = v
+                    elif field_name == "format" and format is None:
+                        if v.strip().lower() not in FORMAT_MEDIA:
+                            raise ApiProblem(422, "unknown-format", f"Unknown format {v!r}; use "
+                                             f"one of {', '.join(sorted(FORMAT_MEDIA))}.",
+                                             kind="unsupported_format")
+                        format = v.strip().lower()  # type: ignore[assignment]
+        else:
+            data = await request.body()
+            filename = filename or _filename_from_disposition(
+                request.headers.get("content-disposition"))
+        if not data:
+            raise ApiProblem(422, "empty", "The upload is empty: send the bytes of a mesh file.",
+                             kind="empty")
+        fmt = _resolve_format(format, filename, media_type)
+        unit = _normalise_units(units)
+        rec, created = await run_in_threadpool(_ingest, owner, data, fmt, unit, filename)
+        response.headers["Location"] = f"/v1/parts/{rec.id}"
+        if not created:
+            response.status_code = 200
+        return _part_info(rec)
+
+    def _ingest(owner: str, data: bytes, fmt: str, units: str | None,
+                filename: str | None) -> tuple[PartRecord, bool]:
+        from planner.errors import PartError
+
+        sha = hashlib.sha256(data).hexdigest()
+        pid = "prt_" + hashlib.sha256(f"{owner}|{sha}|{fmt}|{units or ''}".encode()).hexdigest()[:24]
+        existing = store.get_part(pid, owner)
+        if existing is not None and artifacts.get(pid, "source") is not None:
+            return existing, False
+        try:
+            part = planning.load_part(data, fmt, units, settings.max_triangles)
+        except PartError as e:
+            kind = getattr(e, "kind", "unreadable")
+            if kind == "too_large":
+                raise ApiProblem(413, "too-large", str(e), kind=kind) from None
+            raise ApiProblem(422, "unreadable-part", f"{e}", kind=kind) from None
+        except Exception as e:  # a reader choking on garbage: the file is at fault
+            log.info("upload not readable as %s: %s: %s", fmt, type(e).__name__, e)
+            raise ApiProblem(422, "unreadable-part",
+                             f"The file could not be read as {fmt.upper()} "
+                             f"({type(e).__name__}: {e}). Check the file and its format.",
+                             kind="unreadable") from None
+        summary = planning.part_summary(part)
+        faces = planning.face_list(part)
+        artifacts.put(pid, "source", data, FORMAT_MEDIA.get(fmt, "application/octet-stream"))
+        artifacts.put(pid, "faces.json", planning.dumps(faces), "application/json")
+        rec = PartRecord(id=pid, owner=owner, sha256=sha, filename=filename, format=fmt,
+                         units=summary["units"] if summary["units"] else units,
+                         size_bytes=len(data), triangle_count=summary["triangle_count"],
+                         vertex_count=summary["vertex_count"], face_count=summary["face_count"],
+                         bounds=summary["bounds"], watertight=summary["watertight"],
+                         created_at=time.time())
+        rec, created = store.add_part(rec)
+        with parts_lock:
+            state.parts.put(pid, part)
+        return rec, created
+
+    def owned_part(part_id: str, owner: str) -> PartRecord:
+        rec = store.get_part(part_id, owner)
+        if rec is None:
+            raise _not_found("part", part_id, "Upload it with POST /v1/parts.")
+        return rec
+
+    @v1.get("/parts/{part_id}", response_model=PartInfo, tags=["parts"],
+            summary="Describe a part", responses=problem_responses(404))
+    def get_part(part_id: str, owner: Owner) -> PartInfo:
+        """Digest, counts, bounds and links of an uploaded part."""
+        return _part_info(owned_part(part_id, owner))
+
+    @v1.get("/parts/{part_id}/faces", response_model=FacePage, tags=["parts"],
+            summary="List a part's planar faces", responses=problem_responses(404))
+    def get_faces(part_id: str, owner: Owner,
+                  limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                  cursor: Annotated[Optional[str], Query(max_length=200)] = None) -> FacePage:
+        """The planar faces (id, normal, area, centroid, loop count), one page at a time."""
+        owned_part(part_id, owner)
+        offset = _decode_cursor(cursor, "o") if cursor else 0
+        raw = artifacts.read(part_id, "faces.json")
+        if raw is None:
+            raise ApiProblem(404, "not-found", f"The face list of part {part_id!r} is missing; "
+                             f"upload the part again.", kind="missing_artifact")
+        faces = json.loads(raw)
+        page = faces[offset:offset + limit]
+        nxt = _encode_cursor({"o": offset + limit}) if offset + limit < len(faces) else None
+        return FacePage(items=[FaceInfo(**f) for f in page], total=len(faces), next_cursor=nxt)
+
+    glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up).",
+                          "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
+                                                                  "format": "binary"}}}}}
+
+    @v1.get("/parts/{part_id}/mesh.glb", tags=["parts"], summary="The part as glTF",
+            response_class=Response, responses={**glb_response, **problem_responses(404)})
+    def get_part_glb(part_id: str, owner: Owner) -> Response:
+        """The part mesh as binary glTF, converted to metres and Y-up."""
+        owned_part(part_id, owner)
+        found = artifacts.get(part_id, "mesh.glb")
+        if found is None:
+            glb = planning.part_glb(cached_part(part_id))
+            artifacts.put(part_id, "mesh.glb", glb, GLB_MEDIA_TYPE)
+            found = artifacts.get(part_id, "mesh.glb")
+            if found is None:  # pragma: no cover - deleted in between
+                return Response(glb, media_type=GLB_MEDIA_TYPE)
+        return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{part_id}.glb")
+
+    # -- plans -----------------------------------------------------------------------------
+    plan_examples = {
+        "face": {"summary": "Target a planar face by id", "value": {
+            "part_id": "prt_5b0c2f7e1e8a4c1d9f3a2b10", "target": {"face_id": 3}}},
+        "polygon": {"summary": "Target a polygon with a hole, in a given workspace", "value": {
+            "part_id": "prt_5b0c2f7e1e8a4c1d9f3a2b10",
+            "target": {"polygon": [[0, 0, 10], [20, 0, 10], [20, 20, 10], [0, 20, 10]],
+                       "holes": [[[5, 5, 10], [5, 15, 10], [15, 15, 10], [15, 5, 10]]]},
+            "workspace": {"min": [-100, -100, 10], "max": [120, 120, 200]},
+            "prune_depth": None, "occluder_part_ids": []}},
+    }
+
+    def validate_plan(body: PlanRequest, owner: str) -> None:
+        from planner.errors import VisplanError
+
+        owned = store.get_part(body.part_id, owner)
+        if owned is None:
+            raise ApiProblem(422, "unknown-part", f"part_id {body.part_id!r} names no part of "
+                             f"yours; upload the mesh with POST /v1/parts and use the id it "
+                             f"returns.", kind="unknown_part")
+        for pid in body.occluder_part_ids:
+            if store.get_part(pid, owner) is None:
+                raise ApiProblem(422, "unknown-part", f"occluder_part_ids contains {pid!r}, "
+                                 f"which names no part of yours; upload it first.",
+                                 kind="unknown_part")
+        try:
+            part = cached_part(body.part_id)
+        except VisplanError as e:
+            raise ApiProblem(422, "unreadable-part", str(e), kind=getattr(e, "kind", None)) from None
+        doc = body.model_dump(mode="json")
+        for what, build in (("target", lambda: planning.build_target(part, doc["target"])),
+                            ("workspace", lambda: planning.build_workspace(doc["workspace"], part))):
+            try:
+                build()
+            except VisplanError as e:
+                raise ApiProblem(422, f"invalid-{what}", f"Invalid {what}: {e}",
+                                 kind=getattr(e, "kind", None)) from None
+            except Exception as e:  # the planner choked on odd input: still the input's fault
+                log.warning("building the %s failed unexpectedly", what, exc_info=True)
+                raise ApiProblem(422, f"invalid-{what}", f"Invalid {what}: the planner could "
+                                 f"not build it ({type(e).__name__}: {e}).",
+                                 kind="invalid") from None
+
+    @v1.post("/plans", status_code=202, response_model=PlanStatus, tags=["plans"],
+             summary="Submit a plan job",
+             responses={202: {"description": "Queued (or the job this Idempotency-Key made). "
+                                             "Poll the Location.",
+                              "headers": {"Location": {"schema": {"type": "string"}},
+                                          "Retry-After": {"schema": {"type": "integer"}}}}})
+    def submit_plan(
+        body: Annotated[PlanRequest, Body(openapi_examples=plan_examples)], owner: Owner,
+        idempotency_key: Annotated[Optional[str], Header(
+            alias="Idempotency-Key", max_length=255,
+            description="Retry-safe submission: the same key and body give the same job.")] = None,
+    ) -> JSONResponse:
+        """Queue the computation of the viewing region. The target and workspace are checked
+        now (422 if they cannot be valid); the job then runs in a worker process."""
+        doc = body.model_dump(mode="json")
+        digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+        key = idempotency_key.strip() if idempotency_key and idempotency_key.strip() else None
+        job = None
+        if key is not None:
+            job = store.find_by_idempotency_key(owner, key)
+            if job is not None and job.request_hash != digest:
+                raise _idem_conflict(key)
+        if job is None:
+            validate_plan(body, owner)
+            try:
+                job, created = store.create_job(NewJob(owner=owner, part_id=body.part_id,
+                                                       request=doc, request_hash=digest,
+                                                       idempotency_key=key))
+            except IdempotencyConflict:
+                raise _idem_conflict(key or "") from None
+            if created:
+                executor.notify()
+        content = plan_status(job).model_dump(mode="json")
+        return JSONResponse(content, status_code=202,
+                            headers={"Location": f"/v1/plans/{job.id}", "Retry-After": "1"})
+
+    def _idem_conflict(key: str) -> ApiProblem:
+        return ApiProblem(422, "idempotency-key-reused", f"Idempotency-Key {key!r} was already "
+                          f"used with a different request body. Use a new key for a new "
+                          f"request, or resend the original body.", kind="idempotency_conflict")
+
+    def owned_job(plan_id: str, owner: str) -> JobRecord:
+        job = store.get_job(plan_id, owner)
+        if job is None:
+            raise _not_found("plan", plan_id, "List your plans with GET /v1/plans.")
+        return job
+
+    @v1.get("/plans", response_model=PlanPage, tags=["plans"], summary="List plans")
+    def list_plans(owner: Owner,
+                   status: Annotated[Optional[list[PlanState]], Query(
+                       description="Only these states (repeat the parameter for several).")] = None,
+                   limit: Annotated[int, Query(ge=1, le=200)] = 50,
+                   cursor: Annotated[Optional[str], Query(max_length=200)] = None) -> PlanPage:
+        """Your plans, newest first, one page at a time."""
+        before = _decode_cursor(cursor, "s") if cursor else None
+        states = [s.value for s in status] if status else []
+        jobs = store.list_jobs(owner, states, before, limit + 1)
+        nxt = _encode_cursor({"s": jobs[limit - 1].seq}) if len(jobs) > limit else None
+        return PlanPage(items=[plan_status(j) for j in jobs[:limit]], next_cursor=nxt)
+
+    @v1.get("/plans/{plan_id}", response_model=PlanStatus, tags=["plans"],
+            summary="Status of a plan", responses=problem_responses(404))
+    def get_plan(plan_id: str, owner: Owner, response: Response) -> PlanStatus:
+        """State, progress (fraction and stage), timings, error and links."""
+        job = owned_job(plan_id, owner)
+        if not job.final:
+            response.headers["Retry-After"] = "1"
+        return plan_status(job)
+
+    @v1.post("/plans/{plan_id}/cancel", status_code=202, response_model=PlanStatus,
+             tags=["plans"], summary="Cancel a plan", responses=problem_responses(404, 409))
+    def cancel_plan(plan_id: str, owner: Owner) -> PlanStatus:
+        """Cancel a queued or running plan (a running job's worker process is stopped).
+        Canceling a canceled plan is a no-op; a finished one answers 409."""
+        before = owned_job(plan_id, owner)
+        if before.status in (SUCCEEDED, "failed"):
+            raise ApiProblem(409, "already-final", f"Plan {plan_id} already {before.status}; "
+                             f"there is nothing to cancel.", kind="already_final")
+        after = store.cancel(plan_id, owner)
+        assert after is not None
+        if before.status == RUNNING or after.status == CANCELED:
+            executor.cancel(plan_id)
+        if after.status in (SUCCEEDED, "failed"):  # finished in the meantime
+            raise ApiProblem(409, "already-final", f"Plan {plan_id} {after.status} before it "
+                             f"could be canceled.", kind="already_final")
+        return plan_status(after)
+
+    def succeeded_job(plan_id: str, owner: str) -> JobRecord:
+        job = owned_job(plan_id, owner)
+        if job.status == SUCCEEDED:
+            return job
+        if job.status in FINAL_STATUSES:
+            why = f": {job.error}" if job.error else ""
+            raise ApiProblem(409, "no-result", f"Plan {plan_id} {job.status}{why}; it has no "
+                             f"result.", kind=f"plan_{job.status}")
+        raise ApiProblem(409, "not-ready", f"Plan {plan_id} is {job.status} "
+                         f"({job.fraction:.0%}, {job.stage}); poll GET /v1/plans/{plan_id} "
+                         f"until it succeeded.", kind="not_ready", headers={"Retry-After": "1"})
+
+    @v1.get("/plans/{plan_id}/result", response_model=PlanResult, tags=["plans"],
+            summary="Result of a plan", responses=problem_responses(404, 409))
+    def get_result(plan_id: str, owner: Owner) -> PlanResult:
+        """Regions with volumes and components, stats, warnings and the planner summary."""
+        succeeded_job(plan_id, owner)
+        raw = artifacts.read(plan_id, "result.json")
+        if raw is None:
+            raise ApiProblem(404, "not-found", f"The result file of plan {plan_id} is missing "
+                             f"from the data folder; submit the plan again.",
+                             kind="missing_artifact")
+        return PlanResult.model_validate_json(raw)
+
+    @v1.get("/plans/{plan_id}/regions.glb", tags=["plans"], summary="Regions as glTF",
+            response_class=Response, responses={**glb_response, **problem_responses(404, 409)})
+    def get_regions_glb(plan_id: str, owner: Owner) -> Response:
+        """Part, target, viewing and occluded regions as separate translucent meshes (named
+        nodes, metadata in extras), in metres and Y-up."""
+        succeeded_job(plan_id, owner)
+        found = artifacts.get(plan_id, "regions.glb")
+        if found is None:
+            raise ApiProblem(404, "not-found", f"The GLB of plan {plan_id} is missing from the "
+                             f"data folder; submit the plan again.", kind="missing_artifact")
+        return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{plan_id}.glb")
+
+    app.include_router(v1)
+
+    # -- operations --------------------------------------------------------------------------
+    @app.get("/healthz", response_model=Health, tags=["operations"], summary="Liveness")
+    def healthz() -> Health:
+        """The process answers."""
+        return Health(status="ok")
+
+    @app.get("/readyz", response_model=Health, tags=["operations"], summary="Readiness",
+             responses=problem_responses(503))
+    def readyz() -> Health:
+        """The store answers and the job supervisor runs with live workers."""
+        checks: dict[str, str] = {}
+        try:
+            store.ping()
+            checks["store"] = "ok"
+        except Exception as e:
+            raise ApiProblem(503, "not-ready", f"The job store is unreachable: "
+                             f"{type(e).__name__}: {e}", kind="store_down") from None
+        ok, why = executor.health()
+        if not ok:
+            raise ApiProblem(503, "not-ready", f"Not ready: {why}.", kind="executor_down",
+                             headers={"Retry-After": "2"})
+        checks["executor"] = why
+        return Health(status="ok", checks=checks)
+
+    @app.get("/metrics", tags=["operations"], summary="Prometheus metrics",
+             response_class=Response,
+             responses={200: {"description": "Prometheus text format.",
+                              "content": {"text/plain": {"schema": {"type": "string"}}}}})
+    def metrics_endpoint() -> Response:
+        """Jobs by state, queue depth, job durations, worker losses, HTTP latency."""
+        return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                             routes=app.routes)
+        comps = schema.setdefault("components", {}).setdefault("schemas", {})
+        comps["Problem"] = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+        comps.pop("HTTPValidationError", None)
+        comps.pop("ValidationError", None)
+        for path_item in schema.get("paths", {}).values():
+            for op in path_item.values():
+                for code, resp in op.get("responses", {}).items():
+                    if str(code)[0] in "45":
+                        resp["content"] = {PROBLEM_MEDIA_TYPE: {
+                            "schema": {"$ref": "#/components/schemas/Problem"}}}
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app

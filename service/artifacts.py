@@ -1,0 +1,100 @@
+"""Artifact files (part sources, face lists, result JSON, GLB) in the data folder.
+
+Files are written atomically: to a temporary file in the destination folder, flushed and
+fsync'ed, then moved into place with :func:`os.replace`, so a crash never leaves a partial
+file under an artifact's name. Their metadata (path, size, digest, media type) goes into the
+:class:`~service.store.JobStore`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from service.store import ArtifactRecord, JobStore
+
+_TMP_PREFIX = ".tmp-"
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_TMP_PREFIX + path.name + ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename durable too
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:  # pragma: no cover - some file systems refuse directory fsync
+        pass
+
+
+class ArtifactStore:
+    """Artifact files under ``<data_dir>/artifacts/<subject>/<name>``, indexed in a store."""
+
+    def __init__(self, data_dir: Path, store: JobStore) -> None:
+        self.root = Path(data_dir) / "artifacts"
+        self.data_dir = Path(data_dir)
+        self.store = store
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def path_for(self, subject: str, name: str) -> Path:
+        """Where the artifact (subject, name) lives."""
+        if "/" in subject or "/" in name or subject.startswith(".") or name.startswith("."):
+            raise ValueError(f"bad artifact name {subject!r}/{name!r}")
+        return self.root / subject / name
+
+    def put(self, subject: str, name: str, data: bytes, media_type: str) -> ArtifactRecord:
+        """Store ``data`` as artifact (subject, name) and record it."""
+        path = self.path_for(subject, name)
+        atomic_write(path, data)
+        rec = ArtifactRecord(subject=subject, name=name,
+                             path=str(path.relative_to(self.data_dir)), media_type=media_type,
+                             size=len(data), sha256=hashlib.sha256(data).hexdigest(),
+                             created_at=time.time())
+        self.store.put_artifact(rec)
+        return rec
+
+    def get(self, subject: str, name: str) -> tuple[ArtifactRecord, Path] | None:
+        """The record and file of an artifact, or None if either is missing."""
+        rec = self.store.get_artifact(subject, name)
+        if rec is None:
+            return None
+        path = self.data_dir / rec.path
+        if not path.is_file():
+            return None
+        return rec, path
+
+    def read(self, subject: str, name: str) -> bytes | None:
+        """The bytes of an artifact, or None."""
+        found = self.get(subject, name)
+        return None if found is None else found[1].read_bytes()
+
+    def sweep_temporary(self, older_than: float = 0.0) -> int:
+        """Delete temporary files left by a crash; returns how many were removed."""
+        n = 0
+        cutoff = time.time() - older_than
+        for p in self.root.glob(f"*/{_TMP_PREFIX}*"):
+            try:
+                if p.stat().st_mtime <= cutoff:
+                    p.unlink()
+                    n += 1
+            except FileNotFoundError:
+                pass
+        return n

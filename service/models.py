@@ -1,0 +1,288 @@
+"""Pydantic models of every request and response body of the visplan API (``/v1``).
+
+These are shared by the server and :mod:`service.client`; they depend on pydantic only.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from enum import Enum
+from typing import Annotated, Any, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+#: A finite coordinate, bounded so that geometry cannot overflow float64.
+Coord = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+Point3 = Annotated[list[Coord], Field(min_length=3, max_length=3)]
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class PlanState(str, Enum):
+    """State of a plan job: ``queued`` → ``running`` → ``succeeded`` | ``failed`` | ``canceled``."""
+
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    canceled = "canceled"
+
+
+class Problem(BaseModel):
+    """An error, as ``application/problem+json`` (RFC 9457)."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "type": "urn:visplan:problem:not-found", "title": "Not Found", "status": 404,
+        "detail": "No plan 'pln_0123456789abcdef0123' (or it belongs to another API key). "
+                  "List your plans with GET /v1/plans.",
+        "instance": "/v1/plans/pln_0123456789abcdef0123"}]})
+
+    type: str = Field("about:blank", description="URI naming the kind of problem.")
+    title: str = Field(..., description="Short summary of the kind of problem.")
+    status: int = Field(..., description="The HTTP status code.")
+    detail: str = Field(..., description="What went wrong here and what to do about it.")
+    instance: Optional[str] = Field(None, description="The request path.")
+    kind: Optional[str] = Field(None, description="Machine-readable error code, e.g. "
+                                "'unknown_face' or 'too_large'.")
+    errors: Optional[list[dict[str, Any]]] = Field(
+        None, description="Per-field validation errors (location, message, type).")
+
+
+# ---------------------------------------------------------------------------------- parts
+class Bounds(BaseModel):
+    """Axis-aligned bounding box, in part units."""
+
+    min: Vector3
+    max: Vector3
+
+
+class PartLinks(BaseModel):
+    """Related resources of a part."""
+
+    self: str
+    faces: str
+    mesh_glb: str
+
+
+class PartInfo(BaseModel):
+    """An uploaded part: digest, size, bounds, number of planar faces."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": "prt_5b0c2f7e1e8a4c1d9f3a2b10", "sha256": "5b0c2f7e" + "0" * 56,
+        "filename": "bracket.stl", "format": "stl", "units": "mm", "size_bytes": 68484,
+        "triangle_count": 1368, "vertex_count": 686, "face_count": 42,
+        "bounds": {"min": [0.0, 0.0, 0.0], "max": [80.0, 40.0, 25.0]}, "watertight": True,
+        "created_at": "2024-05-01T12:00:00Z",
+        "links": {"self": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10",
+                  "faces": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10/faces",
+                  "mesh_glb": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10/mesh.glb"}}]})
+
+    id: str = Field(..., description="Part id; the same bytes (and units) give the same id.")
+    sha256: str = Field(..., description="SHA-256 of the uploaded bytes.")
+    filename: Optional[str] = None
+    format: str = Field(..., description="File format the part was read as, e.g. 'stl'.")
+    units: Optional[str] = Field(None, description="Length unit of the coordinates, if known.")
+    size_bytes: int
+    triangle_count: int
+    vertex_count: int
+    face_count: int = Field(..., description="Number of planar faces (see /faces).")
+    bounds: Bounds
+    watertight: bool
+    created_at: datetime
+    links: PartLinks
+
+
+class FaceInfo(BaseModel):
+    """A planar face of a part: coplanar edge-connected triangles."""
+
+    id: int = Field(..., description="Stable face id (same file, same ids); use as target.")
+    normal: Vector3
+    area: float
+    centroid: Vector3
+    loop_count: int = Field(..., description="Boundary loops: 1 outer boundary + holes.")
+    triangle_count: int
+
+
+class FacePage(BaseModel):
+    """One page of a part's planar faces."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "items": [{"id": 0, "normal": [0.0, 0.0, 1.0], "area": 3200.0,
+                   "centroid": [40.0, 20.0, 25.0], "loop_count": 2, "triangle_count": 12}],
+        "total": 42, "next_cursor": "eyJvIjogMX0"}]})
+
+    items: list[FaceInfo]
+    total: int
+    next_cursor: Optional[str] = Field(None, description="Pass as ?cursor= for the next page.")
+
+
+# ---------------------------------------------------------------------------------- plans
+class FaceTarget(BaseModel):
+    """Target = a planar face of the part, by id (see GET /v1/parts/{id}/faces)."""
+
+    model_config = ConfigDict(extra="forbid")
+    face_id: int = Field(..., ge=0, le=2**31 - 1)
+
+
+class PolygonTarget(BaseModel):
+    """Target = an explicit planar polygon in part coordinates, counter-clockwise seen from
+    the front (the side the camera looks from), with optional holes."""
+
+    model_config = ConfigDict(extra="forbid")
+    polygon: list[Point3] = Field(..., min_length=3, max_length=10000)
+    holes: list[Annotated[list[Point3], Field(min_length=3, max_length=10000)]] = Field(
+        default_factory=list, max_length=256)
+
+
+class WorkspaceBox(BaseModel):
+    """Axis-aligned box the camera may occupy, in part coordinates (min < max)."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    min: Point3
+    max: Point3
+
+
+_PLAN_EXAMPLE = {
+    "part_id": "prt_5b0c2f7e1e8a4c1d9f3a2b10",
+    "target": {"face_id": 3},
+    "workspace": {"min": [-200.0, -200.0, 0.0], "max": [200.0, 200.0, 300.0]},
+    "prune_depth": None,
+    "occluder_part_ids": [],
+}
+
+
+class PlanRequest(BaseModel):
+    """A viewing-region computation: part, target, workspace and extra occluders."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [_PLAN_EXAMPLE]})
+
+    part_id: str = Field(..., min_length=1, max_length=64)
+    target: Union[FaceTarget, PolygonTarget]
+    workspace: Optional[WorkspaceBox] = Field(
+        None, description="Default: a box around the part several times its size.")
+    prune_depth: Optional[int] = Field(None, ge=0, le=64,
+                                       description="Depth of the occluder pruning tree.")
+    occluder_part_ids: list[Annotated[str, Field(min_length=1, max_length=64)]] = Field(
+        default_factory=list, max_length=32,
+        description="Extra occluders (fixtures), as ids of parts you uploaded.")
+
+
+class Progress(BaseModel):
+    """How far a job got: fraction in [0, 1] and the current stage."""
+
+    fraction: float = Field(..., ge=0.0, le=1.0)
+    stage: str
+
+
+class PlanError(BaseModel):
+    """Why a job failed: a machine-readable kind and a message."""
+
+    kind: str
+    message: str
+
+
+class Timings(BaseModel):
+    """Timestamps and durations of a job, in seconds."""
+
+    created_at: datetime
+    started_at: Optional[datetime] = None
+    finished_at: Optional[datetime] = None
+    queued_seconds: Optional[float] = Field(None, description="From creation to the last start.")
+    run_seconds: Optional[float] = Field(None, description="Of the last attempt.")
+    planner: dict[str, float] = Field(default_factory=dict,
+                                      description="The planner's own timings (s), once done.")
+
+
+class PlanLinks(BaseModel):
+    """Related resources of a plan."""
+
+    self: str
+    part: str
+    cancel: str
+    result: str
+    regions_glb: str
+
+
+class PlanStatus(BaseModel):
+    """A plan job: state, progress, timings, error and links."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": "pln_0123456789abcdef0123", "status": "running", "part_id": _PLAN_EXAMPLE["part_id"],
+        "progress": {"fraction": 0.4, "stage": "occluded regions"}, "attempts": 1,
+        "timings": {"created_at": "2024-05-01T12:00:00Z", "started_at": "2024-05-01T12:00:01Z",
+                    "finished_at": None, "queued_seconds": 1.0, "run_seconds": 2.5, "planner": {}},
+        "error": None, "notes": [], "request": _PLAN_EXAMPLE,
+        "links": {"self": "/v1/plans/pln_0123456789abcdef0123",
+                  "part": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10",
+                  "cancel": "/v1/plans/pln_0123456789abcdef0123/cancel",
+                  "result": "/v1/plans/pln_0123456789abcdef0123/result",
+                  "regions_glb": "/v1/plans/pln_0123456789abcdef0123/regions.glb"}}]})
+
+    id: str
+    status: PlanState
+    part_id: str
+    progress: Progress
+    attempts: int = Field(..., description="How many times a worker started the job.")
+    timings: Timings
+    error: Optional[PlanError] = None
+    notes: list[str] = Field(default_factory=list,
+                             description="History of lost attempts and retries.")
+    request: PlanRequest
+    links: PlanLinks
+
+
+class PlanPage(BaseModel):
+    """One page of plans, newest first."""
+
+    items: list[PlanStatus]
+    next_cursor: Optional[str] = Field(None, description="Pass as ?cursor= for the next page.")
+
+
+class ComponentInfo(BaseModel):
+    """A connected component of the viewing region (one window onto the target)."""
+
+    model_config = ConfigDict(extra="allow")
+    index: int
+    volume: float
+    centroid: Optional[Vector3] = None
+
+
+class RegionInfo(BaseModel):
+    """A region (viewing or occluded) of a plan: volume and, for the viewing one, components."""
+
+    model_config = ConfigDict(extra="allow")
+    volume: float
+    components: list[ComponentInfo] = Field(default_factory=list)
+
+
+class PlanResult(BaseModel):
+    """The result of a succeeded plan: regions with volumes and components, stats, warnings,
+    and the planner's full summary."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "plan_id": "pln_0123456789abcdef0123", "part_id": _PLAN_EXAMPLE["part_id"],
+        "units": "mm",
+        "visible_region": {"volume": 123456.7, "components": [
+            {"index": 0, "volume": 100000.0, "centroid": [0.0, 0.0, 150.0]},
+            {"index": 1, "volume": 23456.7, "centroid": [50.0, 0.0, 150.0]}]},
+        "occluded_region": {"volume": 654321.0, "components": []},
+        "stats": {"total_s": 1.9}, "warnings": [], "summary": {}}]})
+
+    plan_id: str
+    part_id: str
+    units: Optional[str] = None
+    visible_region: RegionInfo
+    occluded_region: RegionInfo
+    stats: dict[str, Any] = Field(default_factory=dict)
+    warnings: list[str] = Field(default_factory=list)
+    summary: dict[str, Any] = Field(default_factory=dict,
+                                    description="planner.exchange.plan_summary, verbatim.")
+
+
+class Health(BaseModel):
+    """Liveness or readiness report."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "status": "ok", "checks": {"store": "ok", "executor": "ok"}}]})
+
+    status: str
+    checks: dict[str, str] = Field(default_factory=dict)

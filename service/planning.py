@@ -1,0 +1,166 @@
+"""The service's bridge to the planner: load stored parts, build targets and workspaces from
+request bodies, describe faces, and turn a plan into the result document.
+
+Used both by the API process (to validate a plan request at once) and by the workers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import OrderedDict
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+import planner  # noqa: F401  (attributes are looked up at call time)
+
+#: Length units understood in uploads, and their size in metres.
+UNIT_METRES: dict[str, float] = {
+    "m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0,
+    "cm": 0.01, "centimeter": 0.01, "centimeters": 0.01, "centimetre": 0.01,
+    "mm": 0.001, "millimeter": 0.001, "millimeters": 0.001, "millimetre": 0.001,
+    "millimetres": 0.001,
+    "um": 1e-6, "micron": 1e-6, "microns": 1e-6, "micrometer": 1e-6,
+    "in": 0.0254, "inch": 0.0254, "inches": 0.0254,
+    "ft": 0.3048, "foot": 0.3048, "feet": 0.3048,
+}
+
+
+def to_jsonable(x: Any) -> Any:
+    """``x`` with numpy scalars/arrays turned into Python numbers/lists and non-finite floats
+    into None, so that it serialises as strict JSON."""
+    if isinstance(x, Mapping):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple, set, frozenset)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return to_jsonable(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        f = float(x)
+        return f if math.isfinite(f) else None
+    if x is None or isinstance(x, (int, str)):
+        return x
+    return str(x)
+
+
+def dumps(doc: Any) -> bytes:
+    """Strict JSON bytes of ``doc`` (see :func:`to_jsonable`)."""
+    return json.dumps(to_jsonable(doc), allow_nan=False, separators=(",", ":")).encode()
+
+
+def load_part(data: bytes, fmt: str, units: str | None, max_triangles: int | None) -> Any:
+    """``planner.load_part`` on uploaded bytes (raises ``planner.errors.PartError``)."""
+    kwargs: dict[str, Any] = {"file_type": fmt, "units": units}
+    if max_triangles is not None:
+        kwargs["max_triangles"] = max_triangles
+    return planner.load_part(data, **kwargs)
+
+
+class PartCache:
+    """A small LRU of loaded parts, keyed by part id (loading a mesh is not free)."""
+
+    def __init__(self, loader: Callable[[str], Any], size: int = 4) -> None:
+        self._loader = loader
+        self._size = size
+        self._items: OrderedDict[str, Any] = OrderedDict()
+
+    def get(self, part_id: str) -> Any:
+        """The loaded part (loads it on a miss)."""
+        if part_id in self._items:
+            self._items.move_to_end(part_id)
+            return self._items[part_id]
+        part = self._loader(part_id)
+        self._items[part_id] = part
+        while len(self._items) > self._size:
+            self._items.popitem(last=False)
+        return part
+
+    def put(self, part_id: str, part: Any) -> None:
+        """Remember an already loaded part."""
+        self._items[part_id] = part
+        self._items.move_to_end(part_id)
+        while len(self._items) > self._size:
+            self._items.popitem(last=False)
+
+
+def build_target(part: Any, spec: Mapping[str, Any]) -> Any:
+    """A ``planner.Target`` from a request's target ``{"face_id": n}`` or
+    ``{"polygon": [...], "holes": [...]}`` (raises ``planner.errors.TargetError``)."""
+    if "face_id" in spec:
+        return planner.Target.from_face(part, int(spec["face_id"]))
+    pts = np.asarray(spec["polygon"], dtype=np.float64).reshape(-1, 3)
+    holes = [np.asarray(h, dtype=np.float64).reshape(-1, 3) for h in spec.get("holes") or ()]
+    return planner.Target.from_polygon(pts, holes=holes)
+
+
+def build_workspace(spec: Mapping[str, Any] | None, part: Any) -> Any:
+    """A ``planner.Workspace`` from ``{"min": [...], "max": [...]}``, or the default box
+    around the part (raises ``planner.errors.WorkspaceError``)."""
+    if spec is None:
+        return planner.Workspace.around(part)
+    return planner.Workspace(np.asarray(spec["min"], dtype=np.float64),
+                             np.asarray(spec["max"], dtype=np.float64))
+
+
+def part_summary(part: Any) -> dict[str, Any]:
+    """Counts, bounds and watertightness of a loaded part."""
+    mesh = part.mesh
+    return {"triangle_count": int(len(mesh.faces)), "vertex_count": int(len(mesh.vertices)),
+            "face_count": int(len(part.faces)),
+            "bounds": np.asarray(mesh.bounds, dtype=np.float64).tolist(),
+            "watertight": bool(part.watertight), "units": part.units}
+
+
+def face_list(part: Any) -> list[dict[str, Any]]:
+    """The planar faces of a part as JSON-ready dicts (id, normal, area, centroid, loops)."""
+    out = []
+    for f in part.faces:
+        out.append({"id": int(f.id), "normal": np.asarray(f.normal, float).tolist(),
+                    "area": float(f.area), "centroid": np.asarray(f.centroid, float).tolist(),
+                    "loop_count": int(len(f.loops)), "triangle_count": int(len(f.triangles))})
+    return to_jsonable(out)
+
+
+def part_glb(part: Any) -> bytes:
+    """The part as a binary glTF: metres and Y-up, as glTF requires (conversion in extras)."""
+    import trimesh
+
+    units = (part.units or "mm").lower()
+    scale = UNIT_METRES.get(units, 0.001)
+    z_up_to_y_up = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]], float)
+    m = part.mesh.copy()
+    m.apply_transform(z_up_to_y_up @ np.diag([scale, scale, scale, 1.0]))
+    m.visual = trimesh.visual.ColorVisuals(m, face_colors=[180, 180, 190, 255])
+    scene = trimesh.Scene()
+    scene.add_geometry(m, node_name="part", geom_name="part")
+    scene.metadata.update({"generator": "visplan service", "units": "m",
+                           "source_units": units, "scale_to_metres": scale,
+                           "axis_conversion": "part Z-up to glTF Y-up: (x, y, z) -> (x, z, -y)"})
+    return bytes(trimesh.exchange.gltf.export_glb(scene))
+
+
+def plan_result(plan_id: str, part_id: str, part: Any, plan: Any) -> dict[str, Any]:
+    """The result document of a succeeded plan (see ``service.models.PlanResult``)."""
+    summary = planner.exchange.plan_summary(plan)
+    components = []
+    for c in plan.components:
+        components.append({"index": int(c.index), "volume": float(c.volume),
+                           "centroid": np.asarray(c.centroid, float).tolist()})
+
+    def vol(mesh: Any) -> float:
+        try:
+            return float(mesh.volume) if len(mesh.faces) else 0.0
+        except Exception:  # pragma: no cover - degenerate mesh
+            return 0.0
+
+    return to_jsonable({
+        "plan_id": plan_id, "part_id": part_id, "units": part.units,
+        "visible_region": {"volume": vol(plan.visible_region), "components": components},
+        "occluded_region": {"volume": vol(plan.occluded_region), "components": []},
+        "stats": dict(plan.stats), "warnings": list(plan.warnings), "summary": summary,
+    })

@@ -1,0 +1,129 @@
+"""RFC 9457 problem details: every error the API returns is ``application/problem+json``.
+
+:class:`ApiProblem` is raised by the endpoints; :func:`install` registers handlers that turn
+it, Starlette's HTTP errors (404 of unknown routes, 405), request validation errors (422)
+and unexpected exceptions (500) into problem responses.
+"""
+
+from __future__ import annotations
+
+import logging
+import uuid
+from http import HTTPStatus
+from typing import Any, Mapping
+
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+log = logging.getLogger("visplan.service")
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+
+
+def problem_type(code: str) -> str:
+    """The ``type`` URI of a problem code."""
+    return f"urn:visplan:problem:{code}"
+
+
+class ProblemResponse(JSONResponse):
+    """A JSON response with the problem media type."""
+
+    media_type = PROBLEM_MEDIA_TYPE
+
+
+class ApiProblem(HTTPException):
+    """An error response: status, a problem code, and a detail that says what to do."""
+
+    def __init__(self, status: int, code: str, detail: str, *, kind: str | None = None,
+                 headers: Mapping[str, str] | None = None, **extra: Any) -> None:
+        super().__init__(status_code=status, detail=detail, headers=dict(headers or {}))
+        self.code = code
+        self.kind = kind
+        self.extra = extra
+
+
+class PayloadTooLarge(ApiProblem):
+    """A request body over the limit (raised while the body is being read)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, "too-large",
+                         f"The request body is larger than the limit of {limit} bytes. Send a "
+                         f"smaller file (decimate the mesh) or ask the operator to raise "
+                         f"VISPLAN_MAX_UPLOAD_BYTES.", kind="too_large")
+
+
+def problem(status: int, code: str, detail: str, instance: str | None = None, *,
+            headers: Mapping[str, str] | None = None, **extra: Any) -> ProblemResponse:
+    """Build a problem response."""
+    try:
+        title = HTTPStatus(status).phrase
+    except ValueError:  # pragma: no cover - non-standard status
+        title = "Error"
+    body: dict[str, Any] = {"type": problem_type(code), "title": title, "status": status,
+                            "detail": detail}
+    if instance:
+        body["instance"] = instance
+    body.update({k: v for k, v in extra.items() if v is not None})
+    return ProblemResponse(jsonable_encoder(body), status_code=status, headers=dict(headers or {}))
+
+
+_DEFAULT_DETAILS = {
+    404: "There is no such resource. The API lives under /v1; see /docs or /openapi.json.",
+    405: "This method is not allowed on this resource; the Allow header lists the ones that are.",
+}
+
+
+def install(app: FastAPI) -> None:
+    """Register the problem+json exception handlers on ``app``."""
+
+    async def http_error(request: Request, exc: Exception) -> ProblemResponse:
+        assert isinstance(exc, StarletteHTTPException)
+        if isinstance(exc, ApiProblem):
+            return problem(exc.status_code, exc.code, str(exc.detail), request.url.path,
+                           headers=exc.headers, kind=exc.kind, **exc.extra)
+        status = exc.status_code
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        generic = HTTPStatus(status).phrase if status in HTTPStatus._value2member_map_ else ""
+        if not detail or detail == generic:
+            detail = _DEFAULT_DETAILS.get(status, detail or "Request failed.")
+        code = {404: "not-found", 405: "method-not-allowed", 400: "bad-request"}.get(
+            status, f"http-{status}")
+        return problem(status, code, detail, request.url.path, headers=exc.headers)
+
+    async def validation_error(request: Request, exc: Exception) -> ProblemResponse:
+        assert isinstance(exc, RequestValidationError)
+        errors = []
+        for e in exc.errors():
+            loc = [str(p) for p in e.get("loc", ())]
+            errors.append({"loc": loc, "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))})
+        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        where = ".".join(first["loc"]) or "request"
+        more = f" (and {len(errors) - 1} more, see 'errors')" if len(errors) > 1 else ""
+        detail = f"Invalid {where}: {first['msg']}{more}. Fix the request and send it again."
+        return problem(422, "invalid-request", detail, request.url.path, errors=errors,
+                       kind="invalid_request")
+
+    async def unexpected(request: Request, exc: Exception) -> ProblemResponse:
+        error_id = uuid.uuid4().hex[:12]
+        log.exception("unhandled error %s on %s %s", error_id, request.method, request.url.path)
+        return problem(500, "internal",
+                       f"The server failed unexpectedly ({type(exc).__name__}); this is a bug, "
+                       f"not your request. Retry later; if it persists report error id "
+                       f"{error_id} to the operator.", request.url.path, error_id=error_id)
+
+    app.add_exception_handler(StarletteHTTPException, http_error)
+    app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(Exception, unexpected)
+
+
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for the given error statuses (problem+json)."""
+    out: dict[int | str, dict[str, Any]] = {}
+    for s in statuses:
+        out[s] = {"description": HTTPStatus(s).phrase,
+                  "content": {PROBLEM_MEDIA_TYPE: {
+                      "schema": {"$ref": "#/components/schemas/Problem"}}}}
+    return out

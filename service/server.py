@@ -1,0 +1,49 @@
+"""Run the visplan API with its workers: ``visplan serve`` calls :func:`serve`."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+
+from service.config import Settings
+
+log = logging.getLogger("visplan.server")
+
+
+def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike[str] = "./data",
+          workers: int = 2) -> int:
+    """Serve the API on ``host:port`` with ``workers`` planning processes, storing jobs and
+    artifacts in ``data_dir`` (other settings from the environment, see
+    :class:`service.config.Settings`). Blocks until SIGINT/SIGTERM; returns the exit code.
+
+    The executor is started and stopped by the app's lifespan: on a clean stop, running jobs
+    return to the queue; after a crash they are re-queued at the next start.
+    """
+    import uvicorn
+
+    from service.api import create_app
+
+    logging.basicConfig(level=os.environ.get("VISPLAN_LOG_LEVEL", "INFO").upper(),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    try:
+        settings = Settings.from_env(data_dir=Path(data_dir), workers=int(workers))
+    except ValueError as e:
+        print(f"visplan serve: {e}", file=sys.stderr)
+        return 2
+    app = create_app(settings)
+    config = uvicorn.Config(app, host=host, port=int(port), log_level="warning",
+                            access_log=False, lifespan="on", timeout_graceful_shutdown=10)
+    server = uvicorn.Server(config)
+    log.info("visplan API on http://%s:%d, data in %s, %d worker(s)", host, port,
+             settings.data_dir, settings.workers)
+    try:
+        server.run()
+    except RuntimeError as e:  # e.g. another server owns the data folder
+        print(f"visplan serve: {e}", file=sys.stderr)
+        return 1
+    if not server.started:
+        return 1
+    return 0

@@ -1,0 +1,560 @@
+"""The job store: the single source of truth for parts, plan jobs and their artifacts.
+
+:class:`JobStore` is the interface the API and the executors use; :class:`SqlJobStore` is its
+SQLAlchemy Core implementation (SQLite in WAL mode by default, PostgreSQL via a URL).
+
+Every state change is one conditional ``UPDATE`` (compare-and-set on the job's status and
+attempt number), so a worker that lost its job — canceled, timed out, or re-queued after a
+crash — can never overwrite the job's newer state.
+"""
+
+from __future__ import annotations
+
+import abc
+import json
+import secrets
+import time
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+import sqlalchemy as sa
+from sqlalchemy.engine import Engine
+from sqlalchemy.exc import IntegrityError
+
+#: Job states. ``queued`` and ``running`` are live; the other three are final.
+QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED = "queued", "running", "succeeded", "failed", "canceled"
+STATUSES: tuple[str, ...] = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED)
+FINAL_STATUSES: frozenset[str] = frozenset({SUCCEEDED, FAILED, CANCELED})
+
+
+class IdempotencyConflict(Exception):
+    """An ``Idempotency-Key`` that was already used by the same owner with another body."""
+
+    def __init__(self, job_id: str) -> None:
+        super().__init__(job_id)
+        self.job_id = job_id
+
+
+@dataclass(frozen=True)
+class PartRecord:
+    """Metadata of an uploaded part (its files are artifacts)."""
+
+    id: str
+    owner: str
+    sha256: str
+    filename: str | None
+    format: str
+    units: str | None
+    size_bytes: int
+    triangle_count: int
+    vertex_count: int
+    face_count: int
+    bounds: list[list[float]]
+    watertight: bool
+    created_at: float
+
+
+@dataclass(frozen=True)
+class JobRecord:
+    """One plan job as the store holds it."""
+
+    seq: int
+    id: str
+    owner: str
+    part_id: str
+    request: dict[str, Any]
+    request_hash: str
+    idempotency_key: str | None
+    status: str
+    stage: str
+    fraction: float
+    attempts: int
+    lost_attempts: int
+    worker: str | None
+    worker_pid: int | None
+    error_kind: str | None
+    error: str | None
+    notes: list[str]
+    stats: dict[str, Any]
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    updated_at: float
+
+    @property
+    def final(self) -> bool:
+        """Whether the job reached a final state (succeeded, failed or canceled)."""
+        return self.status in FINAL_STATUSES
+
+
+@dataclass(frozen=True)
+class ArtifactRecord:
+    """A file stored for a part or a plan: path relative to the data folder."""
+
+    subject: str
+    name: str
+    path: str
+    media_type: str
+    size: int
+    sha256: str
+    created_at: float
+
+
+@dataclass(frozen=True)
+class NewJob:
+    """What the API hands the store to queue a job."""
+
+    owner: str
+    part_id: str
+    request: dict[str, Any]
+    request_hash: str
+    idempotency_key: str | None = None
+    id: str = field(default_factory=lambda: "pln_" + secrets.token_hex(10))
+
+
+class JobStore(abc.ABC):
+    """Persistent metadata of parts, jobs and artifacts, shared by API, executor and workers."""
+
+    # -- lifecycle
+    @abc.abstractmethod
+    def create_schema(self) -> None:
+        """Create the tables if they do not exist."""
+
+    @abc.abstractmethod
+    def ping(self) -> None:
+        """Raise if the store cannot be reached."""
+
+    @abc.abstractmethod
+    def dispose(self) -> None:
+        """Close connections."""
+
+    # -- parts
+    @abc.abstractmethod
+    def add_part(self, part: PartRecord) -> tuple[PartRecord, bool]:
+        """Insert ``part``; if its id exists, return the stored one. Returns (record, created)."""
+
+    @abc.abstractmethod
+    def get_part(self, part_id: str, owner: str | None = None) -> PartRecord | None:
+        """The part, or None if absent or (when ``owner`` is given) owned by someone else."""
+
+    # -- jobs
+    @abc.abstractmethod
+    def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
+        """Queue ``job``. With an idempotency key already used by the owner, return the
+        existing job when the request hash matches (created False), else raise
+        :class:`IdempotencyConflict`."""
+
+    @abc.abstractmethod
+    def find_by_idempotency_key(self, owner: str, key: str) -> JobRecord | None:
+        """The owner's job created with idempotency ``key``, or None."""
+
+    @abc.abstractmethod
+    def get_job(self, job_id: str, owner: str | None = None) -> JobRecord | None:
+        """The job, or None if absent or owned by someone else."""
+
+    @abc.abstractmethod
+    def get_statuses(self, job_ids: Iterable[str]) -> dict[str, tuple[str, int]]:
+        """(status, attempts) of each given job id that exists."""
+
+    @abc.abstractmethod
+    def list_jobs(self, owner: str | None, statuses: Sequence[str] = (),
+                  before_seq: int | None = None, limit: int = 50) -> list[JobRecord]:
+        """Jobs newest first, optionally filtered by status, starting below ``before_seq``."""
+
+    @abc.abstractmethod
+    def claim_next(self, worker: str, worker_pid: int | None) -> JobRecord | None:
+        """Atomically move the oldest queued job to running (attempt + 1) and return it."""
+
+    @abc.abstractmethod
+    def set_progress(self, job_id: str, attempt: int, fraction: float, stage: str) -> bool:
+        """Record progress of a running attempt; False if the attempt no longer owns the job."""
+
+    @abc.abstractmethod
+    def finish(self, job_id: str, attempt: int, status: str, *, error_kind: str | None = None,
+               error: str | None = None, stats: dict[str, Any] | None = None) -> bool:
+        """Move a running attempt to a final state; False if it no longer owns the job."""
+
+    @abc.abstractmethod
+    def release(self, job_id: str, attempt: int, note: str) -> bool:
+        """Put a running attempt back in the queue without counting it as lost (shutdown)."""
+
+    @abc.abstractmethod
+    def lose(self, job_id: str, attempt: int, reason: str, max_attempts: int) -> str | None:
+        """A running attempt lost its worker: re-queue it, or fail it after ``max_attempts``
+        lost attempts. Returns the new status, or None if the attempt no longer owned the job."""
+
+    @abc.abstractmethod
+    def cancel(self, job_id: str, owner: str | None = None) -> JobRecord | None:
+        """Cancel a queued or running job (no-op on final ones); the job after, or None."""
+
+    @abc.abstractmethod
+    def recover_interrupted(self, max_attempts: int) -> list[tuple[str, str]]:
+        """After a crash: every job left running counts one lost attempt and is re-queued
+        (or failed past the limit). Returns (job id, new status) pairs."""
+
+    @abc.abstractmethod
+    def count_by_status(self) -> dict[str, int]:
+        """Number of jobs in each state (every state present, zeros included)."""
+
+    # -- artifacts
+    @abc.abstractmethod
+    def put_artifact(self, artifact: ArtifactRecord) -> None:
+        """Insert or replace the artifact (subject, name)."""
+
+    @abc.abstractmethod
+    def get_artifact(self, subject: str, name: str) -> ArtifactRecord | None:
+        """The artifact (subject, name) or None."""
+
+
+def _now() -> float:
+    return time.time()
+
+
+class SqlJobStore(JobStore):
+    """:class:`JobStore` on SQLAlchemy Core.
+
+    Parameters
+    ----------
+    url : str
+        SQLAlchemy URL: ``sqlite:///path/visplan.db`` (WAL mode, busy timeout) or
+        ``postgresql+psycopg://user@host/db``.
+    schema : str, optional
+        Database schema of the tables (PostgreSQL); created if missing.
+    """
+
+    def __init__(self, url: str, schema: str | None = None, *, pool_size: int = 8) -> None:
+        self.url = url
+        self.schema = schema
+        self.is_sqlite = url.startswith("sqlite")
+        if self.is_sqlite:
+            self.engine: Engine = sa.create_engine(
+                url, connect_args={"timeout": 30, "check_same_thread": False},
+                pool_size=pool_size, max_overflow=2 * pool_size, pool_pre_ping=False)
+
+            @sa.event.listens_for(self.engine, "connect")
+            def _pragmas(dbapi_conn: Any, _record: Any) -> None:  # pragma: no cover - trivial
+                cur = dbapi_conn.cursor()
+                cur.execute("PRAGMA journal_mode=WAL")
+                cur.execute("PRAGMA synchronous=NORMAL")
+                cur.execute("PRAGMA busy_timeout=30000")
+                cur.close()
+        else:
+            self.engine = sa.create_engine(url, pool_size=pool_size, max_overflow=2 * pool_size,
+                                           pool_pre_ping=True)
+        md = sa.MetaData(schema=schema)
+        self.parts = sa.Table(
+            "visplan_parts", md,
+            sa.Column("id", sa.String(64), primary_key=True),
+            sa.Column("owner", sa.String(64), nullable=False, index=True),
+            sa.Column("sha256", sa.String(64), nullable=False),
+            sa.Column("filename", sa.String(255)),
+            sa.Column("format", sa.String(16), nullable=False),
+            sa.Column("units", sa.String(32)),
+            sa.Column("size_bytes", sa.BigInteger, nullable=False),
+            sa.Column("triangle_count", sa.Integer, nullable=False),
+            sa.Column("vertex_count", sa.Integer, nullable=False),
+            sa.Column("face_count", sa.Integer, nullable=False),
+            sa.Column("bounds", sa.Text, nullable=False),
+            sa.Column("watertight", sa.Boolean, nullable=False),
+            sa.Column("created_at", sa.Double, nullable=False),
+        )
+        self.jobs = sa.Table(
+            "visplan_jobs", md,
+            sa.Column("seq", sa.Integer, primary_key=True, autoincrement=True),
+            sa.Column("id", sa.String(32), nullable=False, unique=True),
+            sa.Column("owner", sa.String(64), nullable=False),
+            sa.Column("part_id", sa.String(64), nullable=False),
+            sa.Column("request", sa.Text, nullable=False),
+            sa.Column("request_hash", sa.String(64), nullable=False),
+            sa.Column("idempotency_key", sa.String(255)),
+            sa.Column("status", sa.String(16), nullable=False),
+            sa.Column("stage", sa.String(64), nullable=False, default="queued"),
+            sa.Column("fraction", sa.Double, nullable=False, default=0.0),
+            sa.Column("attempts", sa.Integer, nullable=False, default=0),
+            sa.Column("lost_attempts", sa.Integer, nullable=False, default=0),
+            sa.Column("worker", sa.String(128)),
+            sa.Column("worker_pid", sa.Integer),
+            sa.Column("error_kind", sa.String(64)),
+            sa.Column("error", sa.Text),
+            sa.Column("notes", sa.Text, nullable=False, default="[]"),
+            sa.Column("stats", sa.Text, nullable=False, default="{}"),
+            sa.Column("created_at", sa.Double, nullable=False),
+            sa.Column("started_at", sa.Double),
+            sa.Column("finished_at", sa.Double),
+            sa.Column("updated_at", sa.Double, nullable=False),
+            sa.UniqueConstraint("owner", "idempotency_key", name="uq_visplan_jobs_idem"),
+            sa.Index("ix_visplan_jobs_status_seq", "status", "seq"),
+            sa.Index("ix_visplan_jobs_owner_seq", "owner", "seq"),
+        )
+        self.artifacts = sa.Table(
+            "visplan_artifacts", md,
+            sa.Column("subject", sa.String(64), primary_key=True),
+            sa.Column("name", sa.String(64), primary_key=True),
+            sa.Column("path", sa.Text, nullable=False),
+            sa.Column("media_type", sa.String(128), nullable=False),
+            sa.Column("size", sa.BigInteger, nullable=False),
+            sa.Column("sha256", sa.String(64), nullable=False),
+            sa.Column("created_at", sa.Double, nullable=False),
+        )
+        self.metadata = md
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def create_schema(self) -> None:
+        with self.engine.begin() as c:
+            if self.schema and not self.is_sqlite:
+                c.execute(sa.text(f'CREATE SCHEMA IF NOT EXISTS "{self.schema}"'))
+        self.metadata.create_all(self.engine)
+
+    def drop_schema(self) -> None:
+        """Drop the tables (and the schema, on PostgreSQL). For tests."""
+        self.metadata.drop_all(self.engine)
+        if self.schema and not self.is_sqlite:
+            with self.engine.begin() as c:
+                c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{self.schema}" CASCADE'))
+
+    def ping(self) -> None:
+        with self.engine.connect() as c:
+            c.execute(sa.text("SELECT 1"))
+
+    def dispose(self) -> None:
+        self.engine.dispose()
+
+    # -- parts -----------------------------------------------------------------------------
+    def _part(self, row: Any) -> PartRecord:
+        m = row._mapping
+        return PartRecord(id=m["id"], owner=m["owner"], sha256=m["sha256"],
+                          filename=m["filename"], format=m["format"], units=m["units"],
+                          size_bytes=int(m["size_bytes"]), triangle_count=int(m["triangle_count"]),
+                          vertex_count=int(m["vertex_count"]), face_count=int(m["face_count"]),
+                          bounds=json.loads(m["bounds"]), watertight=bool(m["watertight"]),
+                          created_at=float(m["created_at"]))
+
+    def add_part(self, part: PartRecord) -> tuple[PartRecord, bool]:
+        values = dict(part.__dict__)
+        values["bounds"] = json.dumps(part.bounds)
+        try:
+            with self.engine.begin() as c:
+                c.execute(self.parts.insert().values(**values))
+            return part, True
+        except IntegrityError:
+            existing = self.get_part(part.id)
+            if existing is None:  # pragma: no cover - deleted in between
+                raise
+            return existing, False
+
+    def get_part(self, part_id: str, owner: str | None = None) -> PartRecord | None:
+        q = sa.select(self.parts).where(self.parts.c.id == part_id)
+        if owner is not None:
+            q = q.where(self.parts.c.owner == owner)
+        with self.engine.connect() as c:
+            row = c.execute(q).first()
+        return None if row is None else self._part(row)
+
+    # -- jobs ------------------------------------------------------------------------------
+    def _job(self, row: Any) -> JobRecord:
+        m = row._mapping
+        return JobRecord(
+            seq=int(m["seq"]), id=m["id"], owner=m["owner"], part_id=m["part_id"],
+            request=json.loads(m["request"]), request_hash=m["request_hash"],
+            idempotency_key=m["idempotency_key"], status=m["status"], stage=m["stage"],
+            fraction=float(m["fraction"]), attempts=int(m["attempts"]),
+            lost_attempts=int(m["lost_attempts"]), worker=m["worker"], worker_pid=m["worker_pid"],
+            error_kind=m["error_kind"], error=m["error"], notes=json.loads(m["notes"] or "[]"),
+            stats=json.loads(m["stats"] or "{}"), created_at=float(m["created_at"]),
+            started_at=m["started_at"], finished_at=m["finished_at"],
+            updated_at=float(m["updated_at"]))
+
+    def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
+        now = _now()
+        values = dict(id=job.id, owner=job.owner, part_id=job.part_id,
+                      request=json.dumps(job.request, sort_keys=True),
+                      request_hash=job.request_hash, idempotency_key=job.idempotency_key,
+                      status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
+                      notes="[]", stats="{}", created_at=now, updated_at=now)
+        try:
+            with self.engine.begin() as c:
+                c.execute(self.jobs.insert().values(**values))
+        except IntegrityError:
+            if job.idempotency_key is None:
+                raise
+            q = sa.select(self.jobs).where(self.jobs.c.owner == job.owner,
+                                           self.jobs.c.idempotency_key == job.idempotency_key)
+            with self.engine.connect() as c:
+                row = c.execute(q).first()
+            if row is None:  # pragma: no cover - the id collided, not the key
+                raise
+            existing = self._job(row)
+            if existing.request_hash != job.request_hash:
+                raise IdempotencyConflict(existing.id) from None
+            return existing, False
+        rec = self.get_job(job.id)
+        assert rec is not None
+        return rec, True
+
+    def find_by_idempotency_key(self, owner: str, key: str) -> JobRecord | None:
+        q = sa.select(self.jobs).where(self.jobs.c.owner == owner,
+                                       self.jobs.c.idempotency_key == key)
+        with self.engine.connect() as c:
+            row = c.execute(q).first()
+        return None if row is None else self._job(row)
+
+    def get_job(self, job_id: str, owner: str | None = None) -> JobRecord | None:
+        q = sa.select(self.jobs).where(self.jobs.c.id == job_id)
+        if owner is not None:
+            q = q.where(self.jobs.c.owner == owner)
+        with self.engine.connect() as c:
+            row = c.execute(q).first()
+        return None if row is None else self._job(row)
+
+    def get_statuses(self, job_ids: Iterable[str]) -> dict[str, tuple[str, int]]:
+        ids = list(job_ids)
+        if not ids:
+            return {}
+        q = sa.select(self.jobs.c.id, self.jobs.c.status, self.jobs.c.attempts).where(
+            self.jobs.c.id.in_(ids))
+        with self.engine.connect() as c:
+            return {r.id: (r.status, int(r.attempts)) for r in c.execute(q)}
+
+    def list_jobs(self, owner: str | None, statuses: Sequence[str] = (),
+                  before_seq: int | None = None, limit: int = 50) -> list[JobRecord]:
+        q = sa.select(self.jobs)
+        if owner is not None:
+            q = q.where(self.jobs.c.owner == owner)
+        if statuses:
+            q = q.where(self.jobs.c.status.in_(list(statuses)))
+        if before_seq is not None:
+            q = q.where(self.jobs.c.seq < before_seq)
+        q = q.order_by(self.jobs.c.seq.desc()).limit(limit)
+        with self.engine.connect() as c:
+            return [self._job(r) for r in c.execute(q)]
+
+    def claim_next(self, worker: str, worker_pid: int | None) -> JobRecord | None:
+        j = self.jobs
+        for _ in range(5):
+            oldest = (sa.select(sa.func.min(j.c.seq)).where(j.c.status == QUEUED)
+                      .scalar_subquery())
+            now = _now()
+            stmt = (sa.update(j).where(j.c.seq == oldest, j.c.status == QUEUED)
+                    .values(status=RUNNING, attempts=j.c.attempts + 1, stage="starting",
+                            fraction=0.0, worker=worker, worker_pid=worker_pid,
+                            started_at=now, updated_at=now)
+                    .returning(j.c.id))
+            with self.engine.begin() as c:
+                row = c.execute(stmt).first()
+                if row is None:
+                    any_queued = c.execute(
+                        sa.select(j.c.seq).where(j.c.status == QUEUED).limit(1)).first()
+            if row is not None:
+                return self.get_job(row.id)
+            if any_queued is None:
+                return None
+        return None  # pragma: no cover - lost every race; the next tick will try again
+
+    def _cas(self, job_id: str, attempt: int | None, from_status: Sequence[str],
+             **values: Any) -> bool:
+        j = self.jobs
+        values.setdefault("updated_at", _now())
+        q = sa.update(j).where(j.c.id == job_id, j.c.status.in_(list(from_status)))
+        if attempt is not None:
+            q = q.where(j.c.attempts == attempt)
+        with self.engine.begin() as c:
+            return c.execute(q.values(**values)).rowcount == 1
+
+    def set_progress(self, job_id: str, attempt: int, fraction: float, stage: str) -> bool:
+        fraction = min(max(float(fraction), 0.0), 1.0)
+        return self._cas(job_id, attempt, (RUNNING,), fraction=fraction, stage=stage[:64])
+
+    def finish(self, job_id: str, attempt: int, status: str, *, error_kind: str | None = None,
+               error: str | None = None, stats: dict[str, Any] | None = None) -> bool:
+        if status not in FINAL_STATUSES:
+            raise ValueError(f"{status!r} is not a final status")
+        values: dict[str, Any] = dict(status=status, finished_at=_now(), error_kind=error_kind,
+                                      error=error)
+        if status == SUCCEEDED:
+            values.update(fraction=1.0, stage="done")
+        if stats is not None:
+            values["stats"] = json.dumps(stats)
+        return self._cas(job_id, attempt, (RUNNING,), **values)
+
+    def _append_note(self, job: JobRecord, note: str) -> str:
+        return json.dumps((job.notes + [note])[-20:])
+
+    def release(self, job_id: str, attempt: int, note: str) -> bool:
+        job = self.get_job(job_id)
+        if job is None or job.status != RUNNING or job.attempts != attempt:
+            return False
+        return self._cas(job_id, attempt, (RUNNING,), status=QUEUED, stage="queued",
+                         fraction=0.0, worker=None, worker_pid=None,
+                         notes=self._append_note(job, note))
+
+    def lose(self, job_id: str, attempt: int, reason: str, max_attempts: int) -> str | None:
+        job = self.get_job(job_id)
+        if job is None or job.status != RUNNING or job.attempts != attempt:
+            return None
+        lost = job.lost_attempts + 1
+        if lost >= max_attempts:
+            msg = (f"{reason}; the job lost its worker {lost} time(s), the limit is "
+                   f"{max_attempts}. A job that repeatedly kills its worker usually needs more "
+                   f"memory than the server has: try a smaller workspace or part.")
+            ok = self._cas(job_id, attempt, (RUNNING,), status=FAILED, error_kind="worker_lost",
+                           error=msg, lost_attempts=lost, finished_at=_now(), worker_pid=None,
+                           notes=self._append_note(job, f"attempt {attempt}: {reason}"))
+            return FAILED if ok else None
+        ok = self._cas(job_id, attempt, (RUNNING,), status=QUEUED, stage="queued (retry)",
+                       fraction=0.0, lost_attempts=lost, worker=None, worker_pid=None,
+                       notes=self._append_note(job, f"attempt {attempt}: {reason}; retrying"))
+        return QUEUED if ok else None
+
+    def cancel(self, job_id: str, owner: str | None = None) -> JobRecord | None:
+        job = self.get_job(job_id, owner)
+        if job is None:
+            return None
+        if not job.final:
+            self._cas(job_id, None, (QUEUED, RUNNING), status=CANCELED, stage="canceled",
+                      finished_at=_now(), error_kind=None, error=None)
+        return self.get_job(job_id)
+
+    def recover_interrupted(self, max_attempts: int) -> list[tuple[str, str]]:
+        q = sa.select(self.jobs).where(self.jobs.c.status == RUNNING)
+        with self.engine.connect() as c:
+            rows = [self._job(r) for r in c.execute(q)]
+        out = []
+        for job in rows:
+            new = self.lose(job.id, job.attempts, "the server stopped while the job was running",
+                            max_attempts)
+            if new is not None:
+                out.append((job.id, new))
+        return out
+
+    def count_by_status(self) -> dict[str, int]:
+        q = sa.select(self.jobs.c.status, sa.func.count()).group_by(self.jobs.c.status)
+        counts = {s: 0 for s in STATUSES}
+        with self.engine.connect() as c:
+            for status, n in c.execute(q):
+                counts[status] = int(n)
+        return counts
+
+    # -- artifacts -------------------------------------------------------------------------
+    def put_artifact(self, artifact: ArtifactRecord) -> None:
+        a = self.artifacts
+        for _ in range(3):
+            try:
+                with self.engine.begin() as c:
+                    c.execute(sa.delete(a).where(a.c.subject == artifact.subject,
+                                                 a.c.name == artifact.name))
+                    c.execute(a.insert().values(**artifact.__dict__))
+                return
+            except IntegrityError:  # a concurrent writer of the same artifact won: retry
+                continue
+        raise RuntimeError(f"could not record artifact {artifact.subject}/{artifact.name}")
+
+    def get_artifact(self, subject: str, name: str) -> ArtifactRecord | None:
+        a = self.artifacts
+        with self.engine.connect() as c:
+            row = c.execute(sa.select(a).where(a.c.subject == subject, a.c.name == name)).first()
+        if row is None:
+            return None
+        m = row._mapping
+        return ArtifactRecord(subject=m["subject"], name=m["name"], path=m["path"],
+                              media_type=m["media_type"], size=int(m["size"]),
+                              sha256=m["sha256"], created_at=float(m["created_at"]))

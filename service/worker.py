@@ -1,0 +1,200 @@
+"""The worker process of :class:`~service.executor.LocalProcessExecutor`.
+
+A worker imports the planner once, then loops: receive ``("run", job_id, attempt)`` from the
+supervisor, run the job (progress into the store, artifacts written atomically, final state
+by compare-and-set), answer ``("done", job_id, status)``. Bad input never escapes: a
+``planner.errors.VisplanError`` fails the job with its message, any other exception fails it
+with the exception's type and message. A worker dies with its server (PR_SET_PDEATHSIG).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from multiprocessing.connection import Connection
+from typing import Any
+
+from service.config import Settings
+from service.store import FAILED, RUNNING, SUCCEEDED, JobStore, SqlJobStore
+
+log = logging.getLogger("visplan.worker")
+
+
+def _die_with_parent() -> None:
+    """Make the kernel kill this process when its parent dies (Linux), else poll the parent."""
+    parent = os.getppid()
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.prctl(1, signal.SIGKILL, 0, 0, 0) == 0:  # PR_SET_PDEATHSIG
+            if os.getppid() != parent:  # the parent died before prctl
+                os._exit(1)
+            return
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+class StoreProgress:
+    """The planner's progress callback: writes (fraction, stage) into the store, at most every
+    ``min_interval`` seconds unless the stage changes; never raises, never goes backwards.
+
+    Planner fractions are mapped into [``lo``, ``hi``] of the job's overall progress.
+    """
+
+    def __init__(self, store: JobStore, job_id: str, attempt: int, *, lo: float = 0.05,
+                 hi: float = 0.95, min_interval: float = 0.25) -> None:
+        self.store, self.job_id, self.attempt = store, job_id, attempt
+        self.lo, self.hi, self.min_interval = lo, hi, min_interval
+        self._last_t = 0.0
+        self._last_stage: str | None = None
+        self._fraction = 0.0
+
+    def report(self, fraction: float, stage: str, *, force: bool = False) -> None:
+        """Record overall progress ``fraction`` in [0, 1] at ``stage``."""
+        try:
+            f = min(max(float(fraction), 0.0), 1.0)
+        except (TypeError, ValueError):
+            f = self._fraction
+        self._fraction = max(self._fraction, f)
+        now = time.monotonic()
+        stage = str(stage)
+        if not force and stage == self._last_stage and now - self._last_t < self.min_interval:
+            return
+        self._last_t, self._last_stage = now, stage
+        try:
+            self.store.set_progress(self.job_id, self.attempt, self._fraction, stage)
+        except Exception as e:  # progress is best effort; the job goes on
+            log.warning("progress write for %s failed: %s", self.job_id, e)
+
+    def __call__(self, fraction: float, stage: str) -> None:
+        """The ``progress=`` callback of ``planner.plan_visibility``."""
+        try:
+            f = float(fraction)
+        except (TypeError, ValueError):
+            f = 0.0
+        self.report(self.lo + (self.hi - self.lo) * min(max(f, 0.0), 1.0), stage)
+
+
+class JobRunner:
+    """Runs jobs inside one worker process (also usable in-process, for tests)."""
+
+    def __init__(self, settings: Settings, store: JobStore | None = None) -> None:
+        from service.artifacts import ArtifactStore
+        from service import planning
+
+        self.settings = settings
+        self.store = store or SqlJobStore(settings.database_url, settings.database_schema,
+                                          pool_size=1)
+        self.artifacts = ArtifactStore(settings.data_dir, self.store)
+        self.planning = planning
+        self.parts = planning.PartCache(self._load_part, size=4)
+
+    def _load_part(self, part_id: str) -> Any:
+        from planner.errors import PartError
+
+        rec = self.store.get_part(part_id)
+        data = self.artifacts.read(part_id, "source")
+        if rec is None or data is None:
+            raise PartError(f"part {part_id} is missing from the store; upload it again",
+                            kind="missing")
+        return self.planning.load_part(data, rec.format, rec.units, self.settings.max_triangles)
+
+    def run(self, job_id: str, attempt: int) -> str:
+        """Run attempt ``attempt`` of job ``job_id``; returns the job's status afterwards."""
+        from planner.errors import VisplanError
+
+        job = self.store.get_job(job_id)
+        if job is None or job.status != RUNNING or job.attempts != attempt:
+            return job.status if job is not None else "missing"
+        progress = StoreProgress(self.store, job_id, attempt)
+        t0 = time.perf_counter()
+        try:
+            progress.report(0.01, "loading part", force=True)
+            stats = self._execute(job.id, job.request, progress)
+        except VisplanError as e:
+            kind = getattr(e, "kind", "invalid")
+            self.store.finish(job_id, attempt, FAILED, error_kind=str(kind), error=str(e))
+            return FAILED
+        except Exception as e:
+            traceback.print_exc(file=sys.stderr)
+            msg = f"{type(e).__name__}: {e}".strip()
+            self.store.finish(job_id, attempt, FAILED, error_kind="internal",
+                              error=f"The planner failed unexpectedly: {msg}"[:4000])
+            return FAILED
+        stats["worker_seconds"] = time.perf_counter() - t0
+        ok = self.store.finish(job_id, attempt, SUCCEEDED, stats=self.planning.to_jsonable(stats))
+        if not ok:
+            after = self.store.get_job(job_id)
+            return after.status if after is not None else "missing"
+        return SUCCEEDED
+
+    def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress) -> dict[str, Any]:
+        import planner
+
+        pl = self.planning
+        part = self.parts.get(request["part_id"])
+        progress.report(0.03, "building target", force=True)
+        target = pl.build_target(part, request["target"])
+        workspace = pl.build_workspace(request.get("workspace"), part)
+        occluders = tuple(self.parts.get(pid).mesh for pid in request.get("occluder_part_ids") or ())
+        delay = self.settings.debug_job_delay
+        if delay > 0:  # fault injection: a job slow enough to be killed or canceled mid-way
+            end = time.monotonic() + delay
+            while (left := end - time.monotonic()) > 0:
+                progress.report(0.05 * (1 - left / delay), "debug delay")
+                time.sleep(min(0.1, left))
+        progress.report(0.05, "planning", force=True)
+        plan = planner.plan_visibility(part, target, workspace=workspace, occluders=occluders,
+                                       prune_depth=request.get("prune_depth"), progress=progress)
+        progress.report(0.96, "writing results", force=True)
+        result = pl.plan_result(job_id, request["part_id"], part, plan)
+        glb = planner.exchange.plan_to_glb(plan)
+        self.artifacts.put(job_id, "result.json", pl.dumps(result), "application/json")
+        self.artifacts.put(job_id, "regions.glb", bytes(glb), "model/gltf-binary")
+        timings = {k: float(v) for k, v in (plan.stats or {}).items()
+                   if isinstance(v, (int, float)) and not isinstance(v, bool)
+                   and (k.endswith("_s") or "time" in k)}
+        return {"planner": timings}
+
+
+def worker_main(conn: Connection, settings: Settings) -> None:
+    """Entry point of a spawned worker process (see the module docstring)."""
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor decides when workers stop
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(process)d %(message)s")
+    try:
+        import planner  # noqa: F401  (pay the import once, before the first job)
+    except Exception:  # jobs will fail with the import error as their reason
+        traceback.print_exc(file=sys.stderr)
+    runner = JobRunner(settings)
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        _, job_id, attempt = msg
+        try:
+            status = runner.run(job_id, attempt)
+        except Exception:  # the store itself failed; the supervisor retries the job
+            traceback.print_exc(file=sys.stderr)
+            os._exit(3)
+        try:
+            conn.send(("done", job_id, status))
+        except OSError:
+            return
