@@ -330,7 +330,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         if rec is None or data is None:
             raise ApiProblem(404, "not-found", f"Part {part_id!r} has no stored file; upload "
                              f"it again.", kind="unknown_part")
-        return planning.load_part(data, rec.format, rec.units, settings.max_triangles)
+        return planning.load_part(data, rec.format, rec.units, settings.max_triangles,
+                                  name=rec.filename or part_id)
 
     state = AppState(settings=settings, store=store, artifacts=artifacts, executor=executor,
                      metrics=metrics, parts=planning.PartCache(load_stored, size=8),
@@ -452,7 +453,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         if existing is not None and artifacts.get(pid, "source") is not None:
             return existing, False
         try:
-            part = planning.load_part(data, fmt, units, settings.max_triangles)
+            part = planning.load_part(data, fmt, units, settings.max_triangles,
+                                      name=filename or pid)
         except PartError as e:
             kind = getattr(e, "kind", "unreadable")
             if kind == "too_large":

@@ -189,10 +189,11 @@ class LocalProcessExecutor(Executor):
     def health(self) -> tuple[bool, str]:
         if self._thread is None or not self._thread.is_alive():
             return False, "the job supervisor is not running"
-        alive, _ = self.worker_counts()
-        if alive == 0:
-            return False, "no worker process is alive (they are being restarted)"
-        return True, f"{alive} of {len(self._slots)} workers alive"
+        ready = sum(1 for s in self._slots
+                    if s.ready and s.process is not None and s.process.is_alive())
+        if ready == 0:
+            return False, "no worker process is ready yet (starting or being restarted)"
+        return True, f"{ready} of {len(self._slots)} workers ready"
 
     def worker_counts(self) -> tuple[int, int]:
         alive = sum(1 for s in self._slots if s.process is not None and s.process.is_alive())

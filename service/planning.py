@@ -13,18 +13,10 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-import planner  # noqa: F401  (attributes are looked up at call time)
+import planner.exchange
 
-#: Length units understood in uploads, and their size in metres.
-UNIT_METRES: dict[str, float] = {
-    "m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0,
-    "cm": 0.01, "centimeter": 0.01, "centimeters": 0.01, "centimetre": 0.01,
-    "mm": 0.001, "millimeter": 0.001, "millimeters": 0.001, "millimetre": 0.001,
-    "millimetres": 0.001,
-    "um": 1e-6, "micron": 1e-6, "microns": 1e-6, "micrometer": 1e-6,
-    "in": 0.0254, "inch": 0.0254, "inches": 0.0254,
-    "ft": 0.3048, "foot": 0.3048, "feet": 0.3048,
-}
+#: Length units understood in uploads (the planner's table), and their size in metres.
+UNIT_METRES: dict[str, float] = dict(planner.exchange.METRES_PER_UNIT)
 
 
 def to_jsonable(x: Any) -> Any:
@@ -53,9 +45,10 @@ def dumps(doc: Any) -> bytes:
     return json.dumps(to_jsonable(doc), allow_nan=False, separators=(",", ":")).encode()
 
 
-def load_part(data: bytes, fmt: str, units: str | None, max_triangles: int | None) -> Any:
+def load_part(data: bytes, fmt: str, units: str | None, max_triangles: int | None,
+              name: str | None = None) -> Any:
     """``planner.load_part`` on uploaded bytes (raises ``planner.errors.PartError``)."""
-    kwargs: dict[str, Any] = {"file_type": fmt, "units": units}
+    kwargs: dict[str, Any] = {"file_type": fmt, "units": units, "name": name}
     if max_triangles is not None:
         kwargs["max_triangles"] = max_triangles
     return planner.load_part(data, **kwargs)
@@ -128,20 +121,11 @@ def face_list(part: Any) -> list[dict[str, Any]]:
 
 def part_glb(part: Any) -> bytes:
     """The part as a binary glTF: metres and Y-up, as glTF requires (conversion in extras)."""
-    import trimesh
-
-    units = (part.units or "mm").lower()
-    scale = UNIT_METRES.get(units, 0.001)
-    z_up_to_y_up = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]], float)
-    m = part.mesh.copy()
-    m.apply_transform(z_up_to_y_up @ np.diag([scale, scale, scale, 1.0]))
-    m.visual = trimesh.visual.ColorVisuals(m, face_colors=[180, 180, 190, 255])
-    scene = trimesh.Scene()
-    scene.add_geometry(m, node_name="part", geom_name="part")
-    scene.metadata.update({"generator": "visplan service", "units": "m",
-                           "source_units": units, "scale_to_metres": scale,
-                           "axis_conversion": "part Z-up to glTF Y-up: (x, y, z) -> (x, z, -y)"})
-    return bytes(trimesh.exchange.gltf.export_glb(scene))
+    return bytes(planner.exchange.scene_to_glb(
+        {"part": part.mesh}, units=part.units,
+        extras={"visplan": {"part": {"sha256": part.sha256, "units": part.units,
+                                     "triangles": int(len(part.mesh.faces)),
+                                     "faces": len(part.faces)}}}))
 
 
 def plan_result(plan_id: str, part_id: str, part: Any, plan: Any) -> dict[str, Any]:
@@ -152,15 +136,9 @@ def plan_result(plan_id: str, part_id: str, part: Any, plan: Any) -> dict[str, A
         components.append({"index": int(c.index), "volume": float(c.volume),
                            "centroid": np.asarray(c.centroid, float).tolist()})
 
-    def vol(mesh: Any) -> float:
-        try:
-            return float(mesh.volume) if len(mesh.faces) else 0.0
-        except Exception:  # pragma: no cover - degenerate mesh
-            return 0.0
-
     return to_jsonable({
         "plan_id": plan_id, "part_id": part_id, "units": part.units,
-        "visible_region": {"volume": vol(plan.visible_region), "components": components},
-        "occluded_region": {"volume": vol(plan.occluded_region), "components": []},
+        "visible_region": {"volume": float(plan.visible_volume), "components": components},
+        "occluded_region": {"volume": float(plan.occluded_volume), "components": []},
         "stats": dict(plan.stats), "warnings": list(plan.warnings), "summary": summary,
     })

@@ -99,3 +99,38 @@ class ServerProcess:
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
+
+
+_VALIDATE_JS = r"""
+const fs = require('fs');
+const validator = require(process.argv[1]);
+const data = fs.readFileSync(0);
+validator.validateBytes(new Uint8Array(data), {maxIssues: 200})
+  .then((report) => { process.stdout.write(JSON.stringify(report)); })
+  .catch((err) => { process.stderr.write(String(err)); process.exit(2); });
+"""
+
+
+def gltf_validator_report(glb: bytes, root: str | os.PathLike[str] | None = None) -> dict:
+    """Validate ``glb`` with the Khronos glTF validator (npm ``gltf-validator``, installed in
+    ``<root>/node_modules`` by ``npm install --no-save gltf-validator@2.0.0-dev.3.10``) and
+    return its report (``report["issues"]["numErrors"]`` etc.).
+
+    Raises RuntimeError when node or the validator is missing, so a test using it fails
+    rather than skips.
+    """
+    import json
+    import shutil
+
+    root = Path(root) if root else Path(__file__).resolve().parent.parent
+    module = root / "node_modules" / "gltf-validator"
+    node = shutil.which("node")
+    if node is None or not (module / "package.json").is_file():
+        raise RuntimeError(
+            f"the Khronos glTF validator is missing ({'node' if node is None else module}); "
+            f"install it with: npm install --no-save gltf-validator@2.0.0-dev.3.10")
+    p = subprocess.run([node, "-e", _VALIDATE_JS, str(module)], input=glb,
+                       capture_output=True, timeout=120)
+    if p.returncode != 0:
+        raise RuntimeError(f"gltf-validator failed: {p.stderr.decode(errors='replace')}")
+    return json.loads(p.stdout)

@@ -110,7 +110,8 @@ class JobRunner:
         if rec is None or data is None:
             raise PartError(f"part {part_id} is missing from the store; upload it again",
                             kind="missing")
-        return self.planning.load_part(data, rec.format, rec.units, self.settings.max_triangles)
+        return self.planning.load_part(data, rec.format, rec.units, self.settings.max_triangles,
+                                       name=rec.filename or part_id)
 
     def run(self, job_id: str, attempt: int) -> str:
         """Run attempt ``attempt`` of job ``job_id``; returns the job's status afterwards."""
@@ -149,7 +150,7 @@ class JobRunner:
         progress.report(0.03, "building target", force=True)
         target = pl.build_target(part, request["target"])
         workspace = pl.build_workspace(request.get("workspace"), part)
-        occluders = tuple(self.parts.get(pid).mesh for pid in request.get("occluder_part_ids") or ())
+        occluders = tuple(self.parts.get(pid) for pid in request.get("occluder_part_ids") or ())
         delay = self.settings.debug_job_delay
         if delay > 0:  # fault injection: a job slow enough to be killed or canceled mid-way
             end = time.monotonic() + delay
@@ -164,9 +165,9 @@ class JobRunner:
         glb = planner.exchange.plan_to_glb(plan)
         self.artifacts.put(job_id, "result.json", pl.dumps(result), "application/json")
         self.artifacts.put(job_id, "regions.glb", bytes(glb), "model/gltf-binary")
-        timings = {k: float(v) for k, v in (plan.stats or {}).items()
-                   if isinstance(v, (int, float)) and not isinstance(v, bool)
-                   and (k.endswith("_s") or "time" in k)}
+        raw = (plan.stats or {}).get("timings_s", {})
+        timings = {str(k): float(v) for k, v in raw.items()
+                   if isinstance(v, (int, float)) and not isinstance(v, bool)}
         return {"planner": timings}
 
 

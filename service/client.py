@@ -1,0 +1,389 @@
+"""Python client of the visplan API: :class:`Client` (sync) and :class:`AsyncClient`.
+
+Both wrap httpx; pass ``transport=`` (e.g. ``httpx.MockTransport`` or an ASGI transport) to
+talk to something other than a real server::
+
+    from service.client import Client
+    with Client("http://127.0.0.1:8000", api_key=None) as c:
+        part = c.upload_part("bracket.stl", units="mm")
+        plan = c.submit(part.id, face_id=3)
+        done = c.wait(plan.id, progress=lambda f, stage: print(f"{f:4.0%} {stage}"))
+        glb = c.regions_glb(plan.id, "plan.glb")
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+import uuid
+from pathlib import Path
+from typing import Any, AsyncIterator, BinaryIO, Callable, Iterator, Mapping, Sequence
+
+import httpx
+
+from service.models import FaceInfo, FacePage, PartInfo, PlanPage, PlanResult, PlanStatus
+
+#: ``progress(fraction, stage)`` callback of :meth:`Client.wait`.
+ProgressCallback = Callable[[float, str], None]
+FINAL = frozenset({"succeeded", "failed", "canceled"})
+Source = str | os.PathLike[str] | bytes | BinaryIO
+
+
+class ApiError(Exception):
+    """An error response of the API; ``problem`` is its RFC 9457 body."""
+
+    def __init__(self, status: int, problem: Mapping[str, Any]) -> None:
+        self.status = status
+        self.problem = dict(problem)
+        super().__init__(f"{status} {problem.get('title', '')}: {problem.get('detail', '')}")
+
+    @property
+    def kind(self) -> str | None:
+        """The problem's machine-readable ``kind`` (e.g. ``unknown_face``), if any."""
+        return self.problem.get("kind")
+
+
+class PlanFailed(Exception):
+    """:meth:`Client.wait` saw the plan end ``failed`` or ``canceled``."""
+
+    def __init__(self, status: PlanStatus) -> None:
+        self.status = status
+        why = f": {status.error.kind}: {status.error.message}" if status.error else ""
+        super().__init__(f"plan {status.id} {status.status.value}{why}")
+
+
+def _check(r: httpx.Response) -> httpx.Response:
+    if r.status_code >= 400:
+        try:
+            body = r.json()
+            if not isinstance(body, dict):
+                raise ValueError
+        except ValueError:
+            body = {"title": r.reason_phrase, "detail": r.text[:500], "status": r.status_code}
+        raise ApiError(r.status_code, body)
+    return r
+
+
+def _upload_request(source: Source, filename: str | None, units: str | None,
+                    format: str | None) -> dict[str, Any]:
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        data = path.read_bytes()
+        filename = filename or path.name
+    elif isinstance(source, (bytes, bytearray, memoryview)):
+        data = bytes(source)
+    else:
+        data = source.read()
+        filename = filename or os.path.basename(getattr(source, "name", "") or "") or None
+    params = {k: v for k, v in (("filename", filename), ("units", units), ("format", format)) if v}
+    return {"content": data, "params": params,
+            "headers": {"Content-Type": "application/octet-stream"}}
+
+
+def _plan_body(part_id: str, face_id: int | None, polygon: Sequence[Sequence[float]] | None,
+               holes: Sequence[Sequence[Sequence[float]]], workspace: Any,
+               prune_depth: int | None, occluder_part_ids: Sequence[str]) -> dict[str, Any]:
+    if (face_id is None) == (polygon is None):
+        raise ValueError("give exactly one of face_id and polygon")
+    target: dict[str, Any] = ({"face_id": int(face_id)} if face_id is not None else
+                              {"polygon": [list(map(float, p)) for p in polygon],  # type: ignore[union-attr]
+                               "holes": [[list(map(float, p)) for p in h] for h in holes]})
+    body: dict[str, Any] = {"part_id": part_id, "target": target, "prune_depth": prune_depth,
+                            "occluder_part_ids": list(occluder_part_ids)}
+    if workspace is not None:
+        if isinstance(workspace, Mapping):
+            body["workspace"] = {"min": list(map(float, workspace["min"])),
+                                 "max": list(map(float, workspace["max"]))}
+        else:  # (lo, hi) or a planner.Workspace
+            lo, hi = (workspace.lo, workspace.hi) if hasattr(workspace, "lo") else workspace
+            body["workspace"] = {"min": [float(x) for x in lo], "max": [float(x) for x in hi]}
+    return body
+
+
+def _retry_after(r: httpx.Response, default: float) -> float:
+    try:
+        return min(max(float(r.headers.get("Retry-After", default)), 0.05), 5.0)
+    except ValueError:
+        return default
+
+
+class Client:
+    """Synchronous client.
+
+    Parameters
+    ----------
+    base_url : str
+        Server root, e.g. ``http://127.0.0.1:8000``.
+    api_key : str, optional
+        Sent as ``Authorization: Bearer``.
+    transport : httpx.BaseTransport, optional
+        Custom transport (``httpx.MockTransport``, ``httpx.HTTPTransport(retries=...)``).
+    timeout : float
+        Per-request timeout in seconds.
+    """
+
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", *, api_key: str | None = None,
+                 transport: httpx.BaseTransport | None = None, timeout: float = 60.0) -> None:
+        headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
+        self.http = httpx.Client(base_url=base_url, headers=headers, transport=transport,
+                                 timeout=timeout)
+
+    def close(self) -> None:
+        """Close the connection pool."""
+        self.http.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- parts
+    def upload_part(self, source: Source, *, filename: str | None = None,
+                    units: str | None = None, format: str | None = None) -> PartInfo:
+        """Upload a mesh (path, bytes or binary file); the same bytes give the same part."""
+        r = _check(self.http.post("/v1/parts", **_upload_request(source, filename, units, format)))
+        return PartInfo.model_validate(r.json())
+
+    def get_part(self, part_id: str) -> PartInfo:
+        """Describe an uploaded part."""
+        return PartInfo.model_validate(_check(self.http.get(f"/v1/parts/{part_id}")).json())
+
+    def faces(self, part_id: str, *, page_size: int = 200) -> Iterator[FaceInfo]:
+        """Every planar face of a part (fetched page by page)."""
+        cursor: str | None = None
+        while True:
+            params: dict[str, Any] = {"limit": page_size}
+            if cursor:
+                params["cursor"] = cursor
+            page = FacePage.model_validate(
+                _check(self.http.get(f"/v1/parts/{part_id}/faces", params=params)).json())
+            yield from page.items
+            if not page.next_cursor:
+                return
+            cursor = page.next_cursor
+
+    def part_glb(self, part_id: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        """The part as binary glTF (optionally also written to ``path``)."""
+        data = _check(self.http.get(f"/v1/parts/{part_id}/mesh.glb")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    # -- plans
+    def submit(self, part_id: str, *, face_id: int | None = None,
+               polygon: Sequence[Sequence[float]] | None = None,
+               holes: Sequence[Sequence[Sequence[float]]] = (), workspace: Any = None,
+               prune_depth: int | None = None, occluder_part_ids: Sequence[str] = (),
+               idempotency_key: str | None = None, retries: int = 2) -> PlanStatus:
+        """Submit a plan for a face id or a polygon target. Retries on network errors with
+        the same ``Idempotency-Key`` (a random one unless given), so a retry never makes a
+        second job."""
+        body = _plan_body(part_id, face_id, polygon, holes, workspace, prune_depth,
+                          occluder_part_ids)
+        headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
+        for attempt in range(retries + 1):
+            try:
+                r = self.http.post("/v1/plans", json=body, headers=headers)
+                break
+            except httpx.TransportError:
+                if attempt == retries:
+                    raise
+                time.sleep(0.2 * 2 ** attempt)
+        return PlanStatus.model_validate(_check(r).json())
+
+    def get_plan(self, plan_id: str) -> PlanStatus:
+        """Status, progress, timings and error of a plan."""
+        return PlanStatus.model_validate(_check(self.http.get(f"/v1/plans/{plan_id}")).json())
+
+    def plans(self, *, status: str | Sequence[str] | None = None,
+              page_size: int = 50) -> Iterator[PlanStatus]:
+        """Your plans, newest first, optionally only in the given state(s)."""
+        states = [status] if isinstance(status, str) else list(status or [])
+        cursor: str | None = None
+        while True:
+            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
+            if cursor:
+                params.append(("cursor", cursor))
+            page = PlanPage.model_validate(_check(self.http.get("/v1/plans", params=params)).json())
+            yield from page.items
+            if not page.next_cursor:
+                return
+            cursor = page.next_cursor
+
+    def cancel(self, plan_id: str) -> PlanStatus:
+        """Cancel a queued or running plan (idempotent)."""
+        return PlanStatus.model_validate(
+            _check(self.http.post(f"/v1/plans/{plan_id}/cancel")).json())
+
+    def wait(self, plan_id: str, *, timeout: float = 900.0, poll_interval: float | None = None,
+             progress: ProgressCallback | None = None, raise_on_failure: bool = True) -> PlanStatus:
+        """Poll until the plan is final; ``progress(fraction, stage)`` on every change.
+        Raises :class:`PlanFailed` for failed/canceled plans (unless ``raise_on_failure`` is
+        False) and ``TimeoutError`` after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        last: tuple[float, str] | None = None
+        backoff = 0.05  # fast first polls for small jobs, then up to the server's Retry-After
+        while True:
+            r = _check(self.http.get(f"/v1/plans/{plan_id}"))
+            st = PlanStatus.model_validate(r.json())
+            now = (st.progress.fraction, st.progress.stage)
+            if progress is not None and now != last:
+                progress(*now)
+            last = now
+            if st.status.value in FINAL:
+                if raise_on_failure and st.status.value != "succeeded":
+                    raise PlanFailed(st)
+                return st
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"plan {plan_id} still {st.status.value} after {timeout} s")
+            backoff = min(backoff * 1.5, _retry_after(r, 1.0))
+            time.sleep(poll_interval if poll_interval is not None else backoff)
+
+    def result(self, plan_id: str) -> PlanResult:
+        """The result JSON of a succeeded plan."""
+        return PlanResult.model_validate(
+            _check(self.http.get(f"/v1/plans/{plan_id}/result")).json())
+
+    def regions_glb(self, plan_id: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        """The plan's regions as binary glTF (optionally also written to ``path``)."""
+        data = _check(self.http.get(f"/v1/plans/{plan_id}/regions.glb")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+
+class AsyncClient:
+    """Asynchronous client; the same methods as :class:`Client`, as coroutines (``faces`` and
+    ``plans`` are async iterators)."""
+
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", *, api_key: str | None = None,
+                 transport: httpx.AsyncBaseTransport | None = None, timeout: float = 60.0) -> None:
+        headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
+        self.http = httpx.AsyncClient(base_url=base_url, headers=headers, transport=transport,
+                                      timeout=timeout)
+
+    async def aclose(self) -> None:
+        """Close the connection pool."""
+        await self.http.aclose()
+
+    async def __aenter__(self) -> "AsyncClient":
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def upload_part(self, source: Source, *, filename: str | None = None,
+                          units: str | None = None, format: str | None = None) -> PartInfo:
+        """See :meth:`Client.upload_part`."""
+        r = _check(await self.http.post("/v1/parts",
+                                        **_upload_request(source, filename, units, format)))
+        return PartInfo.model_validate(r.json())
+
+    async def get_part(self, part_id: str) -> PartInfo:
+        """See :meth:`Client.get_part`."""
+        return PartInfo.model_validate(_check(await self.http.get(f"/v1/parts/{part_id}")).json())
+
+    async def faces(self, part_id: str, *, page_size: int = 200) -> AsyncIterator[FaceInfo]:
+        """See :meth:`Client.faces`."""
+        cursor: str | None = None
+        while True:
+            params: dict[str, Any] = {"limit": page_size}
+            if cursor:
+                params["cursor"] = cursor
+            r = _check(await self.http.get(f"/v1/parts/{part_id}/faces", params=params))
+            page = FacePage.model_validate(r.json())
+            for f in page.items:
+                yield f
+            if not page.next_cursor:
+                return
+            cursor = page.next_cursor
+
+    async def part_glb(self, part_id: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        """See :meth:`Client.part_glb`."""
+        data = _check(await self.http.get(f"/v1/parts/{part_id}/mesh.glb")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    async def submit(self, part_id: str, *, face_id: int | None = None,
+                     polygon: Sequence[Sequence[float]] | None = None,
+                     holes: Sequence[Sequence[Sequence[float]]] = (), workspace: Any = None,
+                     prune_depth: int | None = None, occluder_part_ids: Sequence[str] = (),
+                     idempotency_key: str | None = None, retries: int = 2) -> PlanStatus:
+        """See :meth:`Client.submit`."""
+        body = _plan_body(part_id, face_id, polygon, holes, workspace, prune_depth,
+                          occluder_part_ids)
+        headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
+        for attempt in range(retries + 1):
+            try:
+                r = await self.http.post("/v1/plans", json=body, headers=headers)
+                break
+            except httpx.TransportError:
+                if attempt == retries:
+                    raise
+                await asyncio.sleep(0.2 * 2 ** attempt)
+        return PlanStatus.model_validate(_check(r).json())
+
+    async def get_plan(self, plan_id: str) -> PlanStatus:
+        """See :meth:`Client.get_plan`."""
+        return PlanStatus.model_validate(
+            _check(await self.http.get(f"/v1/plans/{plan_id}")).json())
+
+    async def plans(self, *, status: str | Sequence[str] | None = None,
+                    page_size: int = 50) -> AsyncIterator[PlanStatus]:
+        """See :meth:`Client.plans`."""
+        states = [status] if isinstance(status, str) else list(status or [])
+        cursor: str | None = None
+        while True:
+            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
+            if cursor:
+                params.append(("cursor", cursor))
+            page = PlanPage.model_validate(
+                _check(await self.http.get("/v1/plans", params=params)).json())
+            for p in page.items:
+                yield p
+            if not page.next_cursor:
+                return
+            cursor = page.next_cursor
+
+    async def cancel(self, plan_id: str) -> PlanStatus:
+        """See :meth:`Client.cancel`."""
+        return PlanStatus.model_validate(
+            _check(await self.http.post(f"/v1/plans/{plan_id}/cancel")).json())
+
+    async def wait(self, plan_id: str, *, timeout: float = 900.0,
+                   poll_interval: float | None = None, progress: ProgressCallback | None = None,
+                   raise_on_failure: bool = True) -> PlanStatus:
+        """See :meth:`Client.wait`."""
+        deadline = time.monotonic() + timeout
+        last: tuple[float, str] | None = None
+        backoff = 0.05  # fast first polls for small jobs, then up to the server's Retry-After
+        while True:
+            r = _check(await self.http.get(f"/v1/plans/{plan_id}"))
+            st = PlanStatus.model_validate(r.json())
+            now = (st.progress.fraction, st.progress.stage)
+            if progress is not None and now != last:
+                progress(*now)
+            last = now
+            if st.status.value in FINAL:
+                if raise_on_failure and st.status.value != "succeeded":
+                    raise PlanFailed(st)
+                return st
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"plan {plan_id} still {st.status.value} after {timeout} s")
+            backoff = min(backoff * 1.5, _retry_after(r, 1.0))
+            await asyncio.sleep(poll_interval if poll_interval is not None else backoff)
+
+    async def result(self, plan_id: str) -> PlanResult:
+        """See :meth:`Client.result`."""
+        return PlanResult.model_validate(
+            _check(await self.http.get(f"/v1/plans/{plan_id}/result")).json())
+
+    async def regions_glb(self, plan_id: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        """See :meth:`Client.regions_glb`."""
+        data = _check(await self.http.get(f"/v1/plans/{plan_id}/regions.glb")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
