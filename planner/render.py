@@ -469,6 +469,26 @@ def render_layers(
     return RenderLayers(rgb.reshape(H, W, 3), label.reshape(H, W), depth.reshape(H, W), s)
 
 
+def _defocus_sigma_px(camera: Camera, depth: np.ndarray, unit_mm: float) -> np.ndarray:
+    """Gaussian sigma (px) equivalent to the thin-lens blur disc at each depth (scene units)."""
+    f, N, s = camera.focal_length_mm, camera.f_number, camera.focus_distance_mm
+    d = np.where(np.isfinite(depth), depth * unit_mm, 1e12)
+    d = np.maximum(d, f * 1.0001)
+    v_s = 1.0 / (1.0 / f - 1.0 / s)
+    v_d = 1.0 / (1.0 / f - 1.0 / d)
+    blur_mm = (f / N) * np.abs(v_d - v_s) / v_d  # blur disc diameter on the sensor
+    # a uniform disc of diameter c has a standard deviation c / (2 sqrt 2) along each axis
+    return blur_mm / float(np.mean(camera.pixel_size_mm)) / (2.0 * math.sqrt(2.0))
+
+
+def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
+    import cv2
+
+    if sigma <= 0:
+        return img
+    return cv2.GaussianBlur(img.astype(np.float32), (0, 0), float(sigma), borderType=cv2.BORDER_REPLICATE).astype(np.float64)
+
+
 def render(
     camera: Camera,
     camera2object: np.ndarray,
@@ -477,21 +497,43 @@ def render(
     noise_sigma: float = 0.0,
     warp_px: float = 0.0,
     warp_scale_px: float = 12.0,
+    psf_sigma_px: float = 0.0,
+    defocus_unit_mm: float | None = None,
     ambient: float = 0.25,
     rng: np.random.Generator | int | None = None,
 ) -> np.ndarray:
     """Render what the camera sees: an ``(H, W, 3)`` uint8 RGB image.
 
-    Each pixel is the mean of ``supersample**2`` ray samples (box filter), then Gaussian
-    pixel noise of standard deviation ``noise_sigma`` grey levels is added per channel and
-    the result rounded and clipped to [0, 255]. See :func:`render_layers` for the other
-    parameters.
+    Each pixel is the mean of ``supersample**2`` ray samples (box filter). Then, in this
+    order: a Gaussian optical blur of ``psf_sigma_px`` pixels (the lens' point-spread
+    function; a sharp step edge otherwise "pixel-locks" sub-pixel corner detectors); when
+    ``defocus_unit_mm`` is given (the length of one scene unit in mm), the depth-dependent
+    defocus blur of the thin lens (the blur disc at each pixel's depth for the camera's
+    f-number and focus distance, as a Gaussian of the same variance; the seed's view B,
+    "visible but out of focus"); Gaussian pixel noise of standard deviation ``noise_sigma``
+    grey levels per channel; rounding and clipping to [0, 255]. See :func:`render_layers`
+    for the other parameters.
     """
     gen = np.random.default_rng(rng)
     lay = render_layers(camera, camera2object, scene, supersample=supersample, warp_px=warp_px,
                         warp_scale_px=warp_scale_px, ambient=ambient, rng=gen)
     s = lay.supersample
-    img = lay.rgb.reshape(camera.height, s, camera.width, s, 3).mean(axis=(1, 3))
+    H, W = camera.height, camera.width
+    img = lay.rgb.reshape(H, s, W, s, 3).mean(axis=(1, 3))
+    img = _blur(img, psf_sigma_px)
+    if defocus_unit_mm is not None:
+        depth = np.median(lay.depth.reshape(H, s, W, s).transpose(0, 2, 1, 3).reshape(H, W, s * s), axis=2)
+        sig = _defocus_sigma_px(camera, depth, float(defocus_unit_mm))
+        levels = [0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0]
+        stack = [img] + [_blur(img, lv) for lv in levels[1:]]
+        sig = np.clip(sig, 0.0, levels[-1])
+        k = np.clip(np.searchsorted(levels, sig, side="right") - 1, 0, len(levels) - 2)
+        lo = np.asarray(levels)[k]
+        hi = np.asarray(levels)[k + 1]
+        w = ((sig - lo) / (hi - lo))[..., None]
+        st = np.stack(stack)  # (L, H, W, 3)
+        rows, cols = np.indices((H, W))
+        img = (1 - w) * st[k, rows, cols] + w * st[k + 1, rows, cols]
     if noise_sigma > 0:
         img = img + gen.normal(0.0, float(noise_sigma), img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
@@ -708,11 +750,14 @@ def checkerboard_texture(
     dk, lt = _rgb(dark, "dark"), _rgb(light, "light")
 
     def tex(points: np.ndarray) -> np.ndarray:
-        pb = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - t) @ R
-        i = np.floor(pb[:, 0] / square).astype(np.int64)
-        j = np.floor(pb[:, 1] / square).astype(np.int64)
-        even = ((i + j) % 2) == 0
-        return np.where(even[:, None], dk[None, :], lt[None, :])
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) - t
+        bx = p @ R[:, 0]
+        by = p @ R[:, 1]
+        parity = (np.floor(bx / square).astype(np.int64) + np.floor(by / square).astype(np.int64)) & 1
+        out = np.empty((len(p), 3))
+        out[:] = lt
+        out[parity == 0] = dk
+        return out
 
     return tex
 
@@ -756,9 +801,12 @@ def checkerboard_object(
     R, t = T[:3, :3], T[:3, 3]
 
     def tex(points: np.ndarray) -> np.ndarray:
-        col = base(points)
-        pb = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - t) @ R
-        border = (pb[:, 0] < -square) | (pb[:, 0] > cols * square) | (pb[:, 1] < -square) | (pb[:, 1] > rows * square)
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        col = base(p)
+        q = p - t
+        bx = q @ R[:, 0]
+        by = q @ R[:, 1]
+        border = (bx < -square) | (bx > cols * square) | (by < -square) | (by > rows * square)
         col[border] = lt
         return col
 
