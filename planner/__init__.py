@@ -9,7 +9,7 @@ Pure geometry (no HTTP, no database). The public API::
     plan.visible_region, plan.occluded_region, plan.components, plan.contains(points)
 """
 
-from planner.errors import PartError, TargetError, VisplanError, WorkspaceError
+from planner.errors import PartError, PlanError, TargetError, VisplanError, WorkspaceError
 from planner.part import DEFAULT_MAX_TRIANGLES, Face, Part, load_part
 from planner.region import Component, Plan, Workspace, plan_visibility
 from planner.target import Target
@@ -21,6 +21,7 @@ __all__ = [
     "Part",
     "PartError",
     "Plan",
+    "PlanError",
     "Target",
     "TargetError",
     "VisplanError",

@@ -85,8 +85,14 @@ def occluded_halfspaces(
     n, d = n[ok], d[ok]
     s_t = t @ n.T - d  # (m, q)
     s_b = b @ n.T - d  # (k, q)
-    b_pos = (s_t.max(axis=0) <= tol) & (s_b.min(axis=0) >= -tol) & (s_b.max(axis=0) > tol)
-    b_neg = (s_t.min(axis=0) >= -tol) & (s_b.max(axis=0) <= tol) & (s_b.min(axis=0) < -tol)
+    # separating: T on one closed side, B on the other, and not both lying in the plane
+    # (the plane of B itself has every B vertex on it and T strictly on one side)
+    b_pos = (s_t.max(axis=0) <= tol) & (s_b.min(axis=0) >= -tol) & (
+        (s_b.max(axis=0) > tol) | (s_t.min(axis=0) < -tol)
+    )
+    b_neg = (s_t.min(axis=0) >= -tol) & (s_b.max(axis=0) <= tol) & (
+        (s_b.min(axis=0) < -tol) | (s_t.max(axis=0) > tol)
+    )
     # B's side: for b_pos that is n · x >= d, i.e. (-n) · x <= -d
     rows_pos = np.column_stack([-n[b_pos], -d[b_pos]])
     rows_neg = np.column_stack([n[b_neg & ~b_pos], d[b_neg & ~b_pos]])

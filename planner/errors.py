@@ -43,3 +43,7 @@ class TargetError(VisplanError):
 
 class WorkspaceError(VisplanError):
     """A workspace box that cannot be used (non-finite, empty, inverted, or missing the target)."""
+
+
+class PlanError(VisplanError):
+    """A plan that cannot be computed within the configured limits (``kind="too_complex"``)."""

@@ -204,11 +204,13 @@ def validate_polygon(
         raise TargetError(
             f"polygon needs at least 3 distinct vertices, got {len(pts)}", kind="too_few_vertices"
         )
-    area_vec = newell_normal(pts)
-    area2 = float(np.linalg.norm(area_vec))
-    if area2 <= (size**2) * 1e-12:
+    centred = pts - pts.mean(axis=0)
+    _, sing, vt = np.linalg.svd(centred, full_matrices=False)
+    if sing[1] <= size * 1e-9:
         raise TargetError("polygon has zero area (its vertices are collinear)", kind="zero_area")
-    normal = area_vec / area2
+    normal = vt[2]
+    if newell_normal(pts) @ normal < 0:  # counter-clockwise seen from the front
+        normal = -normal
     frame = plane_frame(normal, pts.mean(axis=0))
     off = np.abs(frame.height(pts)).max()
     if off > rel_tol * size:
@@ -224,6 +226,8 @@ def validate_polygon(
             f"polygon is self-intersecting ({shapely.is_valid_reason(shp_outer)})",
             kind="self_intersecting",
         )
+    if shp_outer.area <= (size**2) * 1e-12:
+        raise TargetError("polygon has zero area", kind="zero_area")
     holes2d: list[np.ndarray] = []
     for k, h in enumerate(holes):
         try:

@@ -38,10 +38,147 @@ def _add_serve(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     p.set_defaults(func=run)
 
 
+def _floats(text: str, n: int | None = None) -> list[float]:
+    vals = [float(x) for x in text.replace(",", " ").split()]
+    if n is not None and len(vals) != n:
+        raise argparse.ArgumentTypeError(f"expected {n} numbers, got {len(vals)}: {text!r}")
+    return vals
+
+
+def _polygon(text: str) -> list[list[float]]:
+    """Parse "x,y,z x,y,z ..." into a vertex list."""
+    try:
+        pts = [[float(c) for c in tok.split(",")] for tok in text.split()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"bad polygon {text!r}: {exc}") from exc
+    if any(len(p) != 3 for p in pts):
+        raise argparse.ArgumentTypeError(f"each polygon vertex must be x,y,z: {text!r}")
+    return pts
+
+
+def _stderr_progress(quiet: bool) -> Callable[[float, str], None] | None:
+    if quiet:
+        return None
+    last = {"stage": None}
+
+    tty = sys.stderr.isatty()
+
+    def report(frac: float, stage: str) -> None:
+        if tty:  # one line, rewritten in place
+            end = "\n" if frac >= 1.0 else ""
+            print(f"\r[{frac * 100:5.1f}%] {stage:<20}", end=end, file=sys.stderr, flush=True)
+        elif stage != last["stage"]:  # logs: one line per stage
+            print(f"[{frac * 100:5.1f}%] {stage}", file=sys.stderr, flush=True)
+        last["stage"] = stage
+
+    return report
+
+
+def _print_faces(part, tree: bool) -> None:  # noqa: ANN001
+    print(f"# {part.name}: {len(part.mesh.faces)} triangles, {len(part.faces)} planar faces, "
+          f"units {part.units or 'unknown'}, watertight {part.watertight}")
+    print(f"{'id':>6} {'area':>12} {'loops':>5}  {'normal':<26} centroid")
+    for f in part.faces:
+        n = " ".join(f"{x:+.3f}" for x in f.normal)
+        c = " ".join(f"{x:.4g}" for x in f.centroid)
+        print(f"{f.id:>6} {f.area:>12.6g} {len(f.loops):>5}  {n:<26} {c}")
+
+
+def _cmd_faces(args: argparse.Namespace) -> int:
+    import planner
+
+    part = planner.load_part(args.part, units=args.units)
+    _print_faces(part, args.tree)
+    return 0
+
+
+def _write_outputs(plan, args: argparse.Namespace) -> None:  # noqa: ANN001
+    import json
+
+    from planner import exchange
+
+    if args.out:
+        exchange.write_bytes_atomic(args.out, exchange.plan_to_glb(plan))
+    summary = exchange.plan_summary(plan)
+    if args.json:
+        exchange.write_bytes_atomic(args.json, json.dumps(summary, indent=2).encode())
+    vis = summary["regions"]["visible"]
+    print(f"viewing region: {len(vis['components'])} component(s), volume {vis['volume']:.6g}; "
+          f"occluded volume {summary['regions']['occluded']['volume']:.6g}; "
+          f"{plan.stats['timings_s']['total']:.2f} s")
+    for c in vis["components"]:
+        print(f"  component {c['index']}: volume {c['volume']:.6g}, centroid "
+              + " ".join(f"{x:.4g}" for x in c["centroid"]))
+    for w in plan.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    import planner
+
+    part = planner.load_part(args.part, units=args.units)
+    if args.target_face is not None:
+        target = planner.Target.from_face(part, args.target_face)
+    else:
+        target = planner.Target.from_polygon(args.target_polygon)
+    ws = planner.Workspace(args.workspace[:3], args.workspace[3:]) if args.workspace else None
+    occluders = [planner.load_part(p) for p in args.occluder]
+    plan = planner.plan_visibility(part, target, workspace=ws, occluders=occluders,
+                                   prune_depth=args.prune_depth,
+                                   progress=_stderr_progress(args.quiet))
+    _write_outputs(plan, args)
+    return 0
+
+
+def _cmd_example(args: argparse.Namespace) -> int:
+    import planner
+    from planner import scenes
+
+    part, target, ws = scenes.figure9()
+    plan = planner.plan_visibility(part, target, workspace=ws, progress=_stderr_progress(args.quiet))
+    _write_outputs(plan, args)
+    return 0
+
+
+def _add_outputs(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", help="write the part, target and regions as GLB to this path")
+    p.add_argument("--json", help="write the JSON summary to this path")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _add_planner_commands(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("faces", help="list the planar faces of a part")
+    p.add_argument("part", help="mesh file (STL, OBJ, PLY, OFF, GLB, glTF, 3MF, STEP)")
+    p.add_argument("--units", help="units of the part's coordinates, e.g. mm")
+    p.add_argument("--tree", action="store_true", help="also print each face's loop tree")
+    p.set_defaults(func=_cmd_faces)
+
+    p = sub.add_parser("plan", help="compute the viewing region of a target on a part")
+    p.add_argument("part", help="mesh file (STL, OBJ, PLY, OFF, GLB, glTF, 3MF, STEP)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--target-face", type=int, help="id of the target face (see visplan faces)")
+    g.add_argument("--target-polygon", type=_polygon,
+                   help='target polygon, counter-clockwise from the front: "x,y,z x,y,z ..."')
+    p.add_argument("--workspace", type=lambda s: _floats(s, 6),
+                   help="workspace box x0,y0,z0,x1,y1,z1 (default: 3x the part around it)")
+    p.add_argument("--occluder", action="append", default=[],
+                   help="extra occluder mesh file (fixtures); may repeat")
+    p.add_argument("--prune-depth", type=int, default=None, help="conservative pruning depth")
+    p.add_argument("--units", help="units of the part's coordinates, e.g. mm")
+    _add_outputs(p)
+    p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("example", help="plan a built-in scene (figure9: the seed's experiment)")
+    p.add_argument("scene", choices=["figure9"])
+    _add_outputs(p)
+    p.set_defaults(func=_cmd_example)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``visplan`` command, with every subcommand."""
     parser = argparse.ArgumentParser(prog="visplan", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_planner_commands(sub)
     _add_serve(sub)
     return parser
 
@@ -49,7 +186,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``visplan`` console script; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    from planner.errors import VisplanError
+
+    try:
+        return int(args.func(args) or 0)
+    except VisplanError as exc:
+        print(f"visplan: error ({exc.kind}): {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
