@@ -15,8 +15,3 @@ if ! redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1; then
     for _ in $(seq 1 30); do redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1 && break; sleep 1; done
 fi
 redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null || { echo "Redis is not running on 127.0.0.1:6379" >&2; exit 1; }
-
-# The Khronos glTF validator (npm) checks the GLB files the service writes.
-if [ ! -x node_modules/.bin/gltf_validator ] && [ ! -e node_modules/gltf-validator ]; then
-    npm install --no-save --no-audit --no-fund gltf-validator@2.0.0-dev.3.10 >/dev/null
-fi
