@@ -357,6 +357,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                     "submit a plan job for a target face or polygon, poll it, download the "
                     "regions as JSON or glTF. Every error is application/problem+json.",
         lifespan=lifespan,
+        generate_unique_id_function=lambda route: route.name,
     )
     app.state.visplan = state
     install(app)
@@ -373,8 +374,10 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     upload_body = {
         "required": True,
         "description": "The mesh file: multipart/form-data with a 'file' field (and optional "
-                       "'units', 'format' fields), or the raw bytes with a media type such as "
-                       "model/stl or application/octet-stream plus ?filename=part.stl.",
+                       "'units', 'format' fields), or the raw bytes as application/octet-stream "
+                       "with ?filename=part.stl (model/stl, model/obj, model/gltf-binary, "
+                       "model/3mf, model/step and the like are accepted too and name the "
+                       "format).",
         "content": {
             "multipart/form-data": {
                 "schema": {"type": "object", "required": ["file"], "properties": {
@@ -384,8 +387,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                 "example": {"file": "solid part ... endsolid", "units": "mm"}},
             "application/octet-stream": {"schema": {"type": "string", "format": "binary"},
                                          "example": "solid part\nendsolid part\n"},
-            "model/stl": {"schema": {"type": "string", "format": "binary"},
-                          "example": "solid part\nendsolid part\n"},
         },
     }
 
@@ -576,7 +577,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
              responses={202: {"description": "Queued (or the job this Idempotency-Key made). "
                                              "Poll the Location.",
                               "headers": {"Location": {"schema": {"type": "string"}},
-                                          "Retry-After": {"schema": {"type": "integer"}}}}})
+                                          "Retry-After": {"schema": {"type": "integer"}}}},
+                        **problem_responses(400, 413)})
     def submit_plan(
         body: Annotated[PlanRequest, Body(openapi_examples=plan_examples)], owner: Owner,
         idempotency_key: Annotated[Optional[str], Header(
@@ -743,6 +745,20 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                     if str(code)[0] in "45":
                         resp["content"] = {PROBLEM_MEDIA_TYPE: {
                             "schema": {"$ref": "#/components/schemas/Problem"}}}
+        part_links = {name: {"operationId": op, "parameters": {"part_id": "$response.body#/id"}}
+                      for name, op in (("GetPart", "get_part"), ("ListFaces", "get_faces"),
+                                       ("GetPartMesh", "get_part_glb"))}
+        plan_links = {name: {"operationId": op, "parameters": {"plan_id": "$response.body#/id"}}
+                      for name, op in (("GetPlan", "get_plan"), ("CancelPlan", "cancel_plan"),
+                                       ("GetResult", "get_result"),
+                                       ("GetRegionsGlb", "get_regions_glb"))}
+        paths = schema.get("paths", {})
+        for code in ("200", "201"):
+            paths["/v1/parts"]["post"]["responses"][code]["links"] = part_links
+        paths["/v1/plans"]["post"]["responses"]["202"]["links"] = plan_links
+        for path, op in (("/v1/plans/{plan_id}", "get"), ("/v1/plans/{plan_id}/cancel", "post")):
+            paths[path][op]["responses"]["200" if op == "get" else "202"]["links"] = {
+                k: v for k, v in plan_links.items() if k != "GetPlan" or op == "post"}
         app.openapi_schema = schema
         return schema
 

@@ -128,9 +128,9 @@ class PolygonTarget(BaseModel):
     the front (the side the camera looks from), with optional holes."""
 
     model_config = ConfigDict(extra="forbid")
-    polygon: list[Point3] = Field(..., min_length=3, max_length=10000)
-    holes: list[Annotated[list[Point3], Field(min_length=3, max_length=10000)]] = Field(
-        default_factory=list, max_length=256)
+    polygon: list[Point3] = Field(..., min_length=3, max_length=4096)
+    holes: list[Annotated[list[Point3], Field(min_length=3, max_length=4096)]] = Field(
+        default_factory=list, max_length=64)
 
 
 class WorkspaceBox(BaseModel):

@@ -89,6 +89,10 @@ def install(app: FastAPI) -> None:
         generic = HTTPStatus(status).phrase if status in HTTPStatus._value2member_map_ else ""
         if not detail or detail == generic:
             detail = _DEFAULT_DETAILS.get(status, detail or "Request failed.")
+        elif status == 400 and detail == "There was an error parsing the body":
+            detail = ("The request body could not be parsed: send UTF-8 JSON with "
+                      "Content-Type: application/json (or, for uploads, a well-formed "
+                      "multipart/form-data body).")
         code = {404: "not-found", 405: "method-not-allowed", 400: "bad-request"}.get(
             status, f"http-{status}")
         return problem(status, code, detail, request.url.path, headers=exc.headers)

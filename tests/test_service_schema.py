@@ -1,0 +1,68 @@
+"""schemathesis against the live server's /openapi.json: no 5xx, every status code, content
+type, header and body as documented. Path ids are pinned to a real part and a real finished
+plan so that the success responses (not only 404s) are checked against their schemas; the
+number of generated examples per operation is bounded."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+import httpx
+import pytest
+
+import planner.scenes
+from service.testing import ServerProcess
+
+MAX_EXAMPLES = 25
+CHECKS = ",".join([
+    "not_a_server_error", "status_code_conformance", "content_type_conformance",
+    "response_headers_conformance", "response_schema_conformance",
+])
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    data = tmp_path_factory.mktemp("svc-schema") / "data"
+    with ServerProcess(data, workers=1) as srv:
+        yield srv
+
+
+def _st_command() -> list[str]:
+    exe = shutil.which("st") or shutil.which("schemathesis")
+    if exe:
+        return [exe]
+    return [sys.executable, "-m", "schemathesis.cli"]
+
+
+def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
+    part, target, ws = planner.scenes.figure9()
+    with httpx.Client(base_url=server.url, timeout=60) as http:
+        p = http.post("/v1/parts?filename=f9.stl&units=mm",
+                      content=bytes(part.mesh.export(file_type="stl")))
+        assert p.status_code == 201, p.text
+        part_id = p.json()["id"]
+        plan_id = http.post("/v1/plans", json={"part_id": part_id,
+                                               "target": {"face_id": target.face_id}}).json()["id"]
+        deadline = time.monotonic() + 120
+        while http.get(f"/v1/plans/{plan_id}").json()["status"] != "succeeded":
+            assert time.monotonic() < deadline, "the seed plan did not finish"
+            time.sleep(0.1)
+    config = tmp_path / "schemathesis.toml"
+    config.write_text(f'[parameters]\npart_id = "{part_id}"\nplan_id = "{plan_id}"\n')
+    cmd = _st_command() + [
+        "--config-file", str(config), "--no-color", "run", f"{server.url}/openapi.json",
+        "--checks", CHECKS, "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
+        "--phases", "examples,coverage,fuzzing,stateful", "--request-timeout", "60",
+        "--seed", "20240501", "--suppress-health-check", "too_slow,filter_too_much",
+    ]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    out = run.stdout + run.stderr
+    assert run.returncode == 0, out[-15000:]
+    assert "Operations:       13 selected / 13 total" in out or "13 selected" in out, out[-3000:]
+    # the server stayed healthy throughout
+    assert httpx.get(f"{server.url}/readyz", timeout=10).status_code == 200
