@@ -1,0 +1,148 @@
+"""In-process checks of service pieces that a live server cannot easily provoke: a 500 is
+still problem+json, the worker turns unexpected planner exceptions into failed jobs with the
+type and message, progress writes are throttled, settings come from the environment, and the
+API runs on any :class:`Executor` (here a fake one, as a Celery executor would plug in)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+import planner
+import planner.scenes
+from service.api import create_app
+from service.config import Settings
+from service.executor import Executor
+from service.store import FAILED, RUNNING, NewJob, SqlJobStore
+from service.worker import JobRunner, StoreProgress
+
+
+class FakeExecutor(Executor):
+    """Records calls; runs nothing."""
+
+    def __init__(self) -> None:
+        self.started = self.stopped = False
+        self.notified = 0
+        self.canceled: list[str] = []
+
+    def start(self) -> None:
+        self.started = True
+
+    def stop(self) -> None:
+        self.stopped = True
+
+    def notify(self) -> None:
+        self.notified += 1
+
+    def cancel(self, job_id: str) -> None:
+        self.canceled.append(job_id)
+
+    def health(self) -> tuple[bool, str]:
+        return True, "fake"
+
+
+def test_settings_from_env(tmp_path: Path) -> None:
+    s = Settings.from_env({"VISPLAN_DATA_DIR": str(tmp_path), "VISPLAN_WORKERS": "3",
+                           "VISPLAN_API_KEYS": " sekrit-1, sekrit-2 ,,", "VISPLAN_JOB_TIMEOUT": "12.5",
+                           "VISPLAN_DATABASE_URL": "postgresql://u@h/db"})
+    assert s.workers == 3 and s.api_keys == ("sekrit-1", "sekrit-2") and s.job_timeout == 12.5
+    assert s.database_url == "postgresql+psycopg://u@h/db"
+    assert "sekrit" not in repr(s)  # keys are not printed
+    assert Settings.from_env({"VISPLAN_DATA_DIR": str(tmp_path)}).database_url == \
+        f"sqlite:///{tmp_path.resolve() / 'visplan.db'}"
+    with pytest.raises(ValueError, match="VISPLAN_WORKERS"):
+        Settings.from_env({"VISPLAN_WORKERS": "many"})
+    with pytest.raises(ValueError):
+        Settings.from_env({"VISPLAN_WORKERS": "0"})
+
+
+def test_500_is_problem_json_and_api_uses_any_executor(tmp_path: Path) -> None:
+    import asyncio
+
+    fake = FakeExecutor()
+    app = create_app(Settings(data_dir=tmp_path), executor=fake)
+
+    @app.get("/boom")
+    def boom() -> None:
+        raise RuntimeError("kaput")
+
+    async def main() -> None:
+        async with app.router.lifespan_context(app):
+            assert fake.started
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+                r = await c.get("/boom")
+                assert r.status_code == 500
+                assert r.headers["content-type"].startswith("application/problem+json")
+                body = r.json()
+                assert body["status"] == 500 and "RuntimeError" in body["detail"]
+                assert body["error_id"] in body["detail"] and "kaput" not in body["detail"]
+                part, _, _ = planner.scenes.figure9()
+                up = await c.post("/v1/parts?filename=f.stl",
+                                  content=bytes(part.mesh.export(file_type="stl")))
+                job = await c.post("/v1/plans", json={"part_id": up.json()["id"],
+                                                      "target": {"face_id": 0}})
+                assert job.status_code == 202 and fake.notified == 1
+                assert (await c.post(f"/v1/plans/{job.json()['id']}/cancel")).status_code == 202
+                assert fake.canceled == [job.json()["id"]]
+                assert (await c.get("/readyz")).json()["checks"]["executor"] == "fake"
+        assert fake.stopped
+
+    asyncio.run(main())
+
+
+def test_unexpected_planner_exception_fails_the_job(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    settings = Settings(data_dir=tmp_path).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    runner = JobRunner(settings, store)
+    part, _, _ = planner.scenes.figure9()
+    stl = bytes(part.mesh.export(file_type="stl"))
+    from service.store import PartRecord
+
+    runner.artifacts.put("prt_f9", "source", stl, "model/stl")
+    store.add_part(PartRecord(id="prt_f9", owner="", sha256="x", filename="f.stl", format="stl",
+                              units="mm", size_bytes=len(stl), triangle_count=1, vertex_count=1,
+                              face_count=1, bounds=[[0, 0, 0], [1, 1, 1]], watertight=True,
+                              created_at=time.time()))
+
+    def explode(*args: object, **kwargs: object) -> None:
+        raise ZeroDivisionError("division by zero in a planner stage")
+
+    monkeypatch.setattr(planner, "plan_visibility", explode)
+    job, _ = store.create_job(NewJob(owner="", part_id="prt_f9", request_hash="h", request={
+        "part_id": "prt_f9", "target": {"face_id": 0}, "workspace": None,
+        "prune_depth": None, "occluder_part_ids": []}))
+    claimed = store.claim_next("test", None)
+    assert claimed is not None and claimed.status == RUNNING
+    assert runner.run(job.id, 1) == FAILED
+    after = store.get_job(job.id)
+    assert after is not None and after.status == FAILED and after.error_kind == "internal"
+    assert "ZeroDivisionError: division by zero in a planner stage" in (after.error or "")
+    store.dispose()
+
+
+def test_progress_is_throttled_and_monotonic(tmp_path: Path) -> None:
+    class Recorder:
+        def __init__(self) -> None:
+            self.calls: list[tuple[float, str]] = []
+
+        def set_progress(self, job_id: str, attempt: int, fraction: float, stage: str) -> bool:
+            self.calls.append((fraction, stage))
+            return True
+
+    rec = Recorder()
+    p = StoreProgress(rec, "pln_x", 1, min_interval=10.0)  # type: ignore[arg-type]
+    for i in range(1000):
+        p(i / 1000, "convex regions")
+    p(0.5, "union")
+    p(0.1, "union")  # goes backwards: ignored
+    p(1.0, "difference")
+    stages = [s for _, s in rec.calls]
+    assert stages == ["convex regions", "union", "difference"]
+    fractions = [f for f, _ in rec.calls]
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(0.95)
