@@ -33,10 +33,12 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
 
 
 def _st_command() -> list[str]:
-    exe = shutil.which("st") or shutil.which("schemathesis")
-    if exe:
-        return [exe]
-    return [sys.executable, "-m", "schemathesis.cli"]
+    """The schemathesis CLI of this interpreter's environment (or of PATH)."""
+    here = Path(sys.executable).parent / "st"
+    exe = str(here) if here.is_file() else shutil.which("st")
+    if exe is None:
+        raise RuntimeError("the schemathesis CLI 'st' is missing: pip install -e '.[test]'")
+    return [exe]
 
 
 def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:

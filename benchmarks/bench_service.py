@@ -1,0 +1,131 @@
+"""Benchmark of the visplan service on loopback (not a test; prints its figures).
+
+1. Latency (p50, p99) of ``POST /v1/plans`` (submit) and ``GET /v1/plans/{id}`` (status)
+   under N concurrent clients (default 50), against a real ``visplan serve`` subprocess.
+2. End-to-end time of a small job (the Figure-9 scene: submit, run in a worker, poll until
+   succeeded) against the bare ``planner.plan_visibility`` call on the same input.
+
+    python benchmarks/bench_service.py [--clients 50] [--requests 10] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import planner  # noqa: E402
+import planner.scenes  # noqa: E402
+from service.testing import ServerProcess  # noqa: E402
+
+
+def pct(values: list[float], q: float) -> float:
+    """The q-th percentile (0..100) of ``values``, nearest rank."""
+    s = sorted(values)
+    k = max(0, min(len(s) - 1, int(round(q / 100 * len(s) + 0.5)) - 1))
+    return s[k]
+
+
+async def load(url: str, clients: int, per_client: int, make_request) -> tuple[list[float], float]:  # type: ignore[no-untyped-def]
+    """Run ``clients`` concurrent clients, each sending ``per_client`` requests in a row
+    (one connection each); returns the latencies (s) and the wall time."""
+    latencies: list[float] = []
+
+    async def one(i: int) -> None:
+        async with httpx.AsyncClient(base_url=url, timeout=60) as c:
+            for j in range(per_client):
+                t0 = time.perf_counter()
+                r = await make_request(c, i, j)
+                latencies.append(time.perf_counter() - t0)
+                if r.status_code >= 400:
+                    raise RuntimeError(f"{r.status_code}: {r.text[:300]}")
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(one(i) for i in range(clients)))
+    return latencies, time.perf_counter() - t0
+
+
+def report(name: str, lat: list[float], wall: float) -> None:
+    print(f"{name:<8} n={len(lat):5d}  p50={pct(lat, 50) * 1e3:7.2f} ms  "
+          f"p99={pct(lat, 99) * 1e3:7.2f} ms  max={max(lat) * 1e3:7.2f} ms  "
+          f"throughput={len(lat) / wall:7.1f} req/s")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clients", type=int, default=50)
+    ap.add_argument("--requests", type=int, default=10, help="submits per client")
+    ap.add_argument("--status-requests", type=int, default=40, help="status calls per client")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--e2e-runs", type=int, default=7)
+    args = ap.parse_args(argv)
+
+    part, target, ws = planner.scenes.figure9()
+    stl = bytes(part.mesh.export(file_type="stl"))
+    body_ws = {"min": ws.lo.tolist(), "max": ws.hi.tolist()}
+
+    with tempfile.TemporaryDirectory() as tmp, \
+            ServerProcess(Path(tmp) / "data", workers=args.workers) as srv:
+        http = httpx.Client(base_url=srv.url, timeout=60)
+        part_id = http.post("/v1/parts?filename=figure9.stl&units=mm", content=stl).json()["id"]
+        body = {"part_id": part_id, "target": {"face_id": int(target.face_id)},
+                "workspace": body_ws}
+        print(f"server {srv.url}, {args.workers} worker(s); Figure-9 part {part_id}")
+
+        # -- end-to-end on an idle server first
+        http.post("/v1/plans", json=body)  # warm the worker's part cache
+        time.sleep(1.0)
+        e2e = []
+        for _ in range(args.e2e_runs):
+            t0 = time.perf_counter()
+            loc = http.post("/v1/plans", json=body).headers["Location"]
+            while http.get(loc).json()["status"] not in ("succeeded", "failed", "canceled"):
+                time.sleep(0.005)
+            e2e.append(time.perf_counter() - t0)
+        bare = []
+        for _ in range(args.e2e_runs):
+            t0 = time.perf_counter()
+            planner.plan_visibility(part, target, workspace=ws)
+            bare.append(time.perf_counter() - t0)
+
+        # -- latency under concurrency
+        async def submit(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+            return await c.post("/v1/plans", json=body, headers={"Idempotency-Key": f"b-{i}-{j}"})
+
+        sub_lat, sub_wall = asyncio.run(load(srv.url, args.clients, args.requests, submit))
+        plan_ids = [p["id"] for p in http.get("/v1/plans", params={"limit": 200}).json()["items"]]
+
+        # drain: cancel what the submit load queued, so the workers are idle again
+        queued = http.get("/v1/plans", params={"status": "queued", "limit": 200}).json()["items"]
+        while queued:
+            for p in queued:
+                http.post(f"/v1/plans/{p['id']}/cancel")
+            queued = http.get("/v1/plans", params={"status": "queued", "limit": 200}).json()["items"]
+        time.sleep(1.0)
+        async def status(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+            return await c.get(f"/v1/plans/{plan_ids[(i + j) % len(plan_ids)]}")
+
+        st_lat, st_wall = asyncio.run(load(srv.url, args.clients, args.status_requests, status))
+        http.close()
+
+    print(f"\nlatency under {args.clients} concurrent clients (loopback, one connection each):")
+    report("submit", sub_lat, sub_wall)
+    report("status", st_lat, st_wall)
+    m_e2e, m_bare = statistics.median(e2e), statistics.median(bare)
+    print(f"\nsmall job (Figure 9), median of {args.e2e_runs}:")
+    print(f"  service end to end (submit -> worker -> succeeded, 5 ms polling): {m_e2e * 1e3:8.1f} ms")
+    print(f"  bare planner.plan_visibility call:                                 {m_bare * 1e3:8.1f} ms")
+    print(f"  service overhead: {(m_e2e - m_bare) * 1e3:.1f} ms ({m_e2e / m_bare:.1f}x the bare call)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
