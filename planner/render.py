@@ -352,19 +352,16 @@ def _check_pose(camera2object: np.ndarray) -> np.ndarray:
     return T
 
 
-def _smooth_field(shape_hw: tuple[int, int], scale_px: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
-    """Random coarse grid for a smooth displacement field: returns (gx, gy, step)."""
+def _smooth_field(shape_hw: tuple[int, int], scale_px: float, s: int, rng: np.random.Generator) -> np.ndarray:
+    """A smooth random field on the (H*s, W*s) sample grid: white Gaussian noise on a grid of
+    spacing ``scale_px`` pixels, bicubically interpolated (unnormalised)."""
+    import cv2
+
     step = max(float(scale_px), 1.0)
-    gh = int(math.ceil(shape_hw[0] / step)) + 4
-    gw = int(math.ceil(shape_hw[1] / step)) + 4
-    return rng.standard_normal((gh, gw)), rng.standard_normal((gh, gw)), step
-
-
-def _sample_field(g: np.ndarray, step: float, uv: np.ndarray) -> np.ndarray:
-    from scipy.ndimage import map_coordinates
-
-    coords = np.vstack([(uv[:, 1] + 0.5) / step + 1.5, (uv[:, 0] + 0.5) / step + 1.5])
-    return map_coordinates(g, coords, order=3, mode="nearest")
+    gh = int(math.ceil(shape_hw[0] / step)) + 1
+    gw = int(math.ceil(shape_hw[1] / step)) + 1
+    g = rng.standard_normal((gh, gw)).astype(np.float32)
+    return cv2.resize(g, (shape_hw[1] * s, shape_hw[0] * s), interpolation=cv2.INTER_CUBIC).astype(np.float64).ravel()
 
 
 def _sample_positions(camera: Camera, s: int) -> np.ndarray:
@@ -429,7 +426,7 @@ def render_layers(
         Samples per pixel along each axis (s x s per pixel, on a regular sub-grid).
     warp_px : float
         RMS length (px) of a smooth random displacement of the sample positions: each
-        component is a cubic-interpolated Gaussian field with correlation length
+        component is a bicubically interpolated grid of Gaussian noise with spacing
         ``warp_scale_px`` (px), normalised so that ``sqrt(<dx^2 + dy^2>) = warp_px`` over
         the image. It moves image features by about ``warp_px`` in random directions (a
         geometric pixel noise); 0 disables it.
@@ -454,9 +451,8 @@ def render_layers(
     uv = _sample_positions(camera, s)
     if warp_px > 0:
         gen = np.random.default_rng(rng)
-        gx, gy, step = _smooth_field((camera.height, camera.width), warp_scale_px, gen)
-        dx = _sample_field(gx, step, uv)
-        dy = _sample_field(gy, step, uv)
+        dx = _smooth_field((camera.height, camera.width), warp_scale_px, s, gen)
+        dy = _smooth_field((camera.height, camera.width), warp_scale_px, s, gen)
         rms = math.sqrt(float(np.mean(dx * dx + dy * dy)))
         if rms > 0:
             uv = uv + np.column_stack([dx, dy]) * (warp_px / rms)

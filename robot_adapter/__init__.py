@@ -1,0 +1,52 @@
+"""visplan robot adapter: frames, robot descriptions, kinematics, joint programs, back-ends,
+hand-eye calibration and object localization (issue 6).
+
+Lengths are metres, angles radians, times seconds. Transforms are 4 x 4 matrices named
+``a2b`` (``a2b @ p_a = p_b``); the camera frame is OpenCV's (z forward, x right, y down).
+
+    from robot_adapter import load_robot, Kinematics, SimulatedCRR, view_program
+    robot = load_robot("crr")                      # robot_adapter/robots/crr.json
+    kin = Kinematics(robot)
+    sol = kin.solve_view(camera2object, object2world, camera2gripper)   # free roll searched
+    program = view_program(kin, sim.joint_state(), [ViewTarget("A", sol.joints)], camera2gripper)
+    report = SimulatedCRR(robot, camera2gripper=camera2gripper).execute(program)
+"""
+
+from robot_adapter.backend import AchievedPose, Backend, ExecutionReport, SimulatedCRR
+from robot_adapter.description import JointSpec, RobotDescription, available_robots, load_robot
+from robot_adapter.errors import (
+    CalibrationError,
+    DegenerateMotion,
+    LocalizationError,
+    ProgramRejected,
+    RobotDescriptionError,
+    RobotError,
+    Unreachable,
+)
+from robot_adapter.kinematics import Kinematics, ViewSolution
+from robot_adapter.trajectory import JointTrajectory, TrajectoryPoint, ViewTarget, time_parameterize, view_program
+
+__all__ = [
+    "AchievedPose",
+    "Backend",
+    "CalibrationError",
+    "DegenerateMotion",
+    "ExecutionReport",
+    "JointSpec",
+    "JointTrajectory",
+    "Kinematics",
+    "LocalizationError",
+    "ProgramRejected",
+    "RobotDescription",
+    "RobotDescriptionError",
+    "RobotError",
+    "SimulatedCRR",
+    "TrajectoryPoint",
+    "Unreachable",
+    "ViewSolution",
+    "ViewTarget",
+    "available_robots",
+    "load_robot",
+    "time_parameterize",
+    "view_program",
+]
