@@ -10,10 +10,7 @@ import hashlib
 import hmac
 import json
 import logging
-import mimetypes
 import os
-import re
-import threading
 import time
 import uuid
 from contextlib import asynccontextmanager
@@ -85,7 +82,6 @@ class AppState:
     executor: Executor
     metrics: Metrics
     parts: planning.PartCache
-    parts_lock: threading.Lock
 
 
 # ----------------------------------------------------------------------------- middleware
@@ -322,8 +318,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     executor = executor or LocalProcessExecutor(store, settings, metrics)
     metrics.watch_store(store, executor.worker_counts)
     artifacts = ArtifactStore(settings.data_dir, store)
-    parts_lock = threading.Lock()
-
     def load_stored(part_id: str) -> Any:
         rec = store.get_part(part_id)
         data = artifacts.read(part_id, "source")
@@ -334,8 +328,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                                   name=rec.filename or part_id)
 
     state = AppState(settings=settings, store=store, artifacts=artifacts, executor=executor,
-                     metrics=metrics, parts=planning.PartCache(load_stored, size=8),
-                     parts_lock=parts_lock)
+                     metrics=metrics, parts=planning.PartCache(load_stored, size=8))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -367,8 +360,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     v1 = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
 
     def cached_part(part_id: str) -> Any:
-        with parts_lock:
-            return state.parts.get(part_id)
+        return state.parts.get(part_id)
 
     # -- parts -----------------------------------------------------------------------------
     upload_body = {
@@ -478,8 +470,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                          bounds=summary["bounds"], watertight=summary["watertight"],
                          created_at=time.time())
         rec, created = store.add_part(rec)
-        with parts_lock:
-            state.parts.put(pid, part)
+        state.parts.put(pid, part)
         return rec, created
 
     def owned_part(part_id: str, owner: str) -> PartRecord:

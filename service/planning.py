@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from collections import OrderedDict
 from typing import Any, Callable, Mapping
 
@@ -55,30 +56,32 @@ def load_part(data: bytes, fmt: str, units: str | None, max_triangles: int | Non
 
 
 class PartCache:
-    """A small LRU of loaded parts, keyed by part id (loading a mesh is not free)."""
+    """A small thread-safe LRU of loaded parts, keyed by part id (loading a mesh is not free).
+    A miss loads outside the lock, so one slow load does not hold up other parts."""
 
     def __init__(self, loader: Callable[[str], Any], size: int = 4) -> None:
         self._loader = loader
         self._size = size
         self._items: OrderedDict[str, Any] = OrderedDict()
+        self._lock = threading.Lock()
 
     def get(self, part_id: str) -> Any:
         """The loaded part (loads it on a miss)."""
-        if part_id in self._items:
-            self._items.move_to_end(part_id)
-            return self._items[part_id]
+        with self._lock:
+            if part_id in self._items:
+                self._items.move_to_end(part_id)
+                return self._items[part_id]
         part = self._loader(part_id)
-        self._items[part_id] = part
-        while len(self._items) > self._size:
-            self._items.popitem(last=False)
+        self.put(part_id, part)
         return part
 
     def put(self, part_id: str, part: Any) -> None:
         """Remember an already loaded part."""
-        self._items[part_id] = part
-        self._items.move_to_end(part_id)
-        while len(self._items) > self._size:
-            self._items.popitem(last=False)
+        with self._lock:
+            self._items[part_id] = part
+            self._items.move_to_end(part_id)
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
 
 
 def build_target(part: Any, spec: Mapping[str, Any]) -> Any:
