@@ -6,6 +6,10 @@ Subcommands:
 - ``visplan plan PART --target-face N | --target-polygon "x,y,z ..." [--workspace ...]
   --out plan.glb [--json plan.json]``: compute the viewing region.
 - ``visplan example figure9 ...``: plan the seed's Figure-9 scene.
+- ``plan``/``example`` with ``--camera cam.json [--constraints cons.json] [--roll R]``: also
+  choose comfortable and critical viewpoints (``--json`` output gains ``viewpoints``).
+- ``visplan view PLAN.json VIEWPOINT_ID --out view.png``: render the camera image from a
+  viewpoint of a plan written with ``--camera ... --json``.
 - ``visplan serve``: run the HTTP API with its workers.
 """
 
@@ -92,7 +96,7 @@ def _cmd_faces(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_outputs(plan, args: argparse.Namespace) -> None:  # noqa: ANN001
+def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None) -> None:  # noqa: ANN001
     import json
 
     from planner import exchange
@@ -100,6 +104,7 @@ def _write_outputs(plan, args: argparse.Namespace) -> None:  # noqa: ANN001
     if args.out:
         exchange.write_bytes_atomic(args.out, exchange.plan_to_glb(plan))
     summary = exchange.plan_summary(plan)
+    summary.update(extra or {})
     if args.json:
         exchange.write_bytes_atomic(args.json, json.dumps(summary, indent=2).encode())
     vis = summary["regions"]["visible"]
@@ -109,8 +114,92 @@ def _write_outputs(plan, args: argparse.Namespace) -> None:  # noqa: ANN001
     for c in vis["components"]:
         print(f"  component {c['index']}: volume {c['volume']:.6g}, centroid "
               + " ".join(f"{x:.4g}" for x in c["centroid"]))
+    for v in summary.get("viewpoints", []):
+        print(f"  viewpoint {v['id']}: position " + " ".join(f"{x:.4g}" for x in v["position"])
+              + f", clearance {v['clearance']:.4g}, bounded by {', '.join(v['bounded_by'])}")
+    for inf in summary.get("viewpoints_infeasible", []):
+        print(f"  no viewpoint: {inf['message']}", file=sys.stderr)
     for w in plan.warnings:
         print(f"warning: {w}", file=sys.stderr)
+
+
+def _read_json(path: str) -> dict:
+    import json
+
+    from planner.errors import VisplanError
+
+    try:
+        with open(path, "rb") as fh:
+            return json.loads(fh.read())
+    except (OSError, ValueError) as exc:
+        raise VisplanError(f"cannot read JSON file {path!r}: {exc}", kind="unreadable") from exc
+
+
+def _viewpoints_extra(plan, args: argparse.Namespace, source: dict) -> dict:  # noqa: ANN001
+    """With ``--camera``: the viewpoints, the camera, constraints and what ``visplan view``
+    needs to re-render (the part's source and the target), for the JSON summary."""
+    if not getattr(args, "camera", None):
+        return {}
+    from planner.camera import Camera
+    from planner.viewpoints import ViewConstraints, plan_viewpoints
+
+    camera = Camera.from_dict(_read_json(args.camera))
+    cons = ViewConstraints.from_dict(_read_json(args.constraints)) if args.constraints else ViewConstraints()
+    vps = plan_viewpoints(plan, camera=camera, constraints=cons, roll=args.roll, seed=args.seed)
+    return {
+        "camera": camera.to_dict(),
+        "constraints": cons.to_dict(),
+        "roll": args.roll,
+        "viewpoints": [v.to_dict() for v in vps],
+        "viewpoints_infeasible": [i.to_dict() for i in vps.infeasible],
+        "source": source,
+    }
+
+
+def _add_viewpoint_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--camera", help="camera JSON (planner.camera.Camera.from_dict): also plan viewpoints")
+    p.add_argument("--constraints", help="optical constraints JSON (planner.viewpoints.ViewConstraints)")
+    p.add_argument("--roll", type=float, default=0.0, help="camera roll about the optical axis (rad)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the viewpoint search")
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import planner
+    from planner import exchange
+    from planner.camera import Camera
+    from planner.errors import VisplanError
+    from planner.render import Scene, SceneObject, TargetPolygon, measure_seen, render_png
+
+    summary = _read_json(args.plan)
+    vp = next((v for v in summary.get("viewpoints", []) if v.get("id") == args.viewpoint), None)
+    if vp is None:
+        have = [v.get("id") for v in summary.get("viewpoints", [])]
+        raise VisplanError(f"no viewpoint {args.viewpoint!r} in {args.plan} (has {have}; "
+                           "plan with --camera to get viewpoints)", kind="unknown_viewpoint")
+    src = summary.get("source") or {}
+    if src.get("scene") == "figure9":
+        from planner import scenes
+
+        meshes = [scenes.figure9()[0].mesh]
+    elif src.get("part"):
+        meshes = [planner.load_part(src["part"], units=src.get("units")).mesh]
+        meshes += [planner.load_part(p).mesh for p in src.get("occluders", [])]
+    else:
+        raise VisplanError(f"{args.plan} does not say which part it was planned on", kind="unreadable")
+    camera = Camera.from_dict(_read_json(args.camera)) if args.camera else Camera.from_dict(summary["camera"])
+    tgt = summary["target"]
+    poly = np.asarray(tgt["polygon"], dtype=np.float64)
+    holes = [np.asarray(h, dtype=np.float64) for h in tgt.get("holes", [])]
+    T = np.asarray(vp["camera2object"], dtype=np.float64)
+    scene = Scene([SceneObject(mesh=m, name=f"mesh{i}") for i, m in enumerate(meshes)],
+                  target=TargetPolygon(poly, holes))
+    exchange.write_bytes_atomic(args.out, render_png(camera, T, scene))
+    seen = measure_seen(camera, T, meshes, poly, holes)
+    print(f"{vp['id']}: wrote {args.out} ({camera.width} x {camera.height}); "
+          f"seen fraction of the target {seen.fraction:.6f}")
+    return 0
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
@@ -126,7 +215,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     plan = planner.plan_visibility(part, target, workspace=ws, occluders=occluders,
                                    prune_depth=args.prune_depth,
                                    progress=_stderr_progress(args.quiet))
-    _write_outputs(plan, args)
+    source = {"part": os.path.abspath(args.part), "units": args.units,
+              "occluders": [os.path.abspath(p) for p in args.occluder],
+              "target_face": args.target_face, "target_polygon": args.target_polygon}
+    _write_outputs(plan, args, _viewpoints_extra(plan, args, source))
     return 0
 
 
@@ -136,7 +228,7 @@ def _cmd_example(args: argparse.Namespace) -> int:
 
     part, target, ws = scenes.figure9()
     plan = planner.plan_visibility(part, target, workspace=ws, progress=_stderr_progress(args.quiet))
-    _write_outputs(plan, args)
+    _write_outputs(plan, args, _viewpoints_extra(plan, args, {"scene": args.scene}))
     return 0
 
 
@@ -166,12 +258,21 @@ def _add_planner_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPars
     p.add_argument("--prune-depth", type=int, default=None, help="conservative pruning depth")
     p.add_argument("--units", help="units of the part's coordinates, e.g. mm")
     _add_outputs(p)
+    _add_viewpoint_options(p)
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("example", help="plan a built-in scene (figure9: the seed's experiment)")
     p.add_argument("scene", choices=["figure9"])
     _add_outputs(p)
+    _add_viewpoint_options(p)
     p.set_defaults(func=_cmd_example)
+
+    p = sub.add_parser("view", help="render the camera image from a viewpoint of a plan")
+    p.add_argument("plan", help="plan JSON written by plan/example --camera ... --json")
+    p.add_argument("viewpoint", help="viewpoint id, e.g. c0-comfortable")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--camera", help="camera JSON (default: the plan's camera)")
+    p.set_defaults(func=_cmd_view)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -230,3 +230,43 @@ def test_bad_constraints_are_typed_errors():
         ViewConstraints(max_angle_deg=120)
     with pytest.raises(ViewpointError):
         ViewConstraints.from_dict({"fov": 3})
+
+
+# ------------------------------------------------------------------ CLI
+def test_cli_plan_with_camera_and_view(tmp_path, capsys):
+    import json
+
+    import cv2
+
+    from service.cli import main
+
+    part, target, _ = scenes.figure9()
+    stl = tmp_path / "figure9.stl"
+    part.mesh.export(stl)
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(Camera.javelin().to_dict()))
+    cons = tmp_path / "cons.json"
+    cons.write_text(json.dumps({"max_angle_deg": 30.0}))
+    out = tmp_path / "plan.json"
+    ws = ",".join(str(x) for x in (*scenes.FIGURE9_WORKSPACE[0], *scenes.FIGURE9_WORKSPACE[1]))
+    rc = main(["plan", str(stl), "--units", "mm", "--target-face", str(target.face_id), f"--workspace={ws}",
+               "--camera", str(cam), "--constraints", str(cons), "--json", str(out), "--quiet"])
+    assert rc == 0
+    summary = json.loads(out.read_text())
+    vps = summary["viewpoints"]
+    assert vps and {v["kind"] for v in vps} <= {"comfortable", "critical"}
+    for v in vps:
+        assert set(v) >= {"id", "kind", "component", "position", "clearance", "camera2object"}
+        T = np.asarray(v["camera2object"])
+        assert T.shape == (4, 4)
+        assert optical_axis_error(T, np.asarray(summary["target"]["centroid"])) < 1e-9
+        assert v["constraints"]["max_angle"]["satisfied"]
+    png = tmp_path / "view.png"
+    assert main(["view", str(out), vps[0]["id"], "--out", str(png)]) == 0
+    img = cv2.imread(str(png))
+    assert img.shape == (384, 480, 3)
+    assert "seen fraction of the target 1.000000" in capsys.readouterr().out
+    assert main(["view", str(out), "no-such-view", "--out", str(png)]) == 2
+    # without --camera the output has no viewpoints (unchanged behaviour)
+    rc = main(["example", "figure9", "--json", str(out), "--quiet"])
+    assert rc == 0 and "viewpoints" not in json.loads(out.read_text())
