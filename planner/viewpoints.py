@@ -272,8 +272,9 @@ def _winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """(n,) float64 generalised winding number of a closed mesh at points (n, 3)."""
     tri = np.asarray(mesh.triangles, dtype=np.float64)
     out = np.zeros(len(points))
-    for s in range(0, len(points), 2048):
-        p = points[s : s + 2048]
+    step = max(1, (1 << 20) // max(1, len(tri)))  # bounded memory per chunk
+    for s in range(0, len(points), step):
+        p = points[s : s + step]
         a = tri[None, :, 0, :] - p[:, None, :]
         b = tri[None, :, 1, :] - p[:, None, :]
         c = tri[None, :, 2, :] - p[:, None, :]
@@ -281,7 +282,7 @@ def _winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
         det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
         den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc
                + np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb)
-        out[s : s + 2048] = np.arctan2(det, den).sum(axis=1) / (2.0 * math.pi)
+        out[s : s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * math.pi)
     return out
 
 
@@ -368,8 +369,9 @@ def _bounding_feature(plan: Plan, point: np.ndarray, direction: np.ndarray,
     end_eps = 1e-9 * diag
     for step in (1e-4, 1e-3, 1e-2):
         out = point + direction * step * diag
-        hits = _segments_hit(out, samples, tris, end_eps)
-        cnt = hits.sum(axis=0)
+        step_t = max(1, (1 << 20) // len(samples))  # bounded memory per chunk
+        cnt = np.concatenate([_segments_hit(out, samples, tris[j : j + step_t], end_eps).sum(axis=0)
+                              for j in range(0, len(tris), step_t)]) if len(tris) else np.zeros(0, int)
         if cnt.any():
             counts: dict[tuple[str, int], int] = {}
             for j in np.flatnonzero(cnt):

@@ -270,3 +270,13 @@ def test_cli_plan_with_camera_and_view(tmp_path, capsys):
     # without --camera the output has no viewpoints (unchanged behaviour)
     rc = main(["example", "figure9", "--json", str(out), "--quiet"])
     assert rc == 0 and "viewpoints" not in json.loads(out.read_text())
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_other_seeds_agree_with_the_oracle(scene, seed):
+    part, target, plan = scene
+    vps = plan_viewpoints(plan, seed=seed)
+    assert [v.id for v in vps] == ["c0-comfortable", "c0-critical", "c1-comfortable", "c1-critical"]
+    assert _oracle_sees(part, target, np.array([v.position for v in vps])).all()
+    beyond = np.array([v.position + BEYOND_MM * v.exit_direction for v in vps if v.kind == "critical"])
+    assert not _oracle_sees(part, target, beyond).any()
