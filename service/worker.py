@@ -174,7 +174,11 @@ class JobRunner:
 def worker_main(conn: Connection, settings: Settings) -> None:
     """Entry point of a spawned worker process (see the module docstring)."""
     _die_with_parent()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor decides when workers stop
+    # The supervisor decides when workers stop (it SIGKILLs them): a Ctrl-C or a SIGTERM sent to
+    # the whole process group must not kill jobs behind its back. PR_SET_PDEATHSIG still
+    # takes the worker down with its server.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(process)d %(message)s")
     try:
         import planner  # noqa: F401  (pay the import once, before the first job)
