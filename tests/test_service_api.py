@@ -69,6 +69,16 @@ def assert_problem(r: httpx.Response, status: int) -> dict:
     return body
 
 
+def glb_json(glb: bytes) -> dict:
+    """The JSON chunk of a GLB."""
+    import json
+    import struct
+
+    length, kind = struct.unpack_from("<II", glb, 12)
+    assert kind == 0x4E4F534A  # "JSON"
+    return json.loads(glb[20:20 + length])
+
+
 def assert_valid_glb(glb: bytes) -> dict:
     assert glb[:4] == b"glTF"
     report = gltf_validator_report(glb)
@@ -120,6 +130,13 @@ def test_figure9_whole_flow(http: httpx.Client, client: Client, fig9_part: dict,
     assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
     report = assert_valid_glb(glb.content)
     assert report["info"]["drawCallCount"] >= 4  # part, target, visible, occluded
+    doc = glb_json(glb.content)
+    names = {n.get("name") for n in doc["nodes"]}
+    assert {"part", "target", "visible_region", "occluded_region"} <= names, names
+    extras = doc["scenes"][0]["extras"]
+    assert "metres" in str(extras) and "Y up" in str(extras), extras
+    blended = [m for m in doc["materials"] if m.get("alphaMode") == "BLEND"]
+    assert len(blended) >= 2  # the regions are translucent
 
     mesh = http.get(f"/v1/parts/{part['id']}/mesh.glb")
     assert mesh.status_code == 200 and mesh.headers["content-type"] == "model/gltf-binary"
