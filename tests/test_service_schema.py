@@ -62,7 +62,7 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
         "--phases", "examples,coverage,fuzzing,stateful", "--request-timeout", "60",
         "--seed", "20240501", "--suppress-health-check", "too_slow,filter_too_much",
     ]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     out = run.stdout + run.stderr
     assert run.returncode == 0, out[-15000:]
     assert "Operations:       13 selected / 13 total" in out or "13 selected" in out, out[-3000:]
