@@ -284,7 +284,9 @@ class Scene:
                 tri[s + idx[good]] = k[good]
         return t, tri
 
-    def shade(self, origins: np.ndarray, directions: np.ndarray, ambient: float = 0.25) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def shade(
+        self, origins: np.ndarray, directions: np.ndarray, ambient: float = 0.25, return_normals: bool = False
+    ) -> tuple[np.ndarray, ...]:
         """Colour, label and depth of the first hit of each ray.
 
         Returns
@@ -294,6 +296,8 @@ class Scene:
             Object index, :data:`TARGET` or :data:`BACKGROUND`.
         t : (m,) ndarray
             Hit distance in units of ``|direction|`` (``inf`` on a miss).
+        normal : (m, 3) ndarray, only with ``return_normals``
+            Unit normal of the surface hit (zeros on a miss).
         """
         o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -328,7 +332,14 @@ class Scene:
             cosang = np.abs(dn[idx] @ self.target.normal)
             rgb[idx] = _rgb(self.target.color, "target colour") * (ambient + (1.0 - ambient) * cosang)[:, None]
         t = np.where(tgt_first, t_tgt, t_mesh)
-        return rgb, label, t
+        if not return_normals:
+            return rgb, label, t
+        normal = np.zeros((len(o), 3))
+        if np.any(mesh_first):
+            normal[mesh_first] = self._normals[tri[mesh_first]]
+        if np.any(tgt_first):
+            normal[tgt_first] = self.target.normal
+        return rgb, label, t, normal
 
 
 def _make_intersector(mesh: trimesh.Trimesh):
@@ -384,12 +395,40 @@ class RenderLayers:
     depth : (H*s, W*s) ndarray
         Distance along the optical axis (object units), ``inf`` on a miss.
     supersample : int
+    normal : (H*s, W*s, 3) ndarray
+        Unit normal of the surface hit (object frame; zeros on a miss).
     """
 
     rgb: np.ndarray
     label: np.ndarray
     depth: np.ndarray
     supersample: int
+    normal: np.ndarray | None = None
+
+    def edges(self, depth_jump: float = 0.02, crease_deg: float = 25.0) -> np.ndarray:
+        """(H*s, W*s) bool: samples next to a silhouette, a depth jump (relative
+        ``depth_jump``), a crease (normals ``crease_deg`` apart) or a change of object."""
+        lab, d = self.label, self.depth
+        e = np.zeros(lab.shape, dtype=bool)
+        cos_c = math.cos(math.radians(crease_deg))
+        for axis in (0, 1):
+            sl_a = [slice(None), slice(None)]
+            sl_b = [slice(None), slice(None)]
+            sl_a[axis] = slice(None, -1)
+            sl_b[axis] = slice(1, None)
+            a, b = tuple(sl_a), tuple(sl_b)
+            diff = lab[a] != lab[b]
+            da, db = d[a], d[b]
+            fin = np.isfinite(da) & np.isfinite(db)
+            with np.errstate(invalid="ignore"):
+                jump = fin & (np.abs(da - db) > depth_jump * np.minimum(da, db))
+            diff |= jump
+            if self.normal is not None:
+                dot = np.einsum("ijk,ijk->ij", self.normal[a], self.normal[b])
+                diff |= fin & (dot < cos_c)
+            e[a] |= diff
+            e[b] |= diff
+        return e
 
     def target_area_px(self) -> float:
         """Image area (camera pixels) where the target is the first hit."""
@@ -459,10 +498,10 @@ def render_layers(
     dirs_cam = camera.pixel_rays(uv)
     dirs = dirs_cam @ T[:3, :3].T
     origins = np.broadcast_to(T[:3, 3], dirs.shape)
-    rgb, label, t = sc.shade(origins, dirs, ambient=ambient)
+    rgb, label, t, normal = sc.shade(origins, dirs, ambient=ambient, return_normals=True)
     H, W = camera.height * s, camera.width * s
     depth = t * dirs_cam[:, 2]
-    return RenderLayers(rgb.reshape(H, W, 3), label.reshape(H, W), depth.reshape(H, W), s)
+    return RenderLayers(rgb.reshape(H, W, 3), label.reshape(H, W), depth.reshape(H, W), s, normal.reshape(H, W, 3))
 
 
 def _defocus_sigma_px(camera: Camera, depth: np.ndarray, unit_mm: float) -> np.ndarray:
@@ -496,9 +535,19 @@ def render(
     psf_sigma_px: float = 0.0,
     defocus_unit_mm: float | None = None,
     ambient: float = 0.25,
+    edges: bool = True,
+    depth_cue: float = 0.35,
     rng: np.random.Generator | int | None = None,
 ) -> np.ndarray:
     """Render what the camera sees: an ``(H, W, 3)`` uint8 RGB image.
+
+    Shading, for a person to read the scene: Lambertian with a headlight (``ambient`` plus
+    ``(1 - ambient) |cos|`` of the angle between the ray and the surface normal), darkened
+    with distance by up to ``depth_cue`` (linearly from the nearest to the farthest surface
+    in view, so a floor seen through a hole is darker than the plate around the hole), and,
+    with ``edges``, dark outlines at silhouettes, depth jumps and creases
+    (:meth:`RenderLayers.edges`). Turn both off (``edges=False, depth_cue=0``) for images
+    that are measured, e.g. calibration images.
 
     Each pixel is the mean of ``supersample**2`` ray samples (box filter). Then, in this
     order: a Gaussian optical blur of ``psf_sigma_px`` pixels (the lens' point-spread
@@ -515,7 +564,22 @@ def render(
                         warp_scale_px=warp_scale_px, ambient=ambient, rng=gen)
     s = lay.supersample
     H, W = camera.height, camera.width
-    img = lay.rgb.reshape(H, s, W, s, 3).mean(axis=(1, 3))
+    rgb = lay.rgb
+    if depth_cue > 0:
+        fin = np.isfinite(lay.depth)
+        if np.any(fin):
+            dmin, dmax = float(lay.depth[fin].min()), float(lay.depth[fin].max())
+            if dmax > dmin:
+                k = np.where(fin, (lay.depth - dmin) / (dmax - dmin), 0.0)
+                rgb = rgb * (1.0 - float(depth_cue) * k)[..., None]
+    if edges:
+        e = lay.edges()
+        if s > 1:  # outline about one pixel wide
+            import cv2
+
+            e = cv2.dilate(e.astype(np.uint8), np.ones((max(1, s // 2), max(1, s // 2)), np.uint8)).astype(bool)
+        rgb = np.where(e[..., None], rgb * 0.35, rgb)
+    img = rgb.reshape(H, s, W, s, 3).mean(axis=(1, 3))
     img = _blur(img, psf_sigma_px)
     if defocus_unit_mm is not None:
         depth = np.median(lay.depth.reshape(H, s, W, s).transpose(0, 2, 1, 3).reshape(H, W, s * s), axis=2)

@@ -530,7 +530,7 @@ def simulate_calibration(
         c2w = v.camera2world
         t0 = time.perf_counter()
         img = render(camera, c2w, scene, supersample=supersample, psf_sigma_px=psf_sigma_px, warp_px=noise_px,
-                     noise_sigma=intensity_noise, rng=gen)
+                     noise_sigma=intensity_noise, edges=False, depth_cue=0.0, rng=gen)
         t1 = time.perf_counter()
         det = detect_chessboard(img, pattern, square, camera)
         if det is None:

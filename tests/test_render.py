@@ -67,7 +67,7 @@ def test_head_on_square_has_the_expected_pixel_count():
         assert lay.target_area_px() == 10000.0
         ys, xs = np.nonzero(lay.label[::s, ::s] == TARGET)
         assert (xs.min(), xs.max(), ys.min(), ys.max()) == (190, 289, 142, 241)
-    img = render(cam, T, scene, supersample=1)
+    img = render(cam, T, scene, supersample=1, edges=False)
     assert np.count_nonzero(np.any(img != img[0, 0], axis=2)) == 10000
 
 
@@ -155,7 +155,7 @@ def test_render_colours_labels_and_png():
                   target=TargetPolygon(SQUARE, color=(240, 40, 40)))
     T = look_at(np.array([0.0, 0.0, 400.0]), np.zeros(3), up_hint=np.array([0.0, 1.0, 0.0]))
     lay = render_layers(cam, T, scene)
-    img = render(cam, T, scene, supersample=2)
+    img = render(cam, T, scene, supersample=2, edges=False, depth_cue=0.0)
     assert img.shape == (384, 480, 3) and img.dtype == np.uint8
     # the target's uncovered half is red, the occluder blue, the box top green, corners empty
     uv = cam.project_from(T, np.array([[10.0, 0.0, 0.0], [-10.0, 0.0, 0.0], [25.0, 0.0, 0.0]]))
@@ -167,7 +167,7 @@ def test_render_colours_labels_and_png():
     r, g, b = img[v2, u2].astype(int)
     assert b > 200 and r < 100
     assert lay.depth[v1, u1] == pytest.approx(400.0, rel=1e-9)
-    png = render_png(cam, T, scene, supersample=2)
+    png = render_png(cam, T, scene, supersample=2, edges=False, depth_cue=0.0)
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     back = cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     assert np.array_equal(back, img)
@@ -193,12 +193,30 @@ def test_lambertian_headlight_shading():
     cam = Camera.javelin()
     plane = _rect(-200.0, 200.0, -200.0, 200.0, 0.0)
     scene = Scene([SceneObject(plane, color=(200, 200, 200))])
-    bright = render(cam, look_at(np.array([0.0, 0.0, 400.0]), np.zeros(3)), scene, ambient=0.0)
+    kw = dict(ambient=0.0, edges=False, depth_cue=0.0)
+    bright = render(cam, look_at(np.array([0.0, 0.0, 400.0]), np.zeros(3)), scene, **kw)
     ang = np.deg2rad(60.0)
-    oblique = render(cam, look_at(np.array([0.0, -400 * np.sin(ang), 400 * np.cos(ang)]), np.zeros(3)), scene, ambient=0.0)
+    oblique = render(cam, look_at(np.array([0.0, -400 * np.sin(ang), 400 * np.cos(ang)]), np.zeros(3)), scene, **kw)
     c = (192, 240)
     assert bright[c][0] == 200
     assert abs(int(oblique[c][0]) - 200 * np.cos(ang)) <= 1
+
+
+def test_depth_cue_and_outlines_help_reading_the_scene():
+    cam = Camera.javelin()
+    # a plate with a square hole, 40 mm above a floor: seen from above through the hole
+    plate = trimesh.util.concatenate([_rect(-200, -20, -200, 200, 40.0), _rect(20, 200, -200, 200, 40.0),
+                                      _rect(-20, 20, -200, -20, 40.0), _rect(-20, 20, 20, 200, 40.0)])
+    floor = _rect(-200.0, 200.0, -200.0, 200.0, 0.0)
+    scene = Scene([SceneObject(plate, color=(180, 180, 180)), SceneObject(floor, color=(180, 180, 180))])
+    T = look_at(np.array([0.0, 0.0, 300.0]), np.zeros(3), up_hint=np.array([0.0, 1.0, 0.0]))
+    flat = render(cam, T, scene, edges=False, depth_cue=0.0).astype(int)
+    cued = render(cam, T, scene).astype(int)
+    inside, outside = (192, 240), (192, 400)  # floor through the hole / plate
+    assert abs(flat[inside][0] - flat[outside][0]) <= 1  # same colour, same normal: indistinguishable
+    assert cued[inside][0] < cued[outside][0] - 20  # the farther floor is darker
+    u_edge = int(round(cam.project_from(T, np.array([[20.0, 0.0, 40.0]]))[0, 0]))
+    assert cued[192, u_edge][0] < 0.7 * cued[outside][0]  # the hole's rim is outlined
 
 
 def _board_scene(square: float = 12.0, pattern=(9, 6)):
