@@ -1,0 +1,436 @@
+"""The planner's viewing regions checked against the independent oracle (tests/oracle.py).
+
+For each scene: run ``planner.plan_visibility``, sample viewpoints in the workspace (in
+front of the target, outside any solid), classify them with the oracle, and require ZERO
+disagreements with ``plan.contains`` -- and with a float64 winding number of the returned
+``plan.visible_region`` -- for every viewpoint farther than ``DELTA_REL`` x the workspace
+diagonal from the boundary of the regions.  The boundary distance is measured by us: the
+minimum over ``plan.visible_region`` and ``plan.occluded_region`` of the float64 distance to
+the mesh surface (``trimesh.proximity.closest_point``).  Also: both meshes are watertight,
+and the volumes partition the workspace's front half-space box.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import manifold3d
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+
+import oracle
+import random_scenes as rs
+
+planner = pytest.importorskip("planner")
+
+#: viewpoints this close to the region boundary (x workspace diagonal) may disagree
+DELTA_REL = 1e-3
+#: viewpoints per scene: uniform in the workspace front box, plus near the target
+N_UNIFORM = 2000
+N_NEAR = 1000
+#: target sample spacing = target diameter / SAMPLE_DENSITY (the exact witness step makes
+#: the oracle's answer independent of it; it only speeds up finding occlusions)
+SAMPLE_DENSITY = 12
+
+
+# ------------------------------------------------------------------ helpers
+
+def to_manifold(mesh: trimesh.Trimesh) -> manifold3d.Manifold:
+    """A manifold3d solid from a watertight trimesh (float64)."""
+    if len(mesh.faces) == 0:
+        return manifold3d.Manifold()
+    m = manifold3d.Mesh64(
+        vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C"),
+        tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C"),
+    )
+    return manifold3d.Manifold(m)
+
+
+def front_box(lo, hi, normal, point) -> manifold3d.Manifold:
+    """The workspace box intersected with the closed half-space in front of the target."""
+    box = manifold3d.Manifold.cube(list(np.asarray(hi) - np.asarray(lo))).translate(list(lo))
+    n = np.asarray(normal, dtype=np.float64)
+    return box.trim_by_plane(list(n), float(n @ np.asarray(point)))
+
+
+def surface_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """(k,) float64 distance from points to the mesh surface (inf for an empty mesh)."""
+    if len(mesh.faces) == 0:
+        return np.full(len(points), np.inf)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, points)
+    return np.asarray(dist, dtype=np.float64)
+
+
+def sample_viewpoints(rng, lo, hi, normal, point, solids, n_uniform=N_UNIFORM, n_near=N_NEAR,
+                      near_boxes=()):
+    """(k, 3) viewpoints: uniform in the box, plus ``n_near`` split over ``near_boxes`` (each
+    (lo, hi), clipped to the box), all strictly in front of the target plane and outside
+    every solid (winding number)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    diag = float(np.linalg.norm(hi - lo))
+
+    def draw(count, a, b):
+        out = []
+        need = count
+        for _ in range(50):
+            p = rng.uniform(a, b, size=(max(need * 3, 64), 3))
+            p = p[(p - point) @ n > 1e-6 * diag]
+            for s in solids:
+                if len(p):
+                    p = p[~oracle.inside_mesh(s, p)]
+            out.append(p[:need])
+            need -= len(out[-1])
+            if need <= 0:
+                break
+        return np.concatenate(out, axis=0)
+
+    pts = [draw(n_uniform, lo, hi)]
+    boxes = []
+    for a, b in near_boxes:
+        a, b = np.maximum(a, lo), np.minimum(b, hi)
+        if np.all(b > a + 1e-6 * diag):
+            boxes.append((a, b))
+    for a, b in boxes:
+        pts.append(draw(n_near // len(boxes), a, b))
+    return np.concatenate(pts, axis=0)
+
+
+def check_plan_against_oracle(plan, loops, normal, triangles, solids, label, rng,
+                              lo=None, hi=None, min_checked=2000):
+    """Sample, classify with the oracle and compare; returns the statistics dict."""
+    ws = plan.workspace
+    lo = ws.lo if lo is None else lo
+    hi = ws.hi if hi is None else hi
+    outer, holes = loops[0], list(loops[1:])
+    diag = ws.diagonal
+    delta = DELTA_REL * diag
+    point = outer[0]
+    ext = np.ptp(np.concatenate(loops), axis=0).max()
+    t_lo = np.concatenate(loops).min(axis=0) - 1.5 * ext
+    t_hi = np.concatenate(loops).max(axis=0) + 1.5 * ext
+    near = [(t_lo, t_hi)]
+    if len(plan.visible_region.faces):
+        # also focus on where the answer changes: around the viewing region
+        v_lo, v_hi = plan.visible_region.bounds
+        pad = 0.1 * (v_hi - v_lo)
+        near.append((v_lo - pad, v_hi + pad))
+    pts = sample_viewpoints(rng, lo, hi, normal, point, solids, near_boxes=near)
+
+    samples = oracle.target_samples(outer, holes, SAMPLE_DENSITY)
+    truth = oracle.sees_whole_target(pts, samples, triangles, normal, point, target_loops=loops)
+    got = np.asarray(plan.contains(pts), dtype=bool)
+    assert got.shape == (len(pts),)
+
+    d = np.minimum(surface_distance(plan.visible_region, pts),
+                   surface_distance(plan.occluded_region, pts))
+    far = d > delta
+    assert far.sum() >= min_checked, f"{label}: only {far.sum()} viewpoints far from the boundary"
+
+    def report(bad, what):
+        idx = np.nonzero(bad)[0]
+        lines = [
+            f"  p={np.round(pts[i], 9).tolist()} oracle_sees={bool(truth[i])} "
+            f"{what}={not truth[i]} dist_to_boundary={d[i]:.3g}"
+            for i in idx[:12]
+        ]
+        return (f"{label}: {len(idx)} of {far.sum()} viewpoints farther than "
+                f"{delta:.3g} from the boundary disagree ({what}):\n" + "\n".join(lines))
+
+    bad = far & (got != truth)
+    assert not bad.any(), report(bad, "plan.contains")
+
+    wn = oracle.winding_number(plan.visible_region.vertices, plan.visible_region.faces, pts) > 0.5
+    bad = far & (wn != truth)
+    assert not bad.any(), report(bad, "winding_number(visible_region)>0.5")
+    return {"points": len(pts), "checked": int(far.sum()), "visible": int((truth & far).sum()),
+            "occluded": int((~truth & far).sum())}
+
+
+def signed_volume(mesh: trimesh.Trimesh) -> float:
+    """Volume by the divergence theorem (= the integral of the winding number), float64."""
+    if len(mesh.faces) == 0:
+        return 0.0
+    t = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def check_meshes_and_volumes(plan, normal, point, solids, label, rng, n_mc=4000):
+    """Watertight regions whose volumes partition the workspace front box.
+
+    Checked: ``vol(V) + vol(O) + vol(P_front - O) = vol(B_front)`` where ``B_front`` is the
+    workspace box in front of the target plane and ``P_front`` the solids' part of it.
+    ``vol(P_front - O)`` is estimated by Monte Carlo (points inside ``P_front``, our winding
+    number on ``O``); it is 0 when the occluded region contains the solid.  Points of
+    ``P_front`` farther than delta from the viewing region's surface must not be inside it.
+    Volumes of V and O are divergence-theorem sums over the returned meshes (re-importing
+    them into manifold3d is avoided: it may merge coplanar folds and change the volume).
+
+    Tolerance: the regions are float64 polyhedra from manifold3d booleans (relative error
+    ~1e-12); the planner drops sliver components (< 1e-9 x the workspace volume each,
+    ``stats['slivers_dropped']`` of them) and ignores occluder parts within 1e-7 x diag of
+    the target plane, which can change the regions only within a slab of that height: at
+    most 1e-7 x diag x diag^2 ~ 5e-7 x the volume of a cube-like box.  We allow 1e-6 x the
+    front-box volume, 1e-9 x the workspace volume per sliver, and 4 sigma of the Monte
+    Carlo estimate.
+    """
+    V, O = plan.visible_region, plan.occluded_region
+    for name, m in (("visible_region", V), ("occluded_region", O)):
+        assert len(m.faces) == 0 or m.is_watertight, f"{label}: {name} is not watertight"
+    vV, vO = signed_volume(V), signed_volume(O)
+    assert vV >= 0 and vO >= 0, f"{label}: negative volume (inside-out mesh) {vV} {vO}"
+    ws = plan.workspace
+    B = front_box(ws.lo, ws.hi, normal, point)
+    vb = B.volume()
+    tol = 1e-6 * vb + 1e-9 * ws.volume * (1 + plan.stats.get("slivers_dropped", 0))
+    assert abs(vV - plan.visible_volume) <= tol, (label, vV, plan.visible_volume)
+
+    est, sigma = 0.0, 0.0
+    P = manifold3d.Manifold()
+    for s in solids:
+        P = P + (to_manifold(s) ^ B)
+    vP = P.volume()
+    if vP > 0:
+        lo_p, hi_p = P.bounding_box()[:3], P.bounding_box()[3:]
+        q = rng.uniform(lo_p, hi_p, size=(4 * n_mc, 3))
+        n = np.asarray(normal, float)
+        q = q[(q - point) @ n > 0]
+        keep = np.zeros(len(q), dtype=bool)
+        for s in solids:
+            keep |= oracle.inside_mesh(s, q)
+        q = q[keep][:n_mc]
+        assert len(q) >= n_mc // 4
+        out_O = ~(oracle.winding_number(O.vertices, O.faces, q) > 0.5)
+        f = out_O.mean()
+        est, sigma = f * vP, np.sqrt(max(f * (1 - f), 1.0 / len(q)) / len(q)) * vP
+        in_V = oracle.winding_number(V.vertices, V.faces, q) > 0.5
+        far = surface_distance(V, q) > DELTA_REL * ws.diagonal
+        bad = in_V & far
+        assert not bad.any(), (
+            f"{label}: {bad.sum()} points inside the solid lie in the viewing region, e.g. "
+            f"{np.round(q[bad][:5], 9).tolist()}"
+        )
+    total = vV + vO + est
+    assert abs(total - vb) <= tol + 4 * sigma, (
+        f"{label}: vol(V)={vV:.9g} + vol(O)={vO:.9g} + vol(P_front - O)~{est:.6g} "
+        f"= {total:.9g} != vol(front box)={vb:.9g} (tol {tol + 4 * sigma:.3g})"
+    )
+
+
+# ------------------------------------------------------------------ target faces of real parts
+
+def face_loops_from_triangles(vertices: np.ndarray, faces: np.ndarray) -> list[np.ndarray]:
+    """Boundary loops of a planar triangle patch (our own, not the planner's loops).
+
+    Returns ``[outer, hole, ...]`` as (k, 3) arrays, the outer loop (largest area) first.
+    """
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = edges[cnt[inv.reshape(-1)] == 1]
+    nxt = defaultdict(list)
+    for a, b in boundary:
+        nxt[int(a)].append(int(b))
+    loops, used = [], set()
+    for a, b in boundary:
+        if (int(a), int(b)) in used:
+            continue
+        loop = [int(a)]
+        cur = int(b)
+        used.add((int(a), int(b)))
+        while cur != loop[0]:
+            loop.append(cur)
+            nb = [x for x in nxt[cur] if (cur, x) not in used]
+            assert nb, "open boundary chain"
+            used.add((cur, nb[0]))
+            cur = nb[0]
+        loops.append(vertices[loop])
+    # drop collinear vertices (the target's vertices are the loop corners)
+    cleaned = []
+    for lp in loops:
+        prv, nx = np.roll(lp, 1, axis=0), np.roll(lp, -1, axis=0)
+        cr = np.linalg.norm(np.cross(lp - prv, nx - lp), axis=1)
+        scale = np.linalg.norm(lp - prv, axis=1) * np.linalg.norm(nx - lp, axis=1)
+        cleaned.append(lp[cr > 1e-10 * scale])
+    areas = [abs(np.linalg.norm(0.5 * np.cross(lp, np.roll(lp, -1, axis=0)).sum(axis=0)))
+             for lp in cleaned]
+    order = np.argsort(areas)[::-1]
+    return [cleaned[i] for i in order]
+
+
+def coplanar_patch(mesh: trimesh.Trimesh, seed: int, tol: float) -> np.ndarray:
+    """Indices of the triangles edge-connected to ``seed`` in its plane (our flood fill)."""
+    n0 = mesh.face_normals[seed]
+    p0 = mesh.vertices[mesh.faces[seed][0]]
+    adj = defaultdict(list)
+    for a, b in mesh.face_adjacency:
+        adj[int(a)].append(int(b))
+        adj[int(b)].append(int(a))
+    seen, stack = {seed}, [seed]
+    while stack:
+        f = stack.pop()
+        for g in adj[f]:
+            if g in seen:
+                continue
+            if np.dot(mesh.face_normals[g], n0) < 1 - 1e-9:
+                continue
+            if np.abs((mesh.vertices[mesh.faces[g]] - p0) @ n0).max() > tol:
+                continue
+            seen.add(g)
+            stack.append(g)
+    return np.array(sorted(seen))
+
+
+# ------------------------------------------------------------------ (a) Figure 9
+
+def test_figure9_against_oracle():
+    from planner import scenes
+
+    part, target, ws = scenes.figure9()
+    plan = planner.plan_visibility(part, target, workspace=ws)
+    mesh = trimesh.Trimesh(np.asarray(part.mesh.vertices), np.asarray(part.mesh.faces),
+                           process=False)
+    face = next(f for f in part.faces if f.id == scenes.figure9_target_face(part))
+    tri = np.asarray(face.triangles)
+    patch = coplanar_patch(mesh, int(tri[0]), 1e-9 * ws.diagonal)
+    assert set(patch.tolist()) == set(tri.tolist()), "face triangles differ from flood fill"
+    loops = face_loops_from_triangles(mesh.vertices, mesh.faces[patch])
+    normal = mesh.face_normals[patch[0]]
+    # the target is the cube's top: a 20 x 20 square facing +z
+    assert np.allclose(normal, [0, 0, 1]) and len(loops) == 1
+    assert abs(target.area - 400.0) < 1e-6 and abs(oracle.polygon_normal(loops[0]) @ normal - 1) < 1e-12
+
+    tris = mesh.vertices[mesh.faces]
+    stats = check_plan_against_oracle(plan, loops, normal, tris, [mesh], "figure9",
+                                      np.random.default_rng(90))
+    assert stats["visible"] >= 20 and stats["occluded"] >= 20, stats
+    check_meshes_and_volumes(plan, normal, loops[0][0], [mesh], "figure9", np.random.default_rng(92))
+
+    # two components with non-negligible volume, one through each hole
+    min_vol = 1e-6 * ws.volume
+    big = [c for c in plan.components if c.volume > min_vol]
+    assert len(big) == 2, [c.volume for c in plan.components]
+    (sx, sy, sz), wall = scenes.ENCLOSURE, scenes.WALL
+    (hx, hy), side = scenes.SMALL_HOLE
+    large = np.asarray(scenes.LARGE_HOLE, dtype=float)
+    centre = loops[0].mean(axis=0)
+    rng = np.random.default_rng(91)
+    through = []
+    for c in big:
+        # points inside the component (by our winding number), sight line to target centre
+        lo_c, hi_c = c.mesh.bounds
+        p = rng.uniform(lo_c, hi_c, size=(4000, 3))
+        p = p[oracle.inside_mesh(c.mesh, p)][:50]
+        assert len(p) >= 10
+        z_top = sz - wall / 2  # the middle of the top plate
+        lam = (z_top - centre[2]) / (p[:, 2] - centre[2])
+        hit = centre[None, :2] + lam[:, None] * (p[:, :2] - centre[None, :2])
+        in_small = (np.abs(hit[:, 0] - hx) < side / 2) & (np.abs(hit[:, 1] - hy) < side / 2)
+        in_large = oracle.points_in_polygon_2d(hit, [large])
+        assert in_small.all() or in_large.all(), f"component {c.index} mixes windows"
+        through.append("small" if in_small.all() else "large")
+    assert sorted(through) == ["large", "small"]
+
+
+# ------------------------------------------------------------------ (b) random scenes
+
+def plan_random_scene(scene: rs.Scene):
+    tri = scene.soup.reshape(-1, 3, 3)
+    verts = tri.reshape(-1, 3)
+    faces = np.arange(len(verts)).reshape(-1, 3)
+    fixtures = [planner.load_part(f.copy()) for f in scene.fixtures]
+    if len(faces):
+        part = planner.load_part(trimesh.Trimesh(verts, faces, process=False))
+    else:  # only fixtures: the first one is the part
+        part, fixtures = fixtures[0], fixtures[1:]
+    target = planner.Target.from_polygon(scene.target, holes=scene.target_holes)
+    ws = planner.Workspace(scene.lo, scene.hi)
+    return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures)
+
+
+@settings(max_examples=24, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(scene=rs.scenes())
+def test_random_scenes_against_oracle(scene):
+    plan = plan_random_scene(scene)
+    loops = [scene.target, *scene.target_holes]
+    label = "random scene " + scene.describe()
+    rng = np.random.default_rng(abs(hash(scene.describe())) % (2**32))
+    check_plan_against_oracle(plan, loops, scene.normal, scene.all_triangles(), scene.fixtures,
+                              label, rng)
+    check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
+
+
+# ------------------------------------------------------------------ (c) real parts
+
+def _has_geometry_in_front(mesh, patch, frac=0.01):
+    n = mesh.face_normals[patch[0]]
+    p0 = mesh.vertices[mesh.faces[patch[0]][0]]
+    ext = np.ptp(mesh.bounds, axis=0).max()
+    return ((mesh.vertices - p0) @ n > 1e-3 * ext).mean() >= frac
+
+
+def pick_target_face(part, rule: str):
+    """A stable target face chosen by rule from ``part.faces``.
+
+    ``pocket``: the largest face facing +z whose plane is below the part's top (a pocket
+    floor, seen only through the opening).
+    ``occluded``: the largest face with at least 1% of the part's vertices in front of it.
+    """
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    top = float(part.bounds[1][2])
+    faces = sorted(part.faces, key=lambda f: (-f.area, f.id))
+    if rule == "pocket":
+        cands = [f for f in faces if f.normal[2] > 1 - 1e-9 and f.centroid[2] < top - 1e-3 * ext]
+        return cands[0]
+    v = np.asarray(part.mesh.vertices)
+    for f in faces:
+        if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01:
+            return f
+    raise AssertionError("no face with geometry in front")
+
+
+REAL_PARTS = [
+    ("octagonal_pocket.stl", "pocket"),
+    ("featuretype.STL", "pocket"),
+    ("angle_block.STL", "occluded"),
+    ("idler_riser.STL", "occluded"),
+    ("fandisk.obj", "occluded"),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,rule", REAL_PARTS)
+def test_real_part_against_oracle(mesh_dir, name, rule):
+    path = mesh_dir / name
+    part = planner.load_part(str(path))
+    face = pick_target_face(part, rule)
+    target = planner.Target.from_face(part, face.id)
+    plan = planner.plan_visibility(part, target)
+
+    # our own copy of the geometry and of the target polygon
+    raw = trimesh.load(str(path), force="mesh")
+    mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)  # merge duplicate vertices
+    assert mesh.is_watertight
+    ext = float(np.ptp(mesh.bounds, axis=0).max())
+    # the seed triangle: the triangle of our mesh containing a point of the planner's face
+    tri_p = np.asarray(part.mesh.vertices)[np.asarray(part.mesh.faces)[face.triangles[0]]]
+    probe = tri_p.mean(axis=0)
+    _, dist, seed = trimesh.proximity.closest_point(mesh, probe[None])
+    assert dist[0] < 1e-9 * ext
+    patch = coplanar_patch(mesh, int(seed[0]), 1e-7 * ext)
+    loops = face_loops_from_triangles(mesh.vertices, mesh.faces[patch])
+    normal = mesh.face_normals[patch[0]]
+    assert np.allclose(normal, face.normal, atol=1e-6)
+    area = mesh.area_faces[patch].sum()
+    assert abs(area - target.area) <= 1e-6 * area, (area, target.area)
+    assert oracle.polygon_normal(loops[0]) @ normal > 1 - 1e-9
+
+    tris = mesh.vertices[mesh.faces]
+    label = f"{name} face {face.id} ({rule})"
+    rng = np.random.default_rng(sum(map(ord, name)))
+    stats = check_plan_against_oracle(plan, loops, normal, tris, [mesh], label, rng)
+    assert stats["visible"] >= 20 and stats["occluded"] >= 20, (label, stats)
+    check_meshes_and_volumes(plan, normal, loops[0][0], [mesh], label, rng)
