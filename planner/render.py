@@ -22,7 +22,7 @@ RGB channel order (:func:`encode_png` converts for OpenCV).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
@@ -36,6 +36,7 @@ __all__ = [
     "SceneObject",
     "TargetPolygon",
     "Scene",
+    "scene_for",
     "RenderLayers",
     "SeenFraction",
     "BACKGROUND",
@@ -340,6 +341,22 @@ class Scene:
         if np.any(tgt_first):
             normal[tgt_first] = self.target.normal
         return rgb, label, t, normal
+
+
+def scene_for(
+    mesh: trimesh.Trimesh | Sequence[trimesh.Trimesh],
+    target_polygon: np.ndarray | None = None,
+    holes: Sequence[np.ndarray] = (),
+    color: Sequence[float] = _PALETTE[0],
+    target_color: Sequence[float] = _DEFAULT_TARGET_COLOR,
+) -> Scene:
+    """A scene of a part (and other meshes) with its target polygon in the target colour,
+    e.g. ``scene_for(part.mesh, target.polygon, target.holes)`` for a planner Part/Target."""
+    meshes = [mesh] if isinstance(mesh, trimesh.Trimesh) else list(mesh)
+    objs = [SceneObject(m, color=color if i == 0 else _PALETTE[i % len(_PALETTE)], name=f"mesh{i}")
+            for i, m in enumerate(meshes)]
+    tgt = TargetPolygon(target_polygon, holes, color=target_color) if target_polygon is not None else None
+    return Scene(objs, target=tgt)
 
 
 def _make_intersector(mesh: trimesh.Trimesh):

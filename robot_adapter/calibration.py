@@ -37,7 +37,6 @@ from robot_adapter.transforms import (
     orthonormalize,
     rot_z,
     rotation_angle,
-    rotation_distance,
     rotation_from_rotvec,
     rotation_from_rpy,
     rotvec_from_rotation,

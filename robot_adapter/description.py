@@ -21,8 +21,6 @@ import numpy as np
 
 from robot_adapter.errors import RobotDescriptionError
 from robot_adapter.transforms import (
-    compose,
-    invert,
     make_transform,
     rotation_from_axis_angle,
     rpy_from_rotation,

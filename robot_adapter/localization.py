@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -38,7 +38,6 @@ from robot_adapter.transforms import (
     object2world_from_view,
     rotation_distance,
     rotation_from_rotvec,
-    rotvec_from_rotation,
 )
 
 __all__ = ["PnPSolution", "LocalizationResult", "object_pose_pnp", "localize_object", "detect_blobs", "associate"]

@@ -56,6 +56,7 @@ __all__ = [
     "rotation_distance",
     "transform_distance",
     "orthonormalize",
+    "scale_translation",
     "gripper2world_for_view",
     "object2world_from_view",
     "camera2world_from_gripper",
@@ -275,6 +276,14 @@ def transform_distance(T1: np.ndarray, T2: np.ndarray) -> tuple[float, float]:
     A = np.asarray(T1, dtype=np.float64)
     B = np.asarray(T2, dtype=np.float64)
     return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), rotation_distance(A[:3, :3], B[:3, :3])
+
+
+def scale_translation(a2b: np.ndarray, factor: float) -> np.ndarray:
+    """The same transform with its translation multiplied by ``factor``: a change of length
+    unit, e.g. ``scale_translation(camera2object_mm, 1e-3)`` gives metres."""
+    T = np.array(np.asarray(a2b, dtype=np.float64))
+    T[:3, 3] *= float(factor)
+    return T
 
 
 def orthonormalize(R: np.ndarray) -> np.ndarray:

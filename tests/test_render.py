@@ -285,3 +285,22 @@ def test_pixel_noise_and_warp_noise():
     a = render(cam, T, scene, supersample=1, warp_px=0.3, noise_sigma=2.0, rng=7)
     assert np.array_equal(a, render(cam, T, scene, supersample=1, warp_px=0.3, noise_sigma=2.0, rng=7))
     assert not np.array_equal(a, render(cam, T, scene, supersample=1, warp_px=0.3, noise_sigma=2.0, rng=8))
+
+
+def test_figure9_render_and_seen_fraction_agree():
+    from planner.scenes import figure9
+
+    from planner.render import scene_for
+
+    part, target, _ = figure9()
+    cam = Camera.javelin()
+    scene = scene_for(part.mesh, target.polygon, target.holes)
+    alone = Scene([], target=TargetPolygon(target.polygon, target.holes))
+    for eye, whole in (([55.0, 35.0, 220.0], True), ([25.0, 72.0, 200.0], False)):
+        T = look_at(np.array(eye), target.centroid)
+        m = measure_seen(cam, T, part.mesh, target.polygon, target.holes)
+        seen = render_layers(cam, T, scene, supersample=3).target_area_px()
+        full = render_layers(cam, T, alone, supersample=3).target_area_px()
+        assert full == pytest.approx(m.target_area_px, rel=2e-3)
+        assert seen / full == pytest.approx(m.fraction, abs=5e-3)
+        assert (m.fraction == 1.0) == whole
