@@ -10,6 +10,11 @@ Lengths are metres, angles radians, times seconds. Transforms are 4 x 4 matrices
     sol = kin.solve_view(camera2object, object2world, camera2gripper)   # free roll searched
     program = view_program(kin, sim.joint_state(), [ViewTarget("A", sol.joints)], camera2gripper)
     report = SimulatedCRR(robot, camera2gripper=camera2gripper).execute(program)
+
+Hand-eye calibration: ``robot_adapter.calibration`` (``calibrate_hand_eye``,
+``simulate_calibration``); localization: ``robot_adapter.localization``; the seed's
+procedure in a simulated cell (calibrate, localize, place the camera, render, seen
+fraction): ``robot_adapter.simulation.SimulatedCell``.
 """
 
 from robot_adapter.backend import AchievedPose, Backend, ExecutionReport, SimulatedCRR
