@@ -304,3 +304,22 @@ def test_figure9_render_and_seen_fraction_agree():
         assert full == pytest.approx(m.target_area_px, rel=2e-3)
         assert seen / full == pytest.approx(m.fraction, abs=5e-3)
         assert (m.fraction == 1.0) == whole
+
+
+def test_numpy_fallback_intersector_agrees(monkeypatch):
+    import planner.render as R
+    from trimesh.ray.ray_triangle import RayMeshIntersector
+
+    cam = Camera.javelin()
+    eye = np.array([60.0, -90.0, 300.0])
+    T = look_at(eye, np.array([1.0, 2.0, 0.0]), roll=0.5)
+    occ = _rect(-300.0, 4.0, -300.0, 300.0, 120.0)
+    box = trimesh.creation.box(extents=[40.0, 40.0, 10.0])
+    box.apply_translation([0.0, 0.0, -5.0])
+    fast = measure_seen(cam, T, [occ, box], SQUARE, min_samples=20_000)
+    assert Scene([occ]).uses_embree
+    monkeypatch.setattr(R, "_make_intersector", lambda mesh: RayMeshIntersector(mesh))
+    assert not Scene([occ]).uses_embree
+    slow = measure_seen(cam, T, [occ, box], SQUARE, min_samples=20_000)
+    assert slow.target_samples == fast.target_samples
+    assert abs(slow.seen_samples - fast.seen_samples) <= 2
