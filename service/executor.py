@@ -136,6 +136,7 @@ class LocalProcessExecutor(Executor):
         self._thread: threading.Thread | None = None
         self._lockfile: Any = None
         self._last_check = 0.0
+        self._warmed = False
         self._ident = f"{socket.gethostname()}:{os.getpid()}"
 
     # -- interface -------------------------------------------------------------------------
@@ -191,8 +192,13 @@ class LocalProcessExecutor(Executor):
             return False, "the job supervisor is not running"
         ready = sum(1 for s in self._slots
                     if s.ready and s.process is not None and s.process.is_alive())
-        if ready == 0:
-            return False, "no worker process is ready yet (starting or being restarted)"
+        if not self._warmed:
+            return False, "the worker processes are still starting"
+        if ready == 0 and all(s.crash_streak > 0 for s in self._slots):
+            return False, ("every worker process dies while starting; the server log has "
+                           "the error")
+        # a worker being replaced (after a cancel, a time-out or a crash) is routine: the
+        # API still queues jobs and the new worker takes them in a second or two
         return True, f"{ready} of {len(self._slots)} workers ready"
 
     def worker_counts(self) -> tuple[int, int]:
@@ -301,6 +307,7 @@ class LocalProcessExecutor(Executor):
                 if msg[0] == "ready":
                     slot.ready = True
                     slot.crash_streak = 0
+                    self._warmed = True
                 elif msg[0] == "done" and msg[1] == slot.job_id:
                     self._record_done(slot, msg[2])
                     slot.job_id = None
