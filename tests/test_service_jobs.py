@@ -194,8 +194,7 @@ def test_input_broken_in_worker_fails_job_not_worker(slow: ServerProcess, http: 
 
 def test_server_crash_restart_and_clean_stop(tmp_path: Path, fig9_stl: bytes) -> None:
     data = tmp_path / "data"
-    env = {"VISPLAN_DEBUG_JOB_DELAY": "1.5"}
-    srv = ServerProcess(data, workers=1, env=env).start()
+    srv = ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": "3"}).start()
     try:
         with httpx.Client(base_url=srv.url, timeout=30) as http:
             # a second server on the same data folder refuses to start
@@ -209,7 +208,7 @@ def test_server_crash_restart_and_clean_stop(tmp_path: Path, fig9_stl: bytes) ->
     wait_for(lambda: not alive(pid), 10, "the orphaned worker to die with its server")
     assert db_row(data, plans[0])["status"] == "running"  # as the crash left it
 
-    srv = ServerProcess(data, workers=1, env=env).start()
+    srv = ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": "1"}).start()
     try:
         with httpx.Client(base_url=srv.url, timeout=30) as http:
             finals = [wait_final(http, p) for p in plans]
