@@ -569,7 +569,11 @@ def sees_whole_target(
 
 
 def winding_number(
-    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, max_pairs: int = 1 << 20
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    points: np.ndarray,
+    max_pairs: int = 1 << 20,
+    closed: bool = False,
 ) -> np.ndarray:
     """Generalised winding number of a triangle mesh at query points (float64).
 
@@ -580,6 +584,9 @@ def winding_number(
     Parameters
     ----------
     vertices : (v, 3) float array.  faces : (f, 3) int array.  points : (k, 3) float array.
+    max_pairs : point/face pairs per vectorised chunk (memory bound).
+    closed : the mesh is closed (watertight); points outside its bounding box then get 0
+        without evaluation (they lie in the unbounded complement, where it is exactly 0).
 
     Returns
     -------
@@ -591,30 +598,40 @@ def winding_number(
     out = np.zeros(len(pts))
     if len(F) == 0 or len(pts) == 0:
         return out
+    todo = np.arange(len(pts))
+    if closed:
+        used = V[np.unique(F)]
+        lo, hi = used.min(axis=0), used.max(axis=0)
+        pad = 1e-9 * float(np.linalg.norm(hi - lo))
+        todo = np.nonzero(np.all((pts >= lo - pad) & (pts <= hi + pad), axis=1))[0]
     A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     chunk = max(1, max_pairs // len(F))
-    for s0 in range(0, len(pts), chunk):
-        q = pts[s0 : s0 + chunk, None, :]
-        a = A[None] - q
-        b = B[None] - q
-        c = C[None] - q
-        la = np.linalg.norm(a, axis=-1)
-        lb = np.linalg.norm(b, axis=-1)
-        lc = np.linalg.norm(c, axis=-1)
-        num = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+    for s0 in range(0, len(todo), chunk):
+        sel = todo[s0 : s0 + chunk]
+        q = pts[sel]
+        ax, ay, az = (A[None, :, k] - q[:, None, k] for k in range(3))
+        bx, by, bz = (B[None, :, k] - q[:, None, k] for k in range(3))
+        cx, cy, cz = (C[None, :, k] - q[:, None, k] for k in range(3))
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        lb = np.sqrt(bx * bx + by * by + bz * bz)
+        lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+        num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
         den = (
             la * lb * lc
-            + np.einsum("ijk,ijk->ij", a, b) * lc
-            + np.einsum("ijk,ijk->ij", b, c) * la
-            + np.einsum("ijk,ijk->ij", c, a) * lb
+            + (ax * bx + ay * by + az * bz) * lc
+            + (bx * cx + by * cy + bz * cz) * la
+            + (cx * ax + cy * ay + cz * az) * lb
         )
-        out[s0 : s0 + chunk] = np.arctan2(num, den).sum(axis=1) / (2.0 * np.pi)
+        out[sel] = np.arctan2(num, den).sum(axis=1) / (2.0 * np.pi)
     return out
 
 
-def inside_mesh(mesh, points: np.ndarray) -> np.ndarray:
-    """(k,) bool: winding number of ``mesh`` (anything with ``.vertices``/``.faces``) > 0.5."""
-    return winding_number(mesh.vertices, mesh.faces, points) > 0.5
+def inside_mesh(mesh, points: np.ndarray, closed: bool = False) -> np.ndarray:
+    """(k,) bool: winding number of ``mesh`` (anything with ``.vertices``/``.faces``) > 0.5.
+
+    ``closed``: see :func:`winding_number` (skip points outside the bounding box).
+    """
+    return winding_number(mesh.vertices, mesh.faces, points, closed=closed) > 0.5
 
 
 def load_triangles(path: str) -> np.ndarray:

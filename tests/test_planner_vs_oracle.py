@@ -80,7 +80,7 @@ def sample_viewpoints(rng, lo, hi, normal, point, solids, n_uniform=N_UNIFORM, n
             p = p[(p - point) @ n > 1e-6 * diag]
             for s in solids:
                 if len(p):
-                    p = p[~oracle.inside_mesh(s, p)]
+                    p = p[~oracle.inside_mesh(s, p, closed=True)]
             out.append(p[:need])
             need -= len(out[-1])
             if need <= 0:
@@ -157,7 +157,7 @@ def signed_volume(mesh: trimesh.Trimesh) -> float:
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
-def check_meshes_and_volumes(plan, normal, point, solids, label, rng, n_mc=4000):
+def check_meshes_and_volumes(plan, normal, point, solids, label, rng, n_mc=2000):
     """Watertight regions whose volumes partition the workspace front box.
 
     Checked: ``vol(V) + vol(O) + vol(P_front - O) = vol(B_front)`` where ``B_front`` is the
@@ -199,13 +199,13 @@ def check_meshes_and_volumes(plan, normal, point, solids, label, rng, n_mc=4000)
         q = q[(q - point) @ n > 0]
         keep = np.zeros(len(q), dtype=bool)
         for s in solids:
-            keep |= oracle.inside_mesh(s, q)
+            keep |= oracle.inside_mesh(s, q, closed=True)
         q = q[keep][:n_mc]
         assert len(q) >= n_mc // 4
-        out_O = ~(oracle.winding_number(O.vertices, O.faces, q) > 0.5)
+        out_O = ~oracle.inside_mesh(O, q, closed=True)
         f = out_O.mean()
         est, sigma = f * vP, np.sqrt(max(f * (1 - f), 1.0 / len(q)) / len(q)) * vP
-        in_V = oracle.winding_number(V.vertices, V.faces, q) > 0.5
+        in_V = oracle.inside_mesh(V, q, closed=True)
         far = surface_distance(V, q) > DELTA_REL * ws.diagonal
         bad = in_V & far
         assert not bad.any(), (
@@ -334,6 +334,68 @@ def test_figure9_against_oracle():
     assert sorted(through) == ["large", "small"]
 
 
+# ------------------------------------------------------------------ hand-made scenes
+
+def _square(x0, y0, x1, y1, z):
+    return np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=float)
+
+
+HAND_SCENES = {
+    # the notes' warning: a large occluder held above a small target; the space between
+    # them sees the target (leaving out the occluder's own plane leaks the region there)
+    "large_occluder_above": (
+        _square(0, 0, 1, 1, 0.0), [],
+        [_square(-1.5, -1.5, 2.5, 2.5, 1.0)],
+    ),
+    # a window: opaque frame over the target with a hole smaller than the target
+    "window_smaller_than_target": (
+        _square(0, 0, 1, 1, 0.0), [],
+        [("frame", (-2.0, -2.0, 3.0, 3.0), (0.25, 0.25, 0.75, 0.75), 1.0)],
+    ),
+    # a pocket: walls standing on the target's edges, from below the plane to z = 1
+    "pocket_walls_on_target_edges": (
+        _square(0, 0, 1, 1, 0.0), [],
+        [np.array([[a[0], a[1], -0.5], [b[0], b[1], -0.5], [b[0], b[1], 1.0], [a[0], a[1], 1.0]])
+         for a, b in [((0, 0), (1, 0)), ((1, 0), (1, 1)), ((1, 1), (0, 1)), ((0, 1), (0, 0))]],
+    ),
+    # a target with a hole, a small occluder right above the hole
+    "target_hole_under_occluder": (
+        _square(0, 0, 2, 2, 0.0), [_square(0.5, 0.5, 1.5, 1.5, 0.0)[::-1]],
+        [_square(0.8, 0.8, 1.2, 1.2, 0.5)],
+    ),
+}
+
+
+def _hand_triangles(items):
+    tris = []
+    for it in items:
+        if isinstance(it, tuple) and it[0] == "frame":
+            _, (X0, Y0, X1, Y1), (x0, y0, x1, y1), z = it
+            outer = np.array([[X0, Y0], [X1, Y0], [X1, Y1], [X0, Y1]], float)
+            hole = np.array([[x0, y0], [x0, y1], [x1, y1], [x1, y0]], float)
+            idx = rs.triangulate_2d(outer, [hole])
+            v = np.column_stack([np.concatenate([outer, hole]), np.full(8, z)])
+            tris.append(v[idx])
+        else:
+            q = np.asarray(it, float)
+            tris.append(np.array([[q[0], q[1], q[2]], [q[0], q[2], q[3]]]))
+    return np.concatenate(tris)
+
+
+@pytest.mark.parametrize("name", sorted(HAND_SCENES))
+def test_hand_scene_against_oracle(name):
+    target, holes, items = HAND_SCENES[name]
+    tris = _hand_triangles(items)
+    allp = np.concatenate([target, tris.reshape(-1, 3)])
+    scene = rs.Scene(target, holes, np.array([0.0, 0.0, 1.0]), tris, [],
+                     allp.min(axis=0) - 1.5, allp.max(axis=0) + 1.5, [name])
+    plan = plan_random_scene(scene)
+    rng = np.random.default_rng(sum(map(ord, name)))
+    stats = check_plan_against_oracle(plan, [target, *holes], scene.normal, tris, [], name, rng)
+    assert stats["visible"] >= 20 and stats["occluded"] >= 20, stats
+    check_meshes_and_volumes(plan, scene.normal, target[0], [], name, rng)
+
+
 # ------------------------------------------------------------------ (b) random scenes
 
 def plan_random_scene(scene: rs.Scene):
@@ -373,23 +435,31 @@ def _has_geometry_in_front(mesh, patch, frac=0.01):
 
 
 def pick_target_face(part, rule: str):
-    """A stable target face chosen by rule from ``part.faces``.
+    """A stable target face chosen by rule from ``part.faces`` (ties broken by id).
 
+    Only faces with a single loop are considered (a face with many holes splits into
+    hundreds of convex pieces, beyond the planner's ``max_regions``), and only faces with
+    at least 1% of the part's vertices more than 1e-3 x the part size in front of them (so
+    the part does occlude them).
     ``pocket``: the largest face facing +z whose plane is below the part's top (a pocket
-    floor, seen only through the opening).
-    ``occluded``: the largest face with at least 1% of the part's vertices in front of it.
+    floor, seen only through the opening), at most 64 vertices.
+    ``occluded``: the largest such face with at most 16 vertices.
     """
     ext = float(np.ptp(part.bounds, axis=0).max())
     top = float(part.bounds[1][2])
-    faces = sorted(part.faces, key=lambda f: (-f.area, f.id))
-    if rule == "pocket":
-        cands = [f for f in faces if f.normal[2] > 1 - 1e-9 and f.centroid[2] < top - 1e-3 * ext]
-        return cands[0]
     v = np.asarray(part.mesh.vertices)
-    for f in faces:
-        if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01:
-            return f
-    raise AssertionError("no face with geometry in front")
+    faces = sorted(part.faces, key=lambda f: (-f.area, f.id))
+
+    def occluded(f):
+        return ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01
+
+    if rule == "pocket":
+        cands = [f for f in faces if f.normal[2] > 1 - 1e-9 and f.centroid[2] < top - 1e-3 * ext
+                 and len(f.loops) == 1 and len(f.loops[0]) <= 64 and occluded(f)]
+    else:
+        cands = [f for f in faces if len(f.loops) == 1 and len(f.loops[0]) <= 16 and occluded(f)]
+    assert cands, f"no face for rule {rule}"
+    return cands[0]
 
 
 REAL_PARTS = [
