@@ -202,20 +202,23 @@ class PlanLinks(BaseModel):
     regions_glb: str
 
 
+_STATUS_EXAMPLE: dict[str, Any] = {
+    "id": "pln_0123456789abcdef0123", "status": "running", "part_id": _PLAN_EXAMPLE["part_id"],
+    "progress": {"fraction": 0.4, "stage": "occluded regions"}, "attempts": 1,
+    "timings": {"created_at": "2024-05-01T12:00:00Z", "started_at": "2024-05-01T12:00:01Z",
+                "finished_at": None, "queued_seconds": 1.0, "run_seconds": 2.5, "planner": {}},
+    "error": None, "notes": [], "request": _PLAN_EXAMPLE,
+    "links": {"self": "/v1/plans/pln_0123456789abcdef0123",
+              "part": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10",
+              "cancel": "/v1/plans/pln_0123456789abcdef0123/cancel",
+              "result": "/v1/plans/pln_0123456789abcdef0123/result",
+              "regions_glb": "/v1/plans/pln_0123456789abcdef0123/regions.glb"}}
+
+
 class PlanStatus(BaseModel):
     """A plan job: state, progress, timings, error and links."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [{
-        "id": "pln_0123456789abcdef0123", "status": "running", "part_id": _PLAN_EXAMPLE["part_id"],
-        "progress": {"fraction": 0.4, "stage": "occluded regions"}, "attempts": 1,
-        "timings": {"created_at": "2024-05-01T12:00:00Z", "started_at": "2024-05-01T12:00:01Z",
-                    "finished_at": None, "queued_seconds": 1.0, "run_seconds": 2.5, "planner": {}},
-        "error": None, "notes": [], "request": _PLAN_EXAMPLE,
-        "links": {"self": "/v1/plans/pln_0123456789abcdef0123",
-                  "part": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10",
-                  "cancel": "/v1/plans/pln_0123456789abcdef0123/cancel",
-                  "result": "/v1/plans/pln_0123456789abcdef0123/result",
-                  "regions_glb": "/v1/plans/pln_0123456789abcdef0123/regions.glb"}}]})
+    model_config = ConfigDict(json_schema_extra={"examples": [_STATUS_EXAMPLE]})
 
     id: str
     status: PlanState
@@ -232,6 +235,9 @@ class PlanStatus(BaseModel):
 
 class PlanPage(BaseModel):
     """One page of plans, newest first."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "items": [_STATUS_EXAMPLE], "next_cursor": "eyJzIjogNDJ9"}]})
 
     items: list[PlanStatus]
     next_cursor: Optional[str] = Field(None, description="Pass as ?cursor= for the next page.")

@@ -336,7 +336,7 @@ def test_openapi_has_examples_for_every_body(http: httpx.Client) -> None:
                     ref = content.get("schema", {}).get("$ref")
                     if ref and media == "application/json":
                         name = ref.rsplit("/", 1)[1]
-                        assert "examples" in schemas[name] or name in ("PlanPage",), name
+                        assert "examples" in schemas[name], name
 
 
 def test_async_client(server: ServerProcess, fig9_part: dict) -> None:
