@@ -22,11 +22,16 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from planner.convex import box_halfspaces, occluded_halfspaces, polytope_vertices
+import shapely
+from scipy.spatial import ConvexHull, QhullError
+from shapely.geometry import Polygon
+
+from planner.convex import box_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
 from planner.errors import PlanError, WorkspaceError
-from planner.part import Part
-from planner.polygon import merge_convex, plane_frame
+from planner.part import Face, Part
+from planner.polygon import PlaneFrame, merge_convex, plane_frame
 from planner.target import Target
+from planner.trees import ConvexNode, LoopNode, loop_tree, nest_islands, split_material
 
 ProgressFn = Callable[[float, str], None]
 
@@ -135,10 +140,13 @@ class Plan:
     components: list[Component]
     stats: dict[str, Any]
     warnings: list[str]
-    pieces: list[np.ndarray] = field(repr=False, default_factory=list)
-    piece_bounds: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)  # type: ignore[assignment]
+    regions: list[Node] = field(repr=False, default_factory=list)
+    solids: list[trimesh.Trimesh] = field(repr=False, default_factory=list)
     front: np.ndarray = field(repr=False, default=None)  # type: ignore[assignment]
     tol: float = 0.0
+    decomposition: list[dict[str, Any]] = field(repr=False, default_factory=list)
+    prune_depth: int | None = None
+    volume_given_up_bound: float = 0.0
 
     @property
     def visible_volume(self) -> float:
@@ -153,34 +161,31 @@ class Plan:
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(n,) bool: which points (n, 3) lie in the viewing region.
 
-        Evaluated on the exact half-space description of the regions (no mesh ray tests),
-        so points far from the boundary are always classified right. Within ``tol`` (1e-9
-        × the workspace diagonal) of the boundary a point counts as outside, so the answer
-        errs on the conservative side.
+        Evaluated on the exact description of the regions (the CSG of convex half-space
+        sets, and a float64 winding number for solids removed whole), never by mesh ray
+        tests, so points far from the boundary are always classified right. Within ``tol``
+        (1e-9 × the workspace diagonal) of the boundary a point counts as outside: the
+        answer errs on the conservative side.
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         inside = (p @ self.front[:, :3].T - self.front[:, 3] <= -self.tol).all(axis=1)
-        if not self.pieces:
-            return inside
-        lo, hi = self.piece_bounds
-        rows = np.vstack(self.pieces)
-        starts = np.cumsum([0] + [len(r) for r in self.pieces[:-1]])
         idx = np.flatnonzero(inside)
-        for chunk in np.array_split(idx, max(1, len(idx) // 256)):
-            if len(chunk) == 0:
-                continue
-            q = p[chunk]
-            # only pieces whose bounding box holds a point can hold it
-            near = ((q[:, None, :] >= lo[None] - self.tol) & (q[:, None, :] <= hi[None] + self.tol)).all(axis=2)
-            cand = np.flatnonzero(near.any(axis=0))
-            if len(cand) == 0:
-                continue
-            sub = [rows[starts[c] : starts[c] + len(self.pieces[c])] for c in cand]
-            r = np.vstack(sub)
-            s = np.cumsum([0] + [len(x) for x in sub[:-1]])
-            worst = np.maximum.reduceat(q @ r[:, :3].T - r[:, 3], s, axis=1)  # (k, pieces)
-            blocked = ((worst <= self.tol) & near[:, cand]).any(axis=1)
-            inside[chunk[blocked]] = False
+        if len(idx) == 0:
+            return inside
+        q = p[idx]
+        live = np.ones(len(q), dtype=bool)
+        convex = [r for r in self.regions if r.op == "convex"]
+        if convex:
+            live &= ~_any_convex(convex, q, self.tol)
+        for r in self.regions:
+            if r.op != "convex" and live.any():
+                sub = np.flatnonzero(live)
+                live[sub[r.holds(q[sub], self.tol, True)]] = False
+        for solid in self.solids:
+            if live.any():
+                sub = np.flatnonzero(live)
+                live[sub[winding_number(solid, q[sub]) > 0.5]] = False
+        inside[idx] = live
         return inside
 
     def summary(self) -> dict[str, Any]:
@@ -206,45 +211,275 @@ class Plan:
             },
             "stats": self.stats,
             "warnings": list(self.warnings),
+            "prune_depth": self.prune_depth,
+            "volume_given_up_bound": self.volume_given_up_bound,
+            "decomposition": self.decomposition,
         }
 
 
-def occluder_pieces(part: Part, target: Target, tol: float, clip: float) -> tuple[list[np.ndarray], int]:
-    """Convex pieces (each (k, 3)) of the faces of ``part`` that can block the target.
+@dataclass
+class Node:
+    """A region as a small CSG expression over convex half-space sets.
 
-    A face is kept when part of it lies more than ``clip`` in front of the target plane
-    and, for a closed solid, when its outward normal points toward some target vertex
-    (a blocked sight line must enter the solid through such a face).
-    Returns the pieces and the number of faces kept.
+    ``op`` is ``"convex"`` (``rows`` (q, 4), ``verts`` (k, 3) its polytope's vertices),
+    ``"union"`` of ``parts``, or ``"diff"``: ``parts[0]`` minus the union of ``parts[1:]``.
+    ``lo``, ``hi`` (3,) bound the region.
+    """
+
+    op: str
+    rows: np.ndarray | None = None
+    verts: np.ndarray | None = None
+    parts: list["Node"] = field(default_factory=list)
+    lo: np.ndarray = field(default=None)  # type: ignore[assignment]
+    hi: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def count(self) -> int:
+        """Number of convex leaves."""
+        return 1 if self.op == "convex" else sum(p.count() for p in self.parts)
+
+    def manifold(self) -> manifold3d.Manifold:
+        """The region as a manifold3d solid."""
+        if self.op == "convex":
+            return _manifold_hull(self.verts)
+        if self.op == "union":
+            return _union([p.manifold() for p in self.parts])
+        return self.parts[0].manifold() - _union([p.manifold() for p in self.parts[1:]])
+
+    def holds(self, pts: np.ndarray, tol: float, inclusive: bool = True) -> np.ndarray:
+        """(n,) bool: points (n, 3) in the region; on its boundary (within ``tol``) they count
+        as inside when ``inclusive``, outside otherwise (subtracted parts flip this, so a
+        boundary point is always counted occluded)."""
+        out = np.zeros(len(pts), dtype=bool)
+        near = ((pts >= self.lo - tol) & (pts <= self.hi + tol)).all(axis=1)
+        if not near.any():
+            return out
+        q = pts[near]
+        if self.op == "convex":
+            d = (q @ self.rows[:, :3].T - self.rows[:, 3]).max(axis=1)
+            res = d <= tol if inclusive else d <= -tol
+        elif self.op == "union":
+            res = np.zeros(len(q), dtype=bool)
+            for p in self.parts:
+                res |= p.holds(q, tol, inclusive)
+        else:
+            res = self.parts[0].holds(q, tol, inclusive)
+            for p in self.parts[1:]:
+                if res.any():
+                    res &= ~p.holds(q, tol, not inclusive)
+        out[near] = res
+        return out
+
+    def to_summary(self) -> dict[str, Any]:
+        """Operation counts, for the JSON result."""
+        if self.op == "convex":
+            return {"op": "convex", "planes": int(len(self.rows))}
+        return {"op": self.op, "parts": [p.to_summary() for p in self.parts]}
+
+
+def convex_node(rows: np.ndarray | None, front: np.ndarray, tol: float) -> Node | None:
+    """A convex node from half-spaces (q, 4), clipped to ``front`` (the workspace in front of
+    the target); None when the region is empty or flat."""
+    if rows is None:
+        return None
+    rows = np.vstack([rows, front])
+    verts = polytope_vertices(rows, tol)
+    if verts is None:
+        return None
+    return Node("convex", rows=rows, verts=verts, lo=verts.min(axis=0), hi=verts.max(axis=0))
+
+
+def union_node(nodes: Iterable[Node | None]) -> Node | None:
+    """The union of the non-empty nodes, or None."""
+    parts = [n for n in nodes if n is not None]
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    return Node("union", parts=parts, lo=np.min([p.lo for p in parts], axis=0),
+                hi=np.max([p.hi for p in parts], axis=0))
+
+
+def diff_node(a: Node | None, subtract: Iterable[Node | None]) -> Node | None:
+    """``a`` minus the union of the non-empty ``subtract`` nodes that meet its bounds."""
+    if a is None:
+        return None
+    bs = [b for b in subtract if b is not None and np.all(b.lo <= a.hi) and np.all(b.hi >= a.lo)]
+    if not bs:
+        return a
+    return Node("diff", parts=[a, *bs], lo=a.lo, hi=a.hi)
+
+
+@dataclass
+class _Ctx:
+    """What every region of one plan shares: the target, the clipping box, tolerances."""
+
+    target: Target
+    front: np.ndarray
+    tol: float
+    clip: float
+    prune_depth: int | None
+
+    def occluded(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+        rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
+        return convex_node(rows, self.front, self.tol)
+
+    def viewing(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+        return convex_node(viewing_halfspaces(poly3d, piece, tol=self.tol), self.front, self.tol)
+
+
+def _material_region(ctx: _Ctx, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> Node | None:
+    """O(material loop) = O(convex split of its kept polygon) − ∪ V(kept hole loops)."""
+    kept = loop.convex.kept_polygon(ctx.prune_depth)
+    mat = union_node(ctx.occluded(p, piece) for p in split_material(frame, kept))
+    holes = [
+        _hole_region(ctx, frame, h, piece)
+        for h in loop.children
+        if not (ctx.prune_depth is not None and h.level > ctx.prune_depth)
+    ]
+    return diff_node(mat, holes)
+
+
+def _hole_region(ctx: _Ctx, frame: PlaneFrame, hole: LoopNode, piece: np.ndarray) -> Node | None:
+    """V(hole loop) = V(hull) − ∪ O(gulfs, which are material) − ∪ O(island loops)."""
+    view = ctx.viewing(frame.to_3d(hole.convex.hull), piece)
+    if view is None:
+        return None
+    blockers: list[Node | None] = []
+    for g in hole.convex.children:  # gulfs of a hole: material, never pruned
+        blockers.extend(ctx.occluded(p, piece) for p in split_material(frame, g.kept_polygon(ctx.prune_depth)))
+    blockers.extend(_material_region(ctx, frame, isl, piece) for isl in hole.children)
+    return diff_node(view, blockers)
+
+
+def _triangle_pieces(part: Part, face: Face) -> list[np.ndarray]:
+    """Convex pieces of a face from its own triangles (Hertel–Mehlhorn merged), (k, 3) each."""
+    v = np.asarray(part.mesh.vertices)
+    tri = np.asarray(part.mesh.faces)[face.triangles]
+    if len(tri) == 1:
+        return [v[tri[0]]]
+    frame = plane_frame(face.normal, face.centroid)
+    used, local = np.unique(tri, return_inverse=True)
+    pts2d = frame.to_2d(v[used])
+    local = local.reshape(-1, 3)
+    p = pts2d[local]
+    ccw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+           - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) > 0
+    local[~ccw] = local[~ccw][:, ::-1]
+    return [v[used[cyc]] for cyc in merge_convex(pts2d, local)]
+
+
+@dataclass
+class _FaceJob:
+    """One occluding face (or a nest of coplanar faces) and how to evaluate it."""
+
+    face_ids: list[int]
+    frame: PlaneFrame | None = None
+    tree: LoopNode | None = None  # the loop tree, for faces wholly in front of the target
+    pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
+
+
+def _face_tree(part: Part, face: Face) -> tuple[PlaneFrame, LoopNode] | None:
+    """The loop tree of a face, or None when its loops do not rebuild its area (pinched)."""
+    frame = plane_frame(face.normal, face.centroid)
+    try:
+        tree = loop_tree(frame, face.loops, face.id)
+        poly = Polygon(tree.polygon.exterior, [h.polygon.exterior for h in tree.children])
+        if not poly.is_valid or abs(poly.area - face.area) > 1e-6 * max(face.area, 1e-300):
+            return None
+    except (ValueError, shapely.errors.GEOSException):
+        return None
+    return frame, tree
+
+
+def select_faces(part: Part, target: Target, tol: float, clip: float) -> tuple[list[Face], str]:
+    """The faces of ``part`` that can block the target, and which rule chose them.
+
+    Only faces reaching more than ``clip`` in front of the target plane can block. For a
+    closed solid a blocked sight line both enters and leaves the solid, so the faces whose
+    outward normal points toward some target point (``"front-facing"``) suffice, and so do
+    those pointing away from some target point (``"back-facing"``, exact once the solid
+    itself is also removed from the viewing region); the cheaper set is used. For an open
+    mesh every face in front is kept (``"all"``).
     """
     v = np.asarray(part.mesh.vertices)
     f = np.asarray(part.mesh.faces)
-    tv = np.vstack(target.pieces)
-    closed = part.watertight
-    pieces: list[np.ndarray] = []
-    kept = 0
     heights = v @ target.normal - target.offset
+    tv = np.vstack(target.pieces)
+    front, back, every = [], [], []
     for face in part.faces:
-        tri = f[face.triangles]
-        if heights[tri].max() <= clip:
+        if heights[f[face.triangles]].max() <= clip:
             continue
-        if closed and ((tv - face.centroid) @ face.normal).max() <= tol:
-            continue
-        kept += 1
-        if len(tri) == 1:
-            pieces.append(v[tri[0]])
-            continue
-        frame = plane_frame(face.normal, face.centroid)
-        used, local = np.unique(tri, return_inverse=True)
-        pts2d = frame.to_2d(v[used])
-        local = local.reshape(-1, 3)
-        p = pts2d[local]
-        ccw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-               - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) > 0
-        local[~ccw] = local[~ccw][:, ::-1]
-        for cyc in merge_convex(pts2d, local):
-            pieces.append(v[used[cyc]])
-    return pieces, kept
+        every.append(face)
+        s = (tv - face.centroid) @ face.normal
+        if s.max() > tol:
+            front.append(face)
+        if s.min() < -tol:
+            back.append(face)
+    if not part.watertight:
+        return every, "all"
+
+    def cost(faces: list[Face]) -> int:
+        return sum(len(fc.loops) + (len(fc.loops[0]) // 4 if len(fc.triangles) > 1 else 0) for fc in faces)
+
+    return (back, "back-facing") if cost(back) < cost(front) else (front, "front-facing")
+
+
+def face_jobs(part: Part, faces: list[Face], target: Target, clip: float) -> list[_FaceJob]:
+    """Group the selected faces into evaluation jobs: a loop tree for faces wholly in front
+    of the target (coplanar faces nested in one another's holes share one tree), convex
+    pieces from the triangles for faces that reach the target plane or whose loops pinch."""
+    v = np.asarray(part.mesh.vertices)
+    f = np.asarray(part.mesh.faces)
+    heights = v @ target.normal - target.offset
+    jobs: list[_FaceJob] = []
+    by_plane: dict[tuple, list[tuple[Face, PlaneFrame, LoopNode]]] = {}
+    for face in faces:
+        if len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip:
+            ft = _face_tree(part, face)
+            if ft is not None:
+                key = tuple(np.round(face.normal, 6)) + (round(face.offset / max(part.scale, 1e-300), 7),)
+                by_plane.setdefault(key, []).append((face, *ft))
+                continue
+        jobs.append(_FaceJob(face_ids=[face.id], pieces=_triangle_pieces(part, face)))
+    for group in by_plane.values():
+        frame = group[0][1]
+        trees = []
+        for face, fr, tree in group:
+            if fr is not frame:  # re-express in the group's frame
+                tree = loop_tree(frame, face.loops, face.id)
+            trees.append(tree)
+        for top in nest_islands(trees):
+            ids = _tree_face_ids(top)
+            jobs.append(_FaceJob(face_ids=ids, frame=frame, tree=top))
+    return jobs
+
+
+def _tree_face_ids(t: LoopNode) -> list[int]:
+    ids = [t.face_id] if t.face_id is not None else []
+    for ch in t.children:
+        ids.extend(i for i in _tree_face_ids(ch) if i not in ids)
+    return ids
+
+
+def winding_number(mesh: trimesh.Trimesh, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Generalised winding number (n,) of a closed mesh at points (n, 3), float64
+    (van Oosterom–Strackee solid angles / 4π): about 1 inside, 0 outside."""
+    tri = np.asarray(mesh.triangles, dtype=np.float64)
+    pts = np.asarray(points, dtype=np.float64)
+    out = np.zeros(len(pts))
+    lo, hi = tri.reshape(-1, 3).min(axis=0), tri.reshape(-1, 3).max(axis=0)
+    idx = np.flatnonzero(((pts >= lo) & (pts <= hi)).all(axis=1))
+    for s in range(0, len(idx), chunk):
+        q = pts[idx[s : s + chunk]]
+        a = tri[None, :, 0, :] - q[:, None, :]
+        b = tri[None, :, 1, :] - q[:, None, :]
+        c = tri[None, :, 2, :] - q[:, None, :]
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc
+               + np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb)
+        out[idx[s : s + chunk]] = (2.0 * np.arctan2(det, den)).sum(axis=1) / (4.0 * np.pi)
+    return out
 
 
 def _manifold_hull(vertices: np.ndarray) -> manifold3d.Manifold:
@@ -273,6 +508,82 @@ def _box_manifold(rows: np.ndarray, tol: float) -> manifold3d.Manifold:
     return _manifold_hull(verts)
 
 
+def _any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool: points (n, 3) inside (within ``tol``) any of the convex ``nodes``."""
+    lo = np.array([n.lo for n in nodes])
+    hi = np.array([n.hi for n in nodes])
+    rows = [n.rows for n in nodes]
+    starts = np.cumsum([0] + [len(r) for r in rows[:-1]])
+    allrows = np.vstack(rows)
+    out = np.zeros(len(q), dtype=bool)
+    for chunk in np.array_split(np.arange(len(q)), max(1, len(q) // 256)):
+        if len(chunk) == 0:
+            continue
+        pts = q[chunk]
+        near = ((pts[:, None, :] >= lo[None] - tol) & (pts[:, None, :] <= hi[None] + tol)).all(axis=2)
+        cand = np.flatnonzero(near.any(axis=0))
+        if len(cand) == 0:
+            continue
+        sub = [allrows[starts[c] : starts[c] + len(rows[c])] for c in cand]
+        r = np.vstack(sub)
+        s = np.cumsum([0] + [len(x) for x in sub[:-1]])
+        worst = np.maximum.reduceat(pts @ r[:, :3].T - r[:, 3], s, axis=1)
+        out[chunk] = ((worst <= tol) & near[:, cand]).any(axis=1)
+    return out
+
+
+def _solid_manifold(mesh: trimesh.Trimesh) -> manifold3d.Manifold | None:
+    """The closed mesh as a manifold3d solid, or None when manifold3d refuses it."""
+    try:
+        m = manifold3d.Manifold(manifold3d.Mesh64(
+            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint64)))
+    except Exception:  # noqa: BLE001 - manifold3d raises plain RuntimeError variants
+        return None
+    if m.status() != manifold3d.Error.NoError or m.is_empty():
+        return None
+    return m
+
+
+def _convex_volume(node: Node | None) -> float:
+    if node is None:
+        return 0.0
+    try:
+        return float(ConvexHull(node.verts).volume)
+    except QhullError:
+        return 0.0
+
+
+def _pruned_bound(ctx: _Ctx, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> float:
+    """An upper bound on the viewing-region volume that pruning gives up in this loop tree:
+    a filled hole loses at most V(hull of the hole), a filled gulf of a material polygon at
+    most O(hull of the gulf) (each clipped to the workspace in front of the target)."""
+    k = ctx.prune_depth
+    if k is None:
+        return 0.0
+    total = 0.0
+
+    def gulfs(node: ConvexNode) -> None:
+        nonlocal total
+        for ch in node.children:
+            if not ch.material and ch.depth > k:
+                total += _convex_volume(ctx.occluded(frame.to_3d(ch.hull), piece))
+            else:
+                gulfs(ch)
+
+    def walk(lp: LoopNode) -> None:
+        nonlocal total
+        gulfs(lp.convex)
+        for ch in lp.children:
+            if not ch.material and ch.level > k:
+                total += _convex_volume(ctx.viewing(frame.to_3d(ch.convex.hull), piece))
+            else:
+                walk(ch)
+
+    walk(loop)
+    return total
+
+
 def plan_visibility(
     part: Part,
     target: Target,
@@ -282,72 +593,90 @@ def plan_visibility(
     progress: ProgressFn | None = None,
     max_regions: int = DEFAULT_MAX_REGIONS,
 ) -> Plan:
-    """Compute the exact viewing region of ``target`` among the faces of ``part`` and of any
-    extra ``occluders`` (fixtures), within ``workspace`` (default: :meth:`Workspace.around`).
+    """Compute the viewing region of ``target`` among the faces of ``part`` and of any extra
+    ``occluders`` (fixtures), within ``workspace`` (default: :meth:`Workspace.around`).
 
-    ``prune_depth`` is accepted for API stability; pruning comes with the decomposition
-    trees and is not applied yet (the plan is exact).
+    Exact when ``prune_depth`` is None. With ``prune_depth=K`` the decomposition trees lose
+    their hole-type nodes deeper than ``K`` (holes filled, gulfs of material filled by the
+    hull): the region is then conservative (every point in it sees the whole target) and
+    ``plan.volume_given_up_bound`` bounds the volume given up.
     ``progress(fraction, stage)`` is called as the stages advance.
 
-    Raises :class:`PlanError` (kind ``too_complex``) when more than ``max_regions`` convex
-    occluded regions would have to be unioned.
+    Raises :class:`PlanError`: kind ``too_complex`` when more than ``max_regions`` convex
+    regions would have to be combined, ``bad_prune_depth`` for a depth below 1.
     """
     t_start = time.perf_counter()
     report = progress or (lambda frac, stage: None)
     ws = workspace if workspace is not None else Workspace.around(part)
+    if prune_depth is not None and (not isinstance(prune_depth, (int, np.integer)) or prune_depth < 1):
+        raise PlanError(f"prune_depth must be an integer >= 1 or None, got {prune_depth!r}",
+                        kind="bad_prune_depth")
     occluders = list(occluders)
     diag = ws.diagonal
     tol = PLANE_TOL * diag
     clip = CLIP_HEIGHT * diag
     warnings: list[str] = []
+    front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
+    ctx = _Ctx(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth)
+
+    report(0.0, "faces")
+    t0 = time.perf_counter()
+    jobs: list[_FaceJob] = []
+    solids: list[tuple[Part, manifold3d.Manifold]] = []
+    selection: dict[str, str] = {}
+    faces_kept = 0
     for p in [part, *occluders]:
         if not p.watertight:
             warnings.append(
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
                 "polygons (no back-face culling)"
             )
-    if prune_depth is not None:
-        warnings.append("prune_depth is not applied yet: the plan is exact")
-
-    report(0.0, "faces")
-    t0 = time.perf_counter()
-    pieces: list[np.ndarray] = []
-    faces_kept = 0
-    for p in [part, *occluders]:
-        pc, kept = occluder_pieces(p, target, tol, clip)
-        pieces.extend(pc)
-        faces_kept += kept
+        faces, rule = select_faces(p, target, tol, clip)
+        if rule == "back-facing":
+            solid = _solid_manifold(p.mesh)
+            if solid is None:  # cannot remove the solid itself: use the front-facing set
+                v = np.asarray(p.mesh.vertices)
+                tv = np.vstack(target.pieces)
+                faces = [fc for fc in p.faces
+                         if (v[np.asarray(p.mesh.faces)[fc.triangles]] @ target.normal - target.offset).max() > clip
+                         and ((tv - fc.centroid) @ fc.normal).max() > tol]
+                rule = "front-facing"
+            else:
+                solids.append((p, solid))
+        selection[p.name] = rule
+        faces_kept += len(faces)
+        jobs.extend(face_jobs(p, faces, target, clip))
     t_faces = time.perf_counter() - t0
 
-    front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
     report(0.05, "convex regions")
     t0 = time.perf_counter()
-    regions: list[np.ndarray] = []
-    region_vertices: list[np.ndarray] = []
-    hulls: dict[int, list[manifold3d.Manifold]] = {}
-    total = max(1, len(pieces) * len(target.pieces))
+    regions: list[Node] = []
+    by_piece: dict[int, list[Node]] = {}
+    n_convex = 0
+    bound = 0.0
+    total = max(1, len(jobs) * len(target.pieces))
     done = 0
-    for b in pieces:
-        for j, t in enumerate(target.pieces):
+    for j, piece in enumerate(target.pieces):
+        for job in jobs:
             done += 1
-            rows = occluded_halfspaces(b, t, target.normal, tol=tol, clip=clip)
-            if rows is None:
+            if job.tree is not None:
+                node = _material_region(ctx, job.frame, job.tree, piece)
+                bound += _pruned_bound(ctx, job.frame, job.tree, piece)
+            else:
+                node = union_node(ctx.occluded(b, piece) for b in job.pieces)
+            if node is None:
                 continue
-            rows = np.vstack([rows, front])
-            verts = polytope_vertices(rows, tol)
-            if verts is None:
-                continue
-            regions.append(rows)
-            region_vertices.append(verts)
-            if len(regions) > max_regions:
+            regions.append(node)
+            by_piece.setdefault(j, []).append(node)
+            n_convex += node.count()
+            if n_convex > max_regions:
                 raise PlanError(
-                    f"the plan needs more than {max_regions} convex occluded regions "
-                    f"({len(pieces)} occluder pieces x {len(target.pieces)} target pieces); "
+                    f"the plan needs more than {max_regions} convex regions "
+                    f"({len(jobs)} occluding faces x {len(target.pieces)} target pieces); "
                     "choose a smaller or simpler target (fewer holes), a smaller workspace, "
-                    "or raise max_regions",
+                    "a prune depth, or raise max_regions",
                     kind="too_complex",
                 )
-            hulls.setdefault(j, []).append(_manifold_hull(verts))
             if done % 200 == 0:
                 report(0.05 + 0.6 * done / total, "convex regions")
     t_convex = time.perf_counter() - t0
@@ -356,10 +685,9 @@ def plan_visibility(
     t0 = time.perf_counter()
     # union per target piece first: those regions share their apex side and overlap in
     # simple ways, which halves the time of one flat union on real parts
-    per_piece = [manifold3d.Manifold.batch_boolean(h, manifold3d.OpType.Add) for h in hulls.values()]
-    occluded = _union(per_piece)
+    per_piece = [_union([n.manifold() for n in nodes]) for nodes in by_piece.values()]
     front_box = _box_manifold(front, tol)
-    occluded = occluded ^ front_box  # intersection, to keep it inside the workspace
+    occluded = _union(per_piece + [s for _, s in solids]) ^ front_box
     occluded.volume()  # force evaluation for the timing
     t_union = time.perf_counter() - t0
 
@@ -377,19 +705,28 @@ def plan_visibility(
             Component(index=i, volume=float(m.volume()), centroid=np.asarray(mesh.center_mass), mesh=mesh)
         )
     if len(kept_parts) != len(parts):
-        visible = manifold3d.Manifold.batch_boolean(kept_parts, manifold3d.OpType.Add) if kept_parts else manifold3d.Manifold()
+        visible = _union(kept_parts)
     visible_mesh = _to_trimesh(visible)
     occluded_mesh = _to_trimesh(occluded)
     t_diff = time.perf_counter() - t0
 
+    decomposition = [
+        {"face_ids": job.face_ids, "loop_tree": job.tree.to_dict(), **job.tree.count()}
+        for job in jobs if job.tree is not None
+    ]
     stats = {
         "triangles": int(len(part.mesh.faces)) + sum(int(len(o.mesh.faces)) for o in occluders),
         "faces": len(part.faces) + sum(len(o.faces) for o in occluders),
         "occluding_faces": faces_kept,
-        "occluder_pieces": len(pieces),
+        "face_selection": selection,
+        "face_jobs": len(jobs),
+        "tree_faces": len(decomposition),
         "target_pieces": len(target.pieces),
-        "convex_regions": len(regions),
+        "convex_regions": n_convex,
+        "solids_removed": len(solids),
         "slivers_dropped": len(parts) - len(kept_parts),
+        "prune_depth": prune_depth,
+        "volume_given_up_bound": bound,
         "timings_s": {
             "faces": t_faces,
             "convex_regions": t_convex,
@@ -409,11 +746,11 @@ def plan_visibility(
         components=components,
         stats=stats,
         warnings=warnings,
-        pieces=regions,
+        regions=regions,
+        solids=[p.mesh for p, _ in solids],
         front=front,
-        piece_bounds=(
-            np.array([v.min(axis=0) for v in region_vertices]).reshape(-1, 3),
-            np.array([v.max(axis=0) for v in region_vertices]).reshape(-1, 3),
-        ),
         tol=tol,
+        decomposition=decomposition,
+        prune_depth=prune_depth,
+        volume_given_up_bound=bound,
     )
