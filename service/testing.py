@@ -35,6 +35,7 @@ class ServerProcess:
         self.data_dir = Path(data_dir)
         self.workers = workers
         self.env = dict(env or {})
+        self._fixed_port = port is not None
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log_path = Path(log_path) if log_path else self.data_dir.parent / (
@@ -42,7 +43,20 @@ class ServerProcess:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, timeout: float = 60.0) -> "ServerProcess":
-        """Start the server and wait until /readyz answers 200."""
+        """Start the server and wait until /readyz answers 200. If another process took the
+        free port in the meantime, try again on a new one."""
+        for attempt in range(3):
+            try:
+                return self._start(timeout)
+            except RuntimeError as e:
+                if self._fixed_port or "address already in use" not in str(e).lower() \
+                        or attempt == 2:
+                    raise
+                self.port = free_port()
+                self.url = f"http://127.0.0.1:{self.port}"
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def _start(self, timeout: float) -> "ServerProcess":
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
