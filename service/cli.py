@@ -11,6 +11,9 @@ Subcommands:
 - ``visplan view PLAN.json VIEWPOINT_ID --out view.png``: render the camera image from a
   viewpoint of a plan written with ``--camera ... --json``.
 - ``visplan serve``: run the HTTP API with its workers.
+- ``visplan experiment --out DIR [--seed N]``: the seed's camera-placement experiment in
+  simulation (calibrate, localize, place the camera at views A-D, render, measure); writes
+  ``DIR/A.png`` ... ``DIR/D.png`` and ``DIR/report.json``.
 """
 
 from __future__ import annotations
@@ -275,12 +278,34 @@ def _add_planner_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPars
     p.set_defaults(func=_cmd_view)
 
 
+def _add_experiment(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("experiment", help="run the seed's camera-placement experiment in simulation")
+    p.add_argument("--out", required=True, help="folder for A.png ... D.png and report.json")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampling and the simulation (default 0)")
+
+    def run(args: argparse.Namespace) -> int:
+        from robot_adapter.experiment import run_experiment  # late: the other commands need no robot stack
+
+        report = run_experiment(args.out, seed=args.seed)
+        for v in report["views"]:
+            print(f"{v['name']} {v['kind']:<11} {v['hole']:<5} seen {v['seen_fraction']:.6f} "
+                  f"placement error {v['position_error']:.3f} mm")
+        cal, loc = report["calibration"], report["localization"]
+        print(f"calibration error {cal['rotation_error_deg']:.4f} deg {cal['translation_error'] * 1e3:.4f} mm; "
+              f"localization error {loc['rotation_error_deg']:.4f} deg {loc['translation_error'] * 1e3:.4f} mm")
+        print(f"wrote {os.path.join(args.out, 'report.json')}")
+        return 0
+
+    p.set_defaults(func=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``visplan`` command, with every subcommand."""
     parser = argparse.ArgumentParser(prog="visplan", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _add_planner_commands(sub)
     _add_serve(sub)
+    _add_experiment(sub)
     return parser
 
 
