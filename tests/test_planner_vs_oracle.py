@@ -12,6 +12,7 @@ and the volumes partition the workspace's front half-space box.
 
 from __future__ import annotations
 
+import zlib
 from collections import defaultdict
 
 import manifold3d
@@ -27,9 +28,14 @@ planner = pytest.importorskip("planner")
 
 #: viewpoints this close to the region boundary (x workspace diagonal) may disagree
 DELTA_REL = 1e-3
-#: viewpoints per scene: uniform in the workspace front box, plus near the target
+#: an oracle-occluded viewpoint farther than this (x diagonal) from the boundary must not be
+#: inside the region (contains() is documented to err on the conservative side)
+CONSERVATIVE_REL = 1e-6
+#: viewpoints per scene: uniform in the workspace front box, plus near the target and the
+#: viewing region, plus close to the viewing region's surface
 N_UNIFORM = 2000
 N_NEAR = 1000
+N_BOUNDARY = 500
 #: target sample spacing = target diameter / SAMPLE_DENSITY (the exact witness step makes
 #: the oracle's answer independent of it; it only speeds up finding occlusions)
 SAMPLE_DENSITY = 12
@@ -118,6 +124,18 @@ def check_plan_against_oracle(plan, loops, normal, triangles, solids, label, rng
         pad = 0.1 * (v_hi - v_lo)
         near.append((v_lo - pad, v_hi + pad))
     pts = sample_viewpoints(rng, lo, hi, normal, point, solids, near_boxes=near)
+    if len(plan.visible_region.faces) and N_BOUNDARY:
+        # viewpoints close to the viewing region's surface, for the conservative check
+        surf, _ = trimesh.sample.sample_surface(plan.visible_region, N_BOUNDARY,
+                                                seed=int(rng.integers(2**31)))
+        dirs = rng.normal(size=surf.shape)
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        q = surf + dirs * (diag * 10 ** rng.uniform(-5.5, -3, size=(len(surf), 1)))
+        n_unit = np.asarray(normal, float) / np.linalg.norm(normal)
+        ok = np.all((q >= lo) & (q <= hi), axis=1) & ((q - point) @ n_unit > 1e-6 * diag)
+        for s in solids:
+            ok[ok] &= ~oracle.inside_mesh(s, q[ok], closed=True)
+        pts = np.concatenate([pts, q[ok]])
 
     samples = oracle.target_samples(outer, holes, SAMPLE_DENSITY)
     truth = oracle.sees_whole_target(pts, samples, triangles, normal, point, target_loops=loops)
@@ -145,8 +163,16 @@ def check_plan_against_oracle(plan, loops, normal, triangles, solids, label, rng
     wn = oracle.winding_number(plan.visible_region.vertices, plan.visible_region.faces, pts) > 0.5
     bad = far & (wn != truth)
     assert not bad.any(), report(bad, "winding_number(visible_region)>0.5")
+
+    # conservative near the boundary: an occlusion the oracle finds is a real one, so no
+    # such viewpoint may be in the region unless it is within CONSERVATIVE_REL x diag of
+    # the boundary (float noise of both sides)
+    bad = (d > CONSERVATIVE_REL * diag) & got & ~truth
+    assert not bad.any(), report(bad, "plan.contains (near the boundary)")
+    near_band = (d > CONSERVATIVE_REL * diag) & ~far
     return {"points": len(pts), "checked": int(far.sum()), "visible": int((truth & far).sum()),
-            "occluded": int((~truth & far).sum())}
+            "occluded": int((~truth & far).sum()),
+            "near_boundary_occluded": int((near_band & ~truth).sum())}
 
 
 def signed_volume(mesh: trimesh.Trimesh) -> float:
@@ -193,15 +219,22 @@ def check_meshes_and_volumes(plan, normal, point, solids, label, rng, n_mc=2000)
         P = P + (to_manifold(s) ^ B)
     vP = P.volume()
     if vP > 0:
-        lo_p, hi_p = P.bounding_box()[:3], P.bounding_box()[3:]
-        q = rng.uniform(lo_p, hi_p, size=(4 * n_mc, 3))
+        # uniform points in P_front: rejection sampling in its bounding box
+        bb = P.bounding_box()
+        lo_p, hi_p = np.array(bb[:3]), np.array(bb[3:])
         n = np.asarray(normal, float)
-        q = q[(q - point) @ n > 0]
-        keep = np.zeros(len(q), dtype=bool)
-        for s in solids:
-            keep |= oracle.inside_mesh(s, q, closed=True)
-        q = q[keep][:n_mc]
-        assert len(q) >= n_mc // 4
+        got_q = []
+        for _ in range(40):
+            q = rng.uniform(lo_p, hi_p, size=(2 * n_mc, 3))
+            q = q[(q - point) @ n > 0]
+            keep = np.zeros(len(q), dtype=bool)
+            for s in solids:
+                keep |= oracle.inside_mesh(s, q, closed=True)
+            got_q.append(q[keep])
+            if sum(map(len, got_q)) >= n_mc:
+                break
+        q = np.concatenate(got_q)[:n_mc]
+        assert len(q) >= 50, f"{label}: could not sample the solid"
         out_O = ~oracle.inside_mesh(O, q, closed=True)
         f = out_O.mean()
         est, sigma = f * vP, np.sqrt(max(f * (1 - f), 1.0 / len(q)) / len(q)) * vP
@@ -412,14 +445,14 @@ def plan_random_scene(scene: rs.Scene):
     return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures)
 
 
-@settings(max_examples=24, derandomize=True, deadline=None, database=None,
+@settings(max_examples=60, derandomize=True, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(scene=rs.scenes())
 def test_random_scenes_against_oracle(scene):
     plan = plan_random_scene(scene)
     loops = [scene.target, *scene.target_holes]
     label = "random scene " + scene.describe()
-    rng = np.random.default_rng(abs(hash(scene.describe())) % (2**32))
+    rng = np.random.default_rng(zlib.crc32(scene.describe().encode()))
     check_plan_against_oracle(plan, loops, scene.normal, scene.all_triangles(), scene.fixtures,
                               label, rng)
     check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
