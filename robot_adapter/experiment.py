@@ -33,8 +33,9 @@ Decisions (documented)
   by ~0.1-0.2 mm). With ``delta = PLACEMENT_BUDGET`` (0.25 mm, part units mm) and ``n`` the
   outward normal of the boundary face at the candidate ``p`` (the camera looking at the
   target centre from every point), a candidate is *accepted* when
-  ``f(p) == 1`` (inside), ``f(p + delta n) < 1`` (a move of the placement budget out of the
-  region hides part of the target: the occluder's edge touches the target's image) and
+  ``f(p) == 1`` (inside), ``f(p + delta n) <= 1 - TOUCH_MIN`` (a move of the placement
+  budget out of the region hides at least 1e-4 of the target, above the coarse measure's
+  noise: the occluder's edge touches the target's image) and
   ``f(p + delta n) >= 0.98`` (the same move still sees 98 %). The critical view of
   ``plan_viewpoints`` is taken when accepted; otherwise (e.g. the small hole, whose critical
   view lies next to the plate, where sight lines graze the hole's edge and 0.25 mm hides a
@@ -72,6 +73,7 @@ from robot_adapter.transforms import gripper2world_for_view, scale_translation
 
 __all__ = [
     "PLACEMENT_BUDGET",
+    "TOUCH_MIN",
     "MIN_CRITICAL_SEEN",
     "CriticalChoice",
     "front_occluders",
@@ -85,6 +87,9 @@ __all__ = [
 PLACEMENT_BUDGET = 0.25
 #: a critical view still sees at least this fraction of the target (the issue's check)
 MIN_CRITICAL_SEEN = 0.98
+#: a critical view's occluder must hide at least this fraction of the target after the
+#: outward move (above the coarse measure's sampling noise): the edge visibly touches
+TOUCH_MIN = 1e-4
 #: samples of the coarse seen-fraction measure used to score candidates
 _SCORE_SAMPLES = 20_000
 
@@ -149,7 +154,8 @@ class CriticalChoice:
     seen_at : float
         Coarse seen fraction at ``position`` (1.0).
     seen_beyond : float
-        Coarse seen fraction at ``position + PLACEMENT_BUDGET * normal`` (in [0.98, 1)).
+        Coarse seen fraction at ``position + PLACEMENT_BUDGET * normal`` (in
+        [0.98, 1 - TOUCH_MIN] when accepted).
     accepted : bool
         Whether the rule's conditions hold (False only when no candidate passed; the best
         one is returned anyway).
@@ -241,9 +247,9 @@ def choose_critical(plan: Plan, viewpoint: Viewpoint, camera: Camera, occluders:
         scored += 1
         fa = f(p)
         fb = f(p + PLACEMENT_BUDGET * n) if fa >= 1.0 else 0.0
-        ok = fa >= 1.0 and MIN_CRITICAL_SEEN <= fb < 1.0
+        ok = fa >= 1.0 and MIN_CRITICAL_SEEN <= fb <= 1.0 - TOUCH_MIN
         ch = CriticalChoice(np.asarray(p, float), np.asarray(n, float), source, fa, fb, ok, 0)
-        key = (int(ok), fb if fb < 1.0 else -1.0)
+        key = (int(ok), fb if fb <= 1.0 - TOUCH_MIN else -1.0)
         if best is None or key > best[0]:
             best = (key, ch)
         return ch
@@ -391,8 +397,9 @@ def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration
         "calibration": errs["calibration"],
         "localization": errs["localization"],
         "critical_rule": (f"critical view on the occlusion boundary with f(p) = 1 and {MIN_CRITICAL_SEEN} <= "
-                          f"f(p + {PLACEMENT_BUDGET} n) < 1 (n outward boundary normal, mm); the planner's own "
-                          "critical view if it passes, else the least sensitive of the boundary samples"),
+                          f"f(p + {PLACEMENT_BUDGET} n) <= 1 - {TOUCH_MIN} (n outward boundary normal, mm); "
+                          "the planner's own critical view if it passes, else the least sensitive of the "
+                          "boundary samples"),
         "timings": times,
     }
     if out_dir is not None:

@@ -13,7 +13,7 @@ import pytest
 
 from planner.camera import Camera
 from planner.scenes import figure9
-from robot_adapter.experiment import MIN_CRITICAL_SEEN, PLACEMENT_BUDGET, front_occluders, hole_of
+from robot_adapter.experiment import MIN_CRITICAL_SEEN, PLACEMENT_BUDGET, TOUCH_MIN, front_occluders, hole_of
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def test_critical_views_see_98_percent_with_an_edge_touching(run):
         # on the boundary: the planned point sees everything, a move of the placement budget
         # outwards brings the occluder's edge over the target's image, still >= 98 %
         assert c["seen_at"] == 1.0 and c["step_beyond"] == PLACEMENT_BUDGET
-        assert c["accepted"] and MIN_CRITICAL_SEEN <= c["seen_beyond"] < 1.0
+        assert c["accepted"] and MIN_CRITICAL_SEEN <= c["seen_beyond"] <= 1.0 - TOUCH_MIN
         assert v["edge_touch"]["touches"]
         assert v["edge_touch"]["seen_fraction_beyond_reached"] < 1.0
 
