@@ -159,8 +159,9 @@ class PlanRequest(BaseModel):
     target: Union[FaceTarget, PolygonTarget]
     workspace: Optional[WorkspaceBox] = Field(
         None, description="Default: a box around the part several times its size.")
-    prune_depth: Optional[int] = Field(None, ge=0, le=64,
-                                       description="Depth of the occluder pruning tree.")
+    prune_depth: Optional[int] = Field(
+        None, ge=1, le=64, description="Prune the decomposition trees below this depth: a "
+        "conservative region, computed faster (null: exact).")
     occluder_part_ids: list[Annotated[str, Field(min_length=1, max_length=64)]] = Field(
         default_factory=list, max_length=32,
         description="Extra occluders (fixtures), as ids of parts you uploaded.")

@@ -212,7 +212,7 @@ def test_idempotency_key(http: httpx.Client, fig9_part: dict) -> None:
     ({"part_id": "prt_doesnotexist"}, "unknown_part"),
     ({"occluder_part_ids": ["prt_doesnotexist"]}, "unknown_part"),
     ({"target": {"face_id": 1, "polygon": [[0, 0, 0]]}}, "invalid_request"),
-    ({"prune_depth": -1}, "invalid_request"),
+    ({"prune_depth": 0}, "invalid_request"),
 ])
 def test_invalid_plans_are_422_at_once(http: httpx.Client, fig9_part: dict, change: dict,
                                        kind: str | None) -> None:
