@@ -31,7 +31,7 @@ from planner.errors import PlanError, WorkspaceError
 from planner.part import Face, Part
 from planner.polygon import PlaneFrame, merge_convex, plane_frame
 from planner.target import Target
-from planner.trees import ConvexNode, LoopNode, loop_tree, nest_islands, split_material
+from planner.trees import ConvexNode, LoopNode, face_loop_trees, split_material, tree_face_ids
 
 ProgressFn = Callable[[float, str], None]
 
@@ -144,7 +144,7 @@ class Plan:
     solids: list[trimesh.Trimesh] = field(repr=False, default_factory=list)
     front: np.ndarray = field(repr=False, default=None)  # type: ignore[assignment]
     tol: float = 0.0
-    decomposition: list[dict[str, Any]] = field(repr=False, default_factory=list)
+    trees: list[dict[str, Any]] = field(repr=False, default_factory=list)
     prune_depth: int | None = None
     volume_given_up_bound: float = 0.0
 
@@ -213,7 +213,7 @@ class Plan:
             "warnings": list(self.warnings),
             "prune_depth": self.prune_depth,
             "volume_given_up_bound": self.volume_given_up_bound,
-            "decomposition": self.decomposition,
+            "decomposition": {"method": self.stats.get("decomposition"), "trees": self.trees},
         }
 
 
@@ -378,19 +378,6 @@ class _FaceJob:
     pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
 
 
-def _face_tree(part: Part, face: Face) -> tuple[PlaneFrame, LoopNode] | None:
-    """The loop tree of a face, or None when its loops do not rebuild its area (pinched)."""
-    frame = plane_frame(face.normal, face.centroid)
-    try:
-        tree = loop_tree(frame, face.loops, face.id)
-        poly = Polygon(tree.polygon.exterior, [h.polygon.exterior for h in tree.children])
-        if not poly.is_valid or abs(poly.area - face.area) > 1e-6 * max(face.area, 1e-300):
-            return None
-    except (ValueError, shapely.errors.GEOSException):
-        return None
-    return frame, tree
-
-
 def select_faces(part: Part, target: Target, tol: float, clip: float) -> tuple[list[Face], str]:
     """The faces of ``part`` that can block the target, and which rule chose them.
 
@@ -424,41 +411,28 @@ def select_faces(part: Part, target: Target, tol: float, clip: float) -> tuple[l
     return (back, "back-facing") if cost(back) < cost(front) else (front, "front-facing")
 
 
-def face_jobs(part: Part, faces: list[Face], target: Target, clip: float) -> list[_FaceJob]:
-    """Group the selected faces into evaluation jobs: a loop tree for faces wholly in front
-    of the target (coplanar faces nested in one another's holes share one tree), convex
-    pieces from the triangles for faces that reach the target plane or whose loops pinch."""
+def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
+              decomposition: str = "trees") -> list[_FaceJob]:
+    """Group the selected faces into evaluation jobs: with ``decomposition="trees"`` a loop
+    tree for faces wholly in front of the target (coplanar faces nested in one another's
+    holes share one tree); convex pieces from the triangles for the rest (faces that reach
+    the target plane or whose loops pinch), and for every face with ``"pieces"``."""
     v = np.asarray(part.mesh.vertices)
     f = np.asarray(part.mesh.faces)
     heights = v @ target.normal - target.offset
+    treeable = []
     jobs: list[_FaceJob] = []
-    by_plane: dict[tuple, list[tuple[Face, PlaneFrame, LoopNode]]] = {}
     for face in faces:
-        if len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip:
-            ft = _face_tree(part, face)
-            if ft is not None:
-                key = tuple(np.round(face.normal, 6)) + (round(face.offset / max(part.scale, 1e-300), 7),)
-                by_plane.setdefault(key, []).append((face, *ft))
-                continue
+        if decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip:
+            treeable.append(face)
+        else:
+            jobs.append(_FaceJob(face_ids=[face.id], pieces=_triangle_pieces(part, face)))
+    trees, rejected = face_loop_trees(part, treeable)
+    for face in rejected:
         jobs.append(_FaceJob(face_ids=[face.id], pieces=_triangle_pieces(part, face)))
-    for group in by_plane.values():
-        frame = group[0][1]
-        trees = []
-        for face, fr, tree in group:
-            if fr is not frame:  # re-express in the group's frame
-                tree = loop_tree(frame, face.loops, face.id)
-            trees.append(tree)
-        for top in nest_islands(trees):
-            ids = _tree_face_ids(top)
-            jobs.append(_FaceJob(face_ids=ids, frame=frame, tree=top))
+    for frame, top in trees:
+        jobs.append(_FaceJob(face_ids=tree_face_ids(top), frame=frame, tree=top))
     return jobs
-
-
-def _tree_face_ids(t: LoopNode) -> list[int]:
-    ids = [t.face_id] if t.face_id is not None else []
-    for ch in t.children:
-        ids.extend(i for i in _tree_face_ids(ch) if i not in ids)
-    return ids
 
 
 def winding_number(mesh: trimesh.Trimesh, points: np.ndarray, chunk: int = 256) -> np.ndarray:
@@ -592,6 +566,7 @@ def plan_visibility(
     prune_depth: int | None = None,
     progress: ProgressFn | None = None,
     max_regions: int = DEFAULT_MAX_REGIONS,
+    decomposition: str = "trees",
 ) -> Plan:
     """Compute the viewing region of ``target`` among the faces of ``part`` and of any extra
     ``occluders`` (fixtures), within ``workspace`` (default: :meth:`Workspace.around`).
@@ -601,6 +576,9 @@ def plan_visibility(
     hull): the region is then conservative (every point in it sees the whole target) and
     ``plan.volume_given_up_bound`` bounds the volume given up.
     ``progress(fraction, stage)`` is called as the stages advance.
+    ``decomposition`` is ``"trees"`` (the seed's loop and convex trees, one convex region
+    per hole) or ``"pieces"`` (every occluding face split into convex pieces: the plain
+    union; pruning needs the trees).
 
     Raises :class:`PlanError`: kind ``too_complex`` when more than ``max_regions`` convex
     regions would have to be combined, ``bad_prune_depth`` for a depth below 1.
@@ -611,6 +589,9 @@ def plan_visibility(
     if prune_depth is not None and (not isinstance(prune_depth, (int, np.integer)) or prune_depth < 1):
         raise PlanError(f"prune_depth must be an integer >= 1 or None, got {prune_depth!r}",
                         kind="bad_prune_depth")
+    if decomposition not in ("trees", "pieces"):
+        raise PlanError(f"decomposition must be 'trees' or 'pieces', got {decomposition!r}",
+                        kind="bad_decomposition")
     occluders = list(occluders)
     diag = ws.diagonal
     tol = PLANE_TOL * diag
@@ -645,7 +626,7 @@ def plan_visibility(
                 solids.append((p, solid))
         selection[p.name] = rule
         faces_kept += len(faces)
-        jobs.extend(face_jobs(p, faces, target, clip))
+        jobs.extend(face_jobs(p, faces, target, clip, decomposition))
     t_faces = time.perf_counter() - t0
 
     report(0.05, "convex regions")
@@ -710,7 +691,7 @@ def plan_visibility(
     occluded_mesh = _to_trimesh(occluded)
     t_diff = time.perf_counter() - t0
 
-    decomposition = [
+    trees = [
         {"face_ids": job.face_ids, "loop_tree": job.tree.to_dict(), **job.tree.count()}
         for job in jobs if job.tree is not None
     ]
@@ -720,7 +701,8 @@ def plan_visibility(
         "occluding_faces": faces_kept,
         "face_selection": selection,
         "face_jobs": len(jobs),
-        "tree_faces": len(decomposition),
+        "decomposition": decomposition,
+        "tree_faces": len(trees),
         "target_pieces": len(target.pieces),
         "convex_regions": n_convex,
         "solids_removed": len(solids),
@@ -750,7 +732,7 @@ def plan_visibility(
         solids=[p.mesh for p, _ in solids],
         front=front,
         tol=tol,
-        decomposition=decomposition,
+        trees=trees,
         prune_depth=prune_depth,
         volume_given_up_bound=bound,
     )

@@ -32,7 +32,8 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from planner.polygon import PlaneFrame, convex_pieces
+from planner.part import Face, Part
+from planner.polygon import PlaneFrame, convex_pieces, plane_frame
 
 #: gulfs smaller than this fraction of their hull's area are numerical slivers
 SLIVER_AREA = 1e-12
@@ -213,3 +214,54 @@ def split_material(frame: PlaneFrame, poly: Polygon) -> list[np.ndarray]:
         holes = [np.asarray(r.coords)[:-1] for r in p.interiors]
         out.extend(convex_pieces(frame, outer, holes))
     return out
+
+
+def _face_tree(face: Face, frame: PlaneFrame) -> LoopNode | None:
+    """The loop tree of one face, or None when its loops do not rebuild its area (pinched)."""
+    try:
+        tree = loop_tree(frame, face.loops, face.id)
+        poly = Polygon(tree.polygon.exterior, [h.polygon.exterior for h in tree.children])
+        if not poly.is_valid or abs(poly.area - face.area) > 1e-6 * max(face.area, 1e-300):
+            return None
+    except (ValueError, shapely.errors.GEOSException):
+        return None
+    return tree
+
+
+def face_loop_trees(part: Part, faces: list[Face]) -> tuple[list[tuple[PlaneFrame, LoopNode]], list[Face]]:
+    """Loop trees of ``faces`` of ``part``: one tree per top-level face, with coplanar faces
+    that lie inside another face's hole nested there as islands.
+
+    Returns the trees with the frame of their plane, and the faces whose loops do not
+    rebuild their area (pinched boundaries), which get no tree.
+    """
+    groups: dict[tuple, list[Face]] = {}
+    for face in faces:
+        key = tuple(np.round(face.normal, 6)) + (round(face.offset / max(part.scale, 1e-300), 7),)
+        groups.setdefault(key, []).append(face)
+    out: list[tuple[PlaneFrame, LoopNode]] = []
+    rejected: list[Face] = []
+    for group in groups.values():
+        frame = plane_frame(group[0].normal, group[0].centroid)
+        trees = []
+        for face in group:
+            tree = _face_tree(face, frame)
+            if tree is None:
+                rejected.append(face)
+            else:
+                trees.append(tree)
+        out.extend((frame, top) for top in nest_islands(trees))
+    return out, rejected
+
+
+def part_loop_trees(part: Part) -> list[tuple[PlaneFrame, LoopNode]]:
+    """The loop trees of every face of a part that has more than one triangle."""
+    return face_loop_trees(part, [f for f in part.faces if len(f.triangles) > 1])[0]
+
+
+def tree_face_ids(t: LoopNode) -> list[int]:
+    """Ids of the faces a loop tree was built from, outermost first."""
+    ids = [t.face_id] if t.face_id is not None else []
+    for ch in t.children:
+        ids.extend(i for i in tree_face_ids(ch) if i not in ids)
+    return ids

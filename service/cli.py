@@ -89,6 +89,31 @@ def _print_faces(part, tree: bool) -> None:  # noqa: ANN001
         n = " ".join(f"{x:+.3f}" for x in f.normal)
         c = " ".join(f"{x:.4g}" for x in f.centroid)
         print(f"{f.id:>6} {f.area:>12.6g} {len(f.loops):>5}  {n:<26} {c}")
+    if tree:
+        from planner.trees import part_loop_trees
+
+        print("\n# loop trees (material loops at odd levels, holes at even levels), each loop with")
+        print("# its convex tree (hull, then gulfs; depth = loop level + convex level - 1)")
+        for _, root in part_loop_trees(part):
+            if not root.children and not root.convex.children:
+                continue  # a convex face without holes: a one-node tree
+            _print_loop(root, "")
+
+
+def _print_loop(node, indent: str) -> None:  # noqa: ANN001
+    kind = "material" if node.material else "hole"
+    print(f"{indent}face {node.face_id} level {node.level} {kind} loop: "
+          f"{len(node.polygon.exterior.coords) - 1} vertices, area {node.polygon.area:.6g}")
+    _print_convex(node.convex, indent + "    ")
+    for ch in node.children:
+        _print_loop(ch, indent + "  ")
+
+
+def _print_convex(node, indent: str) -> None:  # noqa: ANN001
+    kind = "material" if node.material else "hole"
+    print(f"{indent}convex depth {node.depth} {kind}: hull of {len(node.hull)} vertices")
+    for ch in node.children:
+        _print_convex(ch, indent + "  ")
 
 
 def _cmd_faces(args: argparse.Namespace) -> int:

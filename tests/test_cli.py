@@ -1,0 +1,50 @@
+"""The planner commands of the ``visplan`` CLI, run in-process through ``service.cli.main``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from service.cli import main
+from test_trees import plate_with_island
+
+
+def test_example_figure9_writes_glb_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out, js = tmp_path / "f9.glb", tmp_path / "f9.json"
+    assert main(["example", "figure9", "--out", str(out), "--json", str(js)]) == 0
+    assert out.read_bytes()[:4] == b"glTF"
+    summary = json.loads(js.read_text())
+    assert len(summary["regions"]["visible"]["components"]) == 2
+    assert summary["decomposition"]["method"] == "trees"
+    assert "2 component(s)" in capsys.readouterr().out
+
+
+def test_faces_tree_prints_three_levels(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "island.stl"
+    plate_with_island().export(path)
+    assert main(["faces", str(path), "--tree"]) == 0
+    text = capsys.readouterr().out
+    assert "level 3 material loop" in text and "level 2 hole loop" in text
+
+
+def test_plan_polygon_target_with_pruning(tmp_path: Path) -> None:
+    path = tmp_path / "island.stl"
+    plate_with_island().export(path)
+    js = tmp_path / "plan.json"
+    rc = main(["plan", str(path), "--target-polygon", "-1.3,-1.4,0 1.7,-1.4,0 1.7,1.6,0 -1.3,1.6,0",
+               "--workspace=-12,-12,-1,12,12,14", "--prune-depth", "1", "--json", str(js), "--quiet"])
+    assert rc == 0
+    summary = json.loads(js.read_text())
+    assert summary["prune_depth"] == 1
+    assert summary["volume_given_up_bound"] > 0
+    assert any(t["depth"] == 3 for t in summary["decomposition"]["trees"])
+
+
+def test_bad_target_exits_2_with_the_reason(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "island.stl"
+    plate_with_island().export(path)
+    rc = main(["plan", str(path), "--target-polygon", "0,0,0 1,0,0 2,0,0", "--quiet"])
+    assert rc == 2
+    assert "zero_area" in capsys.readouterr().err
