@@ -33,7 +33,7 @@ def test_plan_polygon_target_with_pruning(tmp_path: Path) -> None:
     path = tmp_path / "island.stl"
     plate_with_island().export(path)
     js = tmp_path / "plan.json"
-    rc = main(["plan", str(path), "--target-polygon", "-1.3,-1.4,0 1.7,-1.4,0 1.7,1.6,0 -1.3,1.6,0",
+    rc = main(["plan", str(path), "--target-polygon", "-1.3,1.6,10 1.7,1.6,10 1.7,-1.4,10 -1.3,-1.4,10",
                "--workspace=-12,-12,-1,12,12,14", "--prune-depth", "1", "--json", str(js), "--quiet"])
     assert rc == 0
     summary = json.loads(js.read_text())

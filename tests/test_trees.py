@@ -32,8 +32,14 @@ def _square(cx: float, cy: float, h: float) -> list[tuple[float, float]]:
     return [(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)]
 
 
-def _target(cx: float, cy: float, h: float, z: float = 0.0) -> planner.Target:
-    return planner.Target.from_polygon([[x, y, z] for x, y in _square(cx, cy, h)])
+def _target(cx: float, cy: float, h: float, z: float = 0.0, down: bool = False) -> planner.Target:
+    pts = [[x, y, z] for x, y in _square(cx, cy, h)]
+    return planner.Target.from_polygon(pts[::-1] if down else pts)
+
+
+def _scene_target(scene: str) -> planner.Target:
+    # the island scene is seen from above, so the plate's top (with the pin) is what blocks
+    return _target(0.2, 0.1, 1.5, z=10.0, down=True) if scene == "island" else _target(0.3, -0.2, 0.6)
 
 
 def plate_with_island() -> trimesh.Trimesh:
@@ -114,11 +120,13 @@ def test_trees_equal_the_union_of_convex_pieces_and_the_oracle(scene: str) -> No
         mesh = {"island": plate_with_island, "holes": lambda: plate_with_holes(3),
                 "l_plate": l_plate}[scene]()
         part = planner.load_part(mesh)
-        target = _target(0.3, -0.2, 0.6) if scene != "island" else _target(0.2, 0.1, 1.5)
+        target = _scene_target(scene)
         ws = planner.Workspace([-12, -12, -1], [12, 12, 14])
     tree_plan = planner.plan_visibility(part, target, ws, decomposition="trees")
     piece_plan = planner.plan_visibility(part, target, ws, decomposition="pieces")
     assert tree_plan.stats["tree_faces"] > 0
+    if scene == "island":  # the island really is evaluated as a level-3 loop
+        assert max(t["depth"] for t in tree_plan.trees) == 3
     assert tree_plan.visible_volume == pytest.approx(piece_plan.visible_volume, rel=1e-9, abs=1e-9 * ws.volume)
     assert len(tree_plan.components) == len(piece_plan.components)
     rng = np.random.default_rng(7)
@@ -141,7 +149,7 @@ def test_trees_equal_the_union_of_convex_pieces_and_the_oracle(scene: str) -> No
 def test_pruning_is_conservative(scene: str, depth: int) -> None:
     mesh = {"island": plate_with_island, "holes": lambda: plate_with_holes(3), "l_plate": l_plate}[scene]()
     part = planner.load_part(mesh)
-    target = _target(0.3, -0.2, 0.6) if scene != "island" else _target(0.2, 0.1, 1.5)
+    target = _scene_target(scene)
     ws = planner.Workspace([-12, -12, -1], [12, 12, 14])
     exact = planner.plan_visibility(part, target, ws)
     pruned = planner.plan_visibility(part, target, ws, prune_depth=depth)
