@@ -148,6 +148,12 @@ def test_figure9_whole_flow(http: httpx.Client, client: Client, fig9_part: dict,
     client.wait(poly.id, timeout=120)
     assert client.result(poly.id).visible_region.volume == pytest.approx(
         res.visible_region.volume, rel=1e-3)
+    # prune_depth reaches the planner; a pruned plan is conservative (may even be empty)
+    pruned = client.submit(part["id"], face_id=top.id, workspace=workspace, prune_depth=1)
+    client.wait(pruned.id, timeout=120)
+    pres = client.result(pruned.id)
+    assert pres.summary["prune_depth"] == 1
+    assert 0 <= pres.visible_region.volume <= res.visible_region.volume * (1 + 1e-9)
 
 
 def test_real_part_multipart(http: httpx.Client, client: Client) -> None:
