@@ -281,8 +281,14 @@ class PlanResult(BaseModel):
     occluded_region: RegionInfo
     stats: dict[str, Any] = Field(default_factory=dict)
     warnings: list[str] = Field(default_factory=list)
+    prune_depth: Optional[int] = None
+    volume_given_up_bound: Optional[float] = Field(
+        None, description="With prune_depth: a bound on the viewing volume given up.")
+    decomposition: Optional[dict[str, Any]] = Field(
+        None, description="The decomposition trees of the occluding faces (method, trees).")
     summary: dict[str, Any] = Field(default_factory=dict,
-                                    description="planner.exchange.plan_summary, verbatim.")
+                                    description="planner.exchange.plan_summary (its decomposition "
+                                    "trees are the top-level 'decomposition').")
 
 
 class Health(BaseModel):

@@ -143,5 +143,9 @@ def plan_result(plan_id: str, part_id: str, part: Any, plan: Any) -> dict[str, A
         "plan_id": plan_id, "part_id": part_id, "units": part.units,
         "visible_region": {"volume": float(plan.visible_volume), "components": components},
         "occluded_region": {"volume": float(plan.occluded_volume), "components": []},
-        "stats": dict(plan.stats), "warnings": list(plan.warnings), "summary": summary,
+        "stats": dict(plan.stats), "warnings": list(plan.warnings),
+        "prune_depth": summary.get("prune_depth"),
+        "volume_given_up_bound": summary.get("volume_given_up_bound"),
+        "decomposition": summary.get("decomposition"),
+        "summary": {k: v for k, v in summary.items() if k != "decomposition"},
     })

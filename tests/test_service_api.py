@@ -152,7 +152,8 @@ def test_figure9_whole_flow(http: httpx.Client, client: Client, fig9_part: dict,
     pruned = client.submit(part["id"], face_id=top.id, workspace=workspace, prune_depth=1)
     client.wait(pruned.id, timeout=120)
     pres = client.result(pruned.id)
-    assert pres.summary["prune_depth"] == 1
+    assert pres.summary["prune_depth"] == 1 and pres.prune_depth == 1
+    assert res.decomposition and res.decomposition["trees"]
     assert 0 <= pres.visible_region.volume <= res.visible_region.volume * (1 + 1e-9)
 
 
