@@ -27,6 +27,16 @@ Decisions (documented)
   mm "in front" of the target, more than ``measure_seen``'s 1e-7 relative tolerance, and one
   such sample in ~250 000 made a fully visible target read 0.999996. The fraction against
   the whole mesh is reported too (``seen_fraction_full_mesh``).
+* **Localization check.** The procedure sees the PnP reprojection RMS of its localization;
+  above :data:`LOCALIZATION_MAX_RMS_PX` a feature centre is taken as wrong and the part is
+  localized again from another view (:data:`LOCALIZATION_TILTS_DEG`, up to
+  ``localization_attempts``). Every attempt is reported. (Seen with seed 3: one mark's blob
+  centre is 3.5 px off, RMS 0.88 px, the part 1.5 deg / 4.5 mm off; a new image from the
+  same view repeats it, since the bias is geometric.)
+* **Limitation.** The small hole's critical view C loses about 7 % of the target per mm the
+  camera moves out of the region: C keeps 98 % only while the placement error normal to its
+  boundary face stays below about 0.3 mm, i.e. while hand-eye calibration and localization
+  are good to a few tenths of a millimetre (seed 0: 0.07 mm and 0.2 mm).
 * **Critical viewpoint rule.** A critical view must be on the occlusion boundary with the
   occluding edge touching the target's image, and must survive the placement error of the
   cell (a robot placed with an estimated hand-eye transform and an estimated part pose is off
@@ -74,6 +84,8 @@ from robot_adapter.transforms import gripper2world_for_view, scale_translation
 __all__ = [
     "PLACEMENT_BUDGET",
     "TOUCH_MIN",
+    "LOCALIZATION_MAX_RMS_PX",
+    "LOCALIZATION_TILTS_DEG",
     "MIN_CRITICAL_SEEN",
     "CriticalChoice",
     "front_occluders",
@@ -87,6 +99,12 @@ __all__ = [
 PLACEMENT_BUDGET = 0.25
 #: a critical view still sees at least this fraction of the target (the issue's check)
 MIN_CRITICAL_SEEN = 0.98
+#: a localization whose PnP reprojection RMS (px) exceeds this is redone from a new image:
+#: the blob centres fit to ~0.01 px, while a biased blob centre (seen in 2 of 6 trial runs:
+#: 3.5 px off, RMS 0.8-0.9 px, the part 1.4 deg / 4 mm off) does not
+LOCALIZATION_MAX_RMS_PX = 0.1
+#: camera tilts from vertical (deg) of the successive localization views
+LOCALIZATION_TILTS_DEG = (15.0, 10.0, 20.0)
 #: a critical view's occluder must hide at least this fraction of the target after the
 #: outward move (above the coarse measure's sampling noise): the edge visibly touches
 TOUCH_MIN = 1e-4
@@ -306,7 +324,7 @@ def _view_record(name: str, out: ViewOutcome, cell: SimulatedCell, occluders: tr
 
 
 def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration_poses: int = 12,
-                   n_candidates: int = 12) -> dict[str, Any]:
+                   n_candidates: int = 12, localization_attempts: int = 3) -> dict[str, Any]:
     """Run the seed's experiment in simulation and (optionally) write its files.
 
     Parameters
@@ -321,6 +339,10 @@ def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration
         Robot poses of the simulated hand-eye calibration.
     n_candidates : int
         See :func:`choose_critical`.
+    localization_attempts : int
+        Localizations tried (views of :data:`LOCALIZATION_TILTS_DEG`) until the PnP
+        reprojection RMS is at most
+        :data:`LOCALIZATION_MAX_RMS_PX`; the last one is used.
 
     Returns
     -------
@@ -360,7 +382,12 @@ def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration
     cell.calibrate(n_poses=calibration_poses)
     times["calibrate"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    cell.localize()
+    attempts: list[dict[str, float]] = []
+    for tilt in LOCALIZATION_TILTS_DEG[: max(1, localization_attempts)]:
+        res = cell.localize(tilt_deg=tilt)
+        attempts.append({"tilt_deg": tilt, "rms_px": float(res.rms_px)})
+        if res.rms_px <= LOCALIZATION_MAX_RMS_PX:
+            break
     times["localize"] = time.perf_counter() - t1
 
     plan_views = [
@@ -395,7 +422,8 @@ def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration
         "camera": cam.to_dict(),
         "views": views,
         "calibration": errs["calibration"],
-        "localization": errs["localization"],
+        "localization": {**errs["localization"], "attempts": attempts,
+                         "max_rms_px": LOCALIZATION_MAX_RMS_PX},
         "critical_rule": (f"critical view on the occlusion boundary with f(p) = 1 and {MIN_CRITICAL_SEEN} <= "
                           f"f(p + {PLACEMENT_BUDGET} n) <= 1 - {TOUCH_MIN} (n outward boundary normal, mm); "
                           "the planner's own critical view if it passes, else the least sensitive of the "

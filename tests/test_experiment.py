@@ -82,6 +82,7 @@ def test_report_states_the_calibration_and_localization_errors(run):
     for e in (cal, loc):
         assert math.isfinite(e["rotation_error_deg"]) and math.isfinite(e["translation_error"])
         assert 0 < e["rotation_error_deg"] < 0.2 and 0 < e["translation_error"] < 1e-3  # m
+    assert loc["attempts"][-1]["rms_px"] == pytest.approx(loc["rms_px"]) and loc["rms_px"] <= loc["max_rms_px"]
     assert rep["timings"]["total"] > 0
 
 
