@@ -29,7 +29,7 @@ from shapely.geometry import Polygon
 from planner.convex import box_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
 from planner.errors import PlanError, WorkspaceError
 from planner.part import Face, Part
-from planner.polygon import PlaneFrame, merge_convex, plane_frame
+from planner.polygon import PlaneFrame, merge_convex, newell_normal, plane_frame
 from planner.target import Target
 from planner.trees import ConvexNode, LoopNode, face_loop_trees, split_material, tree_face_ids
 
@@ -378,15 +378,15 @@ class _FaceJob:
     pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
 
 
-def select_faces(part: Part, target: Target, tol: float, clip: float) -> tuple[list[Face], str]:
-    """The faces of ``part`` that can block the target, and which rule chose them.
+def select_faces(part: Part, target: Target, tol: float, clip: float) -> dict[str, list[Face]]:
+    """The candidate sets of faces of ``part`` that can block the target.
 
-    Only faces reaching more than ``clip`` in front of the target plane can block. For a
-    closed solid a blocked sight line both enters and leaves the solid, so the faces whose
-    outward normal points toward some target point (``"front-facing"``) suffice, and so do
-    those pointing away from some target point (``"back-facing"``, exact once the solid
-    itself is also removed from the viewing region); the cheaper set is used. For an open
-    mesh every face in front is kept (``"all"``).
+    Only faces reaching more than ``clip`` in front of the target plane can block. For an
+    open mesh every such face is kept (``{"all": ...}``). For a closed solid a blocked sight
+    line both enters and leaves the solid, so either the faces whose outward normal points
+    toward some target point (``"front-facing"``) suffice, or those pointing away from some
+    target point (``"back-facing"``, exact once the solid itself is also removed from the
+    viewing region); both sets are returned for the caller to pick the cheaper.
     """
     v = np.asarray(part.mesh.vertices)
     f = np.asarray(part.mesh.faces)
@@ -403,12 +403,20 @@ def select_faces(part: Part, target: Target, tol: float, clip: float) -> tuple[l
         if s.min() < -tol:
             back.append(face)
     if not part.watertight:
-        return every, "all"
+        return {"all": every}
+    return {"front-facing": front, "back-facing": back}
 
-    def cost(faces: list[Face]) -> int:
-        return sum(len(fc.loops) + (len(fc.loops[0]) // 4 if len(fc.triangles) > 1 else 0) for fc in faces)
 
-    return (back, "back-facing") if cost(back) < cost(front) else (front, "front-facing")
+def _jobs_cost(jobs: list["_FaceJob"], prune_depth: int | None) -> int:
+    """Rough number of convex regions the jobs will need."""
+    cost = 0
+    for job in jobs:
+        if job.tree is None:
+            cost += len(job.pieces)
+        else:
+            c = job.tree.count()
+            cost += c["convex_nodes"] if prune_depth is None else 1
+    return cost
 
 
 def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
@@ -433,6 +441,65 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
     for frame, top in trees:
         jobs.append(_FaceJob(face_ids=tree_face_ids(top), frame=frame, tree=top))
     return jobs
+
+
+#: how many of the largest solid convex material pieces are tried as blockers
+MAX_BLOCKERS = 24
+
+
+def _job_vertices(job: _FaceJob) -> np.ndarray:
+    if job.tree is not None:
+        return job.frame.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
+    return np.vstack(job.pieces)
+
+
+def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
+                prune_depth: int | None) -> tuple[list[_FaceJob], int]:
+    """Drop the faces hidden from the whole target behind a solid convex piece of material.
+
+    If every point of a face lies in the umbra of a convex material polygon ``M`` (every
+    sight line from it to every target point crosses ``M``, which is ``V(M, conv T)`` with
+    ``M`` taken as a window), then any sight line blocked by the face is blocked by ``M``
+    too, so the face adds nothing to the occluded region. Blockers are the largest convex
+    pieces of the material (holes as kept after pruning) of the faces in front.
+    Returns the kept jobs and the number dropped.
+    """
+    hull_t = np.vstack(target.pieces)
+    frame = target.frame
+    pts2d = frame.to_2d(hull_t)
+    from scipy.spatial import ConvexHull as _Hull  # local: only needed here
+
+    t_conv = frame.to_3d(pts2d[_Hull(pts2d).vertices])
+    cands: list[tuple[float, int, np.ndarray]] = []
+    for k, job in enumerate(jobs):
+        if job.tree is not None:
+            kept = job.tree.convex.kept_polygon(prune_depth)
+            for h in job.tree.children:
+                if not (prune_depth is not None and h.level > prune_depth):
+                    kept = kept.difference(h.polygon)
+            for piece in split_material(job.frame, kept):
+                cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
+        else:
+            for piece in job.pieces:
+                cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
+    cands.sort(key=lambda c: -c[0])
+    blockers = []
+    for _, k, piece in cands[:MAX_BLOCKERS]:
+        rows = viewing_halfspaces(piece, t_conv, tol=tol)
+        if rows is not None:
+            blockers.append((k, rows))
+    if not blockers:
+        return jobs, 0
+    keep = []
+    for k, job in enumerate(jobs):
+        v = _job_vertices(job)
+        hidden = any(
+            kb != k and bool(((v @ rows[:, :3].T - rows[:, 3]) <= tol).all())
+            for kb, rows in blockers
+        )
+        if not hidden:
+            keep.append(job)
+    return keep, len(jobs) - len(keep)
 
 
 def winding_number(mesh: trimesh.Trimesh, points: np.ndarray, chunk: int = 256) -> np.ndarray:
@@ -606,27 +673,30 @@ def plan_visibility(
     solids: list[tuple[Part, manifold3d.Manifold]] = []
     selection: dict[str, str] = {}
     faces_kept = 0
+    culled = 0
     for p in [part, *occluders]:
         if not p.watertight:
             warnings.append(
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
                 "polygons (no back-face culling)"
             )
-        faces, rule = select_faces(p, target, tol, clip)
+        options = select_faces(p, target, tol, clip)
+        solid = _solid_manifold(p.mesh) if "back-facing" in options else None
+        if "back-facing" in options and solid is None:
+            del options["back-facing"]  # cannot remove the solid itself: front-facing only
+        best = None
+        for rule, faces in options.items():
+            cand, hidden = cull_hidden(face_jobs(p, faces, target, clip, decomposition), target, tol, prune_depth)
+            cost = _jobs_cost(cand, prune_depth)
+            if best is None or cost < best[0]:
+                best = (cost, rule, cand, hidden, len(faces))
+        _, rule, cand, hidden, n_faces = best
         if rule == "back-facing":
-            solid = _solid_manifold(p.mesh)
-            if solid is None:  # cannot remove the solid itself: use the front-facing set
-                v = np.asarray(p.mesh.vertices)
-                tv = np.vstack(target.pieces)
-                faces = [fc for fc in p.faces
-                         if (v[np.asarray(p.mesh.faces)[fc.triangles]] @ target.normal - target.offset).max() > clip
-                         and ((tv - fc.centroid) @ fc.normal).max() > tol]
-                rule = "front-facing"
-            else:
-                solids.append((p, solid))
+            solids.append((p, solid))
         selection[p.name] = rule
-        faces_kept += len(faces)
-        jobs.extend(face_jobs(p, faces, target, clip, decomposition))
+        faces_kept += n_faces
+        culled += hidden
+        jobs.extend(cand)
     t_faces = time.perf_counter() - t0
 
     report(0.05, "convex regions")
@@ -701,6 +771,7 @@ def plan_visibility(
         "occluding_faces": faces_kept,
         "face_selection": selection,
         "face_jobs": len(jobs),
+        "faces_hidden": culled,
         "decomposition": decomposition,
         "tree_faces": len(trees),
         "target_pieces": len(target.pieces),

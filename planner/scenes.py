@@ -70,3 +70,19 @@ def figure9() -> tuple[Part, Target, Workspace]:
     part = load_part(figure9_mesh(), units="mm", name="figure9")
     target = Target.from_face(part, figure9_target_face(part))
     return part, target, Workspace(*map(np.array, FIGURE9_WORKSPACE))
+
+
+def perforated_plate(n: int, radius: float = 0.35, pitch: float = 1.0, sides: int = 8) -> trimesh.Trimesh:
+    """A plate (z 2..2.2, part units) with an ``n`` x ``n`` grid of ``sides``-gon through-holes
+    of circumradius ``radius`` at ``pitch``: the many-holes case for pruning and speed."""
+    half = pitch * n / 2 + 1.0
+    sq = [(-half, -half), (half, -half), (half, half), (-half, half)]
+    plate = _prism(sq, 2.0, 2.2)
+    ang = np.arange(sides) * 2 * np.pi / sides + np.pi / sides
+    holes = []
+    for i in range(n):
+        for j in range(n):
+            cx, cy = (i - (n - 1) / 2) * pitch, (j - (n - 1) / 2) * pitch
+            holes.append(_prism([(cx + radius * np.cos(a), cy + radius * np.sin(a)) for a in ang], 1.0, 3.0))
+    m = (plate - manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add)).to_mesh64()
+    return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64), process=False)

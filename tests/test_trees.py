@@ -50,17 +50,9 @@ def plate_with_island() -> trimesh.Trimesh:
     return _mesh(plate + pin)
 
 
-def plate_with_holes(n: int, radius: float = 0.35, pitch: float = 1.0) -> trimesh.Trimesh:
+def plate_with_holes(n: int) -> trimesh.Trimesh:
     """A plate (z 2..2.2) with an n x n grid of octagonal through-holes."""
-    half = pitch * n / 2 + 1.0
-    plate = _prism(_square(0, 0, half), 2.0, 2.2)
-    ang = np.arange(8) * np.pi / 4 + np.pi / 8
-    holes = []
-    for i in range(n):
-        for j in range(n):
-            cx, cy = (i - (n - 1) / 2) * pitch, (j - (n - 1) / 2) * pitch
-            holes.append(_prism([(cx + radius * np.cos(a), cy + radius * np.sin(a)) for a in ang], 1.0, 3.0))
-    return _mesh(plate - manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add))
+    return scenes.perforated_plate(n)
 
 
 def l_plate() -> trimesh.Trimesh:
