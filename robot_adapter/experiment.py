@@ -77,7 +77,7 @@ from planner.camera import Camera, look_at
 from planner.exchange import write_bytes_atomic
 from planner.region import Plan
 from planner.render import encode_png, measure_seen
-from planner.viewpoints import Viewpoint, plan_viewpoints
+from planner.viewpoints import Viewpoint, ViewpointError, plan_viewpoints
 from robot_adapter.simulation import SimulatedCell, ViewOutcome
 from robot_adapter.transforms import gripper2world_for_view, scale_translation
 
@@ -302,7 +302,9 @@ def choose_critical(plan: Plan, viewpoint: Viewpoint, camera: Camera, occluders:
                 far[int(k)] = (dist, p)
         for k, (_, p) in sorted(far.items(), key=lambda kv: -kv[1][0])[:n_candidates]:
             score(p, nrm[k], "boundary_sample")
-    assert best is not None
+    if best is None:
+        raise ViewpointError(f"component {viewpoint.component}: no point on its occlusion boundary to choose "
+                             "a critical view from", kind="no_viewpoint")
     out = best[1]
     out.candidates = scored
     return out
@@ -370,7 +372,7 @@ def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration
         by_hole.setdefault(hole_of(v.position, c), {})[v.kind] = v
     missing = [h for h in ("small", "large") if set(by_hole.get(h, {})) != {"comfortable", "critical"}]
     if missing:
-        raise planner.errors.VisplanError(f"no comfortable + critical viewpoint pair through the {missing} hole(s)")
+        raise ViewpointError(f"no comfortable + critical viewpoint pair through the {missing} hole(s)")
 
     t1 = time.perf_counter()
     crit = {h: choose_critical(plan, by_hole[h]["critical"], cam, occ, n_candidates=n_candidates, seed=seed)
