@@ -171,3 +171,27 @@ def test_bad_prune_depth_and_decomposition_are_refused() -> None:
     with pytest.raises(planner.PlanError) as e:
         planner.plan_visibility(part, target, ws, decomposition="voxels")
     assert e.value.kind == "bad_decomposition"
+
+
+def test_faces_hidden_behind_solid_material_are_dropped_exactly() -> None:
+    """A cube above a wide solid plate cannot block anything the plate does not: it is
+    dropped (stats) and the region is the same as without it."""
+    plate = _prism(_square(0, 0, 3), 2.0, 2.2)
+    cube = _prism(_square(0.5, 0.5, 0.5), 3.0, 4.0)
+    target = _target(0.0, 0.0, 0.5)
+    ws = planner.Workspace([-8, -8, -1], [8, 8, 9])
+    with_cube = planner.plan_visibility(planner.load_part(_mesh(plate + cube)), target, ws)
+    without = planner.plan_visibility(planner.load_part(_mesh(plate)), target, ws)
+    assert with_cube.stats["faces_hidden"] >= 1
+    assert with_cube.visible_volume == pytest.approx(without.visible_volume, rel=1e-9)
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(ws.lo, ws.hi, size=(1500, 3))
+    part = planner.load_part(_mesh(plate + cube))
+    pts = pts[((pts - target.polygon[0]) @ target.normal > 1e-6 * ws.diagonal) & _outside_solid(part, pts)]
+    truth = _oracle_visible(part, target, pts)
+    got = with_cube.contains(pts)
+    bad = got != truth
+    if bad.any():
+        d = np.abs(trimesh.proximity.signed_distance(with_cube.visible_region, pts[bad]))
+        assert d.max() <= 1e-3 * ws.diagonal
+    assert truth.any()
