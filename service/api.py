@@ -551,7 +551,10 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             raise ApiProblem(422, "unreadable-part", str(e), kind=getattr(e, "kind", None)) from None
         doc = body.model_dump(mode="json")
         for what, build in (("target", lambda: planning.build_target(part, doc["target"])),
-                            ("workspace", lambda: planning.build_workspace(doc["workspace"], part))):
+                            ("workspace", lambda: planning.build_workspace(doc["workspace"], part)),
+                            ("camera", lambda: planning.build_camera(doc.get("camera"))),
+                            ("constraints",
+                             lambda: planning.build_constraints(doc.get("constraints")))):
             try:
                 build()
             except VisplanError as e:
@@ -686,6 +689,63 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             raise ApiProblem(404, "not-found", f"The GLB of plan {plan_id} is missing from the "
                              f"data folder; submit the plan again.", kind="missing_artifact")
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{plan_id}.glb")
+
+    # -- viewpoints ---------------------------------------------------------------------------
+    png_response = {200: {"description": "PNG at the camera's resolution.",
+                          "content": {"image/png": {"schema": {"type": "string",
+                                                               "format": "binary"}}}}}
+
+    def plan_viewpoints_doc(plan_id: str, owner: str) -> tuple[JobRecord, dict[str, Any]]:
+        """The succeeded job and its result document, which must have viewpoints (409 if
+        the request asked for none)."""
+        job = succeeded_job(plan_id, owner)
+        raw = artifacts.read(plan_id, "result.json")
+        if raw is None:
+            raise ApiProblem(404, "not-found", f"The result file of plan {plan_id} is missing "
+                             f"from the data folder; submit the plan again.",
+                             kind="missing_artifact")
+        doc = json.loads(raw)
+        if doc.get("viewpoints") is None:
+            raise ApiProblem(409, "no-viewpoints", f"Plan {plan_id} was submitted without "
+                             f"viewpoints; submit it again with a 'camera' (or "
+                             f"\"viewpoints\": true) in the request.", kind="no_viewpoints")
+        return job, doc
+
+    @v1.get("/plans/{plan_id}/viewpoints/{viewpoint_id}/image.png", tags=["viewpoints"],
+            summary="Synthetic camera image from a viewpoint", response_class=Response,
+            responses={**png_response, **problem_responses(404, 409)})
+    def get_viewpoint_image(plan_id: str, viewpoint_id: str, owner: Owner) -> Response:
+        """What the plan's camera sees from the viewpoint (part shaded, target in its own
+        colour), rendered on first request and kept."""
+        from planner.errors import VisplanError
+
+        job, doc = plan_viewpoints_doc(plan_id, owner)
+        vp = next((v for v in doc["viewpoints"] if v.get("id") == viewpoint_id), None)
+        if vp is None:
+            ids = ", ".join(v["id"] for v in doc["viewpoints"]) or "none"
+            raise ApiProblem(404, "not-found", f"Plan {plan_id} has no viewpoint "
+                             f"{viewpoint_id!r}; its viewpoints are: {ids}.",
+                             kind="unknown_viewpoint")
+        name = f"view-{viewpoint_id}.png"
+        found = artifacts.get(plan_id, name)
+        if found is None:
+            req = job.request
+            try:
+                part = cached_part(req["part_id"])
+                target = planning.build_target(part, req["target"])
+                occluders = [cached_part(p) for p in req.get("occluder_part_ids") or ()]
+                camera = planning.build_camera(doc.get("camera") or req.get("camera"))
+                png = planning.render_viewpoint(part, target, occluders, camera,
+                                                vp["camera2object"])
+            except VisplanError as e:
+                raise ApiProblem(409, "cannot-render", f"The view cannot be rendered: {e}",
+                                 kind=getattr(e, "kind", None)) from None
+            artifacts.put(plan_id, name, png, "image/png")
+            found = artifacts.get(plan_id, name)
+            if found is None:  # pragma: no cover - deleted in between
+                return Response(png, media_type="image/png")
+        return FileResponse(found[1], media_type="image/png",
+                            filename=f"{plan_id}-{viewpoint_id}.png")
 
     app.include_router(v1)
 

@@ -141,6 +141,63 @@ class WorkspaceBox(BaseModel):
     max: Point3
 
 
+
+# ----------------------------------------------------------------------------- viewpoints
+_CAMERA_EXAMPLE: dict[str, Any] = {
+    "name": "javelin-480x384", "width": 480, "height": 384,
+    "focal_length_mm": 16.0, "pixel_size_mm": [0.013333333333333334, 0.0125],
+    "f_number": 5.6, "focus_distance_mm": 250.0, "coc_mm": 0.025}
+
+PositiveFloat = Annotated[float, Field(gt=0, le=1e9, allow_inf_nan=False)]
+
+
+class CameraSpec(BaseModel):
+    """A pinhole camera, as ``planner.camera.Camera.to_dict`` writes it: image size and either
+    a 3 x 3 ``camera_matrix`` (px) or ``focal_length_mm`` + ``pixel_size_mm``; optional
+    distortion (OpenCV coefficients) and lens settings for the depth of field. Default (when
+    left out): the seed's Javelin CCD, 480 x 384 px, 16 mm lens at f/5.6 focused at 250 mm."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [_CAMERA_EXAMPLE]})
+
+    name: Optional[str] = Field(None, max_length=128)
+    width: int = Field(..., ge=1, le=2048, description="Image width, px (at most 2048).")
+    height: int = Field(..., ge=1, le=2048, description="Image height, px (at most 2048).")
+    camera_matrix: Optional[Annotated[list[Annotated[list[Coord], Field(
+        min_length=3, max_length=3)]], Field(min_length=3, max_length=3)]] = Field(
+        None, description="[[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in px.")
+    dist_coeffs: Optional[Annotated[list[Coord], Field(max_length=12)]] = Field(
+        None, description="OpenCV distortion (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4]]]).")
+    focal_length_mm: Optional[PositiveFloat] = None
+    pixel_size_mm: Optional[Union[PositiveFloat, Annotated[list[PositiveFloat], Field(
+        min_length=1, max_length=2)]]] = None
+    principal_point: Optional[Annotated[list[Coord], Field(min_length=2, max_length=2)]] = None
+    f_number: Optional[PositiveFloat] = None
+    focus_distance_mm: Optional[PositiveFloat] = None
+    coc_mm: Optional[PositiveFloat] = None
+
+    def to_planner(self) -> dict[str, Any]:
+        """The dict for ``Camera.from_dict`` (unset fields left out)."""
+        return self.model_dump(exclude_none=True)
+
+
+class ConstraintsSpec(BaseModel):
+    """Optical constraints on the viewpoints (``planner.viewpoints.ViewConstraints``); each
+    left out (or null/false) is off."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "fov_margin_px": 10.0, "min_px_per_unit": 2.0, "depth_of_field": True,
+        "max_angle_deg": 60.0}]})
+
+    fov_margin_px: Optional[Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)]] = Field(
+        None, description="The whole target inside the image, this far (px) from its edge.")
+    min_px_per_unit: Optional[Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)]] = Field(
+        None, description="Resolution: at least this many pixels per part unit over the target.")
+    depth_of_field: bool = Field(False, description="The target within the lens's focus limits.")
+    max_angle_deg: Optional[Annotated[float, Field(ge=0, le=90, allow_inf_nan=False)]] = Field(
+        None, description="Largest angle between view direction and target normal.")
+    unit_mm: Optional[Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]] = Field(
+        None, description="One part unit in mm (default: from the part's units, else mm).")
+
 _PLAN_EXAMPLE = {
     "part_id": "prt_5b0c2f7e1e8a4c1d9f3a2b10",
     "target": {"face_id": 3},
@@ -165,6 +222,17 @@ class PlanRequest(BaseModel):
     occluder_part_ids: list[Annotated[str, Field(min_length=1, max_length=64)]] = Field(
         default_factory=list, max_length=32,
         description="Extra occluders (fixtures), as ids of parts you uploaded.")
+    camera: Optional[CameraSpec] = Field(
+        None, description="Camera for the viewpoints (default: the Javelin 480 x 384 CCD).")
+    constraints: Optional[ConstraintsSpec] = Field(
+        None, description="Optical constraints on the viewpoints.")
+    roll: Optional[Annotated[float, Field(ge=-7.0, le=7.0, allow_inf_nan=False)]] = Field(
+        None, description="Roll (rad) of every viewpoint's camera about its optical axis "
+        "(default 0).")
+    viewpoints: Optional[bool] = Field(
+        None, description="Compute comfortable and critical viewpoints. Default (null): yes "
+        "when camera, constraints or roll is given; true: also with the default camera; "
+        "false: never.")
 
 
 class Progress(BaseModel):
@@ -261,6 +329,32 @@ class RegionInfo(BaseModel):
     components: list[ComponentInfo] = Field(default_factory=list)
 
 
+class ViewpointInfo(BaseModel):
+    """A candidate camera placement (``planner.viewpoints.Viewpoint.to_dict``): position and
+    pose in part coordinates, OpenCV camera frame (z forward through the target centre,
+    x right, y down)."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "id": "c0-comfortable", "kind": "comfortable", "component": 0,
+        "position": [69.9, -19.7, 221.5], "clearance": 16.7, "distance": 206.3,
+        "bounding_feature": {"part": "part", "face_id": 19}, "bounded_by": ["occlusion"],
+        "camera2object": [[0.95, 0.30, -0.10, 69.9], [0.32, -0.90, 0.29, -19.7],
+                          [0.0, -0.30, -0.95, 221.5], [0.0, 0.0, 0.0, 1.0]],
+        "constraints": {}, "exit_direction": [0.93, 0.37, 0.0]}]})
+
+    id: str = Field(..., description="'c{component}-{kind}'; use in .../viewpoints/{vid}.")
+    kind: str = Field(..., description="'comfortable' or 'critical'.")
+    component: int
+    position: Vector3
+    clearance: float = Field(..., description="Distance to the occlusion boundary, part units.")
+    distance: Optional[float] = Field(None, description="From the target centre, part units.")
+    bounding_feature: Optional[dict[str, Any]] = None
+    bounded_by: list[str] = Field(default_factory=list)
+    camera2object: list[list[float]] = Field(..., description="4 x 4 pose, camera to part.")
+    constraints: dict[str, Any] = Field(default_factory=dict)
+    exit_direction: Optional[list[float]] = None
+
+
 class PlanResult(BaseModel):
     """The result of a succeeded plan: regions with volumes and components, stats, warnings,
     and the planner's full summary."""
@@ -282,6 +376,14 @@ class PlanResult(BaseModel):
     stats: dict[str, Any] = Field(default_factory=dict)
     warnings: list[str] = Field(default_factory=list)
     prune_depth: Optional[int] = None
+    camera: Optional[dict[str, Any]] = Field(
+        None, description="The camera of the viewpoints (Camera.to_dict), when computed.")
+    viewpoints: Optional[list["ViewpointInfo"]] = Field(
+        None, description="Comfortable and critical viewpoints per component (null when the "
+        "request asked for none).")
+    viewpoints_infeasible: list[dict[str, Any]] = Field(
+        default_factory=list, description="Components (and kinds) where no viewpoint met "
+        "every constraint, with the conflicting constraints.")
     volume_given_up_bound: Optional[float] = Field(
         None, description="With prune_depth: a bound on the viewing volume given up.")
     decomposition: Optional[dict[str, Any]] = Field(

@@ -149,3 +149,140 @@ def plan_result(plan_id: str, part_id: str, part: Any, plan: Any) -> dict[str, A
         "decomposition": summary.get("decomposition"),
         "summary": {k: v for k, v in summary.items() if k != "decomposition"},
     })
+
+
+# ----------------------------------------------------------------------------- viewpoints
+def wants_viewpoints(request: Mapping[str, Any]) -> bool:
+    """Whether a plan request asks for viewpoints: ``viewpoints`` true, or left null with a
+    ``camera``, ``constraints`` or ``roll`` given."""
+    flag = request.get("viewpoints")
+    if flag is not None:
+        return bool(flag)
+    return any(request.get(k) is not None for k in ("camera", "constraints", "roll"))
+
+
+def build_camera(spec: Mapping[str, Any] | None) -> Any:
+    """A ``planner.camera.Camera`` from a request's ``camera`` (null: the Javelin default;
+    raises ``planner.camera.CameraError``)."""
+    from planner.camera import Camera
+
+    if spec is None:
+        return Camera.javelin()
+    return Camera.from_dict({k: v for k, v in spec.items() if v is not None})
+
+
+def build_constraints(spec: Mapping[str, Any] | None) -> Any:
+    """``planner.viewpoints.ViewConstraints`` from a request's ``constraints`` (raises
+    ``ViewpointError`` with kind ``bad_constraints``)."""
+    from planner.viewpoints import ViewConstraints
+
+    if spec is None:
+        return ViewConstraints()
+    d = dict(spec)
+    if not d.get("depth_of_field"):
+        d["depth_of_field"] = False
+    return ViewConstraints.from_dict(d)
+
+
+def compute_viewpoints(plan: Any, request: Mapping[str, Any], part: Any) -> tuple[Any, Any]:
+    """``(camera, viewpoints)`` of a plan for a request (``plan_viewpoints``, seed 0)."""
+    from planner.viewpoints import plan_viewpoints, unit_mm_of
+
+    camera = build_camera(request.get("camera"))
+    cons = build_constraints(request.get("constraints"))
+    if cons.unit_mm is None and part.units:
+        import dataclasses
+
+        cons = dataclasses.replace(cons, unit_mm=unit_mm_of(part.units))
+    vps = plan_viewpoints(plan, camera, cons, roll=float(request.get("roll") or 0.0), seed=0)
+    return camera, vps
+
+
+#: glTF cameras look along their local -z with +y up; OpenCV cameras along +z with y down.
+GLTF_CAMERA_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def viewpoint_node_matrix(camera2object: Any, units: str | None) -> np.ndarray:
+    """The glTF node matrix of a viewpoint: its camera pose in the GLB's frame (metres, Y up),
+    with glTF camera axes (-z along the optical axis, +y image up). Rigid, no scale."""
+    scale, _ = planner.exchange.metres_per_unit(units)
+    c2o = np.asarray(camera2object, dtype=np.float64)
+    R = planner.exchange.ZUP_TO_YUP[:3, :3]
+    T = np.eye(4)
+    T[:3, :3] = R @ c2o[:3, :3] @ GLTF_CAMERA_TO_OPENCV[:3, :3]
+    T[:3, 3] = scale * (R @ c2o[:3, 3])
+    return T
+
+
+def _marker(size_m: float) -> Any:
+    """A small camera-frustum pyramid in glTF camera axes: apex at the optical centre, base
+    ``size_m`` ahead along -z."""
+    import trimesh
+
+    s = float(size_m)
+    v = np.array([[0, 0, 0], [-0.6 * s, -0.45 * s, -s], [0.6 * s, -0.45 * s, -s],
+                  [0.6 * s, 0.45 * s, -s], [-0.6 * s, 0.45 * s, -s]], dtype=np.float64)
+    f = np.array([[0, 2, 1], [0, 3, 2], [0, 4, 3], [0, 1, 4], [1, 2, 3], [1, 3, 4]])
+    return trimesh.Trimesh(vertices=v, faces=f, process=False)
+
+
+def plan_glb(plan: Any, viewpoints: Any = None) -> bytes:
+    """``planner.exchange.plan_to_glb``'s content, plus one node per viewpoint named by its
+    id (a small frustum marker, node matrix from :func:`viewpoint_node_matrix`); the
+    viewpoints (OpenCV ``camera2object``, part units) are also in the scene extras."""
+    if not viewpoints:
+        return bytes(planner.exchange.plan_to_glb(plan))
+    import trimesh
+
+    units = plan.part.units
+    scale, how = planner.exchange.metres_per_unit(units)
+    to_gltf = planner.exchange.ZUP_TO_YUP @ np.diag([scale, scale, scale, 1.0])
+    meshes = {"part": plan.part.mesh, "target": plan.target.mesh(),
+              "visible_region": plan.visible_region, "occluded_region": plan.occluded_region}
+    for k, occ in enumerate(plan.occluders):
+        meshes[f"occluder_{k}"] = occ.mesh
+    scene = trimesh.Scene()
+    for name, mesh in meshes.items():
+        if mesh is None or len(mesh.faces) == 0:
+            continue
+        m = trimesh.Trimesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces),
+                            process=False)
+        m.apply_transform(to_gltf)
+        m.visual = trimesh.visual.TextureVisuals(material=planner.exchange._material(name))
+        scene.add_geometry(m, geom_name=name, node_name=name)
+    size = 0.03 * float(plan.workspace.diagonal) * scale
+    for vp in viewpoints:
+        m = _marker(size)
+        m.visual = trimesh.visual.TextureVisuals(material=planner.exchange._material(
+            "target" if vp.kind == "comfortable" else "occluded_region"))
+        scene.add_geometry(m, geom_name=f"{vp.id}-marker", node_name=vp.id,
+                           transform=viewpoint_node_matrix(vp.camera2object, units))
+    summary = planner.exchange.plan_summary(plan)
+    meta = {"generator": "visplan", "conversion": {
+        "from": "part coordinates, Z up", "to": "glTF: metres, Y up",
+        "metres_per_part_unit": scale, "units_source": how, "part_to_gltf": to_gltf.tolist()},
+        "visplan": summary,
+        "viewpoints": {"node_axes": "glTF camera: -z along the optical axis, +y image up",
+                       "items": [{"id": v.id, "kind": v.kind, "component": int(v.component),
+                                  "camera2object": np.asarray(v.camera2object).tolist()}
+                                 for v in viewpoints]}}
+    scene.metadata.update(json.loads(dumps(meta)))
+    return bytes(scene.export(file_type="glb"))
+
+
+def render_viewpoint(part: Any, target: Any, occluders: Any, camera: Any,
+                     camera2object: Any) -> bytes:
+    """PNG (camera resolution) of what the camera sees from ``camera2object``: the part and
+    extra occluders shaded, the target in its own colour."""
+    from planner import render
+
+    meshes = [part.mesh] + [o.mesh for o in occluders]
+    scene = render.scene_for(meshes, target.polygon, target.holes)
+    return render.render_png(camera, np.asarray(camera2object, dtype=np.float64), scene)
+
+
+def viewpoints_result(camera: Any, viewpoints: Any) -> dict[str, Any]:
+    """The result-document fields of computed viewpoints."""
+    return to_jsonable({"camera": camera.to_dict(),
+                        "viewpoints": [v.to_dict() for v in viewpoints],
+                        "viewpoints_infeasible": [i.to_dict() for i in viewpoints.infeasible]})

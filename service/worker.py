@@ -162,7 +162,12 @@ class JobRunner:
                                        prune_depth=request.get("prune_depth"), progress=progress)
         progress.report(0.96, "writing results", force=True)
         result = pl.plan_result(job_id, request["part_id"], part, plan)
-        glb = planner.exchange.plan_to_glb(plan)
+        viewpoints = None
+        if pl.wants_viewpoints(request):
+            progress.report(0.96, "viewpoints", force=True)
+            camera, viewpoints = pl.compute_viewpoints(plan, request, part)
+            result.update(pl.viewpoints_result(camera, viewpoints))
+        glb = pl.plan_glb(plan, viewpoints)
         self.artifacts.put(job_id, "result.json", pl.dumps(result), "application/json")
         self.artifacts.put(job_id, "regions.glb", bytes(glb), "model/gltf-binary")
         raw = (plan.stats or {}).get("timings_s", {})
