@@ -31,6 +31,9 @@ DELTA_REL = 1e-3
 #: an oracle-occluded viewpoint farther than this (x diagonal) from the boundary must not be
 #: inside the region (contains() is documented to err on the conservative side)
 CONSERVATIVE_REL = 1e-6
+#: the planner ignores occluder parts within this height (x diagonal) above the target
+#: plane (planner/region.py CLIP_HEIGHT, documented there)
+PLANNER_CLIP_REL = 1e-7
 #: viewpoints per scene: uniform in the workspace front box, plus near the target and the
 #: viewing region, plus close to the viewing region's surface
 N_UNIFORM = 2000
@@ -67,6 +70,18 @@ def surface_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
         return np.full(len(points), np.inf)
     _, dist, _ = trimesh.proximity.closest_point(mesh, points)
     return np.asarray(dist, dtype=np.float64)
+
+
+def min_width(polygon: np.ndarray, normal: np.ndarray) -> float:
+    """Minimum width of the convex hull of a planar (n, 3) polygon, part units."""
+    u, v = oracle.plane_basis(normal)
+    p2 = np.stack([polygon @ u, polygon @ v], axis=1)
+    hull = oracle.convex_hull_2d(p2)
+    e = np.roll(hull, -1, axis=0) - hull
+    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.linalg.norm(e, axis=1, keepdims=True)
+    # spans[e, k]: distance of hull vertex k from the line of hull edge e
+    spans = np.abs(np.einsum("ekd,ed->ek", hull[None, :, :] - hull[:, None, :], nrm))
+    return float(spans.max(axis=1).min())
 
 
 def sample_viewpoints(rng, lo, hi, normal, point, solids, n_uniform=N_UNIFORM, n_near=N_NEAR,
@@ -166,8 +181,14 @@ def check_plan_against_oracle(plan, loops, normal, triangles, solids, label, rng
 
     # conservative near the boundary: an occlusion the oracle finds is a real one, so no
     # such viewpoint may be in the region unless it is within CONSERVATIVE_REL x diag of
-    # the boundary (float noise of both sides)
-    bad = (d > CONSERVATIVE_REL * diag) & got & ~truth
+    # the boundary (float noise of both sides) or in the layer above the target plane
+    # where the planner's documented clipping of occluders (parts within PLANNER_CLIP_REL x
+    # diag of the plane are ignored) shows: a sight line from height h at distance D
+    # crosses an occluder standing at the target's edge below the clip height for every
+    # target point when h < clip x (1 + D / W), W the target's width.
+    heights = (pts - point) @ (np.asarray(normal, float) / np.linalg.norm(normal))
+    layer = PLANNER_CLIP_REL * diag * (1.0 + diag / min_width(outer, normal))
+    bad = (d > CONSERVATIVE_REL * diag) & (heights > layer) & got & ~truth
     assert not bad.any(), report(bad, "plan.contains (near the boundary)")
     near_band = (d > CONSERVATIVE_REL * diag) & ~far
     return {"points": len(pts), "checked": int(far.sum()), "visible": int((truth & far).sum()),
@@ -431,7 +452,7 @@ def test_hand_scene_against_oracle(name):
 
 # ------------------------------------------------------------------ (b) random scenes
 
-def plan_random_scene(scene: rs.Scene):
+def plan_random_scene(scene: rs.Scene, prune_depth: int | None = None):
     tri = scene.soup.reshape(-1, 3, 3)
     verts = tri.reshape(-1, 3)
     faces = np.arange(len(verts)).reshape(-1, 3)
@@ -442,7 +463,8 @@ def plan_random_scene(scene: rs.Scene):
         part, fixtures = fixtures[0], fixtures[1:]
     target = planner.Target.from_polygon(scene.target, holes=scene.target_holes)
     ws = planner.Workspace(scene.lo, scene.hi)
-    return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures)
+    return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures,
+                                   prune_depth=prune_depth)
 
 
 @settings(max_examples=60, derandomize=True, deadline=None, database=None,
@@ -537,3 +559,94 @@ def test_real_part_against_oracle(mesh_dir, name, rule):
     stats = check_plan_against_oracle(plan, loops, normal, tris, [mesh], label, rng)
     assert stats["visible"] >= 20 and stats["occluded"] >= 20, (label, stats)
     check_meshes_and_volumes(plan, normal, loops[0][0], [mesh], label, rng)
+
+
+# ------------------------------------------------------------------ conservative pruning
+
+def check_pruned_plan(exact, pruned, loops, normal, triangles, solids, label, rng):
+    """A pruned plan is conservative: every viewpoint in it sees the whole target (by the
+    oracle), however close to the boundary (up to float noise and the clipping layer), it
+    lies inside the exact region, and the volume given up is within the stated bound."""
+    ws = exact.workspace
+    diag = ws.diagonal
+    outer = loops[0]
+    point = outer[0]
+    n_unit = np.asarray(normal, float) / np.linalg.norm(normal)
+    near = []
+    for m in (exact.visible_region, pruned.visible_region):
+        if len(m.faces):
+            lo_m, hi_m = m.bounds
+            near.append((lo_m - 0.1 * (hi_m - lo_m), hi_m + 0.1 * (hi_m - lo_m)))
+    pts = [sample_viewpoints(rng, ws.lo, ws.hi, normal, point, solids, n_uniform=1500,
+                             n_near=1000, near_boxes=near)]
+    for m in (exact.visible_region, pruned.visible_region):
+        if len(m.faces):
+            surf, _ = trimesh.sample.sample_surface(m, 400, seed=int(rng.integers(2**31)))
+            dirs = rng.normal(size=surf.shape)
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            q = surf + dirs * (diag * 10 ** rng.uniform(-5.5, -3, size=(len(surf), 1)))
+            ok = np.all((q >= ws.lo) & (q <= ws.hi), axis=1) & ((q - point) @ n_unit > 1e-6 * diag)
+            for s in solids:
+                ok[ok] &= ~oracle.inside_mesh(s, q[ok], closed=True)
+            pts.append(q[ok])
+    pts = np.concatenate(pts)
+    samples = oracle.target_samples(outer, list(loops[1:]), SAMPLE_DENSITY)
+    truth = oracle.sees_whole_target(pts, samples, triangles, normal, point, target_loops=loops)
+    got_p = np.asarray(pruned.contains(pts), dtype=bool)
+    got_e = np.asarray(exact.contains(pts), dtype=bool)
+    d_p = np.minimum(surface_distance(pruned.visible_region, pts),
+                     surface_distance(pruned.occluded_region, pts))
+    d_e = np.minimum(surface_distance(exact.visible_region, pts),
+                     surface_distance(exact.occluded_region, pts))
+    heights = (pts - point) @ n_unit
+    layer = PLANNER_CLIP_REL * diag * (1.0 + diag / min_width(outer, normal))
+    eps = CONSERVATIVE_REL * diag
+
+    bad = got_p & ~truth & (d_p > eps) & (heights > layer)
+    assert not bad.any(), (
+        f"{label}: the pruned region holds {bad.sum()} viewpoints that do not see the whole "
+        f"target: {np.round(pts[bad][:10], 9).tolist()} (distances {d_p[bad][:10]})"
+    )
+    bad = got_p & ~got_e & (np.minimum(d_p, d_e) > eps)
+    assert not bad.any(), (
+        f"{label}: the pruned region is not inside the exact one at "
+        f"{np.round(pts[bad][:10], 9).tolist()}"
+    )
+    vol_e, vol_p = signed_volume(exact.visible_region), signed_volume(pruned.visible_region)
+    tol = 1e-6 * ws.volume
+    assert vol_p <= vol_e + tol, (label, vol_p, vol_e)
+    assert vol_e - vol_p <= pruned.volume_given_up_bound + tol, (
+        f"{label}: gave up {vol_e - vol_p:.6g}, more than the bound "
+        f"{pruned.volume_given_up_bound:.6g}"
+    )
+    return {"points": len(pts), "pruned_visible": int(got_p.sum()),
+            "exact_visible": int(got_e.sum())}
+
+
+@pytest.mark.parametrize("depth", [1, 2])
+def test_pruned_figure9_is_conservative(depth):
+    from planner import scenes
+
+    part, target, ws = scenes.figure9()
+    exact = planner.plan_visibility(part, target, workspace=ws)
+    pruned = planner.plan_visibility(part, target, workspace=ws, prune_depth=depth)
+    mesh = trimesh.Trimesh(np.asarray(part.mesh.vertices), np.asarray(part.mesh.faces),
+                           process=False)
+    face = next(f for f in part.faces if f.id == scenes.figure9_target_face(part))
+    patch = coplanar_patch(mesh, int(face.triangles[0]), 1e-9 * ws.diagonal)
+    loops = face_loops_from_triangles(mesh.vertices, mesh.faces[patch])
+    normal = mesh.face_normals[patch[0]]
+    check_pruned_plan(exact, pruned, loops, normal, mesh.vertices[mesh.faces], [mesh],
+                      f"figure9 prune_depth={depth}", np.random.default_rng(100 + depth))
+
+
+@settings(max_examples=20, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(scene=rs.scenes(kinds=("nonconvex", "holed", "convex", "touching")))
+def test_pruned_random_scenes_are_conservative(scene):
+    exact = plan_random_scene(scene)
+    pruned = plan_random_scene(scene, prune_depth=1)
+    label = "pruned random scene " + scene.describe()
+    rng = np.random.default_rng(zlib.crc32(label.encode()))
+    check_pruned_plan(exact, pruned, [scene.target, *scene.target_holes], scene.normal,
+                      scene.all_triangles(), scene.fixtures, label, rng)
