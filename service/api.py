@@ -33,9 +33,10 @@ from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.executor import Executor, LocalProcessExecutor
 from service.metrics import Metrics
-from service.models import (FacePage, FaceInfo, Health, PartInfo, PartLinks, PlanError,
-                            PlanLinks, PlanPage, PlanRequest, PlanResult, PlanState, PlanStatus,
-                            Problem, Progress, Timings)
+from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse, Health,
+                            LocalizationRequest, LocalizationResponse, PartInfo, PartLinks,
+                            PlanError, PlanLinks, PlanPage, PlanRequest, PlanResult, PlanState,
+                            PlanStatus, Problem, Progress, RobotList, RobotProgram, Timings)
 from service.problems import (PROBLEM_MEDIA_TYPE, ApiProblem, PayloadTooLarge, install,
                               problem, problem_responses)
 from service.store import (CANCELED, FINAL_STATUSES, RUNNING, SUCCEEDED, IdempotencyConflict,
@@ -746,6 +747,106 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                 return Response(png, media_type="image/png")
         return FileResponse(found[1], media_type="image/png",
                             filename=f"{plan_id}-{viewpoint_id}.png")
+
+    # -- robots (issue 6) ----------------------------------------------------------------------
+    def robot_problem(e: Exception) -> ApiProblem:
+        extra: dict[str, Any] = {}
+        for attr in ("reason", "joint"):
+            if getattr(e, attr, None) is not None:
+                extra[attr] = getattr(e, attr)
+        return ApiProblem(422, str(getattr(e, "kind", None) or "invalid").replace("_", "-"),
+                          str(e), kind=getattr(e, "kind", None), **extra)
+
+    @v1.get("/robots", response_model=RobotList, tags=["robots"], summary="Robot descriptions")
+    def list_robots(owner: Owner) -> RobotList:
+        """The robots this server can program (joints, limits, speeds, flange and gripper
+        frames, home), as their description files say. Metres, radians, seconds."""
+        from service import robotics
+
+        return RobotList.model_validate({"items": robotics.robots()})
+
+    @v1.post("/calibrations/hand-eye", response_model=HandEyeResponse, tags=["robots"],
+             summary="Hand-eye calibration", responses=problem_responses(400, 413))
+    def hand_eye(body: HandEyeRequest, owner: Owner) -> HandEyeResponse:
+        """camera2gripper from pose pairs (OpenCV calibrateHandEye, Tsai-Lenz by default),
+        with residuals. Degenerate motion (fewer than 3 poses, pure translations, parallel
+        rotation axes) is a 422 problem whose ``reason`` says which."""
+        from planner.errors import VisplanError
+        from service import robotics
+
+        try:
+            out = robotics.hand_eye(body.model_dump(mode="json")["pairs"], body.method)
+        except VisplanError as e:
+            raise robot_problem(e) from None
+        return HandEyeResponse.model_validate(out)
+
+    @v1.post("/localizations", response_model=LocalizationResponse, tags=["robots"],
+             summary="Object localization", responses=problem_responses(400, 413))
+    def localize(body: LocalizationRequest, owner: Owner) -> LocalizationResponse:
+        """object2camera by PnP from feature correspondences (planar ambiguity handled); with
+        gripper2world and camera2gripper also object2world = gripper2world . camera2gripper .
+        object2camera (equation 4)."""
+        from planner.errors import VisplanError
+        from service import robotics
+
+        try:
+            out = robotics.localize(body.model_dump(mode="json"))
+        except VisplanError as e:
+            raise robot_problem(e) from None
+        return LocalizationResponse.model_validate(out)
+
+    def parse_matrix(value: Optional[str], name: str) -> Optional[list[list[float]]]:
+        if value is None or not value.strip():
+            return None
+        try:
+            nums = [float(x) for x in value.replace(";", ",").split(",")]
+            if len(nums) != 16 or not all(abs(x) < 1e9 for x in nums):
+                raise ValueError
+        except ValueError:
+            raise ApiProblem(422, "invalid-transform", f"{name} must be 16 comma-separated "
+                             f"finite numbers (a 4 x 4 matrix, row by row, metres).",
+                             kind="invalid_transform") from None
+        return [nums[i:i + 4] for i in range(0, 16, 4)]
+
+    matrix_doc = ("4 x 4 matrix as 16 comma-separated numbers, row by row (metres). "
+                  "Default: ")
+
+    @v1.get("/plans/{plan_id}/robot-program", response_model=RobotProgram, tags=["robots"],
+            summary="Joint program for a plan's viewpoints", responses=problem_responses(404, 409))
+    def get_robot_program(
+        plan_id: str, owner: Owner,
+        robot: Annotated[str, Query(max_length=64, description="Robot name (GET /v1/robots).")] = "crr",
+        object2world: Annotated[Optional[str], Query(max_length=1000, description=matrix_doc +
+            "the simulated cell's part placement, rotated 20 deg about z at (0.5, 0.35, 0) m.")] = None,
+        camera2gripper: Annotated[Optional[str], Query(max_length=1000, description=matrix_doc +
+            "the simulated cell's camera mount (robot_adapter.calibration.DEFAULT_CAMERA2GRIPPER)."
+            )] = None,
+        approach_distance: Annotated[float, Query(ge=0.0, le=0.5, description=
+            "Approach and retreat stand-off along the line of sight (m).")] = 0.05,
+    ) -> RobotProgram:
+        """A ROS-shaped joint program (joint_names; points with positions, velocities and
+        time_from_start) visiting every reachable viewpoint of the plan from the robot's home:
+        approach, view (0.5 s dwell), retreat; the camera's free roll about its optical axis
+        is searched. Each viewpoint is reported reachable (joints, roll) or not (the failing
+        joint, its needed value and limits). Viewpoint poses are scaled from part units to
+        metres."""
+        from planner.errors import VisplanError
+        from robot_adapter import available_robots
+        from service import robotics
+
+        if robot not in available_robots():
+            raise _not_found("robot", robot, f"Known robots: {', '.join(available_robots())} "
+                             f"(GET /v1/robots).")
+        o2w = parse_matrix(object2world, "object2world")
+        c2g = parse_matrix(camera2gripper, "camera2gripper")
+        job, doc = plan_viewpoints_doc(plan_id, owner)
+        try:
+            out = robotics.robot_program(robot, doc["viewpoints"], doc.get("units"), o2w, c2g,
+                                         approach_distance=approach_distance)
+        except VisplanError as e:
+            raise robot_problem(e) from None
+        out["plan_id"] = plan_id
+        return RobotProgram.model_validate(out)
 
     app.include_router(v1)
 

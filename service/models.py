@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from datetime import datetime
 from enum import Enum
-from typing import Annotated, Any, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -401,3 +401,159 @@ class Health(BaseModel):
 
     status: str
     checks: dict[str, str] = Field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- robots
+Row4 = Annotated[list[Coord], Field(min_length=4, max_length=4)]
+Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4,
+                                      description="4 x 4 homogeneous transform, row-major "
+                                      "nested list; a2b @ p_a = p_b; metres.")]
+_EYE = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+
+
+class RobotInfo(BaseModel):
+    """A robot description (the shipped JSON file, plus ``joint_names`` in program order)."""
+
+    model_config = ConfigDict(extra="allow")
+    name: str
+    title: Optional[str] = None
+    joint_names: list[str]
+    joints: list[dict[str, Any]] = Field(default_factory=list)
+
+
+class RobotList(BaseModel):
+    """The robot descriptions this server can program."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"items": [{
+        "name": "crr", "title": "IBM Clean Room Robot (CRR), one manipulator",
+        "joint_names": ["x", "y", "z", "yaw", "pitch", "roll", "gripper"], "joints": []}]}]})
+    items: list[RobotInfo]
+
+
+class PosePair(BaseModel):
+    """One calibration station: the gripper pose the robot reports (world = robot base) and
+    the calibration target's pose seen by the camera (e.g. from solvePnP)."""
+
+    model_config = ConfigDict(extra="forbid")
+    gripper2base: Matrix4 = Field(..., description="Gripper pose in the robot base (world).")
+    target2camera: Matrix4 = Field(..., description="Calibration target in the camera frame.")
+
+
+class HandEyeRequest(BaseModel):
+    """Eye-in-hand calibration from at least three pose pairs with rotations about at least
+    two non-parallel axes."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "pairs": [{"gripper2base": _EYE, "target2camera": _EYE}] * 3, "method": "tsai"}]})
+    pairs: list[PosePair] = Field(..., min_length=1, max_length=500)
+    method: Literal["tsai", "park", "horaud", "andreff", "daniilidis"] = Field(
+        "tsai", description="OpenCV calibrateHandEye method (Tsai-Lenz by default).")
+
+
+class HandEyeResponse(BaseModel):
+    """The hand-eye transform and how well the pose pairs agree with it."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "camera2gripper": _EYE, "target2world": _EYE, "method": "tsai", "n_poses": 12,
+        "residuals": {"target_translation_rms": 1e-4, "target_rotation_rms_deg": 0.01},
+        "per_pose": [], "warnings": []}]})
+    camera2gripper: list[list[float]]
+    target2world: list[list[float]] = Field(..., description="The target in the robot base.")
+    method: str
+    n_poses: int
+    residuals: dict[str, Optional[float]]
+    per_pose: list[dict[str, Optional[float]]] = Field(default_factory=list)
+    warnings: list[str] = Field(default_factory=list)
+
+
+class LocalizationRequest(BaseModel):
+    """Object pose from one image: features in the object frame and their image positions;
+    with ``gripper2world`` and ``camera2gripper`` also the object in the world (eq. 4)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "camera": _CAMERA_EXAMPLE,
+        "object_points": [[0, 0, 0], [0.04, 0, 0], [0.04, 0.03, 0], [0, 0.03, 0]],
+        "image_points": [[200.5, 150.2], [300.1, 152.0], [298.7, 230.4], [201.9, 228.8]],
+        "visible_normal": [0, 0, 1]}]})
+    camera: Optional[CameraSpec] = Field(None, description="Default: the Javelin CCD.")
+    object_points: list[Point3] = Field(..., min_length=4, max_length=10000)
+    image_points: list[Annotated[list[Coord], Field(min_length=2, max_length=2)]] = Field(
+        ..., min_length=4, max_length=10000, description="Pixels, same order.")
+    visible_normal: Optional[Point3] = Field(
+        None, description="Object-frame normal of the seen side (planar features).")
+    gripper2world: Optional[Matrix4] = None
+    camera2gripper: Optional[Matrix4] = None
+    prior_object2world: Optional[Matrix4] = Field(
+        None, description="Rough expected pose, to break a planar ambiguity.")
+
+
+class LocalizationResponse(BaseModel):
+    """The object pose in the camera (and in the world when the gripper pose was given)."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "object2camera": _EYE, "object2world": None, "rms_px": 0.02, "planar": True,
+        "chosen_by": "only_valid", "ambiguous": False, "alternatives": [], "n_points": 6}]})
+    object2camera: list[list[float]]
+    object2world: Optional[list[list[float]]] = None
+    rms_px: Optional[float] = None
+    planar: bool
+    chosen_by: str
+    ambiguous: bool
+    alternatives: list[dict[str, Any]] = Field(default_factory=list)
+    n_points: int
+
+
+class TimeFromStart(BaseModel):
+    """ROS 2 builtin_interfaces/Duration."""
+
+    sec: int
+    nanosec: int
+
+
+class ProgramPoint(BaseModel):
+    """A trajectory_msgs/JointTrajectoryPoint: positions (m, rad), velocities, time."""
+
+    positions: list[float]
+    velocities: list[float]
+    time_from_start: TimeFromStart
+
+
+class ViewReach(BaseModel):
+    """Whether the robot reaches a viewpoint: its joints, or the joint that fails."""
+
+    model_config = ConfigDict(extra="allow")
+    id: str
+    kind: Optional[str] = None
+    component: Optional[int] = None
+    reachable: bool
+    joints: Optional[list[float]] = None
+    camera_roll: Optional[float] = Field(None, description="Roll (rad) added about the axis.")
+    error: Optional[dict[str, Any]] = Field(
+        None, description="Unreachable: kind, message, joint, value, lower, upper.")
+
+
+class RobotProgram(BaseModel):
+    """A ROS-shaped joint program visiting the plan's reachable viewpoints (approach, view
+    with dwell, retreat), and per viewpoint whether it is reachable."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "robot": "crr", "joint_names": ["x", "y", "z", "yaw", "pitch", "roll", "gripper"],
+        "points": [{"positions": [0.6, 0.4, 0.45, 0, 0, 0, 0.04],
+                    "velocities": [0, 0, 0, 0, 0, 0, 0],
+                    "time_from_start": {"sec": 0, "nanosec": 0}}],
+        "waypoints": [{"index": 0, "label": "start"}],
+        "views": [{"id": "c0-comfortable", "reachable": False, "error": {
+            "kind": "unreachable", "joint": "z", "value": 0.71, "lower": 0.0, "upper": 0.6,
+            "message": "..."}}],
+        "object2world": _EYE, "camera2gripper": _EYE, "metres_per_part_unit": 0.001,
+        "duration": 0.0}]})
+    robot: str
+    plan_id: Optional[str] = None
+    joint_names: list[str]
+    points: list[ProgramPoint]
+    waypoints: list[dict[str, Any]] = Field(default_factory=list)
+    views: list[ViewReach]
+    object2world: list[list[float]]
+    camera2gripper: list[list[float]]
+    metres_per_part_unit: float
+    duration: float

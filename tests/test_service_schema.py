@@ -49,7 +49,8 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
         assert p.status_code == 201, p.text
         part_id = p.json()["id"]
         plan_id = http.post("/v1/plans", json={"part_id": part_id,
-                                               "target": {"face_id": target.face_id}}).json()["id"]
+                                               "target": {"face_id": target.face_id},
+                                               "viewpoints": True}).json()["id"]
         deadline = time.monotonic() + 120
         while http.get(f"/v1/plans/{plan_id}").json()["status"] != "succeeded":
             assert time.monotonic() < deadline, "the seed plan did not finish"
@@ -65,6 +66,6 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     out = run.stdout + run.stderr
     assert run.returncode == 0, out[-15000:]
-    assert "Operations:       13 selected / 13 total" in out or "13 selected" in out, out[-3000:]
+    assert "Operations:       18 selected / 18 total" in out or "18 selected" in out, out[-3000:]
     # the server stayed healthy throughout
     assert httpx.get(f"{server.url}/readyz", timeout=10).status_code == 200

@@ -1,0 +1,137 @@
+"""The service's bridge to the robot adapter (issue 6): robot descriptions, hand-eye
+calibration, object localization and joint programs for a plan's viewpoints.
+
+Every function takes and returns plain JSON-ready values; input errors are raised as
+``planner.errors.VisplanError`` subclasses (the API answers 422), anything else the library
+chokes on is wrapped into :class:`BadRobotInput`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from planner.errors import VisplanError
+from service.planning import to_jsonable
+
+
+class BadRobotInput(VisplanError):
+    """Input the robot adapter could not use (a numerical failure on odd matrices)."""
+
+    kind = "invalid"
+
+
+def _default_object2world() -> np.ndarray:
+    from robot_adapter.transforms import make_transform, rot_z
+
+    # the simulated cell's part placement (robot_adapter.simulation.SimulatedCell)
+    return make_transform(rot_z(math.radians(20.0)), [0.5, 0.35, 0.0])
+
+
+def defaults() -> dict[str, Any]:
+    """The documented defaults of the robot-program endpoint."""
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+
+    return {"object2world": _default_object2world().tolist(),
+            "camera2gripper": np.asarray(DEFAULT_CAMERA2GRIPPER).tolist()}
+
+
+def robots() -> list[dict[str, Any]]:
+    """All shipped robot descriptions (``description.to_dict()``)."""
+    from robot_adapter import available_robots, load_robot
+
+    return [to_jsonable(load_robot(n).to_dict()) for n in available_robots()]
+
+
+def _guard(fn: Any, *args: Any, **kw: Any) -> Any:
+    try:
+        return fn(*args, **kw)
+    except VisplanError:
+        raise
+    except Exception as e:  # cv2.error, LinAlgError, ValueError on odd numbers
+        raise BadRobotInput(f"the robot adapter could not use the input "
+                            f"({type(e).__name__}: {e})") from None
+
+
+def hand_eye(pairs: Sequence[Mapping[str, Any]], method: str) -> dict[str, Any]:
+    """``robot_adapter.calibration.calibrate_hand_eye`` on pose pairs (metres)."""
+    from robot_adapter.calibration import calibrate_hand_eye
+
+    G = [np.asarray(p["gripper2base"], dtype=np.float64) for p in pairs]
+    C = [np.asarray(p["target2camera"], dtype=np.float64) for p in pairs]
+    res = _guard(calibrate_hand_eye, G, C, method=method)
+    return to_jsonable(res.to_dict())
+
+
+def localize(body: Mapping[str, Any]) -> dict[str, Any]:
+    """PnP object pose (and equation 4 with a gripper pose and camera2gripper)."""
+    from robot_adapter.localization import localize_object, object_pose_pnp
+    from service.planning import build_camera
+
+    camera = build_camera(body.get("camera"))
+    obj = np.asarray(body["object_points"], dtype=np.float64)
+    img = np.asarray(body["image_points"], dtype=np.float64)
+    normal = None if body.get("visible_normal") is None else np.asarray(body["visible_normal"], float)
+    if body.get("gripper2world") is not None:
+        if body.get("camera2gripper") is None:
+            raise BadRobotInput("gripper2world needs camera2gripper (the hand-eye transform) "
+                                "to give object2world; send both, or neither",
+                                kind="missing_camera2gripper")
+        prior = body.get("prior_object2world")
+        res = _guard(localize_object, camera, obj, img, np.asarray(body["gripper2world"], float),
+                     np.asarray(body["camera2gripper"], float), visible_normal=normal,
+                     prior_object2world=None if prior is None else np.asarray(prior, float))
+    else:
+        res = _guard(object_pose_pnp, camera, obj, img, visible_normal=normal)
+    out = res.to_dict()
+    out["camera"] = camera.to_dict()
+    return to_jsonable(out)
+
+
+def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], units: str | None,
+                  object2world: Any | None, camera2gripper: Any | None,
+                  approach_distance: float = 0.05, dwell: float = 0.5) -> dict[str, Any]:
+    """A joint program visiting every reachable viewpoint (free roll searched), and per
+    viewpoint whether it is reachable (else the failing joint). Viewpoint poses are in part
+    units and are scaled to metres with the part's units (millimetres when unknown)."""
+    import planner.exchange
+    from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot, view_program
+    from robot_adapter.transforms import check_transform, scale_translation
+
+    d = defaults()
+    robot = load_robot(robot_name)
+    kin = Kinematics(robot)
+    o2w = check_transform(np.asarray(object2world if object2world is not None
+                                     else d["object2world"], float), "object2world")
+    c2g = check_transform(np.asarray(camera2gripper if camera2gripper is not None
+                                     else d["camera2gripper"], float), "camera2gripper")
+    scale, how = planner.exchange.metres_per_unit(units)
+    views, targets = [], []
+    seed = robot.home.copy()
+    for vp in viewpoints:
+        c2o = scale_translation(np.asarray(vp["camera2object"], float), scale)
+        entry: dict[str, Any] = {"id": vp["id"], "kind": vp.get("kind"),
+                                 "component": vp.get("component")}
+        try:
+            sol = _guard(kin.solve_view, c2o, o2w, c2g, seed=seed)
+        except Unreachable as e:
+            entry.update(reachable=False, error={
+                "kind": "unreachable", "message": str(e), "joint": e.joint, "value": e.value,
+                "lower": e.lower, "upper": e.upper})
+            views.append(entry)
+            continue
+        entry.update(reachable=True, joints=sol.joints.tolist(), camera_roll=sol.camera_roll,
+                     camera2object=scale_translation(sol.camera2object, 1.0 / scale).tolist(),
+                     gripper2world=sol.gripper2world.tolist(), margin=sol.margin, error=None)
+        views.append(entry)
+        targets.append(ViewTarget(vp["id"], sol.joints))
+        seed = sol.joints
+    program = _guard(view_program, kin, robot.home, targets, c2g,
+                     approach_distance=approach_distance, dwell=dwell)
+    out = program.to_dict()
+    out.update(robot=robot.name, views=views, object2world=o2w.tolist(),
+               camera2gripper=c2g.tolist(), metres_per_part_unit=scale, units_source=how,
+               duration=float(program.duration))
+    return to_jsonable(out)

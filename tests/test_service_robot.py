@@ -1,0 +1,166 @@
+"""Issue 6 in the service: robot descriptions, hand-eye calibration, object localization and
+joint programs for a plan's viewpoints, against a real server (uvicorn in a subprocess)."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Iterator
+
+import httpx
+import numpy as np
+import pytest
+
+import planner.scenes
+from planner.camera import Camera
+from robot_adapter.transforms import (compose, invert, make_transform, rotation_distance,
+                                      rotation_from_rpy, transform_distance)
+from service.testing import ServerProcess
+
+X_TRUE = make_transform(rotation_from_rpy(0.05, -0.08, 1.2), [0.055, -0.02, -0.04])
+TARGET2WORLD = make_transform(rotation_from_rpy(0.0, 0.0, 0.3), [0.6, 0.4, 0.0])
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    with ServerProcess(tmp_path_factory.mktemp("svc-robot") / "data", workers=1) as srv:
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def http(server: ServerProcess) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=server.url, timeout=120) as c:
+        yield c
+
+
+def assert_problem(r: httpx.Response, status: int) -> dict:
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith("application/problem+json"), r.headers
+    body = r.json()
+    assert body["status"] == status and body["title"] and body["type"] and body["detail"]
+    return body
+
+
+def test_robots_list(http: httpx.Client) -> None:
+    r = http.get("/v1/robots")
+    assert r.status_code == 200, r.text
+    crr = next(x for x in r.json()["items"] if x["name"] == "crr")
+    assert crr["joint_names"] == ["x", "y", "z", "yaw", "pitch", "roll", "gripper"]
+    assert all("lower" in j and "upper" in j for j in crr["joints"])
+
+
+def _pairs(gripper_poses: list[np.ndarray]) -> list[dict]:
+    # the target is fixed in the world: target2camera = inv(X) inv(G) target2world
+    return [{"gripper2base": G.tolist(),
+             "target2camera": compose(invert(X_TRUE), invert(G), TARGET2WORLD).tolist()}
+            for G in gripper_poses]
+
+
+def test_hand_eye_recovers_known_transform(http: httpx.Client) -> None:
+    rng = np.random.default_rng(7)
+    poses = [make_transform(rotation_from_rpy(*rng.uniform(-0.4, 0.4, 3)),
+                            [0.6, 0.4, 0.4] + rng.uniform(-0.1, 0.1, 3)) for _ in range(8)]
+    r = http.post("/v1/calibrations/hand-eye", json={"pairs": _pairs(poses)})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    dt, dr = transform_distance(np.array(out["camera2gripper"]), X_TRUE)
+    assert dt < 1e-6 and math.degrees(dr) < 1e-4, (dt, dr)
+    assert np.allclose(out["target2world"], TARGET2WORLD, atol=1e-6)
+    assert out["n_poses"] == 8 and out["method"] == "tsai"
+    assert out["residuals"]["target_translation_rms"] < 1e-6
+
+
+def test_hand_eye_refuses_pure_translations(http: httpx.Client) -> None:
+    poses = [make_transform(np.eye(3), [0.5 + 0.05 * i, 0.4, 0.3 + 0.02 * i]) for i in range(5)]
+    body = assert_problem(http.post("/v1/calibrations/hand-eye", json={"pairs": _pairs(poses)}),
+                          422)
+    assert body["kind"] == "degenerate_motion" and body["reason"] == "pure_translation"
+    assert "pure translation" in body["detail"]
+    # not a rigid transform: 422 too, never a 500
+    bad = _pairs(poses[:3])
+    bad[0]["gripper2base"] = [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    assert_problem(http.post("/v1/calibrations/hand-eye", json={"pairs": bad}), 422)
+
+
+def test_localization_recovers_known_pose(http: httpx.Client) -> None:
+    cam = Camera.javelin()
+    o2c = make_transform(rotation_from_rpy(math.pi + 0.15, -0.1, 0.4), [0.01, -0.005, 0.3])
+    feats = np.array([[0, 0, 0], [0.04, 0, 0], [0.04, 0.03, 0], [0, 0.03, 0], [0.02, 0.015, 0],
+                      [0.03, 0.005, 0]], float)
+    px = cam.project_from(invert(o2c), feats)
+    body = {"camera": cam.to_dict(), "object_points": feats.tolist(),
+            "image_points": px.tolist(), "visible_normal": [0, 0, 1]}
+    r = http.post("/v1/localizations", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    dt, dr = transform_distance(np.array(out["object2camera"]), o2c)
+    assert dt < 1e-6 and dr < 1e-6, (dt, dr)
+    assert out["object2world"] is None and out["planar"] is True and out["rms_px"] < 1e-3
+
+    G = make_transform(rotation_from_rpy(math.pi, 0.0, 0.2), [0.6, 0.4, 0.5])
+    r = http.post("/v1/localizations", json={**body, "gripper2world": G.tolist(),
+                                             "camera2gripper": X_TRUE.tolist()})
+    assert r.status_code == 200, r.text
+    dt, dr = transform_distance(np.array(r.json()["object2world"]), compose(G, X_TRUE, o2c))
+    assert dt < 1e-6 and dr < 1e-6  # equation 4
+    assert_problem(http.post("/v1/localizations", json={**body, "gripper2world": G.tolist()}),
+                   422)
+    assert_problem(http.post("/v1/localizations", json={**body, "object_points": [[0, 0, 0]] * 4}),
+                   422)
+
+
+@pytest.fixture(scope="module")
+def vplan(http: httpx.Client) -> dict:
+    part, target, ws = planner.scenes.figure9()
+    p = http.post("/v1/parts", params={"filename": "figure9.stl", "units": "mm"},
+                  content=bytes(part.mesh.export(file_type="stl")))
+    assert p.status_code in (200, 201), p.text
+    r = http.post("/v1/plans", json={"part_id": p.json()["id"],
+                                     "target": {"face_id": int(target.face_id)},
+                                     "workspace": {"min": ws.lo.tolist(), "max": ws.hi.tolist()},
+                                     "viewpoints": True})
+    assert r.status_code == 202, r.text
+    pid = r.json()["id"]
+    deadline = time.monotonic() + 120
+    while (st := http.get(f"/v1/plans/{pid}").json())["status"] not in ("succeeded", "failed"):
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    assert st["status"] == "succeeded", st
+    return {"id": pid, "result": http.get(f"/v1/plans/{pid}/result").json()}
+
+
+def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> None:
+    r = http.get(f"/v1/plans/{vplan['id']}/robot-program", params={"robot": "crr"})
+    assert r.status_code == 200, r.text
+    prog = r.json()
+    assert prog["joint_names"] == ["x", "y", "z", "yaw", "pitch", "roll", "gripper"]
+    ids = [v["id"] for v in vplan["result"]["viewpoints"]]
+    assert [v["id"] for v in prog["views"]] == ids
+    reachable = [v for v in prog["views"] if v["reachable"]]
+    assert reachable, prog["views"]
+    times = [p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"]
+             for p in prog["points"]]
+    assert len(times) > 2 and times == sorted(times) and times[0] == 0.0
+    assert all(len(p["positions"]) == len(p["velocities"]) == 7 for p in prog["points"])
+    labels = [w["label"] for w in prog["waypoints"]]
+    for v in reachable:
+        assert f"view:{v['id']}" in labels and len(v["joints"]) == 7
+        # the program stops at the view's joints
+        idx = next(w["index"] for w in prog["waypoints"] if w["label"] == f"view:{v['id']}")
+        assert np.allclose(prog["points"][idx]["positions"], v["joints"], atol=1e-9)
+
+    # the part far beyond the gantry's travel: every view unreachable, named joint, no 500
+    far = make_transform(np.eye(3), [5.0, 0.35, 0.0])
+    r = http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                 params={"object2world": ",".join(str(x) for x in far.reshape(-1))})
+    assert r.status_code == 200, r.text
+    views = r.json()["views"]
+    assert all(not v["reachable"] and v["error"]["joint"] in ("x", "y", "z", "yaw", "pitch", "roll")
+               for v in views), views
+    assert any(v["error"]["joint"] == "x" for v in views)
+
+    assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                            params={"object2world": "1,2,3"}), 422)
+    assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                            params={"robot": "nope"}), 404)
+    assert_problem(http.get("/v1/plans/pln_nope/robot-program"), 404)
