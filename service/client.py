@@ -253,6 +253,46 @@ class Client:
             Path(path).write_bytes(data)
         return data
 
+    def viewpoint_image(self, plan_id: str, viewpoint_id: str,
+                        path: str | os.PathLike[str] | None = None) -> bytes:
+        """PNG of what the plan's camera sees from a viewpoint (optionally written to ``path``)."""
+        data = _check(self.http.get(
+            f"/v1/plans/{plan_id}/viewpoints/{viewpoint_id}/image.png")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    def robots(self) -> list[dict[str, Any]]:
+        """The robot descriptions (GET /v1/robots)."""
+        return list(_check(self.http.get("/v1/robots")).json()["items"])
+
+    def hand_eye(self, pairs: Sequence[Mapping[str, Any]], method: str = "tsai") -> dict[str, Any]:
+        """Hand-eye calibration from ``[{"gripper2base", "target2camera"}, ...]`` (4 x 4 lists)."""
+        return dict(_check(self.http.post("/v1/calibrations/hand-eye",
+                                          json={"pairs": list(pairs), "method": method})).json())
+
+    def localize(self, body: Mapping[str, Any]) -> dict[str, Any]:
+        """Object localization (POST /v1/localizations)."""
+        return dict(_check(self.http.post("/v1/localizations", json=dict(body))).json())
+
+    def robot_program(self, plan_id: str, robot: str = "crr", *,
+                      object2world: Any = None, camera2gripper: Any = None) -> dict[str, Any]:
+        """The joint program for a plan's viewpoints (4 x 4 matrices as nested lists/arrays)."""
+        return dict(_check(self.http.get(f"/v1/plans/{plan_id}/robot-program",
+                                         params=_program_params(robot, object2world,
+                                                                camera2gripper))).json())
+
+
+def _program_params(robot: str, object2world: Any, camera2gripper: Any) -> dict[str, str]:
+    """Query parameters of GET .../robot-program (matrices as 16 comma-separated numbers)."""
+    import numpy as np
+
+    params = {"robot": robot}
+    for name, m in (("object2world", object2world), ("camera2gripper", camera2gripper)):
+        if m is not None:
+            params[name] = ",".join(repr(float(x)) for x in np.asarray(m, float).reshape(16))
+    return params
+
 
 class AsyncClient:
     """Asynchronous client; the same methods as :class:`Client`, as coroutines (``faces`` and
@@ -387,3 +427,33 @@ class AsyncClient:
         if path is not None:
             Path(path).write_bytes(data)
         return data
+
+    async def viewpoint_image(self, plan_id: str, viewpoint_id: str,
+                              path: str | os.PathLike[str] | None = None) -> bytes:
+        """See :meth:`Client.viewpoint_image`."""
+        data = _check(await self.http.get(
+            f"/v1/plans/{plan_id}/viewpoints/{viewpoint_id}/image.png")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    async def robots(self) -> list[dict[str, Any]]:
+        """See :meth:`Client.robots`."""
+        return list(_check(await self.http.get("/v1/robots")).json()["items"])
+
+    async def hand_eye(self, pairs: Sequence[Mapping[str, Any]],
+                       method: str = "tsai") -> dict[str, Any]:
+        """See :meth:`Client.hand_eye`."""
+        return dict(_check(await self.http.post(
+            "/v1/calibrations/hand-eye", json={"pairs": list(pairs), "method": method})).json())
+
+    async def localize(self, body: Mapping[str, Any]) -> dict[str, Any]:
+        """See :meth:`Client.localize`."""
+        return dict(_check(await self.http.post("/v1/localizations", json=dict(body))).json())
+
+    async def robot_program(self, plan_id: str, robot: str = "crr", *,
+                            object2world: Any = None, camera2gripper: Any = None) -> dict[str, Any]:
+        """See :meth:`Client.robot_program`."""
+        return dict(_check(await self.http.get(
+            f"/v1/plans/{plan_id}/robot-program",
+            params=_program_params(robot, object2world, camera2gripper))).json())

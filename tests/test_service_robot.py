@@ -164,3 +164,32 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
     assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
                             params={"robot": "nope"}), 404)
     assert_problem(http.get("/v1/plans/pln_nope/robot-program"), 404)
+
+
+def test_python_clients(server: ServerProcess, vplan: dict) -> None:
+    import asyncio
+
+    from service.client import ApiError, AsyncClient, Client
+
+    rng = np.random.default_rng(3)
+    poses = [make_transform(rotation_from_rpy(*rng.uniform(-0.4, 0.4, 3)),
+                            [0.6, 0.4, 0.4] + rng.uniform(-0.1, 0.1, 3)) for _ in range(4)]
+    with Client(server.url) as c:
+        assert "crr" in [r["name"] for r in c.robots()]
+        out = c.hand_eye(_pairs(poses))
+        assert rotation_distance(np.array(out["camera2gripper"])[:3, :3], X_TRUE[:3, :3]) < 1e-6
+        with pytest.raises(ApiError) as e:
+            c.hand_eye(_pairs([make_transform(np.eye(3), [0.1 * i, 0, 0]) for i in range(3)]))
+        assert e.value.status == 422 and e.value.kind == "degenerate_motion"
+        prog = c.robot_program(vplan["id"], camera2gripper=X_TRUE)
+        assert np.allclose(prog["camera2gripper"], X_TRUE)
+        png = c.viewpoint_image(vplan["id"], vplan["result"]["viewpoints"][0]["id"])
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+    async def go() -> None:
+        async with AsyncClient(server.url) as ac:
+            assert (await ac.robots())[0]["joint_names"]
+            prog = await ac.robot_program(vplan["id"])
+            assert prog["joint_names"][0] == "x"
+
+    asyncio.run(go())
