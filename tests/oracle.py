@@ -307,7 +307,9 @@ def segments_hit_triangles(
     return hit if return_matrix else hit.any(axis=1)
 
 
-def _clip_triangles_slab(tri_h: np.ndarray, pts: np.ndarray, lo: float, hi: float):
+def _clip_triangles_slab(
+    tri_h: np.ndarray, pts: np.ndarray, lo: float, hi: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Clip triangles to the slab ``lo <= h <= hi``; fixed-slot cyclic output.
 
     Parameters

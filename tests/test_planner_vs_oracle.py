@@ -650,3 +650,30 @@ def test_pruned_random_scenes_are_conservative(scene):
     rng = np.random.default_rng(zlib.crc32(label.encode()))
     check_pruned_plan(exact, pruned, [scene.target, *scene.target_holes], scene.normal,
                       scene.all_triangles(), scene.fixtures, label, rng)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="planner issue: occluder parts within CLIP_HEIGHT (1e-7 x diag) of the target "
+    "plane are ignored, so in a layer of height ~CLIP_HEIGHT x (1 + D / W) above the plane "
+    "contains() says visible where a wall standing on the target's edge blocks every sight "
+    "line; contains() documents erring on the conservative side beyond 1e-9 x diag",
+)
+def test_contains_is_conservative_just_above_the_target_plane():
+    """A 0.01-wide target, a wall standing on its edge x = 0.01, a viewpoint 3 units beyond
+    the wall at height 1e-4 (~1e-5 x diag): every sight line crosses the wall below
+    z = 1e-4 / 3 -- occluded, 1e-4 away from the boundary (the target plane)."""
+    target = _square(0, 0, 0.01, 0.01, 0.0)
+    wall = np.array([[0.01, -1, 0.0], [0.01, 1, 0.0], [0.01, 1, 1.0], [0.01, -1, 1.0]])
+    tris = _hand_triangles([wall])
+    scene = rs.Scene(target, [], np.array([0.0, 0.0, 1.0]), tris, [],
+                     np.array([-2.0, -2.0, -2.0]), np.array([4.0, 2.0, 2.0]), ["clip"])
+    plan = plan_random_scene(scene)
+    p = np.array([[3.01, 0.005, 1e-4]])
+    samples = oracle.target_samples(target, (), SAMPLE_DENSITY)
+    assert not oracle.sees_whole_target(p, samples, tris, scene.normal, target[0],
+                                        target_loops=[target])[0]
+    d = min(surface_distance(plan.visible_region, p)[0],
+            surface_distance(plan.occluded_region, p)[0])
+    assert d > 1e-6 * plan.workspace.diagonal
+    assert not plan.contains(p)[0], f"occluded viewpoint {p[0].tolist()} is in the region"
