@@ -28,6 +28,10 @@ def clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndar
     """Keep the part of a convex polygon (k, 3) where ``normal · x >= offset``
     (Sutherland–Hodgman); returns (j, 3), possibly empty."""
     h = poly @ normal - offset
+    if h.min() >= 0:
+        return poly
+    if h.max() < 0:
+        return poly[:0]
     out: list[np.ndarray] = []
     k = len(poly)
     for i in range(k):
@@ -98,7 +102,7 @@ def occluded_halfspaces(
     rows_neg = np.column_stack([n[b_neg & ~b_pos], d[b_neg & ~b_pos]])
     # the plane of T itself: B lies in front, so the region is the front half-space
     front = np.concatenate([-target_normal, [-t_off]])[None, :]
-    return dedupe_halfspaces(np.vstack([rows_pos, rows_neg, front]), tol)
+    return np.vstack([rows_pos, rows_neg, front])
 
 
 def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> np.ndarray | None:
@@ -132,8 +136,10 @@ def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> n
     flip = side > 0
     n[flip], d[flip] = -n[flip], -d[flip]
     rows = np.column_stack([n, d])
+    # every (edge, vertex) plane is kept: for one edge the binding plane differs across
+    # the region (keeping only those that leave all of T on the hole's side is not enough)
     beyond_row = np.concatenate([-beyond, [-h_off]])[None, :]  # beyond · x >= h_off
-    return dedupe_halfspaces(np.vstack([rows, beyond_row]), tol)
+    return np.vstack([rows, beyond_row])
 
 
 def dedupe_halfspaces(rows: np.ndarray, tol: float) -> np.ndarray:
@@ -152,9 +158,20 @@ def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.vstack([np.column_stack([eye, hi]), np.column_stack([-eye, -np.asarray(lo)])])
 
 
-def polytope_vertices(rows: np.ndarray, tol: float) -> np.ndarray | None:
+def polytope_vertices(rows: np.ndarray, tol: float, hint: np.ndarray | None = None) -> np.ndarray | None:
     """Vertices (k, 3) of the bounded polytope ``{x : n · x <= d}`` given by ``rows`` (q, 4),
-    or None when it is empty or has no volume. Rows must include a bounding box."""
+    or None when it is empty or has no volume. Rows must include a bounding box.
+
+    ``hint`` is a point that is probably well inside; when it is (by more than 1e3 × ``tol``)
+    Qhull intersects the half-spaces around it directly, else an interior point is found
+    first (by enumerating plane triples for few rows, by a linear programme for many).
+    """
+    if hint is not None and (rows[:, :3] @ hint - rows[:, 3]).max() < -1e3 * tol:
+        try:
+            hs = HalfspaceIntersection(np.column_stack([rows[:, :3], -rows[:, 3]]), hint)
+            return np.asarray(hs.intersections)
+        except QhullError:
+            pass
     q = len(rows)
     if q <= 40:
         trip = _triples(q)

@@ -276,13 +276,14 @@ class Node:
         return {"op": self.op, "parts": [p.to_summary() for p in self.parts]}
 
 
-def convex_node(rows: np.ndarray | None, front: np.ndarray, tol: float) -> Node | None:
+def convex_node(rows: np.ndarray | None, front: np.ndarray, tol: float,
+                hint: np.ndarray | None = None) -> Node | None:
     """A convex node from half-spaces (q, 4), clipped to ``front`` (the workspace in front of
-    the target); None when the region is empty or flat."""
+    the target); None when the region is empty or flat. ``hint``: a likely interior point."""
     if rows is None:
         return None
     rows = np.vstack([rows, front])
-    verts = polytope_vertices(rows, tol)
+    verts = polytope_vertices(rows, tol, hint)
     if verts is None:
         return None
     return Node("convex", rows=rows, verts=verts, lo=verts.min(axis=0), hi=verts.max(axis=0))
@@ -321,10 +322,17 @@ class _Ctx:
 
     def occluded(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
         rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
-        return convex_node(rows, self.front, self.tol)
+        return convex_node(rows, self.front, self.tol, self._hint(poly3d, piece))
 
     def viewing(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
-        return convex_node(viewing_halfspaces(poly3d, piece, tol=self.tol), self.front, self.tol)
+        rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
+        return convex_node(rows, self.front, self.tol, self._hint(poly3d, piece))
+
+    def _hint(self, poly3d: np.ndarray, piece: np.ndarray) -> np.ndarray:
+        # just beyond the polygon's centre, away from the target's: inside both O and V
+        c = poly3d.mean(axis=0)
+        d = c - piece.mean(axis=0)
+        return c + d * (1e3 * self.tol / max(float(np.linalg.norm(d)), 1e-300)) * 10.0
 
 
 def _material_region(ctx: _Ctx, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> Node | None:
