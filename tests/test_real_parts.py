@@ -24,9 +24,10 @@ MESH_FILES = sorted(
     p.name for p in MESH_DIR.iterdir() if p.is_file() and p.suffix.lower() not in (".md",)
 )
 TIMEOUT_S = 300
-#: meshes that take long (large triangle counts, STEP through cascadio)
-SLOW = {"counter.unitsmm.STL", "ADIS16480.STL", "featuretype.STEP", "box_sides.STEP",
-        "1002_tray_bottom.STL", "fandisk.obj", "fixed_top.ply"}
+#: meshes that took more than 5 s here (2 cores): large triangle counts, STEP via cascadio,
+#: many target pieces (counter.unitsmm.STL, 83,750 triangles, took 73 s)
+SLOW = {"counter.unitsmm.STL", "box_sides.STEP", "plate_holes.STL", "ADIS16480.STL",
+        "octagonal_pocket.stl", "featuretype.STEP"}
 
 
 def _pick_faces(part) -> dict:
