@@ -77,7 +77,10 @@ from planner.camera import Camera, look_at
 from planner.exchange import write_bytes_atomic
 from planner.region import Plan
 from planner.render import encode_png, measure_seen
-from planner.viewpoints import Viewpoint, ViewpointError, plan_viewpoints
+from planner.viewpoints import ViewConstraints, Viewpoint, ViewpointError, plan_viewpoints
+
+#: margin (px) by which the target must lie inside the image at the planned views
+FOV_MARGIN_PX = 5.0
 from robot_adapter.simulation import SimulatedCell, ViewOutcome
 from robot_adapter.transforms import gripper2world_for_view, scale_translation
 
@@ -362,7 +365,8 @@ def run_experiment(out_dir: str | Path | None = None, seed: int = 0, calibration
     part, target, ws = scenes.figure9()
     plan = planner.plan_visibility(part, target, workspace=ws)
     cam = Camera.javelin()
-    vps = plan_viewpoints(plan, camera=cam, seed=seed)
+    # the whole target must be inside the image, as in the seed's figures
+    vps = plan_viewpoints(plan, camera=cam, constraints=ViewConstraints(fov_margin_px=FOV_MARGIN_PX), seed=seed)
     times["plan"] = time.perf_counter() - t0
     c = target.centroid
     occ = front_occluders(part.mesh, target.normal, target.polygon[0])
