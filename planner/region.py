@@ -147,6 +147,7 @@ class Plan:
     trees: list[dict[str, Any]] = field(repr=False, default_factory=list)
     prune_depth: int | None = None
     volume_given_up_bound: float = 0.0
+    clip: float = 0.0
 
     @property
     def visible_volume(self) -> float:
@@ -169,6 +170,12 @@ class Plan:
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         inside = (p @ self.front[:, :3].T - self.front[:, 3] <= -self.tol).all(axis=1)
+        # occluders are clipped ``clip`` above the target plane, so a wall standing on the
+        # target could be seen past from points lower than clip * (1 + D / W) (D: distance
+        # to the target, W: its narrowest piece's width); those count as not visible
+        height = p @ self.target.normal - self.target.offset
+        dist = np.linalg.norm(p - self.target.centroid, axis=1) + self.target.size
+        inside &= height > 2.0 * self.clip * (1.0 + dist / _min_width(self.target))
         idx = np.flatnonzero(inside)
         if len(idx) == 0:
             return inside
@@ -557,6 +564,19 @@ def _box_manifold(rows: np.ndarray, tol: float) -> manifold3d.Manifold:
     return _manifold_hull(verts)
 
 
+def _min_width(target: Target) -> float:
+    """Width (part units) of the target's narrowest convex piece: over its edges, the
+    smallest of the largest distances of its vertices from the edge's line."""
+    best = np.inf
+    for piece in target.pieces:
+        q = target.frame.to_2d(piece)
+        e = np.roll(q, -1, axis=0) - q
+        n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+        widths = np.abs(((q[None, :, :] - q[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
+        best = min(best, float(widths.min()))
+    return max(best, 1e-300)
+
+
 def _any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
     """(n,) bool: points (n, 3) inside (within ``tol``) any of the convex ``nodes``."""
     lo = np.array([n.lo for n in nodes])
@@ -814,4 +834,5 @@ def plan_visibility(
         trees=trees,
         prune_depth=prune_depth,
         volume_given_up_bound=bound,
+        clip=clip,
     )

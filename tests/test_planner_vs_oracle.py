@@ -652,13 +652,6 @@ def test_pruned_random_scenes_are_conservative(scene):
                       scene.all_triangles(), scene.fixtures, label, rng)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner issue: occluder parts within CLIP_HEIGHT (1e-7 x diag) of the target "
-    "plane are ignored, so in a layer of height ~CLIP_HEIGHT x (1 + D / W) above the plane "
-    "contains() says visible where a wall standing on the target's edge blocks every sight "
-    "line; contains() documents erring on the conservative side beyond 1e-9 x diag",
-)
 def test_contains_is_conservative_just_above_the_target_plane():
     """A 0.01-wide target, a wall standing on its edge x = 0.01, a viewpoint 3 units beyond
     the wall at height 1e-4 (~1e-5 x diag): every sight line crosses the wall below
