@@ -7,6 +7,7 @@ Pure geometry (no HTTP, no database). The public API::
     target = planner.Target.from_face(part, face_id)
     plan = planner.plan_visibility(part, target, workspace=planner.Workspace(lo, hi))
     plan.visible_region, plan.occluded_region, plan.components, plan.contains(points)
+    plan.viewpoints            # comfortable and critical viewpoints with camera poses
 """
 
 from planner.errors import PartError, PlanError, TargetError, VisplanError, WorkspaceError

@@ -148,6 +148,18 @@ class Plan:
     prune_depth: int | None = None
     volume_given_up_bound: float = 0.0
     clip: float = 0.0
+    _viewpoints: list[Any] | None = field(repr=False, default=None)
+
+    @property
+    def viewpoints(self) -> list[Any]:
+        """The comfortable and critical viewpoints of every component, for the default camera
+        (:func:`planner.viewpoints.plan_viewpoints` takes a camera, optical constraints and
+        the roll about the optical axis). Computed on first use."""
+        if self._viewpoints is None:
+            from planner.viewpoints import plan_viewpoints  # it builds on this module
+
+            self._viewpoints = plan_viewpoints(self)
+        return self._viewpoints
 
     @property
     def visible_volume(self) -> float:
