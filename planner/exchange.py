@@ -104,6 +104,12 @@ def read_mesh(
                 kind="unsupported_format",
             ) from exc
     digest = hashlib.sha256(data).hexdigest()
+    if file_type == "stl" and not _looks_like_stl(data):
+        raise PartError(
+            "the STL file could not be read: it is neither ASCII STL (starting 'solid') nor "
+            "binary STL (84-byte header plus 50 bytes per triangle as its header counts)",
+            kind="unreadable",
+        )
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=file_type, process=False)
     except Exception as exc:  # trimesh raises many types on corrupt input
@@ -113,6 +119,16 @@ def read_mesh(
         ) from exc
     mesh = _as_mesh(loaded)
     return mesh, _units_of(loaded), digest
+
+
+def _looks_like_stl(data: bytes) -> bool:
+    """True for bytes shaped like binary STL (size matches the triangle count in the
+    header) or ASCII STL (text starting with ``solid``)."""
+    if len(data) >= 84:
+        count = int.from_bytes(data[80:84], "little")
+        if len(data) == 84 + 50 * count:
+            return True
+    return data.lstrip()[:5].lower() == b"solid"
 
 
 def _as_mesh(obj: Any) -> trimesh.Trimesh:

@@ -174,12 +174,6 @@ def test_empty_bytes(planner_mod):
     _expect_part_error(planner_mod, "empty", b"", file_type="stl")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="planner bug: random bytes named .stl give kind 'no_faces' ('the file holds no "
-    "triangle mesh'), not 'unreadable': trimesh returns an empty Scene for them and "
-    "planner.exchange._as_mesh reports that as no faces",
-)
 def test_garbage_bytes(planner_mod, tmp_path):
     rng = np.random.default_rng(0)
     p = tmp_path / "garbage.stl"
