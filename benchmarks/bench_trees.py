@@ -160,10 +160,12 @@ def pruning_case(n: int, n_check: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="coarser baselines, fewer oracle points")
+    ap.add_argument("--counter-timeout", type=float, default=None,
+                    help="seconds to wait for the counter plan (default 600, 120 with --quick)")
     args = ap.parse_args()
     spacings = [0.02, 0.01] if args.quick else [0.02, 0.01, 0.005]
     n_check = 500 if args.quick else 2000
-    counter_case(timeout=120 if args.quick else 600)
+    counter_case(timeout=args.counter_timeout or (120 if args.quick else 600))
     for name in ("plate_holes.STL", "fixed_top.ply"):
         plate_case(name, spacings, n_check)
     pruning_case(11, n_check)
