@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components
 
 from planner.errors import PartError
 from planner.exchange import read_mesh
-from planner.polygon import plane_frame, signed_area_2d
+from planner.polygon import merge_convex, plane_frame, signed_area_2d
 
 #: default limit on the number of triangles of a part (configurable per call)
 DEFAULT_MAX_TRIANGLES = 500_000
@@ -283,3 +283,21 @@ def _face_loops(v: np.ndarray, f: np.ndarray, normal: np.ndarray, centroid: np.n
     areas = [signed_area_2d(frame.to_2d(p)) for p in pts]
     order = sorted(range(len(pts)), key=lambda k: -areas[k])
     return [pts[k] for k in order]
+
+
+def face_convex_pieces(part: Part, face: Face) -> list[np.ndarray]:
+    """Convex pieces (each (k, 3), counter-clockwise from the front) of a face, from its own
+    triangles merged by Hertel–Mehlhorn: valid even when the face's loops pinch."""
+    v = np.asarray(part.mesh.vertices)
+    tri = np.asarray(part.mesh.faces)[face.triangles]
+    if len(tri) == 1:
+        return [v[tri[0]]]
+    frame = plane_frame(face.normal, face.centroid)
+    used, local = np.unique(tri, return_inverse=True)
+    pts2d = frame.to_2d(v[used])
+    local = local.reshape(-1, 3)
+    p = pts2d[local]
+    ccw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+           - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) > 0
+    local[~ccw] = local[~ccw][:, ::-1]
+    return [v[used[cyc]] for cyc in merge_convex(pts2d, local)]

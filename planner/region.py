@@ -22,14 +22,12 @@ import manifold3d
 import numpy as np
 import trimesh
 
-import shapely
 from scipy.spatial import ConvexHull, QhullError
-from shapely.geometry import Polygon
 
 from planner.convex import box_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
 from planner.errors import PlanError, WorkspaceError
-from planner.part import Face, Part
-from planner.polygon import PlaneFrame, merge_convex, newell_normal, plane_frame
+from planner.part import Face, Part, face_convex_pieces
+from planner.polygon import PlaneFrame, newell_normal
 from planner.target import Target
 from planner.trees import ConvexNode, LoopNode, face_loop_trees, split_material, tree_face_ids
 
@@ -378,23 +376,6 @@ def _hole_region(ctx: _Ctx, frame: PlaneFrame, hole: LoopNode, piece: np.ndarray
     return diff_node(view, blockers)
 
 
-def _triangle_pieces(part: Part, face: Face) -> list[np.ndarray]:
-    """Convex pieces of a face from its own triangles (Hertel–Mehlhorn merged), (k, 3) each."""
-    v = np.asarray(part.mesh.vertices)
-    tri = np.asarray(part.mesh.faces)[face.triangles]
-    if len(tri) == 1:
-        return [v[tri[0]]]
-    frame = plane_frame(face.normal, face.centroid)
-    used, local = np.unique(tri, return_inverse=True)
-    pts2d = frame.to_2d(v[used])
-    local = local.reshape(-1, 3)
-    p = pts2d[local]
-    ccw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-           - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) > 0
-    local[~ccw] = local[~ccw][:, ::-1]
-    return [v[used[cyc]] for cyc in merge_convex(pts2d, local)]
-
-
 @dataclass
 class _FaceJob:
     """One occluding face (or a nest of coplanar faces) and how to evaluate it."""
@@ -461,10 +442,10 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
         if decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip:
             treeable.append(face)
         else:
-            jobs.append(_FaceJob(face_ids=[face.id], pieces=_triangle_pieces(part, face)))
+            jobs.append(_FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))
     trees, rejected = face_loop_trees(part, treeable)
     for face in rejected:
-        jobs.append(_FaceJob(face_ids=[face.id], pieces=_triangle_pieces(part, face)))
+        jobs.append(_FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))
     for frame, top in trees:
         jobs.append(_FaceJob(face_ids=tree_face_ids(top), frame=frame, tree=top))
     return jobs

@@ -8,11 +8,10 @@ import numpy as np
 import trimesh
 
 from planner.errors import TargetError
-from planner.part import Part
+from planner.part import Part, face_convex_pieces
 from planner.polygon import (
     PlaneFrame,
     convex_pieces,
-    merge_convex,
     plane_frame,
     signed_area_2d,
     validate_polygon,
@@ -121,18 +120,9 @@ class Target:
             )
         face = faces[int(face_id)]
         frame = plane_frame(face.normal, face.centroid)
-        v = np.asarray(part.mesh.vertices)
-        tri = np.asarray(part.mesh.faces)[face.triangles]
-        used, local = np.unique(tri, return_inverse=True)
-        pts2d = frame.to_2d(v[used])
         # the face's own triangles, merged into convex pieces, are a valid decomposition
-        # even when its boundary loops pinch
-        local = local.reshape(-1, 3)
-        p = pts2d[local]
-        ccw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-               - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) > 0
-        local[~ccw] = local[~ccw][:, ::-1]
-        pieces = [frame.to_3d(pts2d[c]) for c in merge_convex(pts2d, local)]
+        # even when its boundary loops pinch; snapped onto the face's plane
+        pieces = [frame.to_3d(frame.to_2d(p)) for p in face_convex_pieces(part, face)]
         return cls(
             polygon=frame.to_3d(frame.to_2d(face.loops[0])),
             holes=tuple(frame.to_3d(frame.to_2d(h)) for h in face.loops[1:]),
