@@ -24,6 +24,15 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 from planner.polygon import newell_normal
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of (..., 3) arrays (broadcasting), without ``np.cross``'s overhead."""
+    return np.stack([
+        a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+        a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+        a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+    ], axis=-1)
+
+
 def clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
     """Keep the part of a convex polygon (k, 3) where ``normal · x >= offset``
     (Sutherland–Hodgman); returns (j, 3), possibly empty."""
@@ -76,10 +85,10 @@ def occluded_halfspaces(
     b_next = np.roll(b, -1, axis=0)
     # type 1: edge of T (a -> a') with vertex v of B; type 2: edge of B with vertex of T
     e_t = (t_next - t)[:, None, :]
-    n1 = np.cross(e_t, b[None, :, :] - t[:, None, :]).reshape(-1, 3)
+    n1 = cross(e_t, b[None, :, :] - t[:, None, :]).reshape(-1, 3)
     p1 = np.repeat(t, nb, axis=0)
     e_b = (b_next - b)[:, None, :]
-    n2 = np.cross(e_b, t[None, :, :] - b[:, None, :]).reshape(-1, 3)
+    n2 = cross(e_b, t[None, :, :] - b[:, None, :]).reshape(-1, 3)
     p2 = np.repeat(b, nt, axis=0)
     # type 3: the plane of B; type 4: the plane of T
     n3 = newell_normal(b)[None, :]
@@ -127,7 +136,7 @@ def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> n
     centre = h.mean(axis=0)
     nt = len(t)
     e = (np.roll(h, -1, axis=0) - h)[:, None, :]
-    normals = np.cross(e, t[None, :, :] - h[:, None, :]).reshape(-1, 3)
+    normals = cross(e, t[None, :, :] - h[:, None, :]).reshape(-1, 3)
     points = np.repeat(h, nt, axis=0)
     n, d, ok = _unit_rows(normals, points)
     n, d = n[ok], d[ok]

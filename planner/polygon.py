@@ -50,7 +50,11 @@ def newell_normal(loop: np.ndarray) -> np.ndarray:
     """Area vector (3,) of a closed loop (n, 3) by Newell's method: normal times area × 2."""
     p = np.asarray(loop, dtype=np.float64)
     q = np.roll(p, -1, axis=0)
-    return np.cross(p, q).sum(axis=0)
+    return np.array([
+        float(np.dot(p[:, 1], q[:, 2]) - np.dot(p[:, 2], q[:, 1])),
+        float(np.dot(p[:, 2], q[:, 0]) - np.dot(p[:, 0], q[:, 2])),
+        float(np.dot(p[:, 0], q[:, 1]) - np.dot(p[:, 1], q[:, 0])),
+    ])
 
 
 def plane_frame(normal: np.ndarray, origin: np.ndarray) -> PlaneFrame:

@@ -27,9 +27,9 @@ from scipy.spatial import ConvexHull, QhullError
 from planner.convex import box_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
 from planner.errors import PlanError, WorkspaceError
 from planner.part import Face, Part, face_convex_pieces
-from planner.polygon import PlaneFrame, newell_normal
+from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame
 from planner.target import Target
-from planner.trees import ConvexNode, LoopNode, face_loop_trees, split_material, tree_face_ids
+from planner.trees import ConvexNode, LoopNode, face_loop_trees, plane_key, split_material, tree_face_ids
 
 ProgressFn = Callable[[float, str], None]
 
@@ -303,6 +303,14 @@ def convex_node(rows: np.ndarray | None, front: np.ndarray, tol: float,
     verts = polytope_vertices(rows, tol, hint)
     if verts is None:
         return None
+    # snap vertices onto the workspace box and target plane they lie on, so that regions
+    # that share those planes meet them exactly (else the booleans leave paper-thin slivers
+    # along the box faces)
+    dist = verts @ front[:, :3].T - front[:, 3]
+    for k in range(len(front)):
+        on = np.abs(dist[:, k]) <= tol
+        if on.any():
+            verts[on] -= dist[on, k][:, None] * front[k, :3]
     return Node("convex", rows=rows, verts=verts, lo=verts.min(axis=0), hi=verts.max(axis=0))
 
 
@@ -346,10 +354,22 @@ class _Ctx:
         return convex_node(rows, self.front, self.tol, self._hint(poly3d, piece))
 
     def _hint(self, poly3d: np.ndarray, piece: np.ndarray) -> np.ndarray:
-        # just beyond the polygon's centre, away from the target's: inside both O and V
+        # points c + s d beyond the polygon's centre c, away from the target's, lie inside
+        # both O and V (for small s > 0); take the middle of the stretch of that ray that
+        # lies inside the workspace box, or just beyond c when the ray misses the box
         c = poly3d.mean(axis=0)
         d = c - piece.mean(axis=0)
-        return c + d * (1e3 * self.tol / max(float(np.linalg.norm(d)), 1e-300)) * 10.0
+        d = d / max(float(np.linalg.norm(d)), 1e-300)
+        lo, hi = -self.front[3:6, 3], self.front[0:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (lo - c) / d, (hi - c) / d
+        s0 = np.nanmax(np.minimum(t1, t2))
+        s1 = np.nanmin(np.maximum(t1, t2))
+        s0 = max(s0, 0.0)
+        if np.isfinite(s0) and np.isfinite(s1) and s1 > s0:
+            near = c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1))
+            return near
+        return c + d * 1e4 * self.tol
 
 
 def _material_region(ctx: _Ctx, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> Node | None:
@@ -427,6 +447,15 @@ def _jobs_cost(jobs: list["_FaceJob"], prune_depth: int | None) -> int:
     return cost
 
 
+def _convex_simple(face: Face) -> bool:
+    """A face without holes whose outline is convex: its tree is a single node, so it is
+    one convex piece and needs no tree."""
+    if len(face.loops) != 1:
+        return False
+    frame = plane_frame(face.normal, face.centroid)
+    return is_convex_2d(frame.to_2d(face.loops[0]))
+
+
 def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
               decomposition: str = "trees") -> list[_FaceJob]:
     """Group the selected faces into evaluation jobs: with ``decomposition="trees"`` a loop
@@ -438,8 +467,11 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
     heights = v @ target.normal - target.offset
     treeable = []
     jobs: list[_FaceJob] = []
+    # planes holding a face with holes: a convex face there may be an island in a hole
+    holed = {plane_key(part, fc) for fc in faces if len(fc.loops) > 1}
     for face in faces:
-        if decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip:
+        if (decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip
+                and (not _convex_simple(face) or plane_key(part, face) in holed)):
             treeable.append(face)
         else:
             jobs.append(_FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))
@@ -498,15 +530,18 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
             blockers.append((k, rows))
     if not blockers:
         return jobs, 0
-    keep = []
-    for k, job in enumerate(jobs):
-        v = _job_vertices(job)
-        hidden = any(
-            kb != k and bool(((v @ rows[:, :3].T - rows[:, 3]) <= tol).all())
-            for kb, rows in blockers
-        )
-        if not hidden:
-            keep.append(job)
+    verts = [_job_vertices(job) for job in jobs]
+    owner = np.repeat(np.arange(len(jobs)), [len(v) for v in verts])
+    starts = np.cumsum([0] + [len(v) for v in verts[:-1]])
+    allv = np.vstack(verts)
+    hidden = np.zeros(len(jobs), dtype=bool)
+    for kb, rows in blockers:
+        inside = ((allv @ rows[:, :3].T - rows[:, 3]) <= tol).all(axis=1)
+        whole = np.logical_and.reduceat(inside, starts)
+        whole[kb] = False  # a blocker does not hide itself
+        hidden |= whole
+    del owner
+    keep = [job for job, h in zip(jobs, hidden) if not h]
     return keep, len(jobs) - len(keep)
 
 

@@ -228,6 +228,11 @@ def _face_tree(face: Face, frame: PlaneFrame) -> LoopNode | None:
     return tree
 
 
+def plane_key(part: Part, face: Face) -> tuple:
+    """A hashable key shared by the faces of a part that lie in one plane, facing one way."""
+    return tuple(np.round(face.normal, 6)) + (round(face.offset / max(part.scale, 1e-300), 7),)
+
+
 def face_loop_trees(part: Part, faces: list[Face]) -> tuple[list[tuple[PlaneFrame, LoopNode]], list[Face]]:
     """Loop trees of ``faces`` of ``part``: one tree per top-level face, with coplanar faces
     that lie inside another face's hole nested there as islands.
@@ -237,8 +242,7 @@ def face_loop_trees(part: Part, faces: list[Face]) -> tuple[list[tuple[PlaneFram
     """
     groups: dict[tuple, list[Face]] = {}
     for face in faces:
-        key = tuple(np.round(face.normal, 6)) + (round(face.offset / max(part.scale, 1e-300), 7),)
-        groups.setdefault(key, []).append(face)
+        groups.setdefault(plane_key(part, face), []).append(face)
     out: list[tuple[PlaneFrame, LoopNode]] = []
     rejected: list[Face] = []
     for group in groups.values():
