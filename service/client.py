@@ -83,7 +83,8 @@ def _upload_request(source: Source, filename: str | None, units: str | None,
 
 def _plan_body(part_id: str, face_id: int | None, polygon: Sequence[Sequence[float]] | None,
                holes: Sequence[Sequence[Sequence[float]]], workspace: Any,
-               prune_depth: int | None, occluder_part_ids: Sequence[str]) -> dict[str, Any]:
+               prune_depth: int | None, occluder_part_ids: Sequence[str],
+               view: Mapping[str, Any] | None = None) -> dict[str, Any]:
     if (face_id is None) == (polygon is None):
         raise ValueError("give exactly one of face_id and polygon")
     target: dict[str, Any] = ({"face_id": int(face_id)} if face_id is not None else
@@ -98,6 +99,9 @@ def _plan_body(part_id: str, face_id: int | None, polygon: Sequence[Sequence[flo
         else:  # (lo, hi) or a planner.Workspace
             lo, hi = (workspace.lo, workspace.hi) if hasattr(workspace, "lo") else workspace
             body["workspace"] = {"min": [float(x) for x in lo], "max": [float(x) for x in hi]}
+    for key, value in (view or {}).items():  # camera, constraints, roll, viewpoints
+        if value is not None:
+            body[key] = value.to_dict() if hasattr(value, "to_dict") else value
     return body
 
 
@@ -176,12 +180,16 @@ class Client:
                polygon: Sequence[Sequence[float]] | None = None,
                holes: Sequence[Sequence[Sequence[float]]] = (), workspace: Any = None,
                prune_depth: int | None = None, occluder_part_ids: Sequence[str] = (),
+               camera: Any = None, constraints: Mapping[str, Any] | None = None,
+               roll: float | None = None, viewpoints: bool | None = None,
                idempotency_key: str | None = None, retries: int = 2) -> PlanStatus:
-        """Submit a plan for a face id or a polygon target. Retries on network errors with
-        the same ``Idempotency-Key`` (a random one unless given), so a retry never makes a
-        second job."""
+        """Submit a plan for a face id or a polygon target. ``camera`` (a
+        ``planner.camera.Camera`` or its ``to_dict()``), ``constraints``, ``roll`` and
+        ``viewpoints`` ask for viewpoints too. Retries on network errors with the same
+        ``Idempotency-Key`` (a random one unless given), so a retry never makes a second job."""
         body = _plan_body(part_id, face_id, polygon, holes, workspace, prune_depth,
-                          occluder_part_ids)
+                          occluder_part_ids, {"camera": camera, "constraints": constraints,
+                                              "roll": roll, "viewpoints": viewpoints})
         headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
         for attempt in range(retries + 1):
             try:
@@ -351,10 +359,13 @@ class AsyncClient:
                      polygon: Sequence[Sequence[float]] | None = None,
                      holes: Sequence[Sequence[Sequence[float]]] = (), workspace: Any = None,
                      prune_depth: int | None = None, occluder_part_ids: Sequence[str] = (),
+                     camera: Any = None, constraints: Mapping[str, Any] | None = None,
+                     roll: float | None = None, viewpoints: bool | None = None,
                      idempotency_key: str | None = None, retries: int = 2) -> PlanStatus:
         """See :meth:`Client.submit`."""
         body = _plan_body(part_id, face_id, polygon, holes, workspace, prune_depth,
-                          occluder_part_ids)
+                          occluder_part_ids, {"camera": camera, "constraints": constraints,
+                                              "roll": roll, "viewpoints": viewpoints})
         headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
         for attempt in range(retries + 1):
             try:

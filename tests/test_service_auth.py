@@ -3,6 +3,7 @@ keys get 404), operations endpoints open; and the client against a mocked transp
 
 from __future__ import annotations
 
+import json
 from typing import Iterator
 
 import httpx
@@ -112,3 +113,23 @@ def test_client_with_mock_transport() -> None:
         assert e.value.status == 404 and e.value.kind == "unknown_plan"
         with pytest.raises(ValueError):
             c.submit("prt_1")  # neither face_id nor polygon
+
+
+def test_client_submit_sends_camera_constraints_and_roll() -> None:
+    from planner.camera import Camera
+
+    bodies: list[dict] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        bodies.append(json.loads(request.content))
+        return httpx.Response(202, json=_status("pln_1", "queued", 0, "queued"))
+
+    cam = Camera.javelin()
+    with Client("http://test", transport=httpx.MockTransport(handler)) as c:
+        c.submit("prt_1", face_id=3, camera=cam, constraints={"fov_margin_px": 5}, roll=0.5)
+        c.submit("prt_1", face_id=3, viewpoints=True)
+        c.submit("prt_1", face_id=3)
+    assert bodies[0]["camera"] == cam.to_dict()
+    assert bodies[0]["constraints"] == {"fov_margin_px": 5} and bodies[0]["roll"] == 0.5
+    assert bodies[1]["viewpoints"] is True and "camera" not in bodies[1]
+    assert not {"camera", "constraints", "roll", "viewpoints"} & set(bodies[2])
