@@ -52,7 +52,7 @@ Optical constraints (:class:`ViewConstraints`) are evaluated for the pose of a p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -286,17 +286,23 @@ def _winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     return out
 
 
-def _occlusion_boundary(comp: Component, plan: Plan) -> trimesh.Trimesh:
-    """The component mesh's triangles not lying on a workspace box face."""
-    m = comp.mesh
-    tri = np.asarray(m.triangles)
-    lo, hi = plan.workspace.lo, plan.workspace.hi
-    tol = 1e-7 * plan.workspace.diagonal
+def off_workspace_faces(mesh: trimesh.Trimesh, workspace: Any) -> np.ndarray:
+    """(n,) bool: the triangles of a region mesh that do not lie on a face of the workspace
+    box (within 1e-7 x its diagonal): the occlusion boundary, as opposed to the box."""
+    tri = np.asarray(mesh.triangles)
+    lo, hi = workspace.lo, workspace.hi
+    tol = 1e-7 * workspace.diagonal
     on_box = np.zeros(len(tri), dtype=bool)
     for ax in range(3):
         on_box |= np.all(np.abs(tri[:, :, ax] - lo[ax]) <= tol, axis=1)
         on_box |= np.all(np.abs(tri[:, :, ax] - hi[ax]) <= tol, axis=1)
-    keep = ~on_box
+    return ~on_box
+
+
+def _occlusion_boundary(comp: Component, plan: Plan) -> trimesh.Trimesh:
+    """The component mesh's triangles not lying on a workspace box face."""
+    m = comp.mesh
+    keep = off_workspace_faces(m, plan.workspace)
     if not keep.any():
         keep[:] = True
     return trimesh.Trimesh(np.asarray(m.vertices), np.asarray(m.faces)[keep], process=False)

@@ -77,7 +77,13 @@ from planner.camera import Camera, look_at
 from planner.exchange import write_bytes_atomic
 from planner.region import Plan
 from planner.render import encode_png, measure_seen
-from planner.viewpoints import ViewConstraints, Viewpoint, ViewpointError, plan_viewpoints
+from planner.viewpoints import (
+    ViewConstraints,
+    Viewpoint,
+    ViewpointError,
+    off_workspace_faces,
+    plan_viewpoints,
+)
 
 #: margin (px) by which the target must lie inside the image at the planned views
 FOV_MARGIN_PX = 5.0
@@ -202,15 +208,8 @@ def _occlusion_triangles(plan: Plan, comp_index: int) -> tuple[np.ndarray, np.nd
     """The component's boundary triangles not on a workspace face: (m, 3, 3) triangles, (m, 3)
     outward normals, (m,) areas."""
     m = plan.components[comp_index].mesh
-    tri = np.asarray(m.triangles)
-    lo, hi = plan.workspace.lo, plan.workspace.hi
-    tol = 1e-7 * plan.workspace.diagonal
-    on_box = np.zeros(len(tri), dtype=bool)
-    for ax in range(3):
-        on_box |= np.all(np.abs(tri[:, :, ax] - lo[ax]) <= tol, axis=1)
-        on_box |= np.all(np.abs(tri[:, :, ax] - hi[ax]) <= tol, axis=1)
-    keep = ~on_box
-    return tri[keep], np.asarray(m.face_normals)[keep], np.asarray(m.area_faces)[keep]
+    keep = off_workspace_faces(m, plan.workspace)
+    return np.asarray(m.triangles)[keep], np.asarray(m.face_normals)[keep], np.asarray(m.area_faces)[keep]
 
 
 def _onto_boundary(plan: Plan, p: np.ndarray, n: np.ndarray, half: float) -> np.ndarray | None:
