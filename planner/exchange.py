@@ -199,13 +199,42 @@ def _material(name: str) -> trimesh.visual.material.PBRMaterial:
     )
 
 
+#: glTF cameras look along their local -z with +y up; OpenCV cameras along +z with y down.
+GLTF_CAMERA_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def viewpoint_node_matrix(camera2object: Any, units: str | None) -> np.ndarray:
+    """The glTF node matrix (4, 4) of a viewpoint: its camera pose ``camera2object`` (OpenCV
+    convention, part units) in the GLB's frame (metres, Y up), with glTF camera axes (-z
+    along the optical axis, +y image up). Rigid, no scale."""
+    scale, _ = metres_per_unit(units)
+    c2o = np.asarray(camera2object, dtype=np.float64)
+    rot = ZUP_TO_YUP[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = rot @ c2o[:3, :3] @ GLTF_CAMERA_TO_OPENCV[:3, :3]
+    out[:3, 3] = scale * (rot @ c2o[:3, 3])
+    return out
+
+
+def _frustum_marker(size_m: float) -> trimesh.Trimesh:
+    """A small camera-frustum pyramid in glTF camera axes: apex at the optical centre, base
+    ``size_m`` metres ahead along -z."""
+    s = float(size_m)
+    v = np.array([[0, 0, 0], [-0.6 * s, -0.45 * s, -s], [0.6 * s, -0.45 * s, -s],
+                  [0.6 * s, 0.45 * s, -s], [-0.6 * s, 0.45 * s, -s]], dtype=np.float64)
+    f = np.array([[0, 2, 1], [0, 3, 2], [0, 4, 3], [0, 1, 4], [1, 2, 3], [1, 3, 4]])
+    return trimesh.Trimesh(vertices=v, faces=f, process=False)
+
+
 def scene_to_glb(
-    meshes: dict[str, trimesh.Trimesh], *, units: str | None, extras: dict[str, Any] | None = None
+    meshes: dict[str, trimesh.Trimesh], *, units: str | None, extras: dict[str, Any] | None = None,
+    markers: list[tuple[str, trimesh.Trimesh, str, np.ndarray]] = (),  # type: ignore[assignment]
 ) -> bytes:
     """Write named meshes (part coordinates) as one GLB in metres, Y-up, one node each.
 
-    Meshes with no faces are left out. ``extras`` go into the glTF scene's ``extras``
-    together with the unit and axis conversion applied.
+    Meshes with no faces are left out. ``markers`` are extra nodes ``(node name, mesh in
+    glTF units, material name, node matrix (4, 4))``, placed as given. ``extras`` go into the
+    glTF scene's ``extras`` together with the unit and axis conversion applied.
     """
     scale, how = metres_per_unit(units)
     to_gltf = ZUP_TO_YUP @ np.diag([scale, scale, scale, 1.0])
@@ -217,6 +246,10 @@ def scene_to_glb(
         m.apply_transform(to_gltf)
         m.visual = trimesh.visual.TextureVisuals(material=_material(name))
         scene.add_geometry(m, geom_name=name, node_name=name)
+    for name, mesh, material, matrix in markers:
+        m = mesh.copy()
+        m.visual = trimesh.visual.TextureVisuals(material=_material(material))
+        scene.add_geometry(m, geom_name=f"{name}-marker", node_name=name, transform=matrix)
     meta = {
         "generator": "visplan",
         "conversion": {
@@ -232,9 +265,15 @@ def scene_to_glb(
     return scene.export(file_type="glb")
 
 
-def plan_to_glb(plan: "Plan") -> bytes:
+def plan_to_glb(plan: "Plan", viewpoints: Any = None) -> bytes:
     """The plan as GLB: part, target, visible and occluded regions (and extra occluders) as
-    separate named, translucent meshes in metres and Y-up; the summary in ``extras``."""
+    separate named, translucent meshes in metres and Y-up; the summary in ``extras``.
+
+    ``viewpoints`` (from :func:`planner.viewpoints.plan_viewpoints`) add one node per
+    viewpoint, named by its id, holding a small frustum marker at the camera pose
+    (:func:`viewpoint_node_matrix`); their OpenCV ``camera2object`` poses are listed in
+    ``extras`` too.
+    """
     meshes = {
         "part": plan.part.mesh,
         "target": plan.target.mesh(),
@@ -243,7 +282,20 @@ def plan_to_glb(plan: "Plan") -> bytes:
     }
     for k, occ in enumerate(plan.occluders):
         meshes[f"occluder_{k}"] = occ.mesh
-    return scene_to_glb(meshes, units=plan.part.units, extras={"visplan": plan_summary(plan)})
+    extras: dict[str, Any] = {"visplan": plan_summary(plan)}
+    markers = []
+    if viewpoints:
+        scale, _ = metres_per_unit(plan.part.units)
+        marker = _frustum_marker(0.03 * float(plan.workspace.diagonal) * scale)
+        for vp in viewpoints:
+            material = "target" if vp.kind == "comfortable" else "occluded_region"
+            markers.append((vp.id, marker, material, viewpoint_node_matrix(vp.camera2object, plan.part.units)))
+        extras["viewpoints"] = {
+            "node_axes": "glTF camera: -z along the optical axis, +y image up",
+            "items": [{"id": v.id, "kind": v.kind, "component": int(v.component),
+                       "camera2object": np.asarray(v.camera2object).tolist()} for v in viewpoints],
+        }
+    return scene_to_glb(meshes, units=plan.part.units, extras=extras, markers=markers)
 
 
 def plan_summary(plan: "Plan") -> dict[str, Any]:

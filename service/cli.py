@@ -124,13 +124,14 @@ def _cmd_faces(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None) -> None:  # noqa: ANN001
+def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None,  # noqa: ANN001
+                   viewpoints=None) -> None:  # noqa: ANN001
     import json
 
     from planner import exchange
 
     if args.out:
-        exchange.write_bytes_atomic(args.out, exchange.plan_to_glb(plan))
+        exchange.write_bytes_atomic(args.out, exchange.plan_to_glb(plan, viewpoints))
     summary = exchange.plan_summary(plan)
     summary.update(extra or {})
     if args.json:
@@ -163,11 +164,12 @@ def _read_json(path: str) -> dict:
         raise VisplanError(f"cannot read JSON file {path!r}: {exc}", kind="unreadable") from exc
 
 
-def _viewpoints_extra(plan, args: argparse.Namespace, source: dict) -> dict:  # noqa: ANN001
-    """With ``--camera``: the viewpoints, the camera, constraints and what ``visplan view``
-    needs to re-render (the part's source and the target), for the JSON summary."""
+def _viewpoints_extra(plan, args: argparse.Namespace, source: dict) -> tuple[dict, list | None]:  # noqa: ANN001
+    """With ``--camera``: the viewpoints, and for the JSON summary the viewpoints, the
+    camera, constraints and what ``visplan view`` needs to re-render (the part's source and
+    the target)."""
     if not getattr(args, "camera", None):
-        return {}
+        return {}, None
     from planner.camera import Camera
     from planner.viewpoints import ViewConstraints, plan_viewpoints
 
@@ -181,7 +183,7 @@ def _viewpoints_extra(plan, args: argparse.Namespace, source: dict) -> dict:  # 
         "viewpoints": [v.to_dict() for v in vps],
         "viewpoints_infeasible": [i.to_dict() for i in vps.infeasible],
         "source": source,
-    }
+    }, vps
 
 
 def _add_viewpoint_options(p: argparse.ArgumentParser) -> None:
@@ -246,7 +248,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     source = {"part": os.path.abspath(args.part), "units": args.units,
               "occluders": [os.path.abspath(p) for p in args.occluder],
               "target_face": args.target_face, "target_polygon": args.target_polygon}
-    _write_outputs(plan, args, _viewpoints_extra(plan, args, source))
+    _write_outputs(plan, args, *_viewpoints_extra(plan, args, source))
     return 0
 
 
@@ -256,7 +258,7 @@ def _cmd_example(args: argparse.Namespace) -> int:
 
     part, target, ws = scenes.figure9()
     plan = planner.plan_visibility(part, target, workspace=ws, progress=_stderr_progress(args.quiet))
-    _write_outputs(plan, args, _viewpoints_extra(plan, args, {"scene": args.scene}))
+    _write_outputs(plan, args, *_viewpoints_extra(plan, args, {"scene": args.scene}))
     return 0
 
 

@@ -198,76 +198,9 @@ def compute_viewpoints(plan: Any, request: Mapping[str, Any], part: Any) -> tupl
     return camera, vps
 
 
-#: glTF cameras look along their local -z with +y up; OpenCV cameras along +z with y down.
-GLTF_CAMERA_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
-
-
-def viewpoint_node_matrix(camera2object: Any, units: str | None) -> np.ndarray:
-    """The glTF node matrix of a viewpoint: its camera pose in the GLB's frame (metres, Y up),
-    with glTF camera axes (-z along the optical axis, +y image up). Rigid, no scale."""
-    scale, _ = planner.exchange.metres_per_unit(units)
-    c2o = np.asarray(camera2object, dtype=np.float64)
-    R = planner.exchange.ZUP_TO_YUP[:3, :3]
-    T = np.eye(4)
-    T[:3, :3] = R @ c2o[:3, :3] @ GLTF_CAMERA_TO_OPENCV[:3, :3]
-    T[:3, 3] = scale * (R @ c2o[:3, 3])
-    return T
-
-
-def _marker(size_m: float) -> Any:
-    """A small camera-frustum pyramid in glTF camera axes: apex at the optical centre, base
-    ``size_m`` ahead along -z."""
-    import trimesh
-
-    s = float(size_m)
-    v = np.array([[0, 0, 0], [-0.6 * s, -0.45 * s, -s], [0.6 * s, -0.45 * s, -s],
-                  [0.6 * s, 0.45 * s, -s], [-0.6 * s, 0.45 * s, -s]], dtype=np.float64)
-    f = np.array([[0, 2, 1], [0, 3, 2], [0, 4, 3], [0, 1, 4], [1, 2, 3], [1, 3, 4]])
-    return trimesh.Trimesh(vertices=v, faces=f, process=False)
-
-
 def plan_glb(plan: Any, viewpoints: Any = None) -> bytes:
-    """``planner.exchange.plan_to_glb``'s content, plus one node per viewpoint named by its
-    id (a small frustum marker, node matrix from :func:`viewpoint_node_matrix`); the
-    viewpoints (OpenCV ``camera2object``, part units) are also in the scene extras."""
-    if not viewpoints:
-        return bytes(planner.exchange.plan_to_glb(plan))
-    import trimesh
-
-    units = plan.part.units
-    scale, how = planner.exchange.metres_per_unit(units)
-    to_gltf = planner.exchange.ZUP_TO_YUP @ np.diag([scale, scale, scale, 1.0])
-    meshes = {"part": plan.part.mesh, "target": plan.target.mesh(),
-              "visible_region": plan.visible_region, "occluded_region": plan.occluded_region}
-    for k, occ in enumerate(plan.occluders):
-        meshes[f"occluder_{k}"] = occ.mesh
-    scene = trimesh.Scene()
-    for name, mesh in meshes.items():
-        if mesh is None or len(mesh.faces) == 0:
-            continue
-        m = trimesh.Trimesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces),
-                            process=False)
-        m.apply_transform(to_gltf)
-        m.visual = trimesh.visual.TextureVisuals(material=planner.exchange._material(name))
-        scene.add_geometry(m, geom_name=name, node_name=name)
-    size = 0.03 * float(plan.workspace.diagonal) * scale
-    for vp in viewpoints:
-        m = _marker(size)
-        m.visual = trimesh.visual.TextureVisuals(material=planner.exchange._material(
-            "target" if vp.kind == "comfortable" else "occluded_region"))
-        scene.add_geometry(m, geom_name=f"{vp.id}-marker", node_name=vp.id,
-                           transform=viewpoint_node_matrix(vp.camera2object, units))
-    summary = planner.exchange.plan_summary(plan)
-    meta = {"generator": "visplan", "conversion": {
-        "from": "part coordinates, Z up", "to": "glTF: metres, Y up",
-        "metres_per_part_unit": scale, "units_source": how, "part_to_gltf": to_gltf.tolist()},
-        "visplan": summary,
-        "viewpoints": {"node_axes": "glTF camera: -z along the optical axis, +y image up",
-                       "items": [{"id": v.id, "kind": v.kind, "component": int(v.component),
-                                  "camera2object": np.asarray(v.camera2object).tolist()}
-                                 for v in viewpoints]}}
-    scene.metadata.update(json.loads(dumps(meta)))
-    return bytes(scene.export(file_type="glb"))
+    """The plan as GLB, with a node per viewpoint when given (``planner.exchange.plan_to_glb``)."""
+    return bytes(planner.exchange.plan_to_glb(plan, viewpoints))
 
 
 def render_viewpoint(part: Any, target: Any, occluders: Any, camera: Any,

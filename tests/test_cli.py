@@ -48,3 +48,18 @@ def test_bad_target_exits_2_with_the_reason(tmp_path: Path, capsys: pytest.Captu
     rc = main(["plan", str(path), "--target-polygon", "0,0,0 1,0,0 2,0,0", "--quiet"])
     assert rc == 2
     assert "zero_area" in capsys.readouterr().err
+
+
+def test_example_with_camera_puts_viewpoints_in_json_and_glb(tmp_path: Path) -> None:
+    from planner.camera import Camera
+
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(Camera.javelin().to_dict()))
+    out, js = tmp_path / "f9.glb", tmp_path / "f9.json"
+    assert main(["example", "figure9", "--camera", str(cam), "--out", str(out), "--json", str(js), "--quiet"]) == 0
+    ids = {v["id"] for v in json.loads(js.read_text())["viewpoints"]}
+    assert ids == {"c0-comfortable", "c0-critical", "c1-comfortable", "c1-critical"}
+    glb = out.read_bytes()
+    n = int.from_bytes(glb[12:16], "little")
+    doc = json.loads(glb[20 : 20 + n])
+    assert ids <= {x.get("name") for x in doc["nodes"]}

@@ -14,7 +14,7 @@ import pytest
 
 import planner.scenes
 from planner.camera import Camera
-from service.planning import GLTF_CAMERA_TO_OPENCV, viewpoint_node_matrix
+from planner.exchange import GLTF_CAMERA_TO_OPENCV, viewpoint_node_matrix
 from service.testing import ServerProcess, gltf_validator_report
 
 CAMERA = Camera.javelin(width=240, height=192, pixel_size_mm=(6.4 / 240, 4.8 / 192),
