@@ -151,16 +151,6 @@ def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> n
     return np.vstack([rows, beyond_row])
 
 
-def dedupe_halfspaces(rows: np.ndarray, tol: float) -> np.ndarray:
-    """Drop repeated rows (same plane within ``tol``)."""
-    if len(rows) < 2:
-        return rows
-    scale = np.array([1e-9, 1e-9, 1e-9, tol])
-    key = np.round(rows / scale).astype(np.int64)
-    _, idx = np.unique(key, axis=0, return_index=True)
-    return rows[np.sort(idx)]
-
-
 def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The six half-spaces (6, 4) of an axis-aligned box."""
     eye = np.eye(3)
