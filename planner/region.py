@@ -367,8 +367,7 @@ class _Ctx:
         s1 = np.nanmin(np.maximum(t1, t2))
         s0 = max(s0, 0.0)
         if np.isfinite(s0) and np.isfinite(s1) and s1 > s0:
-            near = c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1))
-            return near
+            return c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1))
         return c + d * 1e4 * self.tol
 
 
@@ -507,9 +506,7 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
     hull_t = np.vstack(target.pieces)
     frame = target.frame
     pts2d = frame.to_2d(hull_t)
-    from scipy.spatial import ConvexHull as _Hull  # local: only needed here
-
-    t_conv = frame.to_3d(pts2d[_Hull(pts2d).vertices])
+    t_conv = frame.to_3d(pts2d[ConvexHull(pts2d).vertices])
     cands: list[tuple[float, int, np.ndarray]] = []
     for k, job in enumerate(jobs):
         if job.tree is not None:
@@ -531,7 +528,6 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
     if not blockers:
         return jobs, 0
     verts = [_job_vertices(job) for job in jobs]
-    owner = np.repeat(np.arange(len(jobs)), [len(v) for v in verts])
     starts = np.cumsum([0] + [len(v) for v in verts[:-1]])
     allv = np.vstack(verts)
     hidden = np.zeros(len(jobs), dtype=bool)
@@ -540,7 +536,6 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
         whole = np.logical_and.reduceat(inside, starts)
         whole[kb] = False  # a blocker does not hide itself
         hidden |= whole
-    del owner
     keep = [job for job, h in zip(jobs, hidden) if not h]
     return keep, len(jobs) - len(keep)
 
@@ -609,9 +604,6 @@ def _any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
     """(n,) bool: points (n, 3) inside (within ``tol``) any of the convex ``nodes``."""
     lo = np.array([n.lo for n in nodes])
     hi = np.array([n.hi for n in nodes])
-    rows = [n.rows for n in nodes]
-    starts = np.cumsum([0] + [len(r) for r in rows[:-1]])
-    allrows = np.vstack(rows)
     out = np.zeros(len(q), dtype=bool)
     for chunk in np.array_split(np.arange(len(q)), max(1, len(q) // 256)):
         if len(chunk) == 0:
@@ -621,7 +613,7 @@ def _any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
         cand = np.flatnonzero(near.any(axis=0))
         if len(cand) == 0:
             continue
-        sub = [allrows[starts[c] : starts[c] + len(rows[c])] for c in cand]
+        sub = [nodes[c].rows for c in cand]
         r = np.vstack(sub)
         s = np.cumsum([0] + [len(x) for x in sub[:-1]])
         worst = np.maximum.reduceat(pts @ r[:, :3].T - r[:, 3], s, axis=1)
