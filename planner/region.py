@@ -22,12 +22,19 @@ import manifold3d
 import numpy as np
 import trimesh
 
+from scipy.cluster.vq import kmeans2
 from scipy.spatial import ConvexHull, QhullError
 
-from planner.convex import box_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
+from planner.convex import (
+    box_halfspaces,
+    occluded_halfspaces,
+    polytope_vertices,
+    viewing_halfspaces,
+)
 from planner.errors import PlanError, WorkspaceError
 from planner.part import Face, Part, face_convex_pieces
 from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame
+from planner.silhouette import applicable, face_classes, label_cells, silhouette_faces, split_cells
 from planner.target import Target
 from planner.trees import ConvexNode, LoopNode, face_loop_trees, plane_key, split_material, tree_face_ids
 
@@ -37,6 +44,9 @@ ProgressFn = Callable[[float, str], None]
 PLANE_TOL = 1e-9
 #: relative height (× workspace diagonal) above the target plane where occluders are clipped
 CLIP_HEIGHT = 1e-7
+#: relative thickness (× workspace diagonal) by which silhouette faces are grown (see
+#: ``plan_visibility``)
+SEAL = 1e-6
 #: components with less volume than this fraction of the workspace are slivers
 SLIVER_VOLUME = 1e-9
 #: default limit on the number of convex occluded regions an exact plan may union; the
@@ -349,6 +359,17 @@ class _Ctx:
         rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
         return convex_node(rows, self.front, self.tol, self._hint(poly3d, piece))
 
+    def slab(self, poly3d: np.ndarray, grow: float) -> Node | None:
+        """The convex polygon grown by ``grow`` in every direction (its Minkowski sum with a
+        cube of half-side ``grow``), clipped to the workspace in front of the target."""
+        corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
+        pts = (poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3)
+        try:
+            eq = ConvexHull(pts).equations
+        except QhullError:
+            return None
+        return convex_node(np.column_stack([eq[:, :3], -eq[:, 3]]), self.front, self.tol, poly3d.mean(axis=0))
+
     def viewing(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
         rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
         return convex_node(rows, self.front, self.tol, self._hint(poly3d, piece))
@@ -403,9 +424,11 @@ class _FaceJob:
     frame: PlaneFrame | None = None
     tree: LoopNode | None = None  # the loop tree, for faces wholly in front of the target
     pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
+    grow: float = 0.0  # > 0: the slab that much around each piece counts as occluded too
 
 
-def select_faces(part: Part, target: Target, tol: float, clip: float) -> dict[str, list[Face]]:
+def select_faces(part: Part, target: Target, tol: float, clip: float,
+                 silhouette: bool = True) -> dict[str, list[Face]]:
     """The candidate sets of faces of ``part`` that can block the target.
 
     Only faces reaching more than ``clip`` in front of the target plane can block. For an
@@ -413,7 +436,10 @@ def select_faces(part: Part, target: Target, tol: float, clip: float) -> dict[st
     line both enters and leaves the solid, so either the faces whose outward normal points
     toward some target point (``"front-facing"``) suffice, or those pointing away from some
     target point (``"back-facing"``, exact once the solid itself is also removed from the
-    viewing region); both sets are returned for the caller to pick the cheaper.
+    viewing region); with ``silhouette`` also the far smaller set of
+    ``planner.silhouette.silhouette_faces`` (``"silhouette"``: exact once the solid is
+    removed and every component the faces leave open is labelled by an exact test). The
+    caller picks the cheapest.
     """
     v = np.asarray(part.mesh.vertices)
     f = np.asarray(part.mesh.faces)
@@ -431,7 +457,13 @@ def select_faces(part: Part, target: Target, tol: float, clip: float) -> dict[st
             back.append(face)
     if not part.watertight:
         return {"all": every}
-    return {"front-facing": front, "back-facing": back}
+    options = {"front-facing": front, "back-facing": back}
+    if silhouette and applicable(part):
+        options["silhouette"] = silhouette_faces(part, tv, target.normal, target.offset, tol, clip)
+    return options
+
+
+_RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
 
 
 def _jobs_cost(jobs: list["_FaceJob"], prune_depth: int | None) -> int:
@@ -439,7 +471,7 @@ def _jobs_cost(jobs: list["_FaceJob"], prune_depth: int | None) -> int:
     cost = 0
     for job in jobs:
         if job.tree is None:
-            cost += len(job.pieces)
+            cost += len(job.pieces) * (2 if job.grow > 0 else 1)
         else:
             c = job.tree.count()
             cost += c["convex_nodes"] if prune_depth is None else 1
@@ -574,6 +606,54 @@ def _to_trimesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, f, process=False)
 
 
+#: average number of regions per group in :func:`_union_local`
+UNION_GROUP = 7
+
+
+def _union_local(nodes: list[Node], centre: np.ndarray) -> manifold3d.Manifold:
+    """The union of the nodes' solids, neighbours first: regions are clustered (k-means, a
+    fixed seed) by their point nearest ``centre`` (3,), where they leave their occluder, in
+    groups of about :data:`UNION_GROUP`; each group is unioned, then groups of groups, then
+    all. On the counter this takes 9-11 s against 23 s for one flat union, which pairs
+    far-apart regions whose union is needlessly complex."""
+    if len(nodes) <= 2 * UNION_GROUP:
+        return _union([n.manifold() for n in nodes])
+    anchor = np.array([_anchor(n, centre) for n in nodes])
+    groups, centres = _clustered([n.manifold() for n in nodes], anchor, len(nodes) // UNION_GROUP)
+    if len(groups) > 4 * UNION_GROUP:
+        groups, _ = _clustered(groups, centres, len(groups) // (2 * UNION_GROUP))
+    return _union(groups)
+
+
+def _clustered(solids: list[manifold3d.Manifold], points: np.ndarray,
+               k: int) -> tuple[list[manifold3d.Manifold], np.ndarray]:
+    """Union the solids in ``k`` k-means clusters of their points (n, 3); returns the unions
+    and the cluster centres."""
+    centres, label = kmeans2(points, k, seed=1, minit="++")
+    out, kept = [], []
+    for j in range(k):
+        members = np.flatnonzero(label == j)
+        if len(members):
+            out.append(_union([solids[i] for i in members]))
+            kept.append(j)
+    return out, centres[kept]
+
+
+def _anchor(node: Node, centre: np.ndarray) -> np.ndarray:
+    while node.op != "convex":
+        node = node.parts[0]
+    return node.verts[np.argmin(np.linalg.norm(node.verts - centre, axis=1))]
+
+
+def _concatenate(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    meshes = [m for m in meshes if len(m.faces)]
+    if len(meshes) == 1:
+        return meshes[0]
+    if not meshes:
+        return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), process=False)
+    return trimesh.util.concatenate(meshes)
+
+
 def _union(parts: list[manifold3d.Manifold]) -> manifold3d.Manifold:
     if not parts:
         return manifold3d.Manifold()
@@ -585,6 +665,34 @@ def _box_manifold(rows: np.ndarray, tol: float) -> manifold3d.Manifold:
     if verts is None:
         return manifold3d.Manifold()
     return _manifold_hull(verts)
+
+
+def _low_layer(target: Target, front: np.ndarray, tol: float, clip: float,
+               directions: int = 8) -> list[manifold3d.Manifold]:
+    """Convex solids whose union lies in the layer above the target plane that
+    :meth:`Plan.contains` counts as not visible (height below ``2 clip (1 + D / W)``).
+
+    The occluded regions of faces that cross the clip plane can leave the viewing region
+    only a paper-thin floor (within a few ``tol`` of the clip height) between an occluded
+    component and the visible ones; filling the layer keeps such components apart when the
+    components are labelled. Each solid is ``height <= 2 clip (1 + u·(p − c) / W)`` for a unit
+    direction ``u`` in the target plane (``c``: the target's centroid), which stays below
+    the layer's top since ``u·(p − c) <= D``.
+    """
+    c = target.centroid
+    w = _min_width(target)
+    out = []
+    for k in range(directions):
+        a = 2.0 * np.pi * k / directions
+        u = np.cos(a) * target.frame.u + np.sin(a) * target.frame.v
+        # height = n·p − offset <= 2 clip + (2 clip / W) u·(p − c)
+        row_n = target.normal - (2.0 * clip / w) * u
+        row_d = target.offset + 2.0 * clip - (2.0 * clip / w) * (u @ c)
+        rows = np.vstack([front, np.concatenate([row_n, [row_d]])])
+        m = _box_manifold(rows, tol)
+        if not m.is_empty():
+            out.append(m)
+    return out
 
 
 def _min_width(target: Target) -> float:
@@ -720,6 +828,7 @@ def plan_visibility(
     jobs: list[_FaceJob] = []
     solids: list[tuple[Part, manifold3d.Manifold]] = []
     selection: dict[str, str] = {}
+    labelled = False  # some part is represented by its silhouette faces only
     faces_kept = 0
     culled = 0
     for p in [part, *occluders]:
@@ -728,19 +837,43 @@ def plan_visibility(
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
                 "polygons (no back-face culling)"
             )
-        options = select_faces(p, target, tol, clip)
-        solid = _solid_manifold(p.mesh) if "back-facing" in options else None
-        if "back-facing" in options and solid is None:
-            del options["back-facing"]  # cannot remove the solid itself: front-facing only
+        options = select_faces(p, target, tol, clip, silhouette=prune_depth is None)
+        needs_solid = [r for r in ("back-facing", "silhouette") if r in options]
+        solid = _solid_manifold(p.mesh) if needs_solid else None
+        if solid is None:
+            for r in needs_solid:
+                del options[r]  # cannot remove the solid itself: front-facing only
         best = None
-        for rule, faces in options.items():
-            cand, hidden = cull_hidden(face_jobs(p, faces, target, clip, decomposition), target, tol, prune_depth)
+        # cheapest first; a set with several times more faces than the best cost so far is
+        # not worth decomposing (hiding rarely removes more than a few of them)
+        for rule, faces in sorted(options.items(), key=lambda kv: len(kv[1])):
+            if best is not None and len(faces) > 3 * best[0][0]:
+                continue
+            if rule == "silhouette":
+                # a thin slab around each face counts as occluded: the occluded and visible
+                # cells that the face's region separates can meet along its edges, where the
+                # region tapers to nothing, and rounding would join them there
+                # (faces edge-on to the target need none: measured on the counter, slabs
+                # around them as well cost 4 s more and changed no answer)
+                cand = face_jobs(p, faces, target, clip, "pieces")
+                cls = face_classes(p, np.vstack(target.pieces), tol)
+                for job in cand:
+                    if cls[job.face_ids[0]] != 0:
+                        job.grow = SEAL * diag
+                hidden = 0
+            else:
+                cand, hidden = cull_hidden(face_jobs(p, faces, target, clip, decomposition), target, tol,
+                                           prune_depth)
             cost = _jobs_cost(cand, prune_depth)
-            if best is None or cost < best[0]:
-                best = (cost, rule, cand, hidden, len(faces))
+            # on a tie, the rule with less to finish: no solid to remove, no cells to label
+            key = (cost, _RULE_RANK[rule])
+            if best is None or key < best[0]:
+                best = (key, rule, cand, hidden, len(faces))
         _, rule, cand, hidden, n_faces = best
-        if rule == "back-facing":
+        if rule in ("back-facing", "silhouette"):
             solids.append((p, solid))
+        if rule == "silhouette":
+            labelled = True
         selection[p.name] = rule
         faces_kept += n_faces
         culled += hidden
@@ -759,15 +892,18 @@ def plan_visibility(
         for job in jobs:
             done += 1
             if job.tree is not None:
-                node = _material_region(ctx, job.frame, job.tree, piece)
+                nodes = [_material_region(ctx, job.frame, job.tree, piece)]
                 bound += _pruned_bound(ctx, job.frame, job.tree, piece)
             else:
-                node = union_node(ctx.occluded(b, piece) for b in job.pieces)
-            if node is None:
-                continue
-            regions.append(node)
-            by_piece.setdefault(j, []).append(node)
-            n_convex += node.count()
+                nodes = [union_node(ctx.occluded(b, piece) for b in job.pieces)]
+                if job.grow > 0 and j == 0:
+                    nodes.extend(ctx.slab(b, job.grow) for b in job.pieces)
+            for node in nodes:
+                if node is None:
+                    continue
+                regions.append(node)
+                by_piece.setdefault(j, []).append(node)
+                n_convex += node.count()
             if n_convex > max_regions:
                 raise PlanError(
                     f"the plan needs more than {max_regions} convex regions "
@@ -782,31 +918,55 @@ def plan_visibility(
 
     report(0.65, "union")
     t0 = time.perf_counter()
-    # union per target piece first: those regions share their apex side and overlap in
-    # simple ways, which halves the time of one flat union on real parts
-    per_piece = [_union([n.manifold() for n in nodes]) for nodes in by_piece.values()]
+    per_piece = [_union_local(nodes, target.centroid) for nodes in by_piece.values()]
     front_box = _box_manifold(front, tol)
-    occluded = _union(per_piece + [s for _, s in solids]) ^ front_box
+    extra = [s for _, s in solids]
+    if labelled:
+        extra.extend(_low_layer(target, front, tol, clip))
+    occluded = _union(per_piece + extra) ^ front_box
     occluded.volume()  # force evaluation for the timing
     t_union = time.perf_counter() - t0
 
     report(0.85, "difference")
     t0 = time.perf_counter()
     visible = front_box - occluded
-    parts = visible.decompose()
     min_vol = SLIVER_VOLUME * ws.volume
-    kept_parts = [m for m in parts if m.volume() > min_vol]
-    kept_parts.sort(key=lambda m: -m.volume())
-    components = []
-    for i, m in enumerate(kept_parts):
-        mesh = _to_trimesh(m)
-        components.append(
-            Component(index=i, volume=float(m.volume()), centroid=np.asarray(mesh.center_mass), mesh=mesh)
-        )
-    if len(kept_parts) != len(parts):
-        visible = _union(kept_parts)
-    visible_mesh = _to_trimesh(visible)
-    occluded_mesh = _to_trimesh(occluded)
+    filled: list[trimesh.Trimesh] = []
+    if labelled:
+        report(0.9, "labelling")
+        # cells, not manifold3d's components: an occluded cell can touch a visible one
+        # along the solid's silhouette curves, which joins them in one manifold component
+        cells = split_cells(_to_trimesh(visible))
+        n_parts = len(cells)
+        with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of empty cells
+            cells = [c for c in cells if c.volume > min_vol]
+        tris = np.vstack([np.asarray(o.mesh.triangles, dtype=np.float64) for o in [part, *occluders]])
+        kept, filled, notes = label_cells(cells, tris, target.pieces, target.normal, target.offset, clip,
+                                          depth=2 * SEAL * diag)
+        warnings.extend(notes)
+        kept.sort(key=lambda c: -c.volume)
+        components = [Component(index=i, volume=float(c.volume), centroid=np.asarray(c.center_mass), mesh=c)
+                      for i, c in enumerate(kept)]
+        # the cells' boundaries are meshes, not manifold3d solids: a cell may touch itself at a
+        # vertex, which manifold3d refuses
+        visible_mesh = _concatenate(kept)
+    else:
+        parts = visible.decompose()
+        n_parts = len(parts)
+        kept_parts = [m for m in parts if m.volume() > min_vol]
+        kept_parts.sort(key=lambda m: -m.volume())
+        components = []
+        for i, m in enumerate(kept_parts):
+            mesh = _to_trimesh(m)
+            components.append(
+                Component(index=i, volume=float(m.volume()), centroid=np.asarray(mesh.center_mass), mesh=mesh)
+            )
+        if len(kept_parts) != n_parts:
+            visible = _union(kept_parts)
+        visible_mesh = _to_trimesh(visible)
+    # the occluded cells touch the occluded solid only on its boundary: concatenating them
+    # gives the same closed surfaces as a union, without another boolean pass
+    occluded_mesh = _concatenate([_to_trimesh(occluded), *filled])
     t_diff = time.perf_counter() - t0
 
     trees = [
@@ -825,7 +985,8 @@ def plan_visibility(
         "target_pieces": len(target.pieces),
         "convex_regions": n_convex,
         "solids_removed": len(solids),
-        "slivers_dropped": len(parts) - len(kept_parts),
+        "slivers_dropped": n_parts - len(components) - len(filled),
+        "components_filled": len(filled),
         "prune_depth": prune_depth,
         "volume_given_up_bound": bound,
         "timings_s": {
@@ -848,7 +1009,7 @@ def plan_visibility(
         stats=stats,
         warnings=warnings,
         regions=regions,
-        solids=[p.mesh for p, _ in solids],
+        solids=[p.mesh for p, _ in solids] + filled,
         front=front,
         tol=tol,
         trees=trees,

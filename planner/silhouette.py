@@ -1,0 +1,213 @@
+"""Silhouette faces of a closed solid, and the exact test that labels what they leave open.
+
+For a closed solid ``S`` (its part strictly in front of the target, ``S'``), only faces on a
+potential silhouette seen from the target shape the boundary of the occluded region. Let
+``Ω = S ∪ ∪ O(G)`` over the *silhouette faces* ``G``:
+
+* faces whose plane meets the target (class ``M``: neither strictly in front of every target
+  point, class ``F``, nor strictly behind every one, class ``B``);
+* one of the two faces at every edge between an ``F`` face and a ``B`` face;
+* faces that cross the clip plane and are not ``F`` (their edge with the clipped solid's cap,
+  which is ``F``, is then a silhouette edge).
+
+**Claim.** Every boundary point ``p`` of the occluded region ``O(S')`` in front of the target
+lies in ``Ω``. *Proof.* The pyramid ``P_p = conv({p} ∪ T)`` meets ``S'`` but not inside (else
+nearby viewpoints would be occluded too), so it touches ``S'`` at some ``x`` on an open
+segment ``(t*, p)``, ``t* ∈ T``, with no interior point of ``S'`` on that segment (or
+``p ∈ S' ⊆ Ω``). If every face at ``x`` were strictly in front of ``t*``, the surface there
+would be a graph seen along ``u = t* − x`` with the solid behind it, and ``x − εu`` (on the
+segment) would be inside ``S'``; strictly behind, ``x + εu`` would. So a face at ``x`` is
+edge-on to ``t*`` (class ``M``), or an edge at ``x`` joins a face in front of ``t*`` to one
+behind it: an ``M`` face, or an ``F``–``B`` edge, one face of which is kept (both contain
+``x``). Either way ``x`` lies on a silhouette face ``G``, so ``p ∈ O(G)``.
+
+So each connected component of ``workspace − Ω`` is wholly visible or wholly occluded, and
+one exact test per component (:func:`occluded_points`, by separating axes against every
+occluding triangle) labels it. On finely tessellated curved parts this keeps a few per cent
+of the faces (the counter's threaded studs: 2,167 of 23,059 front-facing faces).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from planner.part import Face, Part
+
+#: boundary triangles of each cell probed just inside by :func:`label_cells`
+PROBES = 12
+#: triangles tested at once in :func:`occluded_points` (bounds the temporary arrays)
+_CHUNK = 4096
+
+
+def face_classes(part: Part, target_vertices: np.ndarray, tol: float) -> np.ndarray:
+    """(n_faces,) int8: 1 where the face's plane has every target vertex (k, 3) strictly in
+    front (more than ``tol``), -1 where strictly behind, 0 otherwise."""
+    normals = np.array([f.normal for f in part.faces])
+    offsets = np.array([f.offset for f in part.faces])
+    s = target_vertices @ normals.T - offsets  # (k, n_faces)
+    return np.where(s.min(axis=0) > tol, 1, np.where(s.max(axis=0) < -tol, -1, 0)).astype(np.int8)
+
+
+def silhouette_faces(part: Part, target_vertices: np.ndarray, normal: np.ndarray, offset: float,
+                     tol: float, clip: float) -> list[Face]:
+    """The silhouette faces of the closed solid ``part`` seen from the target (see the module
+    docstring), among the faces reaching more than ``clip`` in front of the target plane
+    ``normal · x = offset``. ``target_vertices`` (k, 3): the target's vertices."""
+    mesh = part.mesh
+    tf = part.triangle_face
+    n_faces = len(part.faces)
+    heights = np.asarray(mesh.vertices) @ normal - offset
+    tri_h = heights[np.asarray(mesh.faces)]
+    hi = np.full(n_faces, -np.inf)
+    lo = np.full(n_faces, np.inf)
+    np.maximum.at(hi, tf, tri_h.max(axis=1))
+    np.minimum.at(lo, tf, tri_h.min(axis=1))
+    front = hi > clip
+    crossing = front & (lo <= clip)
+    cls = face_classes(part, target_vertices, tol)
+    keep = front & ((cls == 0) | (crossing & (cls != 1)))
+    adj = np.asarray(mesh.face_adjacency)
+    fa, fb = tf[adj[:, 0]], tf[adj[:, 1]]
+    fb_edge = (fa != fb) & front[fa] & front[fb] & (cls[fa].astype(np.int16) * cls[fb] == -1)
+    ea, eb = fa[fb_edge], fb[fb_edge]
+    # one face per F-B edge suffices (both contain the edge): cover the edges greedily with
+    # the faces that have most of them
+    degree = np.bincount(np.concatenate([ea, eb]), minlength=n_faces)
+    for a, b in zip(ea.tolist(), eb.tolist()):
+        if not (keep[a] or keep[b]):
+            keep[a if degree[a] >= degree[b] else b] = True
+    return [part.faces[i] for i in np.flatnonzero(keep)]
+
+
+def applicable(part: Part) -> bool:
+    """True when ``part`` is a closed, consistently wound solid of positive volume (the
+    silhouette argument needs an inside and an outside)."""
+    return bool(part.watertight and part.mesh.volume > 0)
+
+
+def occluded_points(points: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray],
+                    normal: np.ndarray, offset: float, clip: float) -> np.ndarray:
+    """(n,) bool: which viewpoints (n, 3) do not see every convex target piece (j, 3) whole
+    past the occluding triangles (m, 3, 3), counting only what lies more than ``clip`` in front
+    of the target plane ``normal · x = offset``.
+
+    Exact up to rounding: for each piece the viewing pyramid, cut at height ``clip``, is
+    tested against every triangle by the separating-axis theorem (faces of both, and the cross
+    products of their edges). Points within ``2 clip`` of the target plane count as occluded.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
+    out = np.zeros(len(pts), dtype=bool)
+    tri_lo, tri_hi = tri.min(axis=1), tri.max(axis=1)
+    tri_e = np.roll(tri, -1, axis=1) - tri  # (m, 3, 3) edges
+    tri_n = np.cross(tri_e[:, 0], tri_e[:, 1])
+    for i, p in enumerate(pts):
+        hp = float(p @ normal - offset)
+        if hp <= 2.0 * clip:
+            out[i] = True
+            continue
+        for piece in pieces:
+            base = piece + (clip / hp) * (p - piece)  # the pyramid's section at height clip
+            verts = np.vstack([base, p])
+            lo, hi = verts.min(axis=0), verts.max(axis=0)
+            near = np.flatnonzero(((tri_hi >= lo) & (tri_lo <= hi)).all(axis=1))
+            if len(near) and _pyramid_hits(base, p, tri[near], tri_e[near], tri_n[near]):
+                out[i] = True
+                break
+    return out
+
+
+def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np.ndarray,
+                  tri_n: np.ndarray) -> bool:
+    """True when the pyramid (apex (3,), convex base (k, 3)) meets any triangle (m, 3, 3)."""
+    k = len(base)
+    verts = np.vstack([base, apex])  # (k+1, 3)
+    base_e = np.roll(base, -1, axis=0) - base
+    side_e = base - apex
+    edges = np.vstack([base_e, side_e])  # (2k, 3)
+    # the pyramid's face normals: its base and its k sides
+    faces = np.vstack([np.cross(base_e[0], base_e[1]), np.cross(side_e, base_e)])
+    for s in range(0, len(tri), _CHUNK):
+        t = tri[s : s + _CHUNK]
+        m = len(t)
+        axes = np.concatenate([
+            np.broadcast_to(faces, (m, k + 1, 3)),
+            tri_n[s : s + _CHUNK, None, :],
+            np.cross(edges[None, :, None, :], tri_e[s : s + _CHUNK, None, :, :]).reshape(m, 6 * k, 3),
+        ], axis=1)  # (m, A, 3)
+        pv = np.einsum("mak,vk->mav", axes, verts)
+        tv = np.einsum("mak,mvk->mav", axes, t)
+        sep = (pv.max(axis=2) < tv.min(axis=2)) | (tv.max(axis=2) < pv.min(axis=2))
+        if (~sep.any(axis=1)).any():
+            return True
+    return False
+
+
+def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
+    """The closed cells of a boolean result's boundary ``mesh``: triangles joined across
+    edges that exactly two triangles share once coincident vertices are merged, so solids
+    that touch only along an edge or at a vertex come out as separate cells, each closed
+    (every edge shared by two of its triangles)."""
+    if len(mesh.faces) == 0:
+        return []
+    merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
+    merged.merge_vertices()  # keeps the triangle order
+    groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
+                                                min_len=1)
+    return [merged.submesh([g], append=True) for g in groups]
+
+
+def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: list[np.ndarray],
+                normal: np.ndarray, offset: float, clip: float, depth: float,
+                probes: int = PROBES) -> tuple[list[trimesh.Trimesh], list[trimesh.Trimesh], list[str]]:
+    """Split the cells left open by silhouette faces into visible and occluded ones by the
+    exact test (:func:`occluded_points`) of points inside each: three deep ones, and
+    ``probes`` just (``depth``) inside randomly chosen boundary triangles, which would catch
+    an occluded pocket joined to a visible cell by rounding. Each cell is wholly visible or
+    wholly occluded, so a cell whose points disagree, or that yields no interior point,
+    counts as occluded (the answer stays conservative) and a note says so.
+    Returns (visible cells, occluded cells, notes)."""
+    visible, occluded, notes = [], [], []
+    for cell in cells:
+        pts = interior_points(cell, probes=probes, depth=depth)
+        votes = occluded_points(pts, triangles, pieces, normal, offset, clip)
+        if len(pts) and not votes.any():
+            visible.append(cell)
+            continue
+        occluded.append(cell)
+        if len(pts) == 0 or not votes.all():
+            notes.append(f"a viewing-region cell of {cell.volume:.4g} cubic units could not be "
+                         "labelled with certainty and is counted as occluded")
+    return visible, occluded, notes
+
+
+def interior_points(mesh: trimesh.Trimesh, count: int = 3, probes: int = 0, depth: float = 0.0,
+                    seed: int = 0) -> np.ndarray:
+    """Points (c, 3) inside the closed ``mesh``, found along the inward normals of its
+    triangles (float64 ray tests): from each of its ``count`` largest triangles, halfway to the
+    next surface the ray meets; from ``probes`` randomly chosen ones, ``depth`` in (or halfway,
+    when the next surface is nearer). Empty when the mesh has no faces."""
+    if len(mesh.faces) == 0:
+        return np.zeros((0, 3))
+    rng = np.random.default_rng(seed)
+    big = np.argsort(-mesh.area_faces)[:count]
+    rand = rng.choice(len(mesh.faces), size=min(probes, len(mesh.faces)), replace=False)
+    order = np.concatenate([big, rand])
+    origins = mesh.triangles_center[order]
+    dirs = -mesh.face_normals[order]
+    hit = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    with np.errstate(divide="ignore", invalid="ignore"):  # sliver triangles of boolean results
+        locs, rays, tris = hit.intersects_location(origins + dirs * 1e-9 * mesh.scale, dirs,
+                                                   multiple_hits=True)
+    out = []
+    for r in range(len(order)):
+        sel = (rays == r) & (tris != order[r])
+        if not sel.any():
+            continue
+        d = np.linalg.norm(locs[sel] - origins[r], axis=1)
+        d = d[d > 0]
+        if len(d):
+            step = 0.5 * d.min() if r < len(big) else min(depth, 0.5 * d.min())
+            out.append(origins[r] + dirs[r] * step)
+    return np.array(out).reshape(-1, 3)
