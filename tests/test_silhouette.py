@@ -2,7 +2,7 @@
 
 The planner keeps only the silhouette faces of a closed solid and labels the cells they
 leave open with an exact point test; these tests check the face rule, the point test and
-the cells against the independent oracle (``tests/oracle.py``), on a synthetic ribbed stud
+the cells against the independent oracle (``tests/oracle.py``), on a synthetic toothed stud
 and on a threaded stud cut from the real ``counter.unitsmm.STL``.
 """
 
@@ -18,7 +18,7 @@ import trimesh
 import oracle
 import planner
 from planner import region as region_mod
-from planner.region import PLANE_TOL, CLIP_HEIGHT, select_faces, winding_number
+from planner.region import CLIP_HEIGHT, PLANE_TOL, select_faces
 from planner.silhouette import occluded_points, silhouette_faces, split_cells
 
 MESHES = Path(__file__).parent / "data" / "meshes"
@@ -31,12 +31,14 @@ def _mesh(m: mf.Manifold) -> trimesh.Trimesh:
 
 @pytest.fixture(scope="module")
 def ribbed():
-    """A plate with a ribbed stud hanging below it, the target on the plate's underside
-    (facing down), the workspace below: the stud's ribs cast shadows with umbra pockets."""
+    """A plate with a stud of sawtooth profile (ten frustums) hanging below it, the target
+    on the plate's underside (facing down), the workspace below: the teeth cast shadows with
+    umbra pockets."""
     plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
-    stud = mf.Manifold.cylinder(10, 3, 3, 48).translate([25, 0, -10])
-    for k in range(4):
-        stud = stud + mf.Manifold.cylinder(0.6, 3.8, 3.8, 48).translate([25, 0, -2.0 - 2.0 * k])
+    stud = mf.Manifold()
+    for k in range(5):
+        stud = (stud + mf.Manifold.cylinder(1.0, 3.0, 3.8, 64).translate([25, 0, -2.0 * k - 1.0])
+                + mf.Manifold.cylinder(1.0, 3.8, 3.0, 64).translate([25, 0, -2.0 * k - 2.0]))
     part = planner.load_part(_mesh(plate + stud))
     target = planner.Target.from_polygon([[-3, -3, 0], [-3, 3, 0], [3, 3, 0], [3, -3, 0]])
     ws = planner.Workspace([-60, -60, -40], [60, 60, 0])
@@ -69,8 +71,8 @@ def test_silhouette_faces_are_few_and_among_the_faces_in_front(ribbed):
     sil = {f.id for f in options["silhouette"]}
     front = {f.id for f in options["front-facing"]} | {f.id for f in options["back-facing"]}
     assert sil <= front
-    # the ribbed stud's faces seen face-on or from behind from the whole target drop out
-    assert len(sil) < 0.6 * len(options["front-facing"])
+    # the stud's faces seen face-on or from behind from the whole target drop out
+    assert len(sil) < 0.4 * len(options["front-facing"])
     direct = silhouette_faces(part, np.vstack(target.pieces), target.normal, target.offset, tol, clip)
     assert {f.id for f in direct} == sil
 
@@ -79,7 +81,7 @@ def test_silhouette_plan_agrees_with_the_oracle(ribbed):
     part, target, ws = ribbed
     plan = planner.plan_visibility(part, target, ws)
     assert plan.stats["face_selection"][part.name] == "silhouette"
-    assert plan.stats["components_filled"] >= 1  # the umbra pockets behind the ribs
+    assert plan.stats["components_filled"] >= 1  # the umbra pockets behind the teeth
     pts = _shadow_points(part, target, ws, 1500, seed=3)
     truth = _truth(part, target, pts)
     got = plan.contains(pts)
@@ -145,7 +147,7 @@ def test_counter_stud_plan_has_no_false_visible_point(counter_stud):
     pts = _stud_points(stud, target, ws)
     truth = _truth(stud, target, pts)
     got = plan.contains(pts)
-    assert truth.mean() < 0.999 and truth.mean() > 0.3
+    assert 0.02 < truth.mean() < 0.98  # the sample straddles shadow and light
     assert not np.any(got & ~truth), "false-visible points"
     far = np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts)) > 1e-3 * ws.diagonal
     assert np.count_nonzero((got != truth) & far) == 0
@@ -162,4 +164,4 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     got = plan.contains(pts)
     assert not np.any(got & ~_truth(stud, target, pts))
     assert any("could not be labelled" in w for w in plan.warnings)
-    assert winding_number(plan.solids[-1], pts[:1]).shape == (1,)
+    assert plan.stats["components_filled"] >= 1
