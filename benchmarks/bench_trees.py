@@ -2,7 +2,8 @@
 
 1. ``counter.unitsmm.STL`` (about 84k triangles), a 10 mm target on the floor of the recess
    in its underside: exact plan wall time (limit 20 s) and peak resident memory (limit
-   4 GiB), in a child process so that its memory is measured alone.
+   4 GiB), in a child process so that its memory is measured alone; then the oracle's
+   verdict on viewpoints aimed past the threaded studs.
 2. ``plate_holes.STL`` and ``fixed_top.ply`` held flat over a target that is seen only
    through their holes: the exact plan against an Embree generate-and-test baseline
    (``bench_planner.baseline``) at grid spacings down to 0.5 % of the workspace diagonal;
@@ -66,6 +67,27 @@ try:
 except planner.PlanError as exc:
     out.update(seconds=time.perf_counter() - t0, refused=str(exc))
 out["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+if "refused" not in out:
+    # the oracle on viewpoints aimed past the part's vertices below the target plane (where
+    # the shadows are) and uniform ones: false-visible points, at any distance
+    sys.path.insert(0, "tests")
+    import oracle
+    rng = np.random.default_rng(0)
+    v = part.mesh.vertices[(part.mesh.vertices - target.polygon[0]) @ target.normal > 1e-6]
+    tc = target.centroid
+    pick = v[rng.integers(0, len(v), 600)]
+    pts = tc + (pick - tc) * rng.uniform(1.0, 3.0, 600)[:, None] + rng.normal(0, 1.5, (600, 3))
+    ws = plan.workspace
+    pts = np.vstack([pts, rng.uniform(ws.lo, ws.hi, (300, 3))])
+    pts = pts[((pts > ws.lo) & (pts < ws.hi)).all(1) & ((pts - tc) @ target.normal > 1e-3)]
+    tris = np.asarray(part.mesh.triangles)
+    tris = tris[((tris - target.polygon[0]) @ target.normal).max(axis=1) > 1e-6]
+    truth = oracle.sees_whole_target(pts, oracle.target_samples(target.polygon, target.holes), tris,
+                                     target.normal, target.polygon[0],
+                                     target_loops=[target.polygon, *target.holes])
+    got = plan.contains(pts)
+    out.update(oracle_points=int(len(pts)), false_visible=int((got & ~truth).sum()),
+               false_occluded=int((~got & truth).sum()))
 print(json.dumps(out))
 """
 
@@ -79,6 +101,9 @@ def counter_case(timeout: float) -> None:
         verdict = "PASS" if out.get("seconds", 1e9) <= 20 and "refused" not in out else "FAIL"
         print(f"   exact plan: {out['seconds']:.1f} s (target 20 s) {verdict}; peak RSS "
               f"{out['peak_rss_gib']:.2f} GiB (target 4 GiB); {json.dumps(out.get('stats', out.get('refused')))}")
+        if "oracle_points" in out:
+            print(f"   oracle: {out['false_visible']} false-visible and {out['false_occluded']} false-occluded "
+                  f"of {out['oracle_points']} viewpoints (the false-occluded ones lie at the boundary)")
     except subprocess.TimeoutExpired:
         print(f"   exact plan: did not finish in {timeout:.0f} s (target 20 s) FAIL")
 

@@ -932,6 +932,7 @@ def plan_visibility(
     visible = front_box - occluded
     min_vol = SLIVER_VOLUME * ws.volume
     filled: list[trimesh.Trimesh] = []
+    uncertain = 0
     if labelled:
         report(0.9, "labelling")
         # cells, not manifold3d's components: an occluded cell can touch a visible one
@@ -944,6 +945,7 @@ def plan_visibility(
         kept, filled, notes = label_cells(cells, tris, target.pieces, target.normal, target.offset, clip,
                                           depth=2 * SEAL * diag)
         warnings.extend(notes)
+        uncertain = len(notes)
         kept.sort(key=lambda c: -c.volume)
         components = [Component(index=i, volume=float(c.volume), centroid=np.asarray(c.center_mass), mesh=c)
                       for i, c in enumerate(kept)]
@@ -987,6 +989,7 @@ def plan_visibility(
         "solids_removed": len(solids),
         "slivers_dropped": n_parts - len(components) - len(filled),
         "components_filled": len(filled),
+        "cells_uncertain": uncertain,
         "prune_depth": prune_depth,
         "volume_given_up_bound": bound,
         "timings_s": {

@@ -82,6 +82,7 @@ def test_silhouette_plan_agrees_with_the_oracle(ribbed):
     plan = planner.plan_visibility(part, target, ws)
     assert plan.stats["face_selection"][part.name] == "silhouette"
     assert plan.stats["components_filled"] >= 1  # the umbra pockets behind the teeth
+    assert plan.stats["cells_uncertain"] == 0
     pts = _shadow_points(part, target, ws, 1500, seed=3)
     truth = _truth(part, target, pts)
     got = plan.contains(pts)
@@ -144,6 +145,7 @@ def test_counter_stud_plan_has_no_false_visible_point(counter_stud):
     plan = planner.plan_visibility(stud, target, ws)
     assert plan.stats["face_selection"][stud.name] == "silhouette"
     assert plan.stats["occluding_faces"] < 0.5 * len(stud.faces)
+    assert plan.stats["cells_uncertain"] == 0
     pts = _stud_points(stud, target, ws)
     truth = _truth(stud, target, pts)
     got = plan.contains(pts)
@@ -164,4 +166,4 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     got = plan.contains(pts)
     assert not np.any(got & ~_truth(stud, target, pts))
     assert any("could not be labelled" in w for w in plan.warnings)
-    assert plan.stats["components_filled"] >= 1
+    assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
