@@ -24,7 +24,7 @@ behind it: an ``M`` face, or an ``F``–``B`` edge, one face of which is kept (b
 So each connected component of ``workspace − Ω`` is wholly visible or wholly occluded, and
 one exact test per component (:func:`occluded_points`, by separating axes against every
 occluding triangle) labels it. On finely tessellated curved parts this keeps a few per cent
-of the faces (the counter's threaded studs: 2,167 of 23,059 front-facing faces).
+of the faces (the counter's threaded studs: 2,125 of 23,059 front-facing faces).
 """
 
 from __future__ import annotations
