@@ -572,14 +572,19 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
     return keep, len(jobs) - len(keep)
 
 
-def winding_number(mesh: trimesh.Trimesh, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+def winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """Generalised winding number (n,) of a closed mesh at points (n, 3), float64
-    (van Oosterom–Strackee solid angles / 4π): about 1 inside, 0 outside."""
+    (van Oosterom–Strackee solid angles / 4π): about 1 inside, 0 outside (exactly 0 outside
+    the mesh's bounding box). Points go in chunks of about 2^20 / triangles, which bounds
+    the temporary arrays."""
     tri = np.asarray(mesh.triangles, dtype=np.float64)
     pts = np.asarray(points, dtype=np.float64)
     out = np.zeros(len(pts))
+    if len(tri) == 0:
+        return out
     lo, hi = tri.reshape(-1, 3).min(axis=0), tri.reshape(-1, 3).max(axis=0)
     idx = np.flatnonzero(((pts >= lo) & (pts <= hi)).all(axis=1))
+    chunk = max(1, (1 << 20) // len(tri))
     for s in range(0, len(idx), chunk):
         q = pts[idx[s : s + chunk]]
         a = tri[None, :, 0, :] - q[:, None, :]

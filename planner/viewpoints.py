@@ -60,7 +60,7 @@ import trimesh
 
 from planner.camera import Camera, look_at
 from planner.errors import VisplanError
-from planner.region import Component, Plan
+from planner.region import Component, Plan, winding_number
 
 __all__ = [
     "ViewConstraints",
@@ -268,24 +268,6 @@ class ViewpointList(list):
 
 
 # ---------------------------------------------------------------------------- geometry
-def _winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """(n,) float64 generalised winding number of a closed mesh at points (n, 3)."""
-    tri = np.asarray(mesh.triangles, dtype=np.float64)
-    out = np.zeros(len(points))
-    step = max(1, (1 << 20) // max(1, len(tri)))  # bounded memory per chunk
-    for s in range(0, len(points), step):
-        p = points[s : s + step]
-        a = tri[None, :, 0, :] - p[:, None, :]
-        b = tri[None, :, 1, :] - p[:, None, :]
-        c = tri[None, :, 2, :] - p[:, None, :]
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc
-               + np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb)
-        out[s : s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * math.pi)
-    return out
-
-
 def off_workspace_faces(mesh: trimesh.Trimesh, workspace: Any) -> np.ndarray:
     """(n,) bool: the triangles of a region mesh that do not lie on a face of the workspace
     box (within 1e-7 x its diagonal): the occlusion boundary, as opposed to the box."""
@@ -605,7 +587,7 @@ def plan_viewpoints(
                 inside = plan.contains(Q[idx])
                 idx2 = idx[inside]
                 if len(plan.components) > 1 and len(idx2):
-                    inside2 = _winding_number(comp.mesh, Q[idx2]) > 0.5
+                    inside2 = winding_number(comp.mesh, Q[idx2]) > 0.5
                     idx2 = idx2[inside2]
                 ok[:] = False
                 ok[idx2] = True
