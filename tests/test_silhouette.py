@@ -64,6 +64,18 @@ def _shadow_points(part, target, ws, n, seed):
     return pts[inside]
 
 
+def _assert_agrees(plan, part, target, ws, pts, margin):
+    """No false-visible point at all, no disagreement farther than 1e-3 x the diagonal from
+    the region's boundary, and a sample that straddles shadow and light (its visible
+    fraction between ``margin`` and 1 - ``margin``)."""
+    truth = _truth(part, target, pts)
+    got = plan.contains(pts)
+    assert margin < truth.mean() < 1 - margin
+    assert not np.any(got & ~truth), "false-visible points"
+    far = np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts)) > 1e-3 * ws.diagonal
+    assert np.count_nonzero((got != truth) & far) == 0
+
+
 def test_silhouette_faces_are_few_and_among_the_faces_in_front(ribbed):
     part, target, ws = ribbed
     tol, clip = PLANE_TOL * ws.diagonal, CLIP_HEIGHT * ws.diagonal
@@ -83,13 +95,7 @@ def test_silhouette_plan_agrees_with_the_oracle(ribbed):
     assert plan.stats["face_selection"][part.name] == "silhouette"
     assert plan.stats["components_filled"] >= 1  # the umbra pockets behind the teeth
     assert plan.stats["cells_uncertain"] == 0
-    pts = _shadow_points(part, target, ws, 1500, seed=3)
-    truth = _truth(part, target, pts)
-    got = plan.contains(pts)
-    assert 0.05 < truth.mean() < 0.95  # the sample straddles shadow and light
-    assert not np.any(got & ~truth), "false-visible points"
-    far = np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts)) > 1e-3 * ws.diagonal
-    assert np.count_nonzero((got != truth) & far) == 0
+    _assert_agrees(plan, part, target, ws, _shadow_points(part, target, ws, 1500, seed=3), 0.05)
     assert plan.visible_region.is_watertight
 
 
@@ -146,13 +152,7 @@ def test_counter_stud_plan_has_no_false_visible_point(counter_stud):
     assert plan.stats["face_selection"][stud.name] == "silhouette"
     assert plan.stats["occluding_faces"] < 0.5 * len(stud.faces)
     assert plan.stats["cells_uncertain"] == 0
-    pts = _stud_points(stud, target, ws)
-    truth = _truth(stud, target, pts)
-    got = plan.contains(pts)
-    assert 0.02 < truth.mean() < 0.98  # the sample straddles shadow and light
-    assert not np.any(got & ~truth), "false-visible points"
-    far = np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts)) > 1e-3 * ws.diagonal
-    assert np.count_nonzero((got != truth) & far) == 0
+    _assert_agrees(plan, stud, target, ws, _stud_points(stud, target, ws), 0.02)
 
 
 def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, monkeypatch):
