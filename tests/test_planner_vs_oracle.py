@@ -22,9 +22,8 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 
 import oracle
+import planner
 import random_scenes as rs
-
-planner = pytest.importorskip("planner")
 
 #: viewpoints this close to the region boundary (x workspace diagonal) may disagree
 DELTA_REL = 1e-3

@@ -153,7 +153,9 @@ def test_real_part_plans_or_typed_error(name):
 
 @pytest.fixture(scope="module")
 def planner_mod():
-    return pytest.importorskip("planner")
+    import planner  # a failing import is a broken install: an error, not a skip
+
+    return planner
 
 
 def _expect_part_error(planner_mod, kind, *args, **kwargs):
