@@ -7,6 +7,7 @@ counter-clockwise; they are re-oriented as needed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mapbox_earcut
@@ -60,12 +61,14 @@ def newell_normal(loop: np.ndarray) -> np.ndarray:
 def plane_frame(normal: np.ndarray, origin: np.ndarray) -> PlaneFrame:
     """A deterministic right-handed frame of the plane through ``origin`` with ``normal``."""
     n = np.asarray(normal, dtype=np.float64)
-    n = n / np.linalg.norm(n)
-    # pick the world axis least aligned with n, for a well-conditioned u
-    helper = np.eye(3)[int(np.argmin(np.abs(n)))]
-    u = np.cross(helper, n)
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
+    n = n / math.sqrt(float(n @ n))
+    # u = helper x n for the world axis least aligned with n (a well-conditioned u), written
+    # out: this runs once per face and np.cross costs more than the rest together
+    x, y, z = float(n[0]), float(n[1]), float(n[2])
+    k = int(np.argmin(np.abs(n)))
+    u = np.array([(0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)][k])
+    u /= math.sqrt(float(u @ u))
+    v = np.array([y * u[2] - z * u[1], z * u[0] - x * u[2], x * u[1] - y * u[0]])
     return PlaneFrame(np.asarray(origin, dtype=np.float64), u, v, n)
 
 

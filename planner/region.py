@@ -25,6 +25,7 @@ import trimesh
 from scipy.cluster.vq import kmeans2
 from scipy.spatial import ConvexHull, QhullError
 
+from planner import windows
 from planner.convex import (
     box_halfspaces,
     occluded_halfspaces,
@@ -249,7 +250,8 @@ class Node:
     """A region as a small CSG expression over convex half-space sets.
 
     ``op`` is ``"convex"`` (``rows`` (q, 4), ``verts`` (k, 3) its polytope's vertices),
-    ``"union"`` of ``parts``, or ``"diff"``: ``parts[0]`` minus the union of ``parts[1:]``.
+    ``"union"`` or ``"inter"`` (intersection) of ``parts``, or ``"diff"``: ``parts[0]`` minus
+    the union of ``parts[1:]``.
     ``lo``, ``hi`` (3,) bound the region.
     """
 
@@ -270,7 +272,13 @@ class Node:
             return _manifold_hull(self.verts)
         if self.op == "union":
             return _union([p.manifold() for p in self.parts])
-        return self.parts[0].manifold() - _union([p.manifold() for p in self.parts[1:]])
+        if self.op == "inter":
+            return manifold3d.Manifold.batch_boolean([p.manifold() for p in self.parts],
+                                                     manifold3d.OpType.Intersect)
+        rest = self.parts[1:]
+        if len(rest) > 2 * UNION_GROUP:
+            return self.parts[0].manifold() - _union_local(rest, 0.5 * (self.lo + self.hi))
+        return self.parts[0].manifold() - _union([p.manifold() for p in rest])
 
     def holds(self, pts: np.ndarray, tol: float, inclusive: bool = True) -> np.ndarray:
         """(n,) bool: points (n, 3) in the region; on its boundary (within ``tol``) they count
@@ -288,6 +296,11 @@ class Node:
             res = np.zeros(len(q), dtype=bool)
             for p in self.parts:
                 res |= p.holds(q, tol, inclusive)
+        elif self.op == "inter":
+            res = np.ones(len(q), dtype=bool)
+            for p in self.parts:
+                if res.any():
+                    res[res] = p.holds(q[res], tol, inclusive)
         else:
             res = self.parts[0].holds(q, tol, inclusive)
             for p in self.parts[1:]:
@@ -335,6 +348,21 @@ def union_node(nodes: Iterable[Node | None]) -> Node | None:
                 hi=np.max([p.hi for p in parts], axis=0))
 
 
+def inter_node(nodes: Iterable[Node | None]) -> Node | None:
+    """The intersection of the nodes; None when one of them is empty (None) or their bounds
+    do not meet."""
+    parts = list(nodes)
+    if not parts or any(n is None for n in parts):
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    lo = np.max([p.lo for p in parts], axis=0)
+    hi = np.min([p.hi for p in parts], axis=0)
+    if np.any(lo > hi):
+        return None
+    return Node("inter", parts=parts, lo=lo, hi=hi)
+
+
 def diff_node(a: Node | None, subtract: Iterable[Node | None]) -> Node | None:
     """``a`` minus the union of the non-empty ``subtract`` nodes that meet its bounds."""
     if a is None:
@@ -354,8 +382,35 @@ class _Ctx:
     tol: float
     clip: float
     prune_depth: int | None
+    #: half-spaces (q, 4) of the sight hull: the convex hull of the target and the workspace
+    #: in front of it, which holds every sight line
+    sight: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, target: Target, front: np.ndarray, tol: float, clip: float,
+           prune_depth: int | None) -> "_Ctx":
+        """The context of one plan; ``front`` (q, 4) the workspace's half-spaces."""
+        ctx = cls(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth)
+        fv = polytope_vertices(front, tol)
+        if fv is not None:
+            try:
+                eq = ConvexHull(np.vstack([fv, *target.pieces])).equations
+                ctx.sight = np.column_stack([eq[:, :3], -eq[:, 3]])
+            except QhullError:
+                pass
+        return ctx
+
+    def outside_sight(self, points: np.ndarray) -> bool:
+        """True when the points (n, 3) lie beyond one plane of the sight hull: nothing
+        among them can block a sight line."""
+        if self.sight is None:
+            return False
+        d = points @ self.sight[:, :3].T - self.sight[:, 3]
+        return bool((d > self.tol).all(axis=0).any())
 
     def occluded(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+        if self.outside_sight(poly3d):
+            return None
         rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
         return convex_node(rows, self.front, self.tol, self._hint(poly3d, piece))
 
@@ -425,6 +480,7 @@ class _FaceJob:
     tree: LoopNode | None = None  # the loop tree, for faces wholly in front of the target
     pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
     grow: float = 0.0  # > 0: the slab that much around each piece counts as occluded too
+    owner: int = 0  # index of the part it belongs to: 0 the part, 1... the extra occluders
 
 
 def select_faces(part: Part, target: Target, tol: float, clip: float,
@@ -501,11 +557,14 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
     # planes holding a face with holes: a convex face there may be an island in a hole
     holed = {plane_key(part, fc) for fc in faces if len(fc.loops) > 1}
     for face in faces:
+        simple = len(face.triangles) > 1 and _convex_simple(face)
         if (decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip
-                and (not _convex_simple(face) or plane_key(part, face) in holed)):
+                and (not simple or plane_key(part, face) in holed)):
             treeable.append(face)
         else:
-            jobs.append(_FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))
+            # a convex face without holes is its own one piece
+            pieces = [face.loops[0]] if simple else face_convex_pieces(part, face)
+            jobs.append(_FaceJob(face_ids=[face.id], pieces=pieces))
     trees, rejected = face_loop_trees(part, treeable)
     for face in rejected:
         jobs.append(_FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))
@@ -570,6 +629,110 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
         hidden |= whole
     keep = [job for job, h in zip(jobs, hidden) if not h]
     return keep, len(jobs) - len(keep)
+
+
+def _job_regions(ctx: _Ctx, job: _FaceJob, piece: np.ndarray) -> Node | None:
+    """The occluded region of one job for one convex target piece."""
+    if job.tree is not None:
+        return _material_region(ctx, job.frame, job.tree, piece)
+    return union_node(ctx.occluded(b, piece) for b in job.pieces)
+
+
+@dataclass
+class _WindowPlan:
+    """The viewing region as the disjoint union of window regions (``planner.windows``):
+    their CSG nodes and the union of their solids (before any solid is removed)."""
+
+    regions: list[Node]
+    seen: manifold3d.Manifold
+    separator_face: int
+    chimneys: int
+    reached: int
+
+
+def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob]) -> _WindowPlan | None:
+    """The window regions of the largest occluding face (loop tree) whose plane separates
+    the target from the workspace, or None when no face does."""
+    tv = np.vstack(ctx.target.pieces)
+    fv = polytope_vertices(ctx.front, ctx.tol)
+    if fv is None:
+        return None
+    best = None
+    for k, job in enumerate(jobs):
+        if job.tree is None or job.tree.face_id is None:
+            continue
+        sep = windows.separator(job.frame, tv, fv, ctx.tol)
+        if sep is not None and (best is None or job.tree.polygon.area > best[0]):
+            best = (job.tree.polygon.area, k, sep)
+    if best is None:
+        return None
+    _, k, sep = best
+    job = jobs[k]
+    part = parts[job.owner]
+    root = job.tree
+    face = part.faces[root.face_id]
+    others = [j for i, j in enumerate(jobs) if i != k]
+    verts = [_job_vertices(j) for j in others]
+    max_height = float(sep.heights(fv).min())
+    edges = None
+    pieces = ctx.target.pieces
+    out: list[Node] = []
+    solids: list[manifold3d.Manifold] = []
+    chimneys = reached = 0
+
+    allv = np.vstack(verts) if verts else np.zeros((0, 3))
+    starts = np.cumsum([0] + [len(x) for x in verts[:-1]]) if verts else np.zeros(0, dtype=np.int64)
+
+    def window(view: Node | None, polygon: Any, stages: list[windows.Stage], exterior: bool) -> None:
+        nonlocal reached
+        if view is None:
+            return
+        seen = view.manifold()
+        if seen.is_empty():
+            return
+        walls = frozenset().union(*[s.walls for s in stages]) if stages else frozenset()
+        hit = windows.reaches(sep, tv, verts, polygon, stages, ctx.tol, exterior=exterior)
+        if hit.any():
+            # and only what lies in the hull of the target and the window's viewpoints
+            try:
+                eq = ConvexHull(np.vstack([tv, _to_trimesh(seen).vertices])).equations
+                d = allv @ eq[:, :3].T + eq[:, 3]
+                hit &= ~(np.minimum.reduceat(d, starts, axis=0) > ctx.tol).any(axis=1)
+            except QhullError:
+                pass
+        occ = [_job_regions(ctx, j, piece) for j, h in zip(others, hit)
+               if h and not (j.owner == job.owner and set(j.face_ids) <= walls) for piece in pieces]
+        occ = [o for o in occ if o is not None]
+        reached += int(hit.sum())
+        node = diff_node(view, occ)
+        if node is not None:
+            out.append(node)
+            solids.append(seen - _union_local(occ, ctx.target.centroid) if occ else seen)
+
+    prune = ctx.prune_depth
+    for i, hole in enumerate(root.children):
+        if prune is not None and hole.level > prune:
+            continue
+        stages: list[windows.Stage] = []
+        if not hole.children and hole.face_id == root.face_id:
+            edges = edges or windows._Edges.of(part)
+            stages = windows.chimney(part, sep, face.loops[1 + i], {face.id}, max_height, ctx.tol, edges).stages
+        chimneys += bool(stages)
+        views = [_hole_region(ctx, job.frame, hole, piece) for piece in pieces]
+        # the stages' V(h_i): half-spaces, merged into the hole's own when that is convex
+        rows = [r for s in stages for piece in pieces
+                if (r := viewing_halfspaces(s.loop, piece, tol=ctx.tol)) is not None]
+        if rows and all(n is not None and n.op == "convex" for n in views):
+            view = convex_node(np.vstack([n.rows for n in views] + rows), ctx.front, ctx.tol)
+        else:
+            view = inter_node(views + ([convex_node(np.vstack(rows), ctx.front, ctx.tol)] if rows else []))
+        window(view, hole.polygon, stages, False)
+    kept = root.convex.kept_polygon(prune)
+    front_node = convex_node(np.zeros((0, 4)), ctx.front, ctx.tol)
+    outer = [union_node(ctx.occluded(p, piece) for p in split_material(job.frame, kept)) for piece in pieces]
+    window(diff_node(front_node, outer), kept, [], True)
+    return _WindowPlan(regions=out, seen=_union(solids), separator_face=face.id, chimneys=chimneys,
+                       reached=reached)
 
 
 def winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
@@ -826,7 +989,7 @@ def plan_visibility(
     clip = CLIP_HEIGHT * diag
     warnings: list[str] = []
     front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
-    ctx = _Ctx(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth)
+    ctx = _Ctx.of(target, front, tol, clip, prune_depth)
 
     report(0.0, "faces")
     t0 = time.perf_counter()
@@ -836,7 +999,8 @@ def plan_visibility(
     labelled = False  # some part is represented by its silhouette faces only
     faces_kept = 0
     culled = 0
-    for p in [part, *occluders]:
+    all_parts = [part, *occluders]
+    for owner, p in enumerate(all_parts):
         if not p.watertight:
             warnings.append(
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
@@ -882,6 +1046,8 @@ def plan_visibility(
         selection[p.name] = rule
         faces_kept += n_faces
         culled += hidden
+        for job in cand:
+            job.owner = owner
         jobs.extend(cand)
     t_faces = time.perf_counter() - t0
 
@@ -891,44 +1057,60 @@ def plan_visibility(
     by_piece: dict[int, list[Node]] = {}
     n_convex = 0
     bound = 0.0
-    total = max(1, len(jobs) * len(target.pieces))
-    done = 0
-    for j, piece in enumerate(target.pieces):
-        for job in jobs:
-            done += 1
-            if job.tree is not None:
-                nodes = [_material_region(ctx, job.frame, job.tree, piece)]
-                bound += _pruned_bound(ctx, job.frame, job.tree, piece)
-            else:
-                nodes = [union_node(ctx.occluded(b, piece) for b in job.pieces)]
-                if job.grow > 0 and j == 0:
+    for job in jobs:
+        if job.tree is not None:
+            bound += sum(_pruned_bound(ctx, job.frame, job.tree, piece) for piece in target.pieces)
+    # a face whose plane separates the target from the workspace splits the problem into its
+    # windows (planner.windows); silhouette plans label cells instead, which needs the
+    # occluded regions of all their faces
+    wplan = None if labelled else _window_plan(ctx, all_parts, jobs)
+
+    def check(count: int) -> None:
+        if count > max_regions:
+            raise PlanError(
+                f"the plan needs more than {max_regions} convex regions "
+                f"({len(jobs)} occluding faces x {len(target.pieces)} target pieces); "
+                "choose a smaller or simpler target (fewer holes), a smaller workspace, "
+                "a prune depth, or raise max_regions",
+                kind="too_complex",
+            )
+
+    if wplan is not None:
+        n_convex = sum(r.count() for r in wplan.regions)
+        check(n_convex)
+    else:
+        total = max(1, len(jobs) * len(target.pieces))
+        done = 0
+        for j, piece in enumerate(target.pieces):
+            for job in jobs:
+                done += 1
+                nodes = [_job_regions(ctx, job, piece)]
+                if job.tree is None and job.grow > 0 and j == 0:
                     nodes.extend(ctx.slab(b, job.grow) for b in job.pieces)
-            for node in nodes:
-                if node is None:
-                    continue
-                regions.append(node)
-                by_piece.setdefault(j, []).append(node)
-                n_convex += node.count()
-            if n_convex > max_regions:
-                raise PlanError(
-                    f"the plan needs more than {max_regions} convex regions "
-                    f"({len(jobs)} occluding faces x {len(target.pieces)} target pieces); "
-                    "choose a smaller or simpler target (fewer holes), a smaller workspace, "
-                    "a prune depth, or raise max_regions",
-                    kind="too_complex",
-                )
-            if done % 200 == 0:
-                report(0.05 + 0.6 * done / total, "convex regions")
+                for node in nodes:
+                    if node is None:
+                        continue
+                    regions.append(node)
+                    by_piece.setdefault(j, []).append(node)
+                    n_convex += node.count()
+                check(n_convex)
+                if done % 200 == 0:
+                    report(0.05 + 0.6 * done / total, "convex regions")
     t_convex = time.perf_counter() - t0
 
     report(0.65, "union")
     t0 = time.perf_counter()
-    per_piece = [_union_local(nodes, target.centroid) for nodes in by_piece.values()]
     front_box = _box_manifold(front, tol)
     extra = [s for _, s in solids]
     if labelled:
         extra.extend(_low_layer(target, front, tol, clip))
-    occluded = _union(per_piece + extra) ^ front_box
+    if wplan is not None:
+        occluded = _union([front_box - wplan.seen, *extra]) ^ front_box
+        front_node = convex_node(np.zeros((0, 4)), front, tol)
+        regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
+    else:
+        per_piece = [_union_local(nodes, target.centroid) for nodes in by_piece.values()]
+        occluded = _union(per_piece + extra) ^ front_box
     occluded.volume()  # force evaluation for the timing
     t_union = time.perf_counter() - t0
 
@@ -987,6 +1169,12 @@ def plan_visibility(
         "face_selection": selection,
         "face_jobs": len(jobs),
         "faces_hidden": culled,
+        "windows": None if wplan is None else {
+            "separator_face": wplan.separator_face,
+            "windows": len(wplan.regions),
+            "chimneys": wplan.chimneys,
+            "occluders_reached": wplan.reached,
+        },
         "decomposition": decomposition,
         "tree_faces": len(trees),
         "target_pieces": len(target.pieces),
