@@ -20,6 +20,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import manifold3d
 import numpy as np
+import shapely
 import trimesh
 
 from scipy.cluster.vq import kmeans2
@@ -575,6 +576,8 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
 
 #: how many of the largest solid convex material pieces are tried as blockers
 MAX_BLOCKERS = 24
+#: faces with more holes than this offer no blockers (their convex pieces are narrow)
+MAX_BLOCKER_HOLES = 8
 
 
 def _job_vertices(job: _FaceJob) -> np.ndarray:
@@ -601,6 +604,8 @@ def cull_hidden(jobs: list[_FaceJob], target: Target, tol: float,
     cands: list[tuple[float, int, np.ndarray]] = []
     for k, job in enumerate(jobs):
         if job.tree is not None:
+            if len(job.tree.children) > MAX_BLOCKER_HOLES:
+                continue  # its material is strips between holes, and splitting it costs most
             kept = job.tree.convex.kept_polygon(prune_depth)
             for h in job.tree.children:
                 if not (prune_depth is not None and h.level > prune_depth):
@@ -648,40 +653,87 @@ class _WindowPlan:
     separator_face: int
     chimneys: int
     reached: int
+    bound: float = 0.0
 
 
-def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob]) -> _WindowPlan | None:
-    """The window regions of the largest occluding face (loop tree) whose plane separates
-    the target from the workspace, or None when no face does."""
+def _flat_material(job: _FaceJob, sep: windows.Separator, tol: float) -> Any:
+    """The job's material as a shapely polygon in the separator's plane coordinates when the
+    job lies in a plane parallel to it (else None): its loop tree's material loops less
+    their holes, or the union of its convex pieces."""
+    v = _job_vertices(job)
+    h = sep.heights(v)
+    if h.max() - h.min() > tol:
+        return None
+    to2d = sep.frame.to_2d
+    if job.tree is None:
+        return shapely.union_all([shapely.Polygon(to2d(p)) for p in job.pieces])
+
+    def ring(loop: LoopNode) -> np.ndarray:
+        return to2d(job.frame.to_3d(np.asarray(loop.polygon.exterior.coords)))
+
+    def material(loop: LoopNode) -> Any:
+        # the loop less its holes; what stands on islands inside a hole is added back
+        poly = shapely.Polygon(ring(loop), [ring(h) for h in loop.children])
+        islands = [material(i) for h in loop.children for i in h.children]
+        return shapely.union_all([poly, *islands]) if islands else poly
+
+    return material(job.tree)
+
+
+def _find_separator(ctx: _Ctx, parts: list[Part]) -> tuple[int, Face, windows.Separator] | None:
+    """The face with holes whose plane separates the target from the workspace, the one
+    nearest the target (the first plate a sight line crosses): its part's index, the face
+    and the separator; None when no face does."""
     tv = np.vstack(ctx.target.pieces)
     fv = polytope_vertices(ctx.front, ctx.tol)
     if fv is None:
         return None
     best = None
-    for k, job in enumerate(jobs):
-        if job.tree is None or job.tree.face_id is None:
-            continue
-        sep = windows.separator(job.frame, tv, fv, ctx.tol)
-        if sep is not None and (best is None or job.tree.polygon.area > best[0]):
-            best = (job.tree.polygon.area, k, sep)
-    if best is None:
+    for owner, p in enumerate(parts):
+        for f in p.faces:
+            if len(f.loops) < 2:
+                continue
+            sep = windows.separator(plane_frame(f.normal, f.centroid), tv, fv, ctx.tol)
+            if sep is not None:
+                key = (float(sep.heights(tv).max()), f.area)
+                if best is None or key > best[0]:
+                    best = (key, owner, f, sep)
+    return None if best is None else best[1:]
+
+
+def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
+                 found: tuple[int, Face, windows.Separator]) -> _WindowPlan | None:
+    """The window regions of the separating face ``found`` (:func:`_find_separator`); None
+    when its loops make no tree. The face need not be among the jobs: any face blocks."""
+    tv = np.vstack(ctx.target.pieces)
+    fv = polytope_vertices(ctx.front, ctx.tol)
+    owner, face, sep = found
+    part = parts[owner]
+    k = next((i for i, j in enumerate(jobs)
+              if j.tree is not None and j.owner == owner and face.id in j.face_ids), None)
+    if k is not None:  # its loop tree, with any coplanar islands, is a job already
+        job = jobs[k]
+        frame, root = job.frame, job.tree
+        others = [j for i, j in enumerate(jobs) if i != k]
+    else:
+        trees, rejected = face_loop_trees(part, [face])
+        if rejected or len(trees) != 1:
+            return None
+        frame, root = trees[0]
+        others = list(jobs)
+    if root.face_id is None:
         return None
-    _, k, sep = best
-    job = jobs[k]
-    part = parts[job.owner]
-    root = job.tree
+    # a tree that is no job is pruned here only: its share of the volume given up
+    bound = 0.0 if k is not None else sum(_pruned_bound(ctx, frame, root, p) for p in ctx.target.pieces)
     face = part.faces[root.face_id]
-    others = [j for i, j in enumerate(jobs) if i != k]
-    verts = [_job_vertices(j) for j in others]
+    occluders = windows.Occluders.of(sep, [_job_vertices(j) for j in others],
+                                     [_flat_material(j, sep, ctx.tol) for j in others])
     max_height = float(sep.heights(fv).min())
-    edges = None
+    index = None
     pieces = ctx.target.pieces
     out: list[Node] = []
     solids: list[manifold3d.Manifold] = []
     chimneys = reached = 0
-
-    allv = np.vstack(verts) if verts else np.zeros((0, 3))
-    starts = np.cumsum([0] + [len(x) for x in verts[:-1]]) if verts else np.zeros(0, dtype=np.int64)
 
     def window(view: Node | None, polygon: Any, stages: list[windows.Stage], exterior: bool) -> None:
         nonlocal reached
@@ -690,18 +742,17 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob]) -> _WindowP
         seen = view.manifold()
         if seen.is_empty():
             return
-        walls = frozenset().union(*[s.walls for s in stages]) if stages else frozenset()
-        hit = windows.reaches(sep, tv, verts, polygon, stages, ctx.tol, exterior=exterior)
+        # (the walls on a cavity's boundary drop out there; those of a non-convex hole that
+        # stand inside its hull stay)
+        hit = windows.reaches(sep, tv, occluders, polygon, stages, ctx.tol, exterior=exterior)
         if hit.any():
             # and only what lies in the hull of the target and the window's viewpoints
             try:
                 eq = ConvexHull(np.vstack([tv, _to_trimesh(seen).vertices])).equations
-                d = allv @ eq[:, :3].T + eq[:, 3]
-                hit &= ~(np.minimum.reduceat(d, starts, axis=0) > ctx.tol).any(axis=1)
+                hit &= ~occluders.outside(np.column_stack([eq[:, :3], -eq[:, 3]]), ctx.tol)
             except QhullError:
                 pass
-        occ = [_job_regions(ctx, j, piece) for j, h in zip(others, hit)
-               if h and not (j.owner == job.owner and set(j.face_ids) <= walls) for piece in pieces]
+        occ = [_job_regions(ctx, j, piece) for j, h in zip(others, hit) if h for piece in pieces]
         occ = [o for o in occ if o is not None]
         reached += int(hit.sum())
         node = diff_node(view, occ)
@@ -715,24 +766,25 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob]) -> _WindowP
             continue
         stages: list[windows.Stage] = []
         if not hole.children and hole.face_id == root.face_id:
-            edges = edges or windows._Edges.of(part)
-            stages = windows.chimney(part, sep, face.loops[1 + i], {face.id}, max_height, ctx.tol, edges).stages
+            index = index or windows.MeshIndex.of(part)
+            stages = windows.chimney(part, sep, face.loops[1 + i], {face.id}, max_height, ctx.tol, index).stages
         chimneys += bool(stages)
-        views = [_hole_region(ctx, job.frame, hole, piece) for piece in pieces]
+        views = [_hole_region(ctx, frame, hole, piece) for piece in pieces]
         # the stages' V(h_i): half-spaces, merged into the hole's own when that is convex
         rows = [r for s in stages for piece in pieces
                 if (r := viewing_halfspaces(s.loop, piece, tol=ctx.tol)) is not None]
+        hint = ctx._hint(stages[-1].loop, pieces[0]) if stages else None
         if rows and all(n is not None and n.op == "convex" for n in views):
-            view = convex_node(np.vstack([n.rows for n in views] + rows), ctx.front, ctx.tol)
+            view = convex_node(np.vstack([n.rows for n in views] + rows), ctx.front, ctx.tol, hint)
         else:
-            view = inter_node(views + ([convex_node(np.vstack(rows), ctx.front, ctx.tol)] if rows else []))
+            view = inter_node(views + ([convex_node(np.vstack(rows), ctx.front, ctx.tol, hint)] if rows else []))
         window(view, hole.polygon, stages, False)
     kept = root.convex.kept_polygon(prune)
     front_node = convex_node(np.zeros((0, 4)), ctx.front, ctx.tol)
-    outer = [union_node(ctx.occluded(p, piece) for p in split_material(job.frame, kept)) for piece in pieces]
+    outer = [union_node(ctx.occluded(p, piece) for p in split_material(frame, kept)) for piece in pieces]
     window(diff_node(front_node, outer), kept, [], True)
     return _WindowPlan(regions=out, seen=_union(solids), separator_face=face.id, chimneys=chimneys,
-                       reached=reached)
+                       reached=reached, bound=bound)
 
 
 def winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
@@ -968,8 +1020,9 @@ def plan_visibility(
     ``plan.volume_given_up_bound`` bounds the volume given up.
     ``progress(fraction, stage)`` is called as the stages advance.
     ``decomposition`` is ``"trees"`` (the seed's loop and convex trees, one convex region
-    per hole) or ``"pieces"`` (every occluding face split into convex pieces: the plain
-    union; pruning needs the trees).
+    per hole; and when a face with holes separates the target from the workspace, its
+    windows, ``planner.windows``) or ``"pieces"`` (every occluding face split into convex
+    pieces: the plain union; pruning needs the trees).
 
     Raises :class:`PlanError`: kind ``too_complex`` when more than ``max_regions`` convex
     regions would have to be combined, ``bad_prune_depth`` for a depth below 1.
@@ -1000,13 +1053,17 @@ def plan_visibility(
     faces_kept = 0
     culled = 0
     all_parts = [part, *occluders]
+    # with a separating face the windows do what the silhouette faces would (cut the faces
+    # that matter), and they need every occluded region the silhouette plans leave to cell
+    # labelling; "pieces" stays the plain union
+    found = _find_separator(ctx, all_parts) if decomposition == "trees" else None
     for owner, p in enumerate(all_parts):
         if not p.watertight:
             warnings.append(
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
                 "polygons (no back-face culling)"
             )
-        options = select_faces(p, target, tol, clip, silhouette=prune_depth is None)
+        options = select_faces(p, target, tol, clip, silhouette=prune_depth is None and found is None)
         needs_solid = [r for r in ("back-facing", "silhouette") if r in options]
         solid = _solid_manifold(p.mesh) if needs_solid else None
         if solid is None:
@@ -1061,9 +1118,8 @@ def plan_visibility(
         if job.tree is not None:
             bound += sum(_pruned_bound(ctx, job.frame, job.tree, piece) for piece in target.pieces)
     # a face whose plane separates the target from the workspace splits the problem into its
-    # windows (planner.windows); silhouette plans label cells instead, which needs the
-    # occluded regions of all their faces
-    wplan = None if labelled else _window_plan(ctx, all_parts, jobs)
+    # windows (planner.windows)
+    wplan = None if labelled or found is None else _window_plan(ctx, all_parts, jobs, found)
 
     def check(count: int) -> None:
         if count > max_regions:
@@ -1077,6 +1133,7 @@ def plan_visibility(
 
     if wplan is not None:
         n_convex = sum(r.count() for r in wplan.regions)
+        bound += wplan.bound
         check(n_convex)
     else:
         total = max(1, len(jobs) * len(target.pieces))

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 from shapely.geometry import Polygon
 
 from planner.part import Part
@@ -102,22 +102,24 @@ def separator(frame: PlaneFrame, target_vertices: np.ndarray, front_vertices: np
 
 
 @dataclass
-class _Edges:
-    """Triangles of a mesh by their (sorted) vertex-index edge."""
+class MeshIndex:
+    """Triangles of a mesh by their (sorted) vertex-index edge, and its vertices' k-d tree."""
 
     keys: np.ndarray
     tris: np.ndarray
     n: int
+    vertices: cKDTree
 
     @classmethod
-    def of(cls, part: Part) -> "_Edges":
+    def of(cls, part: Part) -> "MeshIndex":
+        """The index of ``part.mesh``."""
         f = np.asarray(part.mesh.faces, dtype=np.int64)
         e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
         n = len(part.mesh.vertices)
         keys = e[:, 0] * n + e[:, 1]
         order = np.argsort(keys, kind="stable")
         tris = np.tile(np.arange(len(f)), 3)[order]
-        return cls(keys=keys[order], tris=tris, n=n)
+        return cls(keys=keys[order], tris=tris, n=n, vertices=cKDTree(np.asarray(part.mesh.vertices)))
 
     def triangles(self, a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
         """For each edge (a[i], b[i]), the triangles that contain it."""
@@ -144,7 +146,7 @@ class Chimney:
 
 
 def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], max_height: float,
-            tol: float, edges: _Edges | None = None) -> Chimney:
+            tol: float, index: MeshIndex | None = None) -> Chimney:
     """The chimney of the hole loop ``hole`` (k, 3; vertices of ``part.mesh``) of the
     separator's face (whose face ids are ``own_faces``).
 
@@ -159,17 +161,18 @@ def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], m
     tri = np.asarray(part.mesh.faces, dtype=np.int64)
     tface = part.triangle_face
     faces = part.faces
-    edges = edges or _Edges.of(part)
-    idx = _vertex_indices(v, hole)
-    if idx is None:
+    index = index or MeshIndex.of(part)
+    d, idx = index.vertices.query(hole)
+    if np.any(d > 0):  # not the mesh's own vertices
         return out
+    idx = np.asarray(idx, dtype=np.int64)
     a, b = idx, np.roll(idx, -1)
     below = set(own_faces)
     height = 0.0
     near = hole
     while True:
         walls: set[int] = set()
-        for ts in edges.triangles(a, b):
+        for ts in index.triangles(a, b):
             other = {int(tface[t]) for t in ts} - below
             if len(ts) != 2 or len(other) != 1:
                 return out  # an open or non-manifold edge, or an edge inside a face
@@ -190,7 +193,7 @@ def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], m
             owner = np.tile(tface[wall_t], 3)
             at_top = top[np.searchsorted(wall_v, e)]
             ring, grown = [], set()
-            for k, ts in enumerate(edges.triangles(e[:, 0], e[:, 1])):
+            for k, ts in enumerate(index.triangles(e[:, 0], e[:, 1])):
                 nb = {int(tface[x]) for x in ts} - {int(owner[k])}
                 if len(ts) != 2:
                     return out
@@ -224,14 +227,14 @@ def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], m
         near = far
 
 
-def _vertex_indices(v: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
-    """Indices of the loop's points (k, 3) among the mesh vertices (n, 3), matched exactly."""
-    from scipy.spatial import cKDTree
-
-    d, i = cKDTree(v).query(loop)
-    if np.any(d > 0):
-        return None
-    return np.asarray(i, dtype=np.int64)
+def _project(sep: Separator, target_vertices: np.ndarray, points: np.ndarray, height: float) -> np.ndarray:
+    """(m, n, 2): the central projections of the points (n, 3) from every target vertex
+    (m, 3) onto the plane ``height`` above ``P``, in ``P``'s frame."""
+    ht = sep.heights(target_vertices)
+    hp = sep.heights(points)
+    s = (height - ht[:, None]) / (hp[None, :] - ht[:, None])
+    x = target_vertices[:, None, :] + (points[None, :, :] - target_vertices[:, None, :]) * s[:, :, None]
+    return sep.frame.to_2d(x.reshape(-1, 3)).reshape(len(target_vertices), len(points), 2)
 
 
 def projections(sep: Separator, target_vertices: np.ndarray, vertices: list[np.ndarray],
@@ -239,20 +242,49 @@ def projections(sep: Separator, target_vertices: np.ndarray, vertices: list[np.n
     """For each occluder's vertices (n_i, 3), all at or beyond the plane at ``height`` above
     ``P``: the convex hull (2-D, ``P``'s frame) of the central projections of every one of
     them from every target vertex (m, 3) onto that plane."""
-    ht = sep.heights(target_vertices)
-    out = []
-    for p in vertices:
-        hp = sep.heights(p)
-        s = (height - ht[:, None]) / (hp[None, :] - ht[:, None])
-        x = target_vertices[:, None, :] + (p[None, :, :] - target_vertices[:, None, :]) * s[:, :, None]
-        out.append(shapely.MultiPoint(sep.frame.to_2d(x.reshape(-1, 3))).convex_hull)
-    return out
+    return [shapely.MultiPoint(_project(sep, target_vertices, p, height).reshape(-1, 2)).convex_hull
+            for p in vertices]
 
 
-def reaches(sep: Separator, target_vertices: np.ndarray, vertices: list[np.ndarray],
-            window: Polygon, stages: list[Stage], tol: float, exterior: bool = False) -> np.ndarray:
-    """(n,) bool: which occluders (their vertices, (n_i, 3) each) a sight line through the
-    window can reach.
+@dataclass
+class Occluders:
+    """The occluders a window may have to keep, measured once against the separator:
+    ``vertices`` (n_i, 3) each, and their lowest and highest heights above ``P`` (n,).
+    ``flat[i]``, when not None, is occluder ``i``'s material (2-D, ``P``'s frame) for an
+    occluder in a plane parallel to ``P``."""
+
+    vertices: list[np.ndarray]
+    lo: np.ndarray
+    hi: np.ndarray
+    flat: list[shapely.Geometry | None]
+    stacked: np.ndarray
+    starts: np.ndarray
+
+    @classmethod
+    def of(cls, sep: Separator, vertices: list[np.ndarray],
+           flat: list[shapely.Geometry | None] | None = None) -> "Occluders":
+        """Measure the occluders' vertices (n_i, 3) each against ``sep``."""
+        n = len(vertices)
+        stacked = np.vstack(vertices) if n else np.zeros((0, 3))
+        starts = np.cumsum([0] + [len(x) for x in vertices[:-1]]).astype(np.int64) if n else np.zeros(0, np.int64)
+        h = sep.heights(stacked)
+        lo = np.minimum.reduceat(h, starts) if n else np.zeros(0)
+        hi = np.maximum.reduceat(h, starts) if n else np.zeros(0)
+        return cls(vertices=vertices, lo=lo, hi=hi, flat=list(flat) if flat is not None else [None] * n,
+                   stacked=stacked, starts=starts)
+
+    def outside(self, rows: np.ndarray, tol: float) -> np.ndarray:
+        """(n,) bool: occluders wholly beyond (by more than ``tol``) one of the planes
+        ``rows`` (q, 4), ``n · x <= d`` inside."""
+        if len(self.vertices) == 0:
+            return np.zeros(0, dtype=bool)
+        d = self.stacked @ rows[:, :3].T - rows[:, 3]
+        return (np.minimum.reduceat(d, self.starts, axis=0) > tol).any(axis=1)
+
+
+def reaches(sep: Separator, target_vertices: np.ndarray, occ: Occluders, window: Polygon,
+            stages: list[Stage], tol: float, exterior: bool = False) -> np.ndarray:
+    """(n,) bool: which occluders a sight line through the window can reach.
 
     ``window`` is the hole polygon (2-D, ``P``'s frame), or with ``exterior`` the separator's
     outer polygon, the window being everything around it; ``stages`` its chimney. An
@@ -260,23 +292,24 @@ def reaches(sep: Separator, target_vertices: np.ndarray, vertices: list[np.ndarr
     plane, when it meets a cavity (not separated from it by one of the cavity's planes), or
     when it lies at or beyond the last plane and its projection there overlaps the window
     (the last stage's loop). Everything else lies between ``P`` and the last plane outside
-    the cavities, where no sight line through the window passes.
+    the cavities, where no sight line through the window passes. An occluder lying in the
+    last plane with a ``flat`` material is its own projection, holes included (the plate's
+    other face, whose hole the chimney ends in).
     """
-    n = len(vertices)
+    n = len(occ.vertices)
     keep = np.zeros(n, dtype=bool)
     if n == 0:
         return keep
     top = stages[-1].height if stages else 0.0
-    lo = np.array([sep.heights(p).min() for p in vertices])
-    hi = np.array([sep.heights(p).max() for p in vertices])
+    lo, hi = occ.lo, occ.hi
     keep |= lo < -tol
     beyond = ~keep & (lo >= top - tol)
     between = ~keep & ~beyond & (hi <= top + tol)
     keep |= ~keep & ~beyond & ~between  # across the last plane
     if between.any() and stages:
         sub = np.flatnonzero(between)
-        allv = np.vstack([vertices[i] for i in sub])
-        starts = np.cumsum([0] + [len(vertices[i]) for i in sub[:-1]])
+        allv = np.vstack([occ.vertices[i] for i in sub])
+        starts = np.cumsum([0] + [len(occ.vertices[i]) for i in sub[:-1]])
         for st in stages:
             d = allv @ st.cavity[:, :3].T - st.cavity[:, 3]  # (N, q), > 0 outside
             separated = (np.minimum.reduceat(d, starts, axis=0) >= -tol).any(axis=1)
@@ -284,10 +317,23 @@ def reaches(sep: Separator, target_vertices: np.ndarray, vertices: list[np.ndarr
     if beyond.any():
         sub = np.flatnonzero(beyond)
         win = Polygon(sep.frame.to_2d(stages[-1].loop)) if stages else window
-        hulls = np.array(projections(sep, target_vertices, [vertices[i] for i in sub], top), dtype=object)
-        if exterior and not stages:
-            over = shapely.area(shapely.difference(hulls, win))
-        else:
-            over = shapely.area(shapely.intersection(hulls, win))
-        keep[sub[over > OVERLAP * win.area]] = True
+        if not exterior:
+            # cheap first: the projections' bounding boxes against the window's
+            pts = np.vstack([occ.vertices[i] for i in sub])
+            starts = np.cumsum([0] + [len(occ.vertices[i]) for i in sub[:-1]])
+            x = _project(sep, target_vertices, pts, top)  # (m, N, 2)
+            bmin = np.minimum.reduceat(x.min(axis=0), starts, axis=0)
+            bmax = np.maximum.reduceat(x.max(axis=0), starts, axis=0)
+            wlo, whi = np.array(win.bounds[:2]), np.array(win.bounds[2:])
+            sub = sub[((bmin < whi) & (bmax > wlo)).all(axis=1)]
+        if len(sub):
+            shapes = np.array(projections(sep, target_vertices, [occ.vertices[i] for i in sub], top), dtype=object)
+            for k, i in enumerate(sub):
+                if occ.flat[i] is not None and hi[i] <= top + tol:
+                    shapes[k] = occ.flat[i]
+            if exterior and not stages:
+                over = shapely.area(shapely.difference(shapes, win))
+            else:
+                over = shapely.area(shapely.intersection(shapes, win))
+            keep[sub[over > OVERLAP * win.area]] = True
     return keep
