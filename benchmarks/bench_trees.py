@@ -147,8 +147,11 @@ def plate_case(name: str, spacings: list[float], n_check: int) -> None:
     if len(plan.visible_region.faces):
         far = np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts)) > 1e-3 * ws.diagonal
     bad_plan = int(np.count_nonzero((got != truth) & far))
+    w = plan.stats["windows"] or {}
     print(f"== 2. {name} held over a target: exact plan {t_plan:.2f} s, {len(plan.components)} "
-          f"component(s), {plan.stats['convex_regions']} convex regions; oracle disagreements "
+          f"component(s), {plan.stats['convex_regions']} convex regions ({w.get('windows', 0)} windows, "
+          f"{w.get('chimneys', 0)} chimneys, occluders kept {w.get('occluders_reached', 0)} times "
+          f"of {plan.stats['face_jobs']}); oracle disagreements "
           f"{bad_plan} of {len(pts)} (farther than 1e-3 x diagonal from the boundary)")
     for s in spacings:
         grid, vis, t_base = baseline(part.mesh, target, ws, s)

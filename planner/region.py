@@ -653,7 +653,7 @@ class _WindowPlan:
     separator_face: int
     chimneys: int
     reached: int
-    bound: float = 0.0
+    bound: float
 
 
 def _flat_material(job: _FaceJob, sep: windows.Separator, tol: float) -> Any:
@@ -702,9 +702,12 @@ def _find_separator(ctx: _Ctx, parts: list[Part]) -> tuple[int, Face, windows.Se
 
 
 def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
-                 found: tuple[int, Face, windows.Separator]) -> _WindowPlan | None:
+                 found: tuple[int, Face, windows.Separator], check: Callable[[int], None],
+                 report: ProgressFn) -> _WindowPlan | None:
     """The window regions of the separating face ``found`` (:func:`_find_separator`); None
-    when its loops make no tree. The face need not be among the jobs: any face blocks."""
+    when its loops make no tree. The face need not be among the jobs: any face blocks.
+    ``check(n)`` is called with the running count of convex regions before each window's
+    booleans (it raises when there are too many); ``report`` gets the progress."""
     tv = np.vstack(ctx.target.pieces)
     fv = polytope_vertices(ctx.front, ctx.tol)
     owner, face, sep = found
@@ -723,8 +726,6 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
         others = list(jobs)
     if root.face_id is None:
         return None
-    # a tree that is no job is pruned here only: its share of the volume given up
-    bound = 0.0 if k is not None else sum(_pruned_bound(ctx, frame, root, p) for p in ctx.target.pieces)
     face = part.faces[root.face_id]
     occluders = windows.Occluders.of(sep, [_job_vertices(j) for j in others],
                                      [_flat_material(j, sep, ctx.tol) for j in others])
@@ -733,12 +734,14 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
     pieces = ctx.target.pieces
     out: list[Node] = []
     solids: list[manifold3d.Manifold] = []
-    chimneys = reached = 0
+    chimneys = reached = count = 0
+    used: set[int] = set()  # indices into others of the occluders some window keeps
 
     def window(view: Node | None, polygon: Any, stages: list[windows.Stage], exterior: bool) -> None:
-        nonlocal reached
+        nonlocal reached, count
         if view is None:
             return
+        check(count + view.count())
         seen = view.manifold()
         if seen.is_empty():
             return
@@ -755,13 +758,18 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
         occ = [_job_regions(ctx, j, piece) for j, h in zip(others, hit) if h for piece in pieces]
         occ = [o for o in occ if o is not None]
         reached += int(hit.sum())
+        used.update(np.flatnonzero(hit).tolist())
         node = diff_node(view, occ)
         if node is not None:
+            count += node.count()
+            check(count)
             out.append(node)
             solids.append(seen - _union_local(occ, ctx.target.centroid) if occ else seen)
 
     prune = ctx.prune_depth
     for i, hole in enumerate(root.children):
+        if i % 20 == 0:
+            report(0.05 + 0.6 * i / (len(root.children) + 1), "windows")
         if prune is not None and hole.level > prune:
             continue
         stages: list[windows.Stage] = []
@@ -783,6 +791,10 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
     front_node = convex_node(np.zeros((0, 4)), ctx.front, ctx.tol)
     outer = [union_node(ctx.occluded(p, piece) for p in split_material(frame, kept)) for piece in pieces]
     window(diff_node(front_node, outer), kept, [], True)
+    # volume given up by pruning: the separator's filled holes, and the filled holes of the
+    # trees some window keeps (the others change nothing)
+    trees = [(frame, root)] + [(others[i].frame, others[i].tree) for i in sorted(used) if others[i].tree is not None]
+    bound = sum(_pruned_bound(ctx, fr, t, p) for fr, t in trees for p in pieces)
     return _WindowPlan(regions=out, seen=_union(solids), separator_face=face.id, chimneys=chimneys,
                        reached=reached, bound=bound)
 
@@ -1024,9 +1036,44 @@ def plan_visibility(
     windows, ``planner.windows``) or ``"pieces"`` (every occluding face split into convex
     pieces: the plain union; pruning needs the trees).
 
+    For a closed solid the silhouette face set (``planner.silhouette``) leaves cells to be
+    labelled; when a cell cannot be labelled with certainty the plan is made again with the
+    face sets turned toward and away from the target (exact without labelling), unless that
+    needs more than ``max_regions`` regions: then the cell counts as occluded and
+    ``plan.warnings`` says so.
+
     Raises :class:`PlanError`: kind ``too_complex`` when more than ``max_regions`` convex
     regions would have to be combined, ``bad_prune_depth`` for a depth below 1.
     """
+    args = (part, target, workspace, list(occluders), prune_depth, progress, max_regions, decomposition)
+    plan = _plan(*args, silhouette=True)
+    if plan.stats["cells_uncertain"] == 0:
+        return plan
+    try:
+        again = _plan(*args, silhouette=False)
+    except PlanError as exc:
+        if exc.kind != "too_complex":
+            raise
+        return plan
+    again.warnings.append(
+        f"{plan.stats['cells_uncertain']} cell(s) left by the silhouette faces could not be labelled "
+        "with certainty; the plan was made again with the front- and back-facing face sets")
+    again.stats["silhouette_fallback"] = plan.stats["cells_uncertain"]
+    return again
+
+
+def _plan(
+    part: Part,
+    target: Target,
+    workspace: Workspace | None,
+    occluders: list[Part],
+    prune_depth: int | None,
+    progress: ProgressFn | None,
+    max_regions: int,
+    decomposition: str,
+    silhouette: bool,
+) -> Plan:
+    """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``."""
     t_start = time.perf_counter()
     report = progress or (lambda frac, stage: None)
     ws = workspace if workspace is not None else Workspace.around(part)
@@ -1063,7 +1110,8 @@ def plan_visibility(
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
                 "polygons (no back-face culling)"
             )
-        options = select_faces(p, target, tol, clip, silhouette=prune_depth is None and found is None)
+        options = select_faces(p, target, tol, clip,
+                               silhouette=silhouette and prune_depth is None and found is None)
         needs_solid = [r for r in ("back-facing", "silhouette") if r in options]
         solid = _solid_manifold(p.mesh) if needs_solid else None
         if solid is None:
@@ -1114,12 +1162,6 @@ def plan_visibility(
     by_piece: dict[int, list[Node]] = {}
     n_convex = 0
     bound = 0.0
-    for job in jobs:
-        if job.tree is not None:
-            bound += sum(_pruned_bound(ctx, job.frame, job.tree, piece) for piece in target.pieces)
-    # a face whose plane separates the target from the workspace splits the problem into its
-    # windows (planner.windows)
-    wplan = None if labelled or found is None else _window_plan(ctx, all_parts, jobs, found)
 
     def check(count: int) -> None:
         if count > max_regions:
@@ -1131,11 +1173,16 @@ def plan_visibility(
                 kind="too_complex",
             )
 
+    # a face whose plane separates the target from the workspace splits the problem into its
+    # windows (planner.windows)
+    wplan = None if labelled or found is None else _window_plan(ctx, all_parts, jobs, found, check, report)
     if wplan is not None:
         n_convex = sum(r.count() for r in wplan.regions)
-        bound += wplan.bound
-        check(n_convex)
+        bound = wplan.bound
     else:
+        for job in jobs:
+            if job.tree is not None:
+                bound += sum(_pruned_bound(ctx, job.frame, job.tree, piece) for piece in target.pieces)
         total = max(1, len(jobs) * len(target.pieces))
         done = 0
         for j, piece in enumerate(target.pieces):
@@ -1240,6 +1287,7 @@ def plan_visibility(
         "slivers_dropped": n_parts - len(components) - len(filled),
         "components_filled": len(filled),
         "cells_uncertain": uncertain,
+        "silhouette_fallback": 0,  # > 0: cells could not be labelled, planned again without
         "prune_depth": prune_depth,
         "volume_given_up_bound": bound,
         "timings_s": {

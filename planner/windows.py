@@ -21,7 +21,8 @@ segment ``t → p`` does.
 walls join ``h_0`` to a loop on a parallel plane ``P_1`` further on, and close up into a band
 around the hole; a chamfer may continue it to ``P_2``, and so on (:func:`chimney` checks each
 stage: every wall is a planar face with its vertices on the two planes, across an edge of
-the previous loop, and its side edges are shared with other walls). A sight line that
+the previous loop or across a side edge of another wall, and nothing but walls lies across
+their side edges). A sight line that
 crosses no face cannot leave the band, so it crosses ``P_i`` inside the polygon of the walls'
 far edges, whose convex hull is ``h_i``; so the window's region lies in
 ``V(h_0) ∩ V(h_1) ∩ … ∩ V(h_k)``. Conversely a sight line through every ``h_i`` runs, between
@@ -63,9 +64,9 @@ OVERLAP = 1e-12
 class Stage:
     """One stage of a chimney: the cavity ``conv(previous loop ∪ loop)`` between two
     parallel planes. ``loop`` (k, 3) is the convex hull of the walls' far edges, on the
-    plane at ``height``
-    (part units along the separator's ``up`` from ``P``); ``cavity`` (q, 4) are the
-    cavity's half-spaces ``n · x <= d`` (outward unit normals)."""
+    plane at ``height`` (part units along the separator's ``up`` from ``P``); ``cavity``
+    (q, 4) are the cavity's half-spaces ``n · x <= d`` (outward unit normals); ``walls``
+    the ids of the wall faces."""
 
     loop: np.ndarray
     height: float
@@ -150,12 +151,13 @@ def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], m
     """The chimney of the hole loop ``hole`` (k, 3; vertices of ``part.mesh``) of the
     separator's face (whose face ids are ``own_faces``).
 
-    A stage is added while the faces beyond the current loop (one across each of its edges)
-    are walls: planar faces whose vertices lie on the current plane or on one parallel
-    plane further on, no higher than ``max_height`` (the workspace's lowest height), that
-    close up into a band (each wall's side edges are shared with another wall). The band
-    encloses the cavity, so a sight line that crosses no face leaves it through the polygon
-    of the walls' far edges, inside the stage's ``loop`` (their convex hull)."""
+    A stage is added while the faces beyond the current loop (one across each of its edges,
+    and the faces across their side edges, and so on) are walls: planar faces whose vertices
+    lie on the current plane or on one parallel plane further on, no higher than
+    ``max_height`` (the workspace's lowest height). They close up into a band around the
+    cavity, so a sight line that crosses no face leaves it through the polygon of the walls'
+    far edges, inside the stage's ``loop`` (their convex hull). ``index`` is the part's
+    :class:`MeshIndex`, built when not given."""
     out = Chimney()
     v = np.asarray(part.mesh.vertices, dtype=np.float64)
     tri = np.asarray(part.mesh.faces, dtype=np.int64)

@@ -167,3 +167,27 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     assert not np.any(got & ~_truth(stud, target, pts))
     assert any("could not be labelled" in w for w in plan.warnings)
     assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
+
+
+def test_a_cell_that_cannot_be_labelled_makes_the_plan_fall_back() -> None:
+    """A lone box over a wider target (a case the random scenes found): its silhouette
+    faces leave the umbra pocket joined to the visible cell, the probes catch it, and the
+    plan is made again with the front/back-facing faces, which agrees with the oracle."""
+    xy = np.array([[0.01330604439758689, -0.15989208862618362], [-0.15334316995143724, -0.047205964157069666],
+                   [0.15334316995143724, 0.047205964157069666], [-0.01330604439758689, 0.15989208862618362]])
+    verts = np.array([[x, y, z] for x, y in xy for z in (0.3994140625, 0.6005859375)])
+    box = trimesh.Trimesh(verts, trimesh.creation.box().faces, process=False)
+    assert box.is_watertight and box.volume > 0
+    hexagon = [[0.7505403420752221, 0, 0], [0.3241716359186455, 0.5614817437838139, 0],
+               [-0.19491155013722342, 0.3375967078196797, 0], [-0.6297657783299941, 7.712406446443689e-17, 0],
+               [-0.19491155013722367, -0.3375967078196796, 0], [0.31625701648734283, -0.5477732208062258, 0]]
+    target = planner.Target.from_polygon(hexagon)
+    ws = planner.Workspace([-1.6297657783299941, -1.5477732208062258, -1.0], [1.7505403420752221, 1.5614817437838138, 1.6005859375])
+    part = planner.load_part(box)
+    plan = planner.plan_visibility(part, target, ws)
+    assert plan.stats["silhouette_fallback"] >= 1 and plan.stats["cells_uncertain"] == 0
+    assert any("made again" in w for w in plan.warnings)
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(ws.lo, ws.hi, size=(3000, 3))
+    pts = pts[(pts[:, 2] > 1e-3) & (oracle.winding_number(verts, np.asarray(box.faces), pts) < 0.5)]
+    _assert_agrees(plan, part, target, ws, pts, 1e-3)

@@ -243,3 +243,16 @@ def test_real_plates_held_over_a_target(name: str) -> None:
     # every hole of the plate's bottom face is a chimney
     bottom = part.faces[plan.stats["windows"]["separator_face"]]
     assert plan.stats["windows"]["chimneys"] == len(bottom.loops) - 1
+
+
+def test_window_plan_reports_progress_and_refuses_too_many_regions() -> None:
+    part = planner.load_part(scenes.perforated_plate(4))
+    target = _square_target(0.5, 0.5, 0.2)
+    ws = planner.Workspace([-4, -4, 2.2], [4, 4, 6.2])
+    stages: list[str] = []
+    plan = planner.plan_visibility(part, target, ws, progress=lambda frac, stage: stages.append(stage))
+    assert "windows" in stages and stages[-1] == "done"
+    assert plan.stats["convex_regions"] > 5
+    with pytest.raises(planner.PlanError) as e:
+        planner.plan_visibility(part, target, ws, max_regions=5)
+    assert e.value.kind == "too_complex"
