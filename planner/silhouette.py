@@ -128,6 +128,14 @@ def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np
     edges = np.vstack([base_e, side_e])  # (2k, 3)
     # the pyramid's face normals: its base and its k sides
     faces = np.vstack([np.cross(base_e[0], base_e[1]), np.cross(side_e, base_e)])
+    # cheap first: the triangles wholly beyond one of the pyramid's face planes are separated
+    # on that axis already (the same test as below, on k + 1 of its axes)
+    fv = verts @ faces.T  # (k+1 vertices, k+1 faces)
+    f_lo, f_hi = fv.min(axis=0), fv.max(axis=0)
+    tf = np.einsum("mvk,fk->mfv", tri, faces)  # (m, k+1, 3)
+    cut = ((tf.min(axis=2) > f_hi) | (tf.max(axis=2) < f_lo)).any(axis=1)
+    keep = np.flatnonzero(~cut)
+    tri, tri_e, tri_n = tri[keep], tri_e[keep], tri_n[keep]
     for s in range(0, len(tri), _CHUNK):
         t = tri[s : s + _CHUNK]
         m = len(t)
