@@ -40,7 +40,6 @@ import oracle  # noqa: E402
 import planner  # noqa: E402
 from bench_planner import baseline  # noqa: E402
 from planner import scenes  # noqa: E402
-from planner.polygon import plane_frame  # noqa: E402
 
 MESHES = ROOT / "tests" / "data" / "meshes"
 
@@ -112,20 +111,7 @@ def held_over_target(name: str) -> tuple[planner.Part, planner.Target, planner.W
     """The plate, a square target 10 units below it under one hole (facing the plate), and
     the workspace above the plate: the target is seen only through the holes."""
     part = planner.load_part(MESHES / name)
-    b = part.bounds
-    ax = int(np.argmin(np.ptp(b, axis=0)))
-    up = np.eye(3)[ax]
-    top = max((f for f in part.faces if f.normal @ up > 0.999), key=lambda f: f.area)
-    hole = top.loops[1]
-    c = hole.mean(axis=0)
-    r = np.linalg.norm(hole - c, axis=1).min()
-    fr = plane_frame(up, c)
-    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * 0.4 * r
-    pts = fr.to_3d(sq) - up * (c @ up - b[0] @ up + 10.0)
-    target = planner.Target.from_polygon(pts)
-    lo, hi = b[0].copy(), b[1].copy()
-    lo[ax], hi[ax] = b[1][ax], b[1][ax] + 0.5 * np.ptp(b, axis=0).max()
-    return part, target, planner.Workspace(lo, hi)
+    return (part, *scenes.held_over_target(part))
 
 
 def oracle_truth(part: planner.Part, target: planner.Target, pts: np.ndarray) -> np.ndarray:

@@ -151,6 +151,16 @@ def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> n
     return np.vstack([rows, beyond_row])
 
 
+def hull_halfspaces(points: np.ndarray) -> np.ndarray | None:
+    """Half-spaces (q, 4) of the convex hull of points (n, 3), or None when the points span
+    no volume."""
+    try:
+        eq = ConvexHull(np.asarray(points, dtype=np.float64)).equations
+    except QhullError:
+        return None
+    return np.column_stack([eq[:, :3], -eq[:, 3]])
+
+
 def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The six half-spaces (6, 4) of an axis-aligned box."""
     eye = np.eye(3)

@@ -29,6 +29,7 @@ from scipy.spatial import ConvexHull, QhullError
 from planner import windows
 from planner.convex import (
     box_halfspaces,
+    hull_halfspaces,
     occluded_halfspaces,
     polytope_vertices,
     viewing_halfspaces,
@@ -383,6 +384,8 @@ class _Ctx:
     tol: float
     clip: float
     prune_depth: int | None
+    #: vertices (k, 3) of the workspace in front of the target (None when it is empty)
+    front_vertices: np.ndarray | None = None
     #: half-spaces (q, 4) of the sight hull: the convex hull of the target and the workspace
     #: in front of it, which holds every sight line
     sight: np.ndarray | None = None
@@ -391,15 +394,10 @@ class _Ctx:
     def of(cls, target: Target, front: np.ndarray, tol: float, clip: float,
            prune_depth: int | None) -> "_Ctx":
         """The context of one plan; ``front`` (q, 4) the workspace's half-spaces."""
-        ctx = cls(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth)
         fv = polytope_vertices(front, tol)
-        if fv is not None:
-            try:
-                eq = ConvexHull(np.vstack([fv, *target.pieces])).equations
-                ctx.sight = np.column_stack([eq[:, :3], -eq[:, 3]])
-            except QhullError:
-                pass
-        return ctx
+        sight = None if fv is None else hull_halfspaces(np.vstack([fv, *target.pieces]))
+        return cls(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth,
+                   front_vertices=fv, sight=sight)
 
     def outside_sight(self, points: np.ndarray) -> bool:
         """True when the points (n, 3) lie beyond one plane of the sight hull: nothing
@@ -419,12 +417,8 @@ class _Ctx:
         """The convex polygon grown by ``grow`` in every direction (its Minkowski sum with a
         cube of half-side ``grow``), clipped to the workspace in front of the target."""
         corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
-        pts = (poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3)
-        try:
-            eq = ConvexHull(pts).equations
-        except QhullError:
-            return None
-        return convex_node(np.column_stack([eq[:, :3], -eq[:, 3]]), self.front, self.tol, poly3d.mean(axis=0))
+        rows = hull_halfspaces((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3))
+        return None if rows is None else convex_node(rows, self.front, self.tol, poly3d.mean(axis=0))
 
     def viewing(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
         rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
@@ -685,7 +679,7 @@ def _find_separator(ctx: _Ctx, parts: list[Part]) -> tuple[int, Face, windows.Se
     nearest the target (the first plate a sight line crosses): its part's index, the face
     and the separator; None when no face does."""
     tv = np.vstack(ctx.target.pieces)
-    fv = polytope_vertices(ctx.front, ctx.tol)
+    fv = ctx.front_vertices
     if fv is None:
         return None
     best = None
@@ -709,7 +703,6 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
     ``check(n)`` is called with the running count of convex regions before each window's
     booleans (it raises when there are too many); ``report`` gets the progress."""
     tv = np.vstack(ctx.target.pieces)
-    fv = polytope_vertices(ctx.front, ctx.tol)
     owner, face, sep = found
     part = parts[owner]
     k = next((i for i, j in enumerate(jobs)
@@ -729,7 +722,7 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
     face = part.faces[root.face_id]
     occluders = windows.Occluders.of(sep, [_job_vertices(j) for j in others],
                                      [_flat_material(j, sep, ctx.tol) for j in others])
-    max_height = float(sep.heights(fv).min())
+    max_height = float(sep.heights(ctx.front_vertices).min())
     index = None
     pieces = ctx.target.pieces
     out: list[Node] = []
@@ -750,11 +743,9 @@ def _window_plan(ctx: _Ctx, parts: list[Part], jobs: list[_FaceJob],
         hit = windows.reaches(sep, tv, occluders, polygon, stages, ctx.tol, exterior=exterior)
         if hit.any():
             # and only what lies in the hull of the target and the window's viewpoints
-            try:
-                eq = ConvexHull(np.vstack([tv, _to_trimesh(seen).vertices])).equations
-                hit &= ~occluders.outside(np.column_stack([eq[:, :3], -eq[:, 3]]), ctx.tol)
-            except QhullError:
-                pass
+            rows = hull_halfspaces(np.vstack([tv, _to_trimesh(seen).vertices]))
+            if rows is not None:
+                hit &= ~occluders.outside(rows, ctx.tol)
         occ = [_job_regions(ctx, j, piece) for j, h in zip(others, hit) if h for piece in pieces]
         occ = [o for o in occ if o is not None]
         reached += int(hit.sum())

@@ -13,6 +13,7 @@ import numpy as np
 import trimesh
 
 from planner.part import Part, load_part
+from planner.polygon import plane_frame
 from planner.region import Workspace
 from planner.target import Target
 
@@ -86,3 +87,22 @@ def perforated_plate(n: int, radius: float = 0.35, pitch: float = 1.0, sides: in
             holes.append(_prism([(cx + radius * np.cos(a), cy + radius * np.sin(a)) for a in ang], 1.0, 3.0))
     m = (plate - manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add)).to_mesh64()
     return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64), process=False)
+
+
+def held_over_target(part: Part, drop: float = 10.0) -> tuple[Target, Workspace]:
+    """A plate held flat over a target: a square target ``drop`` part units below the
+    plate, under its top face's first hole and facing the plate (side 0.8 x the hole's
+    inradius), and the workspace above the plate (its footprint, half its largest extent
+    high). The target is seen only through the holes: the benchmark's plate scene."""
+    b = part.bounds
+    ax = int(np.argmin(np.ptp(b, axis=0)))
+    up = np.eye(3)[ax]
+    top = max((f for f in part.faces if f.normal @ up > 0.999), key=lambda f: f.area)
+    hole = top.loops[1]
+    c = hole.mean(axis=0)
+    r = np.linalg.norm(hole - c, axis=1).min()
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * 0.4 * r
+    target = Target.from_polygon(plane_frame(up, c).to_3d(sq) - up * (c @ up - b[0] @ up + drop))
+    lo, hi = b[0].copy(), b[1].copy()
+    lo[ax], hi[ax] = b[1][ax], b[1][ax] + 0.5 * np.ptp(b, axis=0).max()
+    return target, Workspace(lo, hi)

@@ -51,6 +51,7 @@ import shapely
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from shapely.geometry import Polygon
 
+from planner.convex import hull_halfspaces
 from planner.part import Part
 from planner.polygon import PlaneFrame
 
@@ -137,14 +138,6 @@ class Chimney:
 
     stages: list[Stage] = field(default_factory=list)
 
-    @property
-    def walls(self) -> frozenset[int]:
-        """Ids of the wall faces of every stage."""
-        out: frozenset[int] = frozenset()
-        for s in self.stages:
-            out |= s.walls
-        return out
-
 
 def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], max_height: float,
             tol: float, index: MeshIndex | None = None) -> Chimney:
@@ -214,19 +207,26 @@ def chimney(part: Part, sep: Separator, hole: np.ndarray, own_faces: set[int], m
         if not ring:
             return out
         far_v = v[np.unique(np.array(ring))]
+        rows = hull_halfspaces(np.vstack([near, far_v]))
         try:
-            hull2 = ConvexHull(sep.frame.to_2d(far_v))
-            cav = ConvexHull(np.vstack([near, far_v]))
+            far = far_v[ConvexHull(sep.frame.to_2d(far_v)).vertices]
         except QhullError:
             return out
-        far = far_v[hull2.vertices]
-        rows = np.column_stack([cav.equations[:, :3], -cav.equations[:, 3]])
+        if rows is None:
+            return out
         out.stages.append(Stage(loop=far, height=z, cavity=rows, walls=frozenset(walls)))
         ring_e = np.array(ring)
         a, b = ring_e[:, 0], ring_e[:, 1]
         below = walls
         height = z
         near = far
+
+
+def _stacked(vertices: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The point sets (n_i, 3) stacked (N, 3), and where each starts (n,), for reduceat."""
+    if not vertices:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    return np.vstack(vertices), np.cumsum([0] + [len(x) for x in vertices[:-1]]).astype(np.int64)
 
 
 def _project(sep: Separator, target_vertices: np.ndarray, points: np.ndarray, height: float) -> np.ndarray:
@@ -237,15 +237,6 @@ def _project(sep: Separator, target_vertices: np.ndarray, points: np.ndarray, he
     s = (height - ht[:, None]) / (hp[None, :] - ht[:, None])
     x = target_vertices[:, None, :] + (points[None, :, :] - target_vertices[:, None, :]) * s[:, :, None]
     return sep.frame.to_2d(x.reshape(-1, 3)).reshape(len(target_vertices), len(points), 2)
-
-
-def projections(sep: Separator, target_vertices: np.ndarray, vertices: list[np.ndarray],
-                height: float) -> list[shapely.Geometry]:
-    """For each occluder's vertices (n_i, 3), all at or beyond the plane at ``height`` above
-    ``P``: the convex hull (2-D, ``P``'s frame) of the central projections of every one of
-    them from every target vertex (m, 3) onto that plane."""
-    return [shapely.MultiPoint(_project(sep, target_vertices, p, height).reshape(-1, 2)).convex_hull
-            for p in vertices]
 
 
 @dataclass
@@ -267,8 +258,7 @@ class Occluders:
            flat: list[shapely.Geometry | None] | None = None) -> "Occluders":
         """Measure the occluders' vertices (n_i, 3) each against ``sep``."""
         n = len(vertices)
-        stacked = np.vstack(vertices) if n else np.zeros((0, 3))
-        starts = np.cumsum([0] + [len(x) for x in vertices[:-1]]).astype(np.int64) if n else np.zeros(0, np.int64)
+        stacked, starts = _stacked(vertices)
         h = sep.heights(stacked)
         lo = np.minimum.reduceat(h, starts) if n else np.zeros(0)
         hi = np.maximum.reduceat(h, starts) if n else np.zeros(0)
@@ -310,8 +300,7 @@ def reaches(sep: Separator, target_vertices: np.ndarray, occ: Occluders, window:
     keep |= ~keep & ~beyond & ~between  # across the last plane
     if between.any() and stages:
         sub = np.flatnonzero(between)
-        allv = np.vstack([occ.vertices[i] for i in sub])
-        starts = np.cumsum([0] + [len(occ.vertices[i]) for i in sub[:-1]])
+        allv, starts = _stacked([occ.vertices[i] for i in sub])
         for st in stages:
             d = allv @ st.cavity[:, :3].T - st.cavity[:, 3]  # (N, q), > 0 outside
             separated = (np.minimum.reduceat(d, starts, axis=0) >= -tol).any(axis=1)
@@ -319,17 +308,22 @@ def reaches(sep: Separator, target_vertices: np.ndarray, occ: Occluders, window:
     if beyond.any():
         sub = np.flatnonzero(beyond)
         win = Polygon(sep.frame.to_2d(stages[-1].loop)) if stages else window
+        # the projections of every target vertex through every occluder vertex, (m, N, 2):
+        # their hull per occluder holds its projection from the whole target
+        pts, starts = _stacked([occ.vertices[i] for i in sub])
+        x = _project(sep, target_vertices, pts, top)
+        ends = np.append(starts[1:], len(pts))
+        cand = np.arange(len(sub))
         if not exterior:
             # cheap first: the projections' bounding boxes against the window's
-            pts = np.vstack([occ.vertices[i] for i in sub])
-            starts = np.cumsum([0] + [len(occ.vertices[i]) for i in sub[:-1]])
-            x = _project(sep, target_vertices, pts, top)  # (m, N, 2)
             bmin = np.minimum.reduceat(x.min(axis=0), starts, axis=0)
             bmax = np.maximum.reduceat(x.max(axis=0), starts, axis=0)
             wlo, whi = np.array(win.bounds[:2]), np.array(win.bounds[2:])
-            sub = sub[((bmin < whi) & (bmax > wlo)).all(axis=1)]
+            cand = np.flatnonzero(((bmin < whi) & (bmax > wlo)).all(axis=1))
+        sub = sub[cand]
         if len(sub):
-            shapes = np.array(projections(sep, target_vertices, [occ.vertices[i] for i in sub], top), dtype=object)
+            shapes = np.array([shapely.MultiPoint(x[:, starts[k]:ends[k]].reshape(-1, 2)).convex_hull
+                               for k in cand], dtype=object)
             for k, i in enumerate(sub):
                 if occ.flat[i] is not None and hi[i] <= top + tol:
                     shapes[k] = occ.flat[i]

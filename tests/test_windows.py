@@ -227,19 +227,8 @@ def test_real_plates_held_over_a_target(name: str) -> None:
     """The benchmark's scene: the plate flat over a target that is seen only through its
     holes, the workspace above the plate."""
     part = planner.load_part(MESHES / name)
-    b = part.bounds
-    ax = int(np.argmin(np.ptp(b, axis=0)))
-    up = np.eye(3)[ax]
-    top = max((f for f in part.faces if f.normal @ up > 0.999), key=lambda f: f.area)
-    hole = top.loops[1]
-    c = hole.mean(axis=0)
-    r = np.linalg.norm(hole - c, axis=1).min()
-    fr = plane_frame(up, c)
-    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float) * 0.4 * r
-    target = planner.Target.from_polygon(fr.to_3d(sq) - up * (c @ up - b[0] @ up + 10.0))
-    lo, hi = b[0].copy(), b[1].copy()
-    lo[ax], hi[ax] = b[1][ax], b[1][ax] + 0.5 * np.ptp(b, axis=0).max()
-    plan = _check_against_pieces_and_oracle(part, target, planner.Workspace(lo, hi), n=1500)
+    target, ws = scenes.held_over_target(part)
+    plan = _check_against_pieces_and_oracle(part, target, ws, n=1500)
     # every hole of the plate's bottom face is a chimney
     bottom = part.faces[plan.stats["windows"]["separator_face"]]
     assert plan.stats["windows"]["chimneys"] == len(bottom.loops) - 1
