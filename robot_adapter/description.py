@@ -27,7 +27,7 @@ from robot_adapter.transforms import (
     transform_from_rpy,
 )
 
-__all__ = ["JointSpec", "RobotDescription", "ROBOTS_DIR", "load_robot", "available_robots"]
+__all__ = ["JointSpec", "ControllerSpec", "RobotDescription", "ROBOTS_DIR", "load_robot", "available_robots"]
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 
@@ -82,6 +82,23 @@ class JointSpec:
     @property
     def unit(self) -> str:
         return "m" if self.type == "prismatic" else "rad"
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One ros2_control trajectory controller of the robot and the joints it commands.
+
+    Attributes
+    ----------
+    name : str
+        Controller name, e.g. ``"arm_controller"`` (its action is
+        ``/<name>/follow_joint_trajectory``).
+    joints : tuple of str
+        The joints it commands, in ``joint_names`` order.
+    """
+
+    name: str
+    joints: tuple[str, ...]
 
 
 def _origin(d: Any, where: str) -> np.ndarray:
@@ -146,6 +163,12 @@ class RobotDescription:
         Home configuration in ``joint_names`` order.
     raw : dict
         The file's content.
+    world_link : str
+        The fixed frame the chain hangs from (``header.frame_id`` of the programs).
+    controllers : tuple of ControllerSpec
+        The trajectory controllers, each joint in exactly one (the file's ``controllers``;
+        default ``arm_controller`` for the arm joints and ``gripper_controller`` for the
+        gripper joint).
     """
 
     name: str
@@ -159,6 +182,7 @@ class RobotDescription:
     home: np.ndarray
     raw: dict = field(repr=False, default_factory=dict)
     world_link: str = "world"
+    controllers: tuple[ControllerSpec, ...] = ()
 
     @property
     def joints(self) -> list[JointSpec]:
@@ -271,6 +295,7 @@ def _parse(d: Any, source: str) -> RobotDescription:
     home_d = d.get("home", {})
     if not isinstance(home_d, dict):
         raise RobotDescriptionError(f"{source}: home must map joint names to values")
+    controllers = _controllers(d.get("controllers"), names, [j.name for j in arm], gripper.name, source)
     home = []
     for j in arm + [gripper]:
         v = float(home_d.get(j.name, min(max(0.0, j.lower), j.upper)))
@@ -289,7 +314,37 @@ def _parse(d: Any, source: str) -> RobotDescription:
         home=np.array(home),
         raw=d,
         world_link=world,
+        controllers=controllers,
     )
+
+
+def _controllers(d: Any, names: list[str], arm: list[str], gripper: str,
+                 source: str) -> tuple[ControllerSpec, ...]:
+    """The ``controllers`` list of a description file (or the arm/gripper default), checked
+    so that every joint is commanded by exactly one controller."""
+    if d is None:
+        return (ControllerSpec("arm_controller", tuple(arm)), ControllerSpec("gripper_controller", (gripper,)))
+    if not isinstance(d, list) or not d:
+        raise RobotDescriptionError(f"{source}: controllers must be a non-empty list of "
+                                    f"{{name, joints}} objects")
+    out, seen = [], []
+    for i, c in enumerate(d):
+        if not isinstance(c, dict) or not isinstance(c.get("name"), str) or not isinstance(c.get("joints"), list):
+            raise RobotDescriptionError(f"{source}: controllers[{i}] must be an object with a "
+                                        f"name and a list of joints")
+        unknown = [j for j in c["joints"] if j not in names]
+        if unknown or not c["joints"]:
+            raise RobotDescriptionError(f"{source}: controllers[{i}] ({c['name']}) names unknown "
+                                        f"joints {unknown} (joints: {names})" if unknown else
+                                        f"{source}: controllers[{i}] ({c['name']}) has no joints")
+        seen += list(c["joints"])
+        out.append(ControllerSpec(c["name"], tuple(n for n in names if n in c["joints"])))
+    if sorted(seen) != sorted(names):
+        raise RobotDescriptionError(f"{source}: every joint must be in exactly one controller; "
+                                    f"got {seen} for joints {names}")
+    if len({c.name for c in out}) != len(out):
+        raise RobotDescriptionError(f"{source}: controller names must be unique")
+    return tuple(out)
 
 
 def available_robots() -> list[str]:

@@ -78,9 +78,11 @@ def test_approach_is_along_the_optical_axis():
 def test_ros_dict_round_trip():
     prog = view_program(KIN, ROBOT.home, _views()[:2], X, return_home=True)
     d = json.loads(json.dumps(prog.to_dict()))
-    assert set(d) >= {"joint_names", "points"}
-    p = d["points"][3]
-    assert set(p) == {"positions", "velocities", "time_from_start"}
+    assert set(d) == {"format", "robot", "frame_id", "controllers", "waypoints", "duration", "units"}
+    msg = d["controllers"][0]["joint_trajectory"]
+    assert set(msg) == {"header", "joint_names", "points"}
+    p = msg["points"][3]
+    assert set(p) == {"positions", "velocities", "accelerations", "effort", "time_from_start"}
     assert set(p["time_from_start"]) == {"sec", "nanosec"} and 0 <= p["time_from_start"]["nanosec"] < 1e9
     back = JointTrajectory.from_dict(d)
     assert back.joint_names == prog.joint_names and back.waypoints == prog.waypoints
