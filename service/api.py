@@ -824,10 +824,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         approach_distance: Annotated[float, Query(ge=0.0, le=0.5, description=
             "Approach and retreat stand-off along the line of sight (m).")] = 0.05,
     ) -> RobotProgram:
-        """A ROS-shaped joint program (joint_names; points with positions, velocities and
-        time_from_start) visiting every reachable viewpoint of the plan from the robot's home:
-        approach, view (0.5 s dwell), retreat; the camera's free roll about its optical axis
-        is searched. Each viewpoint is reported reachable (joints, roll) or not (the failing
+        """A joint program visiting every reachable viewpoint of the plan from the robot's
+        home: approach, view (0.5 s dwell), retreat; the camera's free roll about its optical
+        axis is searched. Per ros2_control controller (arm; gripper apart) the body is exactly
+        a ROS 2 trajectory_msgs/msg/JointTrajectory (header, joint_names, points with
+        positions, velocities, accelerations, effort, time_from_start), with the waypoints,
+        views, frames and units beside it. Each viewpoint is reported reachable (joints, roll) or not (the failing
         joint, its needed value and limits). Viewpoint poses are scaled from part units to
         metres."""
         from planner.errors import VisplanError

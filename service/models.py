@@ -503,19 +503,64 @@ class LocalizationResponse(BaseModel):
     n_points: int
 
 
-class TimeFromStart(BaseModel):
-    """ROS 2 builtin_interfaces/Duration."""
+class RosDuration(BaseModel):
+    """ROS 2 ``builtin_interfaces/Duration`` (and ``Time``): whole seconds and nanoseconds."""
 
+    model_config = ConfigDict(extra="forbid")
     sec: int
-    nanosec: int
+    nanosec: int = Field(..., ge=0, lt=1_000_000_000)
 
 
-class ProgramPoint(BaseModel):
-    """A trajectory_msgs/JointTrajectoryPoint: positions (m, rad), velocities, time."""
+class RosHeader(BaseModel):
+    """ROS 2 ``std_msgs/Header``: ``stamp`` 0 means "start on receipt"."""
 
+    model_config = ConfigDict(extra="forbid")
+    stamp: RosDuration
+    frame_id: str
+
+
+class RosTrajectoryPoint(BaseModel):
+    """``trajectory_msgs/JointTrajectoryPoint``: positions (m, rad), velocities (m/s, rad/s),
+    accelerations (m/s^2, rad/s^2), effort (empty: not commanded), time_from_start."""
+
+    model_config = ConfigDict(extra="forbid")
     positions: list[float]
     velocities: list[float]
-    time_from_start: TimeFromStart
+    accelerations: list[float]
+    effort: list[float]
+    time_from_start: RosDuration
+
+
+class RosJointTrajectory(BaseModel):
+    """Exactly a ``trajectory_msgs/msg/JointTrajectory`` (ROS 2): no other field."""
+
+    model_config = ConfigDict(extra="forbid")
+    header: RosHeader
+    joint_names: list[str]
+    points: list[RosTrajectoryPoint]
+
+
+class ControllerTrajectory(BaseModel):
+    """One ros2_control controller's part of the program: send ``joint_trajectory`` as the
+    goal of its ``/<name>/follow_joint_trajectory`` action (or publish it on
+    ``/<name>/joint_trajectory``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(..., description="Controller name, e.g. arm_controller.")
+    action_type: str = Field(..., description="control_msgs/action/FollowJointTrajectory")
+    message_type: str = Field(..., description="trajectory_msgs/msg/JointTrajectory")
+    joint_trajectory: RosJointTrajectory
+
+
+class ProgramWaypoint(BaseModel):
+    """A point where the robot is at rest: ``start``, ``approach:<view>``, ``view:<view>``,
+    ``retreat:<view>``, ``home``; with per controller the index of its point (null where
+    that controller holds still without one)."""
+
+    model_config = ConfigDict(extra="forbid")
+    label: str
+    time_from_start: RosDuration
+    indices: dict[str, Optional[int]]
 
 
 class ViewReach(BaseModel):
@@ -533,27 +578,42 @@ class ViewReach(BaseModel):
 
 
 class RobotProgram(BaseModel):
-    """A ROS-shaped joint program visiting the plan's reachable viewpoints (approach, view
-    with dwell, retreat), and per viewpoint whether it is reachable."""
+    """A joint program visiting the plan's reachable viewpoints (approach, view with dwell,
+    retreat): per controller exactly one ROS 2 ``trajectory_msgs/msg/JointTrajectory``
+    (``controllers``), and beside them the waypoints, the views (reachable or why not), the
+    frames and the units."""
 
-    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
-        "robot": "crr", "joint_names": ["x", "y", "z", "yaw", "pitch", "roll", "gripper"],
-        "points": [{"positions": [0.6, 0.4, 0.45, 0, 0, 0, 0.04],
-                    "velocities": [0, 0, 0, 0, 0, 0, 0],
-                    "time_from_start": {"sec": 0, "nanosec": 0}}],
-        "waypoints": [{"index": 0, "label": "start"}],
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "format": "visplan-robot-program/2", "robot": "crr", "plan_id": "pln_0123",
+        "frame_id": "world",
+        "controllers": [{
+            "name": "arm_controller", "action_type": "control_msgs/action/FollowJointTrajectory",
+            "message_type": "trajectory_msgs/msg/JointTrajectory",
+            "joint_trajectory": {
+                "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "world"},
+                "joint_names": ["x", "y", "z", "yaw", "pitch", "roll"],
+                "points": [{"positions": [0.6, 0.4, 0.45, 0, 0, 0],
+                            "velocities": [0, 0, 0, 0, 0, 0],
+                            "accelerations": [0, 0, 0, 0, 0, 0], "effort": [],
+                            "time_from_start": {"sec": 0, "nanosec": 0}}]}}],
+        "waypoints": [{"label": "start", "time_from_start": {"sec": 0, "nanosec": 0},
+                       "indices": {"arm_controller": 0}}],
         "views": [{"id": "c0-comfortable", "reachable": False, "error": {
             "kind": "unreachable", "joint": "z", "value": 0.71, "lower": 0.0, "upper": 0.6,
             "message": "..."}}],
         "object2world": _EYE, "camera2gripper": _EYE, "metres_per_part_unit": 0.001,
-        "duration": 0.0}]})
+        "units_source": "part units 'mm'", "duration": 0.0,
+        "units": {"prismatic": "m, m/s, m/s^2", "revolute": "rad, rad/s, rad/s^2", "time": "s"}}]})
+    format: str = Field(..., description="visplan-robot-program/2")
     robot: str
     plan_id: Optional[str] = None
-    joint_names: list[str]
-    points: list[ProgramPoint]
-    waypoints: list[dict[str, Any]] = Field(default_factory=list)
+    frame_id: str = Field(..., description="The robot's fixed frame (header.frame_id).")
+    controllers: list[ControllerTrajectory]
+    waypoints: list[ProgramWaypoint] = Field(default_factory=list)
     views: list[ViewReach]
     object2world: list[list[float]]
     camera2gripper: list[list[float]]
     metres_per_part_unit: float
-    duration: float
+    units_source: str
+    duration: float = Field(..., description="s")
+    units: dict[str, str]

@@ -94,7 +94,9 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
                   object2world: Any | None, camera2gripper: Any | None,
                   approach_distance: float = 0.05, dwell: float = 0.5) -> dict[str, Any]:
     """A joint program visiting every reachable viewpoint (free roll searched), and per
-    viewpoint whether it is reachable (else the failing joint). Viewpoint poses are in part
+    viewpoint whether it is reachable (else the failing joint): the envelope of
+    ``robot_adapter.trajectory.JointTrajectory.to_dict`` (one ROS 2 JointTrajectory per
+    controller) with ``views``, the frames and the part's scale added. Viewpoint poses are in part
     units and are scaled to metres with the part's units (millimetres when unknown)."""
     import planner.exchange
     from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot, view_program

@@ -133,21 +133,33 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
     r = http.get(f"/v1/plans/{vplan['id']}/robot-program", params={"robot": "crr"})
     assert r.status_code == 200, r.text
     prog = r.json()
-    assert prog["joint_names"] == ["x", "y", "z", "yaw", "pitch", "roll", "gripper"]
+    assert prog["format"] == "visplan-robot-program/2" and prog["frame_id"] == "world"
+    ctrls = {c["name"]: c["joint_trajectory"] for c in prog["controllers"]}
+    assert ctrls["arm_controller"]["joint_names"] == ["x", "y", "z", "yaw", "pitch", "roll"]
+    assert ctrls["gripper_controller"]["joint_names"] == ["gripper"]
+    arm = ctrls["arm_controller"]
+    assert set(arm) == {"header", "joint_names", "points"}
     ids = [v["id"] for v in vplan["result"]["viewpoints"]]
     assert [v["id"] for v in prog["views"]] == ids
     reachable = [v for v in prog["views"] if v["reachable"]]
     assert reachable, prog["views"]
     times = [p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"]
-             for p in prog["points"]]
+             for p in arm["points"]]
     assert len(times) > 2 and times == sorted(times) and times[0] == 0.0
-    assert all(len(p["positions"]) == len(p["velocities"]) == 7 for p in prog["points"])
+    assert all(len(p["positions"]) == len(p["velocities"]) == len(p["accelerations"]) == 6
+               and p["effort"] == [] for p in arm["points"])
     labels = [w["label"] for w in prog["waypoints"]]
     for v in reachable:
         assert f"view:{v['id']}" in labels and len(v["joints"]) == 7
         # the program stops at the view's joints
-        idx = next(w["index"] for w in prog["waypoints"] if w["label"] == f"view:{v['id']}")
-        assert np.allclose(prog["points"][idx]["positions"], v["joints"], atol=1e-9)
+        idx = next(w["indices"]["arm_controller"] for w in prog["waypoints"]
+                   if w["label"] == f"view:{v['id']}")
+        assert np.allclose(arm["points"][idx]["positions"], v["joints"][:6], atol=1e-9)
+    # the body round-trips into the robot adapter's program and the simulated robot runs it
+    from robot_adapter import SimulatedCRR
+    from robot_adapter.trajectory import JointTrajectory
+    rep = SimulatedCRR().execute(JointTrajectory.from_dict(prog))
+    assert [f"view:{v.label}" for v in rep.views] == [f"view:{v['id']}" for v in reachable]
 
     # the part far beyond the gantry's travel: every view unreachable, named joint, no 500
     far = make_transform(np.eye(3), [5.0, 0.35, 0.0])
@@ -190,6 +202,6 @@ def test_python_clients(server: ServerProcess, vplan: dict) -> None:
         async with AsyncClient(server.url) as ac:
             assert (await ac.robots())[0]["joint_names"]
             prog = await ac.robot_program(vplan["id"])
-            assert prog["joint_names"][0] == "x"
+            assert prog["controllers"][0]["joint_trajectory"]["joint_names"][0] == "x"
 
     asyncio.run(go())
