@@ -25,7 +25,9 @@ each interval between samples the motion is one quadratic in time and cubic Herm
 interpolation from the samples' positions and velocities (what a ros2_control
 ``joint_trajectory_controller`` does with positions and velocities) reproduces it. At a
 switch point the acceleration is discontinuous; ``accelerations`` there is the mean of the
-two one-sided values.
+two one-sided values, and a sample 1 ms to either side (inside the phase) keeps quintic
+interpolation from positions, velocities and accelerations (what the controller does when
+accelerations are given) close to the profile too.
 """
 
 from __future__ import annotations
@@ -188,14 +190,16 @@ class JointTrajectory:
 
     def _kept(self, cols: list[int]) -> list[int]:
         """Indices of the points a controller of joints ``cols`` needs: all but those where
-        its joints rest at the same positions as at both neighbours (a rest inside a rest)."""
+        its joints rest (zero velocity and acceleration) at the same positions as at both
+        neighbours (a rest inside a rest: any interpolation holds still there)."""
         P = self.positions[:, cols] if self.points else np.zeros((0, len(cols)))
         V = self.velocities[:, cols] if self.points else np.zeros((0, len(cols)))
+        Acc = self.accelerations[:, cols] if self.points else np.zeros((0, len(cols)))
         m = len(P)
         keep = []
         for i in range(m):
-            if 0 < i < m - 1 and np.all(V[i - 1 : i + 2] == 0) and np.array_equal(P[i - 1], P[i]) \
-                    and np.array_equal(P[i], P[i + 1]):
+            if 0 < i < m - 1 and np.all(V[i - 1 : i + 2] == 0) and np.all(Acc[i - 1 : i + 2] == 0) \
+                    and np.array_equal(P[i - 1], P[i]) and np.array_equal(P[i], P[i + 1]):
                 continue
             keep.append(i)
         return keep
@@ -349,14 +353,30 @@ def _profile(t: np.ndarray, T: float, V: float, A: float) -> tuple[np.ndarray, n
 
 
 def _sample_times(T: float, V: float, A: float, sample_period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sample times in (0, T] of one segment: a grid of spacing <= ``sample_period`` plus the
-    switch points (grid points within 1 us of a switch point dropped), and s''(t) at each
-    (the mean of the one-sided values at the switch points and at T)."""
+    """Sample times in (0, T] of one segment and s''(t) at each.
+
+    The times are a grid of spacing <= ``sample_period``, the switch points (end of the
+    acceleration, start of the deceleration), and one sample ``eps`` (<= 1 ms) to either side
+    of every switch point and of both ends, inside the neighbouring phase; grid points within
+    1 us of these are dropped. s'' is the phase's value, and at a switch point (and at T)
+    the mean of the one-sided values. The close neighbours bound the error of quintic
+    interpolation (positions, velocities and accelerations, as ``joint_trajectory_controller``
+    does when accelerations are given) to intervals of length ``eps``.
+    """
     ta = V / A
-    switches = [ta] if T - 2.0 * ta <= 1e-9 * T else [ta, T - ta]
+    cruise = T - 2.0 * ta
+    switches = [ta] if cruise <= 1e-6 else [ta, T - ta]
+    eps = min(1e-3, 0.1 * sample_period, ta / 3.0)
+    eps_c = eps if len(switches) == 1 else min(eps, cruise / 3.0)
+    near = [eps, ta - eps, T - eps]
+    if len(switches) == 1:
+        near += [ta + eps]
+    else:
+        near += [ta + eps_c, T - ta - eps_c, T - ta + eps]
+    special = sorted(switches + near)
     m = max(1, int(math.ceil(T / sample_period)))
-    grid = [float(x) for x in np.linspace(0.0, T, m + 1)[1:-1] if min(abs(x - w) for w in switches) > 1e-6]
-    ts = np.array(sorted(grid + switches + [T]))
+    grid = [float(x) for x in np.linspace(0.0, T, m + 1)[1:-1] if min(abs(x - w) for w in special) > 1e-6]
+    ts = np.array(sorted(set(grid + special + [T])))
     acc = np.where(ts < ta, A, np.where(ts > T - ta, -A, 0.0))
     for w in switches:
         k = int(np.argmin(np.abs(ts - w)))
@@ -414,10 +434,15 @@ def time_parameterize(
     t0 = 0.0
 
     def add_dwell(i: int) -> None:
+        # the rest, with a sample 1 ms after its start and before its end (for quintic
+        # interpolation: the accelerations at the rest's ends are the moves' halves)
         nonlocal t0
-        if dwell.get(i, 0.0) > 0:
-            t0 += float(dwell[i])
-            pts.append(TrajectoryPoint(W[i].copy(), np.zeros(n), t0, np.zeros(n)))
+        d = float(dwell.get(i, 0.0))
+        if d > 0:
+            eps = min(1e-3, d / 3.0)
+            for dt in (eps, d - eps, d):
+                pts.append(TrajectoryPoint(W[i].copy(), np.zeros(n), t0 + dt, np.zeros(n)))
+            t0 += d
 
     add_dwell(0)
     for i in range(1, len(W)):

@@ -52,10 +52,12 @@ def test_view_program_shape_limits_and_waypoints():
     # at rest at every waypoint; a dwell point follows each view
     for i, lb in prog.waypoints:
         assert np.all(prog.points[i].velocities == 0)
-        if lb.startswith("view:"):
-            nxt = prog.points[i + 1]
-            assert np.array_equal(nxt.positions, prog.points[i].positions)
-            assert nxt.time_from_start == pytest.approx(prog.points[i].time_from_start + 0.5)
+        if lb.startswith("view:"):  # the robot stays 0.5 s, then moves on
+            k = i + 1
+            while np.array_equal(prog.points[k + 1].positions, prog.points[i].positions):
+                k += 1
+            assert np.array_equal(prog.points[k].positions, prog.points[i].positions)
+            assert prog.points[k].time_from_start == pytest.approx(prog.points[i].time_from_start + 0.5)
 
 
 def test_approach_is_along_the_optical_axis():

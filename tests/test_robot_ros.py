@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
-from scipy.interpolate import CubicHermiteSpline
+from scipy.interpolate import BPoly, CubicHermiteSpline
 
 from planner.camera import look_at
 from robot_adapter.backend import SimulatedCRR
@@ -195,6 +195,13 @@ def test_cubic_interpolation_of_the_samples_follows_the_profile() -> None:
     err = _max_cubic_error(t, np.column_stack([P, np.zeros(len(t))]),
                            np.column_stack([V, np.zeros(len(t))]), prog)
     assert err < 1e-3, err
+    # with the accelerations too a controller interpolates quintic: close to the profile too
+    Acc = np.array([p["accelerations"] for p in arm["points"]])
+    dense = np.linspace(0.0, prog.duration, 200_001)
+    truth = _analytic_velocity(prog, dense)
+    for j in range(6):
+        quintic = BPoly.from_derivatives(t, np.stack([P[:, j], V[:, j], Acc[:, j]], axis=1))
+        assert np.abs(quintic(dense, 1) - truth[:, j]).max() < 1e-3
     # the check can fail: without the switch points the same interpolation strays far.
     # One move of x and yaw by 0.3 (m, rad): its samples on the uniform grid alone miss the
     # ends of the acceleration and deceleration phases.
