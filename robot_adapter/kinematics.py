@@ -120,7 +120,9 @@ class Kinematics:
         Returns
         -------
         dict
-            Link name -> ``link2world`` (4, 4), including ``"flange"`` and ``"gripper"``.
+            Link name -> ``link2world`` (4, 4) for every link of ``robot.links``: the chain,
+            ``flange``, ``tcp`` (the gripper frame G, = :meth:`forward`), ``gripper_body`` and
+            the finger.
         """
         q, g = self._split(joints)
         out: dict[str, np.ndarray] = {self.robot.world_link: np.eye(4)}
@@ -128,9 +130,11 @@ class Kinematics:
         for j, v in zip(self.robot.arm, q):
             T = T @ j.origin @ j.motion(float(v))
             out[j.child] = T
-        out["flange"] = T @ self.robot.flange_origin
-        out["gripper"] = out["flange"] @ self.robot.gripper_origin
-        out[self.robot.gripper.child] = out["flange"] @ self.robot.gripper.origin @ self.robot.gripper.motion(g)
+        r = self.robot
+        fl = out[r.flange_link] = T @ r.flange_origin
+        out[r.tcp_link] = fl @ r.gripper_origin
+        out[r.gripper_body_link] = fl.copy()
+        out[r.gripper.child] = fl @ r.gripper.origin @ r.gripper.motion(g)
         return out
 
     def forward(self, joints: Sequence[float] | np.ndarray) -> np.ndarray:

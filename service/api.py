@@ -851,6 +851,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         return RobotProgram.model_validate(out)
 
     app.include_router(v1)
+    from service import robot_files  # GET /v1/robots/{name}/urdf (issue 16)
+
+    app.include_router(robot_files.router(Owner))
 
     # -- operations --------------------------------------------------------------------------
     @app.get("/healthz", response_model=Health, tags=["operations"], summary="Liveness")

@@ -14,6 +14,9 @@ Subcommands:
 - ``visplan experiment --out DIR [--seed N]``: the seed's camera-placement experiment in
   simulation (calibrate, localize, place the camera at views A-D, render, measure); writes
   ``DIR/A.png`` ... ``DIR/D.png`` and ``DIR/report.json``.
+- ``visplan robot urdf NAME [--out FILE] [--camera2gripper "16 numbers"] [--no-camera]``:
+  write a shipped robot's URDF (visual and collision geometry; the camera on the simulated
+  cell's mount unless given or left out).
 """
 
 from __future__ import annotations
@@ -326,6 +329,32 @@ def _add_experiment(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") 
     p.set_defaults(func=run)
 
 
+def _add_robot(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("robot", help="robot files (URDF)")
+    rsub = p.add_subparsers(dest="robot_command", required=True)
+    u = rsub.add_parser("urdf", help="write a robot's URDF")
+    u.add_argument("name", help="robot name (e.g. crr; see GET /v1/robots)")
+    u.add_argument("--out", help="URDF file to write (default: standard output)")
+    u.add_argument("--camera2gripper", type=lambda t: _floats(t, 16),
+                   help="camera mount: 16 numbers row by row, metres (default: the simulated cell's)")
+    u.add_argument("--no-camera", action="store_true", help="leave the camera link out")
+
+    def run(args: argparse.Namespace) -> int:
+        from service.robotics import robot_urdf  # late: the other commands need no robot stack
+
+        c2g = None if args.camera2gripper is None else [args.camera2gripper[i:i + 4] for i in range(0, 16, 4)]
+        text = robot_urdf(args.name, c2g, camera=not args.no_camera)
+        if args.out:
+            with open(args.out, "w", encoding="utf-8") as f:
+                f.write(text)
+            print(f"wrote {args.out}")
+        else:
+            sys.stdout.write(text)
+        return 0
+
+    u.set_defaults(func=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``visplan`` command, with every subcommand."""
     parser = argparse.ArgumentParser(prog="visplan", description=__doc__.splitlines()[0])
@@ -333,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_planner_commands(sub)
     _add_serve(sub)
     _add_experiment(sub)
+    _add_robot(sub)
     return parser
 
 

@@ -45,6 +45,20 @@ def robots() -> list[dict[str, Any]]:
     return [to_jsonable(load_robot(n).to_dict()) for n in available_robots()]
 
 
+def robot_urdf(robot_name: str, camera2gripper: Any | None = None, camera: bool = True) -> str:
+    """URDF of a shipped robot (``RobotDescription.to_urdf``), with the camera link on
+    ``camera2gripper`` (default the simulated cell's mount) unless ``camera`` is False."""
+    from robot_adapter import load_robot
+    from robot_adapter.transforms import check_transform
+
+    robot = load_robot(robot_name)
+    if not camera:
+        return robot.to_urdf()
+    c2g = check_transform(np.asarray(camera2gripper if camera2gripper is not None
+                                     else defaults()["camera2gripper"], float), "camera2gripper")
+    return robot.to_urdf(camera2gripper=c2g)
+
+
 def _guard(fn: Any, *args: Any, **kw: Any) -> Any:
     try:
         return fn(*args, **kw)

@@ -63,3 +63,32 @@ def test_example_with_camera_puts_viewpoints_in_json_and_glb(tmp_path: Path) -> 
     n = int.from_bytes(glb[12:16], "little")
     doc = json.loads(glb[20 : 20 + n])
     assert ids <= {x.get("name") for x in doc["nodes"]}
+
+
+def test_robot_urdf_command_writes_the_urdf(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+    import subprocess
+
+    import numpy as np
+
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+    from robot_adapter.description import load_robot
+
+    out = tmp_path / "crr.urdf"
+    assert main(["robot", "urdf", "crr", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text == load_robot("crr").to_urdf(camera2gripper=DEFAULT_CAMERA2GRIPPER)
+    exe = shutil.which("check_urdf")
+    assert exe, "check_urdf is missing: apt-get install liburdfdom-tools (.ci/run does)"
+    assert subprocess.run([exe, str(out)], capture_output=True).returncode == 0
+    # a given mount, and without the camera
+    mount = np.eye(4)
+    mount[:3, 3] = [0.01, 0.02, 0.03]
+    assert main(["robot", "urdf", "crr", "--out", str(out), "--camera2gripper",
+                 " ".join(str(v) for v in mount.reshape(-1))]) == 0
+    assert out.read_text() == load_robot("crr").to_urdf(camera2gripper=mount)
+    capsys.readouterr()
+    assert main(["robot", "urdf", "crr", "--no-camera"]) == 0
+    assert 'link name="camera"' not in capsys.readouterr().out
+    assert main(["robot", "urdf", "nope", "--out", str(out)]) == 2
+    assert "unknown_robot" in capsys.readouterr().err

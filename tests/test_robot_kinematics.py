@@ -64,7 +64,7 @@ def _random_joints(rng: np.random.Generator, n: int) -> np.ndarray:
 def test_fk_matches_the_generic_chain():
     rng = np.random.default_rng(0)
     for q in _random_joints(rng, 200):
-        assert np.abs(KIN.forward(q) - KIN.forward_chain(q)["gripper"]).max() < 1e-14
+        assert np.abs(KIN.forward(q) - KIN.forward_chain(q)["tcp"]).max() < 1e-14
 
 
 def test_ik_then_fk_returns_the_requested_pose():
@@ -188,5 +188,5 @@ def test_urdf_export_has_the_same_kinematics():
     rng = np.random.default_rng(5)
     for q in _random_joints(rng, 50):
         qd = dict(zip(ROBOT.joint_names, q))
-        assert np.abs(_urdf_fk(urdf, qd, "gripper") - KIN.forward(q)).max() < 1e-12
+        assert np.abs(_urdf_fk(urdf, qd, "tcp") - KIN.forward(q)).max() < 1e-12
         assert np.abs(_urdf_fk(urdf, qd, "camera") - KIN.forward(q) @ DEFAULT_CAMERA2GRIPPER).max() < 1e-12

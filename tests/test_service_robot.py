@@ -49,6 +49,35 @@ def test_robots_list(http: httpx.Client) -> None:
     assert all("lower" in j and "upper" in j for j in crr["joints"])
 
 
+def test_robot_urdf(http: httpx.Client, tmp_path) -> None:
+    import shutil
+    import subprocess
+
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+    from robot_adapter.description import load_robot
+
+    r = http.get("/v1/robots/crr/urdf")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("application/xml")
+    assert r.text == load_robot("crr").to_urdf(camera2gripper=DEFAULT_CAMERA2GRIPPER)
+    f = tmp_path / "crr.urdf"
+    f.write_bytes(r.content)
+    exe = shutil.which("check_urdf")
+    assert exe, "check_urdf is missing: apt-get install liburdfdom-tools (.ci/run does)"
+    assert subprocess.run([exe, str(f)], capture_output=True).returncode == 0
+    mount = make_transform(np.eye(3), [0.0, 0.05, -0.02])
+    r = http.get("/v1/robots/crr/urdf",
+                 params={"camera2gripper": ",".join(str(v) for v in mount.reshape(-1))})
+    assert r.text == load_robot("crr").to_urdf(camera2gripper=mount)
+    r = http.get("/v1/robots/crr/urdf", params={"camera": "false"})
+    assert r.status_code == 200 and 'link name="camera"' not in r.text
+    body = assert_problem(http.get("/v1/robots/nope/urdf"), 404)
+    assert body["kind"] == "unknown_robot"
+    assert_problem(http.get("/v1/robots/crr/urdf", params={"camera2gripper": "1,2"}), 422)
+    assert_problem(http.get("/v1/robots/crr/urdf",
+                            params={"camera2gripper": ",".join(["2"] * 16)}), 422)
+
+
 def _pairs(gripper_poses: list[np.ndarray]) -> list[dict]:
     # the target is fixed in the world: target2camera = inv(X) inv(G) target2world
     return [{"gripper2base": G.tolist(),
