@@ -83,6 +83,15 @@ class Solid:
             pts = np.vstack([np.column_stack([ring, np.full(16, z)]) for z in (-length / 2, length / 2)])
         return pts @ self.origin[:3, :3].T + self.origin[:3, 3]
 
+    def bound_points(self) -> np.ndarray:
+        """(k, 3) points in the link whose convex hull contains the solid (a cylinder's
+        16-gon circumscribed), for bounds on how far the solid's points are from a centre."""
+        if self.shape == "box":
+            return self.vertices()
+        r, length = self.dims
+        return Solid(self.link, self.name, self.shape, (r / float(np.cos(np.pi / 16)), length),
+                     self.origin).vertices()
+
 
 def _box(link: str, name: str, lo: Any, hi: Any) -> Solid:
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
