@@ -843,8 +843,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         c2g = parse_matrix(camera2gripper, "camera2gripper")
         job, doc = plan_viewpoints_doc(plan_id, owner)
         try:
+            part = cached_part(job.request["part_id"])  # moves are checked against the part
+            occluders = [cached_part(p) for p in job.request.get("occluder_part_ids") or ()]
             out = robotics.robot_program(robot, doc["viewpoints"], doc.get("units"), o2w, c2g,
-                                         approach_distance=approach_distance)
+                                         approach_distance=approach_distance,
+                                         part_mesh=part.mesh,
+                                         occluder_meshes=[o.mesh for o in occluders])
         except VisplanError as e:
             raise robot_problem(e) from None
         out["plan_id"] = plan_id

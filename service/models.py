@@ -573,8 +573,15 @@ class ViewReach(BaseModel):
     reachable: bool
     joints: Optional[list[float]] = None
     camera_roll: Optional[float] = Field(None, description="Roll (rad) added about the axis.")
+    clearance: Optional[float] = Field(
+        None, description="Smallest distance (m) of the robot's and camera's bodies to the part "
+        "at the view (-1: a body inside it).")
+    path: Optional[str] = Field(
+        None, description="How the program gets there: straight, or detour (retreat, travel, "
+        "approach).")
     error: Optional[dict[str, Any]] = Field(
-        None, description="Unreachable: kind, message, joint, value, lower, upper.")
+        None, description="Unreachable: kind (unreachable: joint limits; collision: the bodies "
+        "meet the part, message says where), message, joint, value, lower, upper.")
 
 
 class RobotProgram(BaseModel):
@@ -617,3 +624,6 @@ class RobotProgram(BaseModel):
     units_source: str
     duration: float = Field(..., description="s")
     units: dict[str, str]
+    collision: Optional[dict[str, Any]] = Field(
+        None, description="What the moves were checked against: checked, margin (m), obstacles, "
+        "bodies (link/solid), method.")

@@ -106,12 +106,20 @@ def localize(body: Mapping[str, Any]) -> dict[str, Any]:
 
 def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], units: str | None,
                   object2world: Any | None, camera2gripper: Any | None,
-                  approach_distance: float = 0.05, dwell: float = 0.5) -> dict[str, Any]:
+                  approach_distance: float = 0.05, dwell: float = 0.5,
+                  part_mesh: Any | None = None, occluder_meshes: Sequence[Any] = (),
+                  collision_margin: float = 0.003) -> dict[str, Any]:
     """A joint program visiting every reachable viewpoint (free roll searched), and per
     viewpoint whether it is reachable (else the failing joint): the envelope of
     ``robot_adapter.trajectory.JointTrajectory.to_dict`` (one ROS 2 JointTrajectory per
     controller) with ``views``, the frames and the part's scale added. Viewpoint poses are in part
-    units and are scaled to metres with the part's units (millimetres when unknown)."""
+    units and are scaled to metres with the part's units (millimetres when unknown).
+
+    With ``part_mesh`` (part units; and ``occluder_meshes``) every view pose and move is
+    checked against them (``robot_adapter.collision``, margin ``collision_margin`` m): a
+    view whose bodies meet the part, or that no checked path reaches, is reported with
+    ``error.kind`` ``"collision"`` and the reason; ``collision`` in the answer says what was
+    checked."""
     import planner.exchange
     from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot, view_program
     from robot_adapter.transforms import check_transform, scale_translation
@@ -144,10 +152,33 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
         views.append(entry)
         targets.append(ViewTarget(vp["id"], sol.joints))
         seed = sol.joints
-    program = _guard(view_program, kin, robot.home, targets, c2g,
-                     approach_distance=approach_distance, dwell=dwell)
+    collision = None
+    if part_mesh is None:
+        program = _guard(view_program, kin, robot.home, targets, c2g,
+                         approach_distance=approach_distance, dwell=dwell)
+    else:
+        from robot_adapter.collision import CollisionChecker, collision_free_view_program
+
+        checker = _guard(CollisionChecker.for_part, kin, part_mesh, o2w, scale, c2g,
+                         occluders=list(occluder_meshes), margin=collision_margin)
+        program, reach = _guard(collision_free_view_program, kin, robot.home, targets, c2g, checker,
+                                approach_distance=approach_distance, dwell=dwell)
+        by_id = {r.name: r for r in reach}
+        for entry in views:
+            r = by_id.get(entry["id"])
+            if r is None:
+                continue
+            entry.update(clearance=r.clearance, path=r.path or None)
+            if not r.reachable:
+                entry.update(reachable=False, error={"kind": "collision", "message": r.reason,
+                                                     "joint": None, "value": None,
+                                                     "lower": None, "upper": None})
+        collision = {"checked": True, "margin": collision_margin,
+                     "obstacles": 1 + len(occluder_meshes),
+                     "bodies": [f"{b.link}/{b.name}" for b in checker.solids],
+                     "method": "python-fcl distances, moves certified by conservative advancement"}
     out = program.to_dict()
     out.update(robot=robot.name, views=views, object2world=o2w.tolist(),
                camera2gripper=c2g.tolist(), metres_per_part_unit=scale, units_source=how,
-               duration=float(program.duration))
+               duration=float(program.duration), collision=collision)
     return to_jsonable(out)

@@ -184,6 +184,9 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
         idx = next(w["indices"]["arm_controller"] for w in prog["waypoints"]
                    if w["label"] == f"view:{v['id']}")
         assert np.allclose(arm["points"][idx]["positions"], v["joints"][:6], atol=1e-9)
+    # the moves were checked against the part: the bodies keep the margin at every view
+    assert prog["collision"]["checked"] and "camera/camera_body" in prog["collision"]["bodies"]
+    assert all(v["clearance"] >= prog["collision"]["margin"] for v in reachable)
     # the body round-trips into the robot adapter's program and the simulated robot runs it
     from robot_adapter import SimulatedCRR
     from robot_adapter.trajectory import JointTrajectory
@@ -199,6 +202,19 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
     assert all(not v["reachable"] and v["error"]["joint"] in ("x", "y", "z", "yaw", "pitch", "roll")
                for v in views), views
     assert any(v["error"]["joint"] == "x" for v in views)
+
+    # a camera mount that puts the gripper's tool centre point on the target when the camera
+    # is at the view: the jaws would go into the part, so those views are reported
+    _, target, _ = planner.scenes.figure9()
+    c2o = np.array(vplan["result"]["viewpoints"][0]["camera2object"])
+    reach_m = np.linalg.norm(c2o[:3, 3] - np.asarray(target.centroid)) * 1e-3  # mm -> m
+    mount = make_transform(np.eye(3), [0.0, 0.0, -reach_m])  # camera2gripper: TCP ahead
+    r = http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                 params={"camera2gripper": ",".join(str(x) for x in mount.reshape(-1))})
+    assert r.status_code == 200, r.text
+    first = r.json()["views"][0]
+    assert not first["reachable"] and first["error"]["kind"] == "collision", first
+    assert "the part" in first["error"]["message"] and first["clearance"] < 0.003
 
     assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
                             params={"object2world": "1,2,3"}), 422)
