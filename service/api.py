@@ -823,6 +823,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             )] = None,
         approach_distance: Annotated[float, Query(ge=0.0, le=0.5, description=
             "Approach and retreat stand-off along the line of sight (m).")] = 0.05,
+        planning_scene: Annotated[bool, Query(description=
+            "Add the part and occluders as moveit_msgs/msg/CollisionObject (planning_scene).")
+            ] = True,
     ) -> RobotProgram:
         """A joint program visiting every reachable viewpoint of the plan from the robot's
         home: approach, view (0.5 s dwell), retreat; the camera's free roll about its optical
@@ -848,7 +851,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             out = robotics.robot_program(robot, doc["viewpoints"], doc.get("units"), o2w, c2g,
                                          approach_distance=approach_distance,
                                          part_mesh=part.mesh,
-                                         occluder_meshes=[o.mesh for o in occluders])
+                                         occluder_meshes=[o.mesh for o in occluders],
+                                         planning_scene=planning_scene)
         except VisplanError as e:
             raise robot_problem(e) from None
         out["plan_id"] = plan_id

@@ -16,7 +16,7 @@ Subcommands:
   ``DIR/A.png`` ... ``DIR/D.png`` and ``DIR/report.json``.
 - ``visplan robot urdf NAME [--out FILE] [--camera2gripper "16 numbers"] [--no-camera]``:
   write a shipped robot's URDF (visual and collision geometry; the camera on the simulated
-  cell's mount unless given or left out).
+  cell's mount unless given or left out); ``visplan robot srdf NAME ...``: its SRDF for MoveIt.
 """
 
 from __future__ import annotations
@@ -353,6 +353,29 @@ def _add_robot(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
         return 0
 
     u.set_defaults(func=run)
+
+    sr = rsub.add_parser("srdf", help="write a robot's SRDF (MoveIt groups, end effector, "
+                                      "disabled collision pairs), matching the URDF")
+    sr.add_argument("name", help="robot name (e.g. crr)")
+    sr.add_argument("--out", help="SRDF file to write (default: standard output)")
+    sr.add_argument("--camera2gripper", type=lambda t: _floats(t, 16),
+                    help="camera mount as for the URDF")
+    sr.add_argument("--no-camera", action="store_true", help="the URDF has no camera link")
+
+    def run_srdf(args: argparse.Namespace) -> int:
+        from service.robotics import robot_srdf
+
+        c2g = None if args.camera2gripper is None else [args.camera2gripper[i:i + 4] for i in range(0, 16, 4)]
+        text = robot_srdf(args.name, c2g, camera=not args.no_camera)
+        if args.out:
+            with open(args.out, "w", encoding="utf-8") as f:
+                f.write(text)
+            print(f"wrote {args.out}")
+        else:
+            sys.stdout.write(text)
+        return 0
+
+    sr.set_defaults(func=run_srdf)
 
 
 def build_parser() -> argparse.ArgumentParser:

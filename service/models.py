@@ -627,3 +627,7 @@ class RobotProgram(BaseModel):
     collision: Optional[dict[str, Any]] = Field(
         None, description="What the moves were checked against: checked, margin (m), obstacles, "
         "bodies (link/solid), method.")
+    planning_scene: Optional[dict[str, Any]] = Field(
+        None, description="message_type (moveit_msgs/msg/CollisionObject) and collision_objects: "
+        "the part (id part) and occluders (occluder_<i>) as meshes in metres at object2world, "
+        "operation ADD.")

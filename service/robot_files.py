@@ -1,4 +1,4 @@
-"""Robot files over HTTP (issue 16): ``GET /v1/robots/{name}/urdf``.
+"""Robot files over HTTP (issue 16): ``GET /v1/robots/{name}/urdf`` and ``.../srdf``.
 
 A small router of its own, which :func:`service.api.create_app` includes, so that the robot
 files stay apart from the plan endpoints. The URDF is ``RobotDescription.to_urdf``: the
@@ -70,5 +70,37 @@ def router(owner: Any) -> APIRouter:
             raise ApiProblem(422, str(e.kind).replace("_", "-"), str(e), kind=e.kind) from None
         return Response(text, media_type=URDF_MEDIA_TYPE,
                         headers={"Content-Disposition": f'inline; filename="{name}.urdf"'})
+
+    @r.get("/robots/{name}/srdf", tags=["robots"], summary="Robot as SRDF (MoveIt)",
+           response_class=Response,
+           responses={200: {"description": "SRDF XML: groups arm and tool, end effector, "
+                                           "group states, disabled collision pairs.",
+                            "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}}}},
+                      **problem_responses(404)})
+    def get_robot_srdf(
+        name: str, owner_: owner,  # type: ignore[valid-type]
+        camera2gripper: Optional[str] = Query(None, max_length=1000, description=(
+            "Camera mount as for the URDF (the camera link joins the tool group).")),
+        camera: bool = Query(True, description="The URDF has the camera link."),
+    ) -> Response:
+        """The semantic description MoveIt reads beside the URDF of the same parameters:
+        group ``arm`` (chain world -> tcp), group ``tool`` (the gripper joint, gripper body,
+        finger, camera), end effector ``gripper``, group states ``home``, ``open``,
+        ``closed``, and the link pairs not to check (Adjacent, Always)."""
+        from planner.errors import VisplanError
+        from robot_adapter import available_robots
+        from service import robotics
+
+        if name not in available_robots():
+            raise ApiProblem(404, "not-found", f"No robot {name!r}. Known robots: "
+                             f"{', '.join(available_robots())} (GET /v1/robots).",
+                             kind="unknown_robot")
+        c2g = parse_transform(camera2gripper, "camera2gripper")
+        try:
+            text = robotics.robot_srdf(name, c2g, camera=camera)
+        except VisplanError as e:
+            raise ApiProblem(422, str(e.kind).replace("_", "-"), str(e), kind=e.kind) from None
+        return Response(text, media_type=URDF_MEDIA_TYPE,
+                        headers={"Content-Disposition": f'inline; filename="{name}.srdf"'})
 
     return r

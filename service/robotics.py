@@ -59,6 +59,21 @@ def robot_urdf(robot_name: str, camera2gripper: Any | None = None, camera: bool 
     return robot.to_urdf(camera2gripper=c2g)
 
 
+def robot_srdf(robot_name: str, camera2gripper: Any | None = None, camera: bool = True) -> str:
+    """SRDF of a shipped robot (``robot_adapter.moveit.srdf``), matching :func:`robot_urdf`
+    with the same arguments."""
+    from robot_adapter import load_robot
+    from robot_adapter.moveit import srdf
+    from robot_adapter.transforms import check_transform
+
+    robot = load_robot(robot_name)
+    if not camera:
+        return srdf(robot)
+    c2g = check_transform(np.asarray(camera2gripper if camera2gripper is not None
+                                     else defaults()["camera2gripper"], float), "camera2gripper")
+    return srdf(robot, camera2gripper=c2g)
+
+
 def _guard(fn: Any, *args: Any, **kw: Any) -> Any:
     try:
         return fn(*args, **kw)
@@ -108,7 +123,7 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
                   object2world: Any | None, camera2gripper: Any | None,
                   approach_distance: float = 0.05, dwell: float = 0.5,
                   part_mesh: Any | None = None, occluder_meshes: Sequence[Any] = (),
-                  collision_margin: float = 0.003) -> dict[str, Any]:
+                  collision_margin: float = 0.003, planning_scene: bool = False) -> dict[str, Any]:
     """A joint program visiting every reachable viewpoint (free roll searched), and per
     viewpoint whether it is reachable (else the failing joint): the envelope of
     ``robot_adapter.trajectory.JointTrajectory.to_dict`` (one ROS 2 JointTrajectory per
@@ -119,7 +134,8 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
     checked against them (``robot_adapter.collision``, margin ``collision_margin`` m): a
     view whose bodies meet the part, or that no checked path reaches, is reported with
     ``error.kind`` ``"collision"`` and the reason; ``collision`` in the answer says what was
-    checked."""
+    checked. With ``planning_scene`` (and ``part_mesh``) the answer has ``planning_scene``:
+    the part and occluders as ``moveit_msgs/msg/CollisionObject`` at ``object2world``."""
     import planner.exchange
     from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot, view_program
     from robot_adapter.transforms import check_transform, scale_translation
@@ -181,4 +197,10 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
     out.update(robot=robot.name, views=views, object2world=o2w.tolist(),
                camera2gripper=c2g.tolist(), metres_per_part_unit=scale, units_source=how,
                duration=float(program.duration), collision=collision)
+    if planning_scene and part_mesh is not None:
+        from robot_adapter.moveit import COLLISION_OBJECT_TYPE, collision_objects
+
+        named = [("part", part_mesh)] + [(f"occluder_{i}", m) for i, m in enumerate(occluder_meshes)]
+        out["planning_scene"] = {"message_type": COLLISION_OBJECT_TYPE,
+                                 "collision_objects": collision_objects(named, o2w, scale, robot.world_link)}
     return to_jsonable(out)

@@ -92,3 +92,15 @@ def test_robot_urdf_command_writes_the_urdf(tmp_path: Path, capsys: pytest.Captu
     assert 'link name="camera"' not in capsys.readouterr().out
     assert main(["robot", "urdf", "nope", "--out", str(out)]) == 2
     assert "unknown_robot" in capsys.readouterr().err
+
+
+def test_robot_srdf_command(tmp_path: Path) -> None:
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+    from robot_adapter.description import load_robot
+    from robot_adapter.moveit import srdf
+
+    out = tmp_path / "crr.srdf"
+    assert main(["robot", "srdf", "crr", "--out", str(out)]) == 0
+    assert out.read_text() == srdf(load_robot("crr"), camera2gripper=DEFAULT_CAMERA2GRIPPER)
+    assert main(["robot", "srdf", "crr", "--no-camera", "--out", str(out)]) == 0
+    assert '<link name="camera"/>' not in out.read_text()

@@ -70,9 +70,16 @@ def to_message(msgtype: str, d: Any) -> Any:
                 assert inner == "str" and all(isinstance(x, str) for x in v), (f.name, v)
                 kw[f.name] = list(v)
         elif ann.startswith("np.ndarray"):
-            assert "float64" in ann and isinstance(v, list), (f.name, ann)
-            assert all(isinstance(x, float) for x in v), (f.name, v)
-            kw[f.name] = np.array(v, dtype=np.float64)
+            assert isinstance(v, list), (f.name, ann)
+            if "float64" in ann:
+                assert all(isinstance(x, float) for x in v), (f.name, v)
+                kw[f.name] = np.array(v, dtype=np.float64)
+            else:
+                assert "uint32" in ann and all(isinstance(x, int) and 0 <= x < 2**32 for x in v), (f.name, v)
+                kw[f.name] = np.array(v, dtype=np.uint32)
+        elif ann == "float":
+            assert isinstance(v, float), (f.name, v)
+            kw[f.name] = v
         elif ann == "int":
             assert isinstance(v, int) and not isinstance(v, bool), (f.name, v)
             kw[f.name] = v
@@ -87,7 +94,7 @@ def to_message(msgtype: str, d: Any) -> Any:
 def from_message(msg: Any) -> Any:
     """The message as plain JSON values (the inverse of :func:`to_message`)."""
     if isinstance(msg, np.ndarray):
-        return [float(x) for x in msg]
+        return [float(x) if msg.dtype.kind == "f" else int(x) for x in msg]
     if isinstance(msg, list):
         return [from_message(x) for x in msg]
     if dataclasses.is_dataclass(msg):

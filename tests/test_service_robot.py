@@ -73,6 +73,12 @@ def test_robot_urdf(http: httpx.Client, tmp_path) -> None:
     assert r.status_code == 200 and 'link name="camera"' not in r.text
     body = assert_problem(http.get("/v1/robots/nope/urdf"), 404)
     assert body["kind"] == "unknown_robot"
+    from robot_adapter.moveit import srdf
+
+    r = http.get("/v1/robots/crr/srdf")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/xml")
+    assert r.text == srdf(load_robot("crr"), camera2gripper=DEFAULT_CAMERA2GRIPPER)
+    assert assert_problem(http.get("/v1/robots/nope/srdf"), 404)["kind"] == "unknown_robot"
     assert_problem(http.get("/v1/robots/crr/urdf", params={"camera2gripper": "1,2"}), 422)
     assert_problem(http.get("/v1/robots/crr/urdf",
                             params={"camera2gripper": ",".join(["2"] * 16)}), 422)
@@ -184,6 +190,17 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
         idx = next(w["indices"]["arm_controller"] for w in prog["waypoints"]
                    if w["label"] == f"view:{v['id']}")
         assert np.allclose(arm["points"][idx]["positions"], v["joints"][:6], atol=1e-9)
+    # the planning scene: the part as a MoveIt collision object at object2world, metres
+    scene = prog["planning_scene"]
+    assert scene["message_type"] == "moveit_msgs/msg/CollisionObject"
+    co = scene["collision_objects"][0]
+    assert co["id"] == "part" and co["header"]["frame_id"] == "world" and co["operation"] == 0
+    part, _, _ = planner.scenes.figure9()
+    assert len(co["meshes"][0]["triangles"]) == len(part.mesh.faces)
+    v = np.array([[p["x"], p["y"], p["z"]] for p in co["meshes"][0]["vertices"]])
+    assert np.allclose(v, part.mesh.vertices * 1e-3)
+    assert http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                    params={"planning_scene": "false"}).json()["planning_scene"] is None
     # the moves were checked against the part: the bodies keep the margin at every view
     assert prog["collision"]["checked"] and "camera/camera_body" in prog["collision"]["bodies"]
     assert all(v["clearance"] >= prog["collision"]["margin"] for v in reachable)
