@@ -15,6 +15,12 @@ Hand-eye calibration: ``robot_adapter.calibration`` (``calibrate_hand_eye``,
 ``simulate_calibration``); localization: ``robot_adapter.localization``; the seed's
 procedure in a simulated cell (calibrate, localize, place the camera, render, seen
 fraction): ``robot_adapter.simulation.SimulatedCell``.
+
+For a ROS 2 cell (issue 16): ``program.to_dict()`` is one ``trajectory_msgs/msg/JointTrajectory``
+per controller; ``robot.to_urdf(camera2gripper)`` has box/cylinder geometry
+(``robot_adapter.solids``); ``robot_adapter.moveit`` gives the SRDF and the part as a
+MoveIt collision object; ``robot_adapter.collision.collision_free_view_program`` checks every
+pose and move against the part (python-fcl) and detours or reports what it cannot reach.
 """
 
 from robot_adapter.backend import AchievedPose, Backend, ExecutionReport, SimulatedCRR

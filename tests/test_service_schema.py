@@ -56,7 +56,7 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
             assert time.monotonic() < deadline, "the seed plan did not finish"
             time.sleep(0.1)
     config = tmp_path / "schemathesis.toml"
-    config.write_text(f'[parameters]\npart_id = "{part_id}"\nplan_id = "{plan_id}"\n')
+    config.write_text(f'[parameters]\npart_id = "{part_id}"\nplan_id = "{plan_id}"\nname = "crr"\n')
     cmd = _st_command() + [
         "--config-file", str(config), "--no-color", "run", f"{server.url}/openapi.json",
         "--checks", CHECKS, "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
@@ -66,6 +66,6 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     out = run.stdout + run.stderr
     assert run.returncode == 0, out[-15000:]
-    assert "Operations:       18 selected / 18 total" in out or "18 selected" in out, out[-3000:]
+    assert "Selected: 20/20" in out or "20 selected" in out, out[-3000:]
     # the server stayed healthy throughout
     assert httpx.get(f"{server.url}/readyz", timeout=10).status_code == 200
