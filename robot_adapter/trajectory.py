@@ -387,6 +387,10 @@ def _sample_times(T: float, V: float, A: float, sample_period: float) -> tuple[n
     return ts, acc
 
 
+_MIN_SEGMENT = 1e-3
+"""Shortest move (s): keeps the samples of a tiny move more than 1 ns apart after rounding."""
+
+
 def time_parameterize(
     robot: RobotDescription,
     waypoints: Sequence[Sequence[float]] | np.ndarray,
@@ -427,6 +431,9 @@ def time_parameterize(
     if len(labels) != len(W):
         raise RobotError("one label per waypoint", kind="bad_program")
     dwell = dict(dwell or {})
+    for k, d in dwell.items():
+        if not (d == 0 or (math.isfinite(d) and d >= 1e-3)):
+            raise RobotError(f"dwell at waypoint {k} must be 0 or at least 1 ms, got {d}", kind="bad_program")
     vmax = robot.max_velocity * speed_scale
     amax = robot.max_acceleration * speed_scale
     pts = [TrajectoryPoint(W[0].copy(), np.zeros(n), 0.0, np.zeros(n))]
@@ -448,6 +455,9 @@ def time_parameterize(
     for i in range(1, len(W)):
         delta = W[i] - W[i - 1]
         T, V, A = _segment_profile(delta, vmax, amax)
+        if 0 < T < _MIN_SEGMENT:  # a tiny move (rounding between equal poses): the same profile, slower
+            f = T / _MIN_SEGMENT
+            T, V, A = _MIN_SEGMENT, V * f, A * f * f
         if T > 0:
             ts, sdd = _sample_times(T, V, A, sample_period)
             s, sd = _profile(ts, T, V, A)

@@ -262,3 +262,18 @@ def test_accelerations_are_the_profiles() -> None:
     assert np.allclose(acc[inner], expect[inner], atol=1e-12)
     assert acc[0] == pytest.approx(0.75) and acc[-1] == pytest.approx(-0.75)
     assert np.all(prog.accelerations[:, 1:] == 0)
+
+
+def test_tiny_moves_keep_the_times_increasing_in_nanoseconds() -> None:
+    a = ROBOT.home.copy()
+    b = a.copy()
+    b[3] += 1e-14  # rounding-size move between two "equal" poses
+    prog = time_parameterize(ROBOT, [a, b, b + 0.1], ["a", "b", "c"], dwell={1: 0.5})
+    assert prog.points[[i for i, lb in prog.waypoints if lb == "b"][0]].time_from_start == pytest.approx(1e-3)
+    for c in prog.to_dict()["controllers"]:
+        ns = [p["time_from_start"]["sec"] * 10**9 + p["time_from_start"]["nanosec"]
+              for p in c["joint_trajectory"]["points"]]
+        assert all(y > x for x, y in zip(ns, ns[1:]))
+    assert np.all(np.abs(prog.velocities) <= ROBOT.max_velocity)
+    with pytest.raises(RobotError, match="dwell"):
+        time_parameterize(ROBOT, [a, b], dwell={0: 1e-6})
