@@ -285,10 +285,34 @@ class Client:
 
     def robot_program(self, plan_id: str, robot: str = "crr", *,
                       object2world: Any = None, camera2gripper: Any = None) -> dict[str, Any]:
-        """The joint program for a plan's viewpoints (4 x 4 matrices as nested lists/arrays)."""
+        """The joint program for a plan's viewpoints (4 x 4 matrices as nested lists/arrays):
+        ``controllers[i]["joint_trajectory"]`` is a ROS 2 ``trajectory_msgs/msg/JointTrajectory``."""
         return dict(_check(self.http.get(f"/v1/plans/{plan_id}/robot-program",
                                          params=_program_params(robot, object2world,
                                                                 camera2gripper))).json())
+
+    def robot_file(self, robot: str = "crr", kind: str = "urdf", *, camera2gripper: Any = None,
+                   camera: bool = True, path: str | Path | None = None) -> str:
+        """The robot's URDF (``kind="urdf"``) or SRDF (``"srdf"``) as text (GET
+        /v1/robots/{robot}/urdf|srdf), also written to ``path`` when given."""
+        text = _check(self.http.get(f"/v1/robots/{robot}/{_robot_file_kind(kind)}",
+                                    params=_file_params(camera2gripper, camera))).text
+        if path is not None:
+            Path(path).write_text(text, encoding="utf-8")
+        return text
+
+
+def _robot_file_kind(kind: str) -> str:
+    if kind not in ("urdf", "srdf"):
+        raise ValueError(f"kind must be 'urdf' or 'srdf', got {kind!r}")
+    return kind
+
+
+def _file_params(camera2gripper: Any, camera: bool) -> dict[str, str]:
+    """Query parameters of GET /v1/robots/{name}/urdf|srdf."""
+    params = {k: v for k, v in _program_params("", None, camera2gripper).items() if k != "robot"}
+    params["camera"] = "true" if camera else "false"
+    return params
 
 
 def _program_params(robot: str, object2world: Any, camera2gripper: Any) -> dict[str, str]:
@@ -468,3 +492,12 @@ class AsyncClient:
         return dict(_check(await self.http.get(
             f"/v1/plans/{plan_id}/robot-program",
             params=_program_params(robot, object2world, camera2gripper))).json())
+
+    async def robot_file(self, robot: str = "crr", kind: str = "urdf", *, camera2gripper: Any = None,
+                         camera: bool = True, path: str | Path | None = None) -> str:
+        """See :meth:`Client.robot_file`."""
+        text = (_check(await self.http.get(f"/v1/robots/{robot}/{_robot_file_kind(kind)}",
+                                           params=_file_params(camera2gripper, camera)))).text
+        if path is not None:
+            Path(path).write_text(text, encoding="utf-8")
+        return text

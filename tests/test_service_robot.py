@@ -257,6 +257,13 @@ def test_python_clients(server: ServerProcess, vplan: dict) -> None:
         assert e.value.status == 422 and e.value.kind == "degenerate_motion"
         prog = c.robot_program(vplan["id"], camera2gripper=X_TRUE)
         assert np.allclose(prog["camera2gripper"], X_TRUE)
+        from robot_adapter.description import load_robot
+        urdf = c.robot_file("crr", "urdf", camera2gripper=X_TRUE)
+        assert urdf == load_robot("crr").to_urdf(camera2gripper=X_TRUE)
+        assert 'link name="camera"' not in c.robot_file("crr", "srdf", camera=False)
+        with pytest.raises(ApiError) as e:
+            c.robot_file("nope")
+        assert e.value.status == 404
         png = c.viewpoint_image(vplan["id"], vplan["result"]["viewpoints"][0]["id"])
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -265,5 +272,6 @@ def test_python_clients(server: ServerProcess, vplan: dict) -> None:
             assert (await ac.robots())[0]["joint_names"]
             prog = await ac.robot_program(vplan["id"])
             assert prog["controllers"][0]["joint_trajectory"]["joint_names"][0] == "x"
+            assert (await ac.robot_file("crr", "urdf")).startswith("<?xml")
 
     asyncio.run(go())
