@@ -27,7 +27,7 @@ is reported unreachable with the reason and left out.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import fcl

@@ -41,7 +41,7 @@ def test_check_urdf_parses_the_whole_tree(tmp_path: Path, camera: bool) -> None:
     assert "Successfully Parsed XML" in out and "root Link: world" in out
     expected = ROBOT.links[1:] + (["camera"] if camera else [])
     for link in expected:
-        assert f"child(" in out and f" {link}\n" in out, (link, out)
+        assert f" {link}\n" in out, (link, out)
     # check_urdf can fail: a joint naming a missing link is refused
     bad = tmp_path / "bad.urdf"
     bad.write_text(f.read_text().replace('<child link="tcp"/>', '<child link="no_such_link"/>'))
