@@ -2,8 +2,11 @@
 
 A description is a serial chain in URDF terms (joints with a parent link, a child link, an
 ``origin`` (xyz, rpy) of the joint frame in the parent link at zero, an ``axis`` and limits),
-plus the fixed ``flange`` and ``gripper_frame`` (the seed's gripper frame G, the tool centre
-point), a ``gripper`` finger joint and a ``home`` configuration. Units are SI: m, rad, s.
+plus the fixed ``flange`` (link ``flange`` on the wrist, joint ``wrist_to_flange``) and
+``gripper_frame`` (link ``tcp``: the seed's gripper frame G, the tool centre point; joint
+``flange_to_tcp``), the ``gripper`` joint (the seed's gripper joint: it moves the finger link
+``gripper_finger``; the gripper housing is link ``gripper_body``), the ros2_control
+``controllers`` and a ``home`` configuration. Units are SI: m, rad, s.
 
 Joint order everywhere (``joint_names``): the arm joints in chain order, then the gripper.
 """
@@ -27,7 +30,7 @@ from robot_adapter.transforms import (
     transform_from_rpy,
 )
 
-__all__ = ["JointSpec", "RobotDescription", "ROBOTS_DIR", "load_robot", "available_robots"]
+__all__ = ["JointSpec", "ControllerSpec", "RobotDescription", "ROBOTS_DIR", "load_robot", "available_robots"]
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 
@@ -82,6 +85,23 @@ class JointSpec:
     @property
     def unit(self) -> str:
         return "m" if self.type == "prismatic" else "rad"
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One ros2_control trajectory controller of the robot and the joints it commands.
+
+    Attributes
+    ----------
+    name : str
+        Controller name, e.g. ``"arm_controller"`` (its action is
+        ``/<name>/follow_joint_trajectory``).
+    joints : tuple of str
+        The joints it commands, in ``joint_names`` order.
+    """
+
+    name: str
+    joints: tuple[str, ...]
 
 
 def _origin(d: Any, where: str) -> np.ndarray:
@@ -146,6 +166,19 @@ class RobotDescription:
         Home configuration in ``joint_names`` order.
     raw : dict
         The file's content.
+    world_link : str
+        The fixed frame the chain hangs from (``header.frame_id`` of the programs).
+    controllers : tuple of ControllerSpec
+        The trajectory controllers, each joint in exactly one (the file's ``controllers``;
+        default ``arm_controller`` for the arm joints and ``gripper_controller`` for the
+        gripper joint).
+    flange_link, flange_joint : str
+        The flange link and the fixed joint that holds it on the wrist.
+    tcp_link, tcp_joint : str
+        The tool centre point link (the seed's gripper frame G: what ``Kinematics.forward``
+        gives) and its fixed joint on the flange.
+    gripper_body_link : str
+        The gripper housing (fixed on the flange; the gripper joint's parent is the flange).
     """
 
     name: str
@@ -159,6 +192,12 @@ class RobotDescription:
     home: np.ndarray
     raw: dict = field(repr=False, default_factory=dict)
     world_link: str = "world"
+    controllers: tuple[ControllerSpec, ...] = ()
+    flange_link: str = "flange"
+    flange_joint: str = "wrist_to_flange"
+    tcp_link: str = "tcp"
+    tcp_joint: str = "flange_to_tcp"
+    gripper_body_link: str = "gripper_body"
 
     @property
     def joints(self) -> list[JointSpec]:
@@ -197,15 +236,24 @@ class RobotDescription:
         d["joint_names"] = self.joint_names
         return d
 
+    @property
+    def links(self) -> list[str]:
+        """All link names of the robot (without a camera), base first."""
+        return ([self.world_link] + [j.child for j in self.arm]
+                + [self.flange_link, self.tcp_link, self.gripper_body_link, self.gripper.child])
+
     # ------------------------------------------------------------------ URDF
     def to_urdf(self, camera2gripper: np.ndarray | None = None, camera_name: str = "camera") -> str:
-        """URDF XML of the robot.
+        """URDF XML of the robot, with visual and collision geometry.
 
-        Links: ``world`` and every joint's child; fixed joints ``flange`` and ``gripper_frame``
-        (link ``gripper``: the seed's gripper frame G) and, when ``camera2gripper`` is given,
-        ``<camera_name>_mount`` (link ``<camera_name>``, OpenCV axes: z along the optical
-        axis). Limits carry ``velocity`` (m/s or rad/s) and ``effort``.
+        Links: ``world``, every joint's child, ``flange`` (fixed joint ``wrist_to_flange``),
+        ``tcp`` (``flange_to_tcp``: the seed's gripper frame G), ``gripper_body``
+        (``flange_to_gripper_body``) and, when ``camera2gripper`` is given, ``<camera_name>``
+        (fixed joint ``tcp_to_<camera_name>``; OpenCV axes: z along the optical axis). Every
+        solid of ``robot_adapter.solids`` is a ``<visual>`` and a ``<collision>`` of its link.
+        Limits carry ``velocity`` (m/s or rad/s) and ``effort``.
         """
+        from robot_adapter.solids import camera_solids, robot_solids
 
         def origin_xml(T: np.ndarray) -> str:
             r, p, y = rpy_from_rotation(T[:3, :3])
@@ -213,16 +261,41 @@ class RobotDescription:
             return (f'<origin xyz="{x[0]:.17g} {x[1]:.17g} {x[2]:.17g}" '
                     f'rpy="{r:.17g} {p:.17g} {y:.17g}"/>')
 
-        links = [self.world_link] + [j.child for j in self.arm]
-        lines = ['<?xml version="1.0"?>', f'<robot name="{escape(self.name)}">',
-                 f"  <!-- {escape(self.title)}; generated by visplan robot_adapter; units m, rad, s -->"]
-        fixed = [("flange", self.arm[-1].child, "flange", self.flange_origin),
-                 ("gripper_frame", "flange", "gripper", self.gripper_origin)]
+        solids = robot_solids(self)
+        links = list(self.links)
+        fixed = [(self.flange_joint, self.arm[-1].child, self.flange_link, self.flange_origin),
+                 (self.tcp_joint, self.flange_link, self.tcp_link, self.gripper_origin),
+                 (f"{self.flange_link}_to_{self.gripper_body_link}", self.flange_link,
+                  self.gripper_body_link, np.eye(4))]
         if camera2gripper is not None:
-            fixed.append((f"{camera_name}_mount", "gripper", camera_name, np.asarray(camera2gripper, dtype=np.float64)))
-        links += ["flange", "gripper", self.gripper.child] + ([camera_name] if camera2gripper is not None else [])
+            fixed.append((f"{self.tcp_link}_to_{camera_name}", self.tcp_link, camera_name,
+                          np.asarray(camera2gripper, dtype=np.float64)))
+            links.append(camera_name)
+            solids += camera_solids(self, camera_name)
+        colours = {"beam": "frame", "carriage": "frame", "ram": "frame", "camera_body": "camera",
+                   "lens": "camera"}
+        lines = ['<?xml version="1.0"?>', f'<robot name="{escape(self.name)}">',
+                 f"  <!-- {escape(self.title)}; generated by visplan robot_adapter; units m, rad, s -->",
+                 '  <material name="frame"><color rgba="0.75 0.75 0.78 1"/></material>',
+                 '  <material name="wrist"><color rgba="0.25 0.35 0.6 1"/></material>',
+                 '  <material name="camera"><color rgba="0.1 0.1 0.1 1"/></material>']
         for ln in links:
-            lines.append(f'  <link name="{escape(ln)}"/>')
+            mine = [s_ for s_ in solids if s_.link == ln]
+            if not mine:
+                lines.append(f'  <link name="{escape(ln)}"/>')
+                continue
+            lines.append(f'  <link name="{escape(ln)}">')
+            for sol in mine:
+                geo = (f'<box size="{sol.dims[0]:.17g} {sol.dims[1]:.17g} {sol.dims[2]:.17g}"/>'
+                       if sol.shape == "box" else
+                       f'<cylinder radius="{sol.dims[0]:.17g}" length="{sol.dims[1]:.17g}"/>')
+                mat = colours.get(sol.name, "wrist")
+                lines += [f'    <visual name="{escape(sol.name)}">', f"      {origin_xml(sol.origin)}",
+                          f"      <geometry>{geo}</geometry>", f'      <material name="{mat}"/>',
+                          "    </visual>",
+                          f'    <collision name="{escape(sol.name)}">', f"      {origin_xml(sol.origin)}",
+                          f"      <geometry>{geo}</geometry>", "    </collision>"]
+            lines.append("  </link>")
         for j in self.joints:
             a = j.axis
             lines += [
@@ -266,11 +339,27 @@ def _parse(d: Any, source: str) -> RobotDescription:
     fl, gf = d["flange"], d["gripper_frame"]
     if not isinstance(fl, dict) or not isinstance(gf, dict):
         raise RobotDescriptionError(f"{source}: flange and gripper_frame must be objects")
+    frames = {"flange_link": str(fl.get("child", "flange")), "flange_joint": str(fl.get("joint", "wrist_to_flange")),
+              "tcp_link": str(gf.get("child", "tcp")), "tcp_joint": str(gf.get("joint", "flange_to_tcp")),
+              "gripper_body_link": str(d.get("gripper_body_link", "gripper_body"))}
+    if gripper.parent != frames["flange_link"]:
+        raise RobotDescriptionError(f"{source}: the gripper joint must hang from the flange link "
+                                    f"{frames['flange_link']!r}, not {gripper.parent!r}")
+    all_links = [world] + [j.child for j in arm] + [frames["flange_link"], frames["tcp_link"],
+                                                   frames["gripper_body_link"], gripper.child]
+    if len(set(all_links)) != len(all_links):
+        raise RobotDescriptionError(f"{source}: link names must be unique, got {all_links}")
+    all_joints = names + [frames["flange_joint"], frames["tcp_joint"],
+                          f"{frames['flange_link']}_to_{frames['gripper_body_link']}"]
+    if len(set(all_joints)) != len(all_joints) or set(all_joints) & set(all_links):
+        raise RobotDescriptionError(f"{source}: joint names must be unique and differ from the "
+                                    f"link names; joints {all_joints}, links {all_links}")
     flange_origin = _origin(fl.get("origin", {}), f"{source}: flange")
     gripper_origin = _origin(gf.get("origin", {}), f"{source}: gripper_frame")
     home_d = d.get("home", {})
     if not isinstance(home_d, dict):
         raise RobotDescriptionError(f"{source}: home must map joint names to values")
+    controllers = _controllers(d.get("controllers"), names, [j.name for j in arm], gripper.name, source)
     home = []
     for j in arm + [gripper]:
         v = float(home_d.get(j.name, min(max(0.0, j.lower), j.upper)))
@@ -289,7 +378,38 @@ def _parse(d: Any, source: str) -> RobotDescription:
         home=np.array(home),
         raw=d,
         world_link=world,
+        controllers=controllers,
+        **frames,
     )
+
+
+def _controllers(d: Any, names: list[str], arm: list[str], gripper: str,
+                 source: str) -> tuple[ControllerSpec, ...]:
+    """The ``controllers`` list of a description file (or the arm/gripper default), checked
+    so that every joint is commanded by exactly one controller."""
+    if d is None:
+        return (ControllerSpec("arm_controller", tuple(arm)), ControllerSpec("gripper_controller", (gripper,)))
+    if not isinstance(d, list) or not d:
+        raise RobotDescriptionError(f"{source}: controllers must be a non-empty list of "
+                                    f"{{name, joints}} objects")
+    out, seen = [], []
+    for i, c in enumerate(d):
+        if not isinstance(c, dict) or not isinstance(c.get("name"), str) or not isinstance(c.get("joints"), list):
+            raise RobotDescriptionError(f"{source}: controllers[{i}] must be an object with a "
+                                        f"name and a list of joints")
+        unknown = [j for j in c["joints"] if j not in names]
+        if unknown or not c["joints"]:
+            raise RobotDescriptionError(f"{source}: controllers[{i}] ({c['name']}) names unknown "
+                                        f"joints {unknown} (joints: {names})" if unknown else
+                                        f"{source}: controllers[{i}] ({c['name']}) has no joints")
+        seen += list(c["joints"])
+        out.append(ControllerSpec(c["name"], tuple(n for n in names if n in c["joints"])))
+    if sorted(seen) != sorted(names):
+        raise RobotDescriptionError(f"{source}: every joint must be in exactly one controller; "
+                                    f"got {seen} for joints {names}")
+    if len({c.name for c in out}) != len(out):
+        raise RobotDescriptionError(f"{source}: controller names must be unique")
+    return tuple(out)
 
 
 def available_robots() -> list[str]:

@@ -823,11 +823,16 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             )] = None,
         approach_distance: Annotated[float, Query(ge=0.0, le=0.5, description=
             "Approach and retreat stand-off along the line of sight (m).")] = 0.05,
+        planning_scene: Annotated[bool, Query(description=
+            "Add the part and occluders as moveit_msgs/msg/CollisionObject (planning_scene).")
+            ] = True,
     ) -> RobotProgram:
-        """A ROS-shaped joint program (joint_names; points with positions, velocities and
-        time_from_start) visiting every reachable viewpoint of the plan from the robot's home:
-        approach, view (0.5 s dwell), retreat; the camera's free roll about its optical axis
-        is searched. Each viewpoint is reported reachable (joints, roll) or not (the failing
+        """A joint program visiting every reachable viewpoint of the plan from the robot's
+        home: approach, view (0.5 s dwell), retreat; the camera's free roll about its optical
+        axis is searched. Per ros2_control controller (arm; gripper apart) the body is exactly
+        a ROS 2 trajectory_msgs/msg/JointTrajectory (header, joint_names, points with
+        positions, velocities, accelerations, effort, time_from_start), with the waypoints,
+        views, frames and units beside it. Each viewpoint is reported reachable (joints, roll) or not (the failing
         joint, its needed value and limits). Viewpoint poses are scaled from part units to
         metres."""
         from planner.errors import VisplanError
@@ -841,14 +846,22 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         c2g = parse_matrix(camera2gripper, "camera2gripper")
         job, doc = plan_viewpoints_doc(plan_id, owner)
         try:
+            part = cached_part(job.request["part_id"])  # moves are checked against the part
+            occluders = [cached_part(p) for p in job.request.get("occluder_part_ids") or ()]
             out = robotics.robot_program(robot, doc["viewpoints"], doc.get("units"), o2w, c2g,
-                                         approach_distance=approach_distance)
+                                         approach_distance=approach_distance,
+                                         part_mesh=part.mesh,
+                                         occluder_meshes=[o.mesh for o in occluders],
+                                         planning_scene=planning_scene)
         except VisplanError as e:
             raise robot_problem(e) from None
         out["plan_id"] = plan_id
         return RobotProgram.model_validate(out)
 
     app.include_router(v1)
+    from service import robot_files  # GET /v1/robots/{name}/urdf (issue 16)
+
+    app.include_router(robot_files.router(Owner))
 
     # -- operations --------------------------------------------------------------------------
     @app.get("/healthz", response_model=Health, tags=["operations"], summary="Liveness")

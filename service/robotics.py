@@ -45,6 +45,35 @@ def robots() -> list[dict[str, Any]]:
     return [to_jsonable(load_robot(n).to_dict()) for n in available_robots()]
 
 
+def robot_urdf(robot_name: str, camera2gripper: Any | None = None, camera: bool = True) -> str:
+    """URDF of a shipped robot (``RobotDescription.to_urdf``), with the camera link on
+    ``camera2gripper`` (default the simulated cell's mount) unless ``camera`` is False."""
+    from robot_adapter import load_robot
+    from robot_adapter.transforms import check_transform
+
+    robot = load_robot(robot_name)
+    if not camera:
+        return robot.to_urdf()
+    c2g = check_transform(np.asarray(camera2gripper if camera2gripper is not None
+                                     else defaults()["camera2gripper"], float), "camera2gripper")
+    return robot.to_urdf(camera2gripper=c2g)
+
+
+def robot_srdf(robot_name: str, camera2gripper: Any | None = None, camera: bool = True) -> str:
+    """SRDF of a shipped robot (``robot_adapter.moveit.srdf``), matching :func:`robot_urdf`
+    with the same arguments."""
+    from robot_adapter import load_robot
+    from robot_adapter.moveit import srdf
+    from robot_adapter.transforms import check_transform
+
+    robot = load_robot(robot_name)
+    if not camera:
+        return srdf(robot)
+    c2g = check_transform(np.asarray(camera2gripper if camera2gripper is not None
+                                     else defaults()["camera2gripper"], float), "camera2gripper")
+    return srdf(robot, camera2gripper=c2g)
+
+
 def _guard(fn: Any, *args: Any, **kw: Any) -> Any:
     try:
         return fn(*args, **kw)
@@ -92,10 +121,21 @@ def localize(body: Mapping[str, Any]) -> dict[str, Any]:
 
 def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], units: str | None,
                   object2world: Any | None, camera2gripper: Any | None,
-                  approach_distance: float = 0.05, dwell: float = 0.5) -> dict[str, Any]:
+                  approach_distance: float = 0.05, dwell: float = 0.5,
+                  part_mesh: Any | None = None, occluder_meshes: Sequence[Any] = (),
+                  collision_margin: float = 0.003, planning_scene: bool = False) -> dict[str, Any]:
     """A joint program visiting every reachable viewpoint (free roll searched), and per
-    viewpoint whether it is reachable (else the failing joint). Viewpoint poses are in part
-    units and are scaled to metres with the part's units (millimetres when unknown)."""
+    viewpoint whether it is reachable (else the failing joint): the envelope of
+    ``robot_adapter.trajectory.JointTrajectory.to_dict`` (one ROS 2 JointTrajectory per
+    controller) with ``views``, the frames and the part's scale added. Viewpoint poses are in part
+    units and are scaled to metres with the part's units (millimetres when unknown).
+
+    With ``part_mesh`` (part units; and ``occluder_meshes``) every view pose and move is
+    checked against them (``robot_adapter.collision``, margin ``collision_margin`` m): a
+    view whose bodies meet the part, or that no checked path reaches, is reported with
+    ``error.kind`` ``"collision"`` and the reason; ``collision`` in the answer says what was
+    checked. With ``planning_scene`` (and ``part_mesh``) the answer has ``planning_scene``:
+    the part and occluders as ``moveit_msgs/msg/CollisionObject`` at ``object2world``."""
     import planner.exchange
     from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot, view_program
     from robot_adapter.transforms import check_transform, scale_translation
@@ -128,10 +168,39 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
         views.append(entry)
         targets.append(ViewTarget(vp["id"], sol.joints))
         seed = sol.joints
-    program = _guard(view_program, kin, robot.home, targets, c2g,
-                     approach_distance=approach_distance, dwell=dwell)
+    collision = None
+    if part_mesh is None:
+        program = _guard(view_program, kin, robot.home, targets, c2g,
+                         approach_distance=approach_distance, dwell=dwell)
+    else:
+        from robot_adapter.collision import CollisionChecker, collision_free_view_program
+
+        checker = _guard(CollisionChecker.for_part, kin, part_mesh, o2w, scale, c2g,
+                         occluders=list(occluder_meshes), margin=collision_margin)
+        program, reach = _guard(collision_free_view_program, kin, robot.home, targets, c2g, checker,
+                                approach_distance=approach_distance, dwell=dwell)
+        by_id = {r.name: r for r in reach}
+        for entry in views:
+            r = by_id.get(entry["id"])
+            if r is None:
+                continue
+            entry.update(clearance=r.clearance, path=r.path or None)
+            if not r.reachable:
+                entry.update(reachable=False, error={"kind": "collision", "message": r.reason,
+                                                     "joint": None, "value": None,
+                                                     "lower": None, "upper": None})
+        collision = {"checked": True, "margin": collision_margin,
+                     "obstacles": 1 + len(occluder_meshes),
+                     "bodies": [f"{b.link}/{b.name}" for b in checker.solids],
+                     "method": "python-fcl distances, moves certified by conservative advancement"}
     out = program.to_dict()
     out.update(robot=robot.name, views=views, object2world=o2w.tolist(),
                camera2gripper=c2g.tolist(), metres_per_part_unit=scale, units_source=how,
-               duration=float(program.duration))
+               duration=float(program.duration), collision=collision)
+    if planning_scene and part_mesh is not None:
+        from robot_adapter.moveit import COLLISION_OBJECT_TYPE, collision_objects
+
+        named = [("part", part_mesh)] + [(f"occluder_{i}", m) for i, m in enumerate(occluder_meshes)]
+        out["planning_scene"] = {"message_type": COLLISION_OBJECT_TYPE,
+                                 "collision_objects": collision_objects(named, o2w, scale, robot.world_link)}
     return to_jsonable(out)

@@ -52,10 +52,12 @@ def test_view_program_shape_limits_and_waypoints():
     # at rest at every waypoint; a dwell point follows each view
     for i, lb in prog.waypoints:
         assert np.all(prog.points[i].velocities == 0)
-        if lb.startswith("view:"):
-            nxt = prog.points[i + 1]
-            assert np.array_equal(nxt.positions, prog.points[i].positions)
-            assert nxt.time_from_start == pytest.approx(prog.points[i].time_from_start + 0.5)
+        if lb.startswith("view:"):  # the robot stays 0.5 s, then moves on
+            k = i + 1
+            while np.array_equal(prog.points[k + 1].positions, prog.points[i].positions):
+                k += 1
+            assert np.array_equal(prog.points[k].positions, prog.points[i].positions)
+            assert prog.points[k].time_from_start == pytest.approx(prog.points[i].time_from_start + 0.5)
 
 
 def test_approach_is_along_the_optical_axis():
@@ -78,9 +80,11 @@ def test_approach_is_along_the_optical_axis():
 def test_ros_dict_round_trip():
     prog = view_program(KIN, ROBOT.home, _views()[:2], X, return_home=True)
     d = json.loads(json.dumps(prog.to_dict()))
-    assert set(d) >= {"joint_names", "points"}
-    p = d["points"][3]
-    assert set(p) == {"positions", "velocities", "time_from_start"}
+    assert set(d) == {"format", "robot", "frame_id", "controllers", "waypoints", "duration", "units"}
+    msg = d["controllers"][0]["joint_trajectory"]
+    assert set(msg) == {"header", "joint_names", "points"}
+    p = msg["points"][3]
+    assert set(p) == {"positions", "velocities", "accelerations", "effort", "time_from_start"}
     assert set(p["time_from_start"]) == {"sec", "nanosec"} and 0 <= p["time_from_start"]["nanosec"] < 1e9
     back = JointTrajectory.from_dict(d)
     assert back.joint_names == prog.joint_names and back.waypoints == prog.waypoints

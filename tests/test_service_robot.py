@@ -49,6 +49,41 @@ def test_robots_list(http: httpx.Client) -> None:
     assert all("lower" in j and "upper" in j for j in crr["joints"])
 
 
+def test_robot_urdf(http: httpx.Client, tmp_path) -> None:
+    import shutil
+    import subprocess
+
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+    from robot_adapter.description import load_robot
+
+    r = http.get("/v1/robots/crr/urdf")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("application/xml")
+    assert r.text == load_robot("crr").to_urdf(camera2gripper=DEFAULT_CAMERA2GRIPPER)
+    f = tmp_path / "crr.urdf"
+    f.write_bytes(r.content)
+    exe = shutil.which("check_urdf")
+    assert exe, "check_urdf is missing: apt-get install liburdfdom-tools (.ci/run does)"
+    assert subprocess.run([exe, str(f)], capture_output=True).returncode == 0
+    mount = make_transform(np.eye(3), [0.0, 0.05, -0.02])
+    r = http.get("/v1/robots/crr/urdf",
+                 params={"camera2gripper": ",".join(str(v) for v in mount.reshape(-1))})
+    assert r.text == load_robot("crr").to_urdf(camera2gripper=mount)
+    r = http.get("/v1/robots/crr/urdf", params={"camera": "false"})
+    assert r.status_code == 200 and 'link name="camera"' not in r.text
+    body = assert_problem(http.get("/v1/robots/nope/urdf"), 404)
+    assert body["kind"] == "unknown_robot"
+    from robot_adapter.moveit import srdf
+
+    r = http.get("/v1/robots/crr/srdf")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/xml")
+    assert r.text == srdf(load_robot("crr"), camera2gripper=DEFAULT_CAMERA2GRIPPER)
+    assert assert_problem(http.get("/v1/robots/nope/srdf"), 404)["kind"] == "unknown_robot"
+    assert_problem(http.get("/v1/robots/crr/urdf", params={"camera2gripper": "1,2"}), 422)
+    assert_problem(http.get("/v1/robots/crr/urdf",
+                            params={"camera2gripper": ",".join(["2"] * 16)}), 422)
+
+
 def _pairs(gripper_poses: list[np.ndarray]) -> list[dict]:
     # the target is fixed in the world: target2camera = inv(X) inv(G) target2world
     return [{"gripper2base": G.tolist(),
@@ -133,21 +168,47 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
     r = http.get(f"/v1/plans/{vplan['id']}/robot-program", params={"robot": "crr"})
     assert r.status_code == 200, r.text
     prog = r.json()
-    assert prog["joint_names"] == ["x", "y", "z", "yaw", "pitch", "roll", "gripper"]
+    assert prog["format"] == "visplan-robot-program/2" and prog["frame_id"] == "world"
+    ctrls = {c["name"]: c["joint_trajectory"] for c in prog["controllers"]}
+    assert ctrls["arm_controller"]["joint_names"] == ["x", "y", "z", "yaw", "pitch", "roll"]
+    assert ctrls["gripper_controller"]["joint_names"] == ["gripper"]
+    arm = ctrls["arm_controller"]
+    assert set(arm) == {"header", "joint_names", "points"}
     ids = [v["id"] for v in vplan["result"]["viewpoints"]]
     assert [v["id"] for v in prog["views"]] == ids
     reachable = [v for v in prog["views"] if v["reachable"]]
     assert reachable, prog["views"]
     times = [p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"]
-             for p in prog["points"]]
+             for p in arm["points"]]
     assert len(times) > 2 and times == sorted(times) and times[0] == 0.0
-    assert all(len(p["positions"]) == len(p["velocities"]) == 7 for p in prog["points"])
+    assert all(len(p["positions"]) == len(p["velocities"]) == len(p["accelerations"]) == 6
+               and p["effort"] == [] for p in arm["points"])
     labels = [w["label"] for w in prog["waypoints"]]
     for v in reachable:
         assert f"view:{v['id']}" in labels and len(v["joints"]) == 7
         # the program stops at the view's joints
-        idx = next(w["index"] for w in prog["waypoints"] if w["label"] == f"view:{v['id']}")
-        assert np.allclose(prog["points"][idx]["positions"], v["joints"], atol=1e-9)
+        idx = next(w["indices"]["arm_controller"] for w in prog["waypoints"]
+                   if w["label"] == f"view:{v['id']}")
+        assert np.allclose(arm["points"][idx]["positions"], v["joints"][:6], atol=1e-9)
+    # the planning scene: the part as a MoveIt collision object at object2world, metres
+    scene = prog["planning_scene"]
+    assert scene["message_type"] == "moveit_msgs/msg/CollisionObject"
+    co = scene["collision_objects"][0]
+    assert co["id"] == "part" and co["header"]["frame_id"] == "world" and co["operation"] == 0
+    part, _, _ = planner.scenes.figure9()
+    assert len(co["meshes"][0]["triangles"]) == len(part.mesh.faces)
+    v = np.array([[p["x"], p["y"], p["z"]] for p in co["meshes"][0]["vertices"]])
+    assert np.allclose(v, part.mesh.vertices * 1e-3)
+    assert http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                    params={"planning_scene": "false"}).json()["planning_scene"] is None
+    # the moves were checked against the part: the bodies keep the margin at every view
+    assert prog["collision"]["checked"] and "camera/camera_body" in prog["collision"]["bodies"]
+    assert all(v["clearance"] >= prog["collision"]["margin"] for v in reachable)
+    # the body round-trips into the robot adapter's program and the simulated robot runs it
+    from robot_adapter import SimulatedCRR
+    from robot_adapter.trajectory import JointTrajectory
+    rep = SimulatedCRR().execute(JointTrajectory.from_dict(prog))
+    assert [f"view:{v.label}" for v in rep.views] == [f"view:{v['id']}" for v in reachable]
 
     # the part far beyond the gantry's travel: every view unreachable, named joint, no 500
     far = make_transform(np.eye(3), [5.0, 0.35, 0.0])
@@ -158,6 +219,19 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
     assert all(not v["reachable"] and v["error"]["joint"] in ("x", "y", "z", "yaw", "pitch", "roll")
                for v in views), views
     assert any(v["error"]["joint"] == "x" for v in views)
+
+    # a camera mount that puts the gripper's tool centre point on the target when the camera
+    # is at the view: the jaws would go into the part, so those views are reported
+    _, target, _ = planner.scenes.figure9()
+    c2o = np.array(vplan["result"]["viewpoints"][0]["camera2object"])
+    reach_m = np.linalg.norm(c2o[:3, 3] - np.asarray(target.centroid)) * 1e-3  # mm -> m
+    mount = make_transform(np.eye(3), [0.0, 0.0, -reach_m])  # camera2gripper: TCP ahead
+    r = http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                 params={"camera2gripper": ",".join(str(x) for x in mount.reshape(-1))})
+    assert r.status_code == 200, r.text
+    first = r.json()["views"][0]
+    assert not first["reachable"] and first["error"]["kind"] == "collision", first
+    assert "the part" in first["error"]["message"] and first["clearance"] < 0.003
 
     assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
                             params={"object2world": "1,2,3"}), 422)
@@ -183,6 +257,13 @@ def test_python_clients(server: ServerProcess, vplan: dict) -> None:
         assert e.value.status == 422 and e.value.kind == "degenerate_motion"
         prog = c.robot_program(vplan["id"], camera2gripper=X_TRUE)
         assert np.allclose(prog["camera2gripper"], X_TRUE)
+        from robot_adapter.description import load_robot
+        urdf = c.robot_file("crr", "urdf", camera2gripper=X_TRUE)
+        assert urdf == load_robot("crr").to_urdf(camera2gripper=X_TRUE)
+        assert 'link name="camera"' not in c.robot_file("crr", "srdf", camera=False)
+        with pytest.raises(ApiError) as e:
+            c.robot_file("nope")
+        assert e.value.status == 404
         png = c.viewpoint_image(vplan["id"], vplan["result"]["viewpoints"][0]["id"])
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -190,6 +271,7 @@ def test_python_clients(server: ServerProcess, vplan: dict) -> None:
         async with AsyncClient(server.url) as ac:
             assert (await ac.robots())[0]["joint_names"]
             prog = await ac.robot_program(vplan["id"])
-            assert prog["joint_names"][0] == "x"
+            assert prog["controllers"][0]["joint_trajectory"]["joint_names"][0] == "x"
+            assert (await ac.robot_file("crr", "urdf")).startswith("<?xml")
 
     asyncio.run(go())
