@@ -31,6 +31,7 @@ from starlette.types import ASGIApp, Message as AsgiMessage, Receive, Scope, Sen
 from service import planning
 from service.artifacts import ArtifactStore
 from service.config import Settings
+from service.docs import install_docs
 from service.executor import Executor, LocalProcessExecutor
 from service.metrics import Metrics
 from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse, Health,
@@ -352,7 +353,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                     "regions as JSON or glTF. Every error is application/problem+json.",
         lifespan=lifespan,
         generate_unique_id_function=lambda route: route.name,
+        docs_url=None, redoc_url=None,  # served from the package by install_docs (issue 18)
     )
+    install_docs(app)
     app.state.visplan = state
     install(app)
     app.add_middleware(_BodyLimit, upload_limit=settings.max_upload_bytes)
