@@ -2,8 +2,10 @@
 
 Headless Chromium (Debian's, driven by Playwright) opens the pages of a real ``visplan serve``
 on loopback with every request that would leave the machine blocked and recorded, and checks
-that every operation of ``/openapi.json`` is rendered with every JSON example of its request
-body (each named example) and of each of its responses, that no request left the machine,
+that every operation of ``/openapi.json`` is rendered with the examples of its request body
+(each named example; on ``/redoc`` also the upload's multipart and raw-bytes examples, which
+Swagger UI shows as a form and a file field) and of each of its JSON responses, that no
+request left the machine,
 and that the console stayed free of errors. With API keys on, Swagger UI's Authorize takes a
 key and "Try it out" runs a call that needs it. Screenshots go to ``out/test-artifacts/``
 (``VISPLAN_TEST_ARTIFACTS`` to change).
@@ -55,15 +57,19 @@ def media_examples(spec: dict[str, Any], media: dict[str, Any]) -> list[tuple[st
 
 
 def operations(spec: dict[str, Any]) -> list[dict[str, Any]]:
-    """Every operation, with its JSON examples: ``request`` [(name, value)] and
-    ``responses`` {code: value}."""
+    """Every operation, with its examples: ``request`` [(name, value)] of its JSON body,
+    ``request_media`` [(media type, name, value)] of every body media type, and
+    ``responses`` {code: value} of its JSON answers."""
     out = []
     for path, item in spec["paths"].items():
         for method, op in item.items():
             request: list[tuple[str | None, Any]] = []
+            request_media: list[tuple[str, str | None, Any]] = []
             for ctype, media in op.get("requestBody", {}).get("content", {}).items():
+                found = media_examples(spec, media)
+                request_media += [(ctype, name, value) for name, value in found]
                 if ctype in JSON_TYPES:
-                    request += media_examples(spec, media)
+                    request += found
             responses: dict[str, Any] = {}
             for code, resp in op.get("responses", {}).items():
                 for ctype, media in resp.get("content", {}).items():
@@ -72,7 +78,7 @@ def operations(spec: dict[str, Any]) -> list[dict[str, Any]]:
                         responses[code] = found[0][1]
             out.append({"id": op["operationId"], "tag": (op.get("tags") or ["default"])[0],
                         "method": method, "path": path, "request": request,
-                        "responses": responses})
+                        "request_media": request_media, "responses": responses})
     return out
 
 
@@ -208,15 +214,24 @@ def test_redoc_renders_every_operation_offline(
         head = section.locator(".http-verb").first
         assert head.inner_text().lower() == op["method"]
         assert op["path"] in (section.text_content() or "")
-        if op["request"]:
-            samples = section.locator("h3:has-text('Request samples') + div")
-            for name, value in op["request"]:
-                if name is not None:
-                    samples.locator("select.dropdown-select").select_option(label=name)
-                where = f"/redoc {op['id']} request example {name}"
-                code = samples.locator(
-                    "[role=tabpanel].react-tabs__tab-panel--selected .redoc-json code")
-                assert shown_json(code.text_content(), where) == value
+        samples = section.locator("h3:has-text('Request samples') + div")
+        panel = samples.locator("[role=tabpanel].react-tabs__tab-panel--selected")
+        for ctype, name, value in op["request_media"]:
+            choose_type = panel.locator("select.dropdown-select[aria-label='Content type']")
+            if choose_type.count():
+                choose_type.select_option(ctype)
+            if name is not None:
+                panel.locator("select.dropdown-select[aria-label='Example']").select_option(
+                    label=name)
+            where = f"/redoc {op['id']} request {ctype} example {name}"
+            if ctype in JSON_TYPES:
+                shown = panel.locator(".redoc-json code").text_content()
+            else:  # other media types are shown as text (objects as JSON)
+                shown = panel.locator("pre").first.text_content()
+            if isinstance(value, str):
+                assert shown == value, where
+            else:
+                assert shown_json(shown, where) == value
         samples = section.locator("h3:has-text('Response samples') + div")
         for code, value in op["responses"].items():
             samples.locator(f"[role=tab]:text-is('{code}')").click()
