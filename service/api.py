@@ -32,6 +32,7 @@ from service import planning
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.docs import install_docs
+from service.events import events_router
 from service.executor import Executor, LocalProcessExecutor
 from service.metrics import Metrics
 from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse, Health,
@@ -852,6 +853,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         return RobotProgram.model_validate(out)
 
     app.include_router(v1)
+    app.include_router(events_router(_owner))  # GET /v1/plans/{id}/events (issue 15)
 
     # -- operations --------------------------------------------------------------------------
     @app.get("/healthz", response_model=Health, tags=["operations"], summary="Liveness")

@@ -12,6 +12,22 @@ from service.config import Settings
 log = logging.getLogger("visplan.server")
 
 
+def _server_class() -> type:
+    import uvicorn
+
+    from service import events
+
+    class Server(uvicorn.Server):
+        """uvicorn's server that also ends open event streams when asked to stop, so a
+        SIGTERM does not wait for them (uvicorn waits for running responses)."""
+
+        def handle_exit(self, sig: int, frame: object) -> None:
+            events.request_shutdown()
+            super().handle_exit(sig, frame)  # type: ignore[arg-type]
+
+    return Server
+
+
 def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike[str] = "./data",
           workers: int = 2) -> int:
     """Serve the API on ``host:port`` with ``workers`` planning processes, storing jobs and
@@ -36,7 +52,7 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike
     app = create_app(settings)
     config = uvicorn.Config(app, host=host, port=int(port), log_level="warning",
                             access_log=False, lifespan="on", timeout_graceful_shutdown=10)
-    server = uvicorn.Server(config)
+    server = _server_class()(config)
     log.info("visplan API on http://%s:%d, data in %s, %d worker(s)", host, port,
              settings.data_dir, settings.workers)
     try:

@@ -66,6 +66,6 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     out = run.stdout + run.stderr
     assert run.returncode == 0, out[-15000:]
-    assert "Operations:       18 selected / 18 total" in out or "18 selected" in out, out[-3000:]
+    assert "Operations:       19 selected / 19 total" in out or "19 selected" in out, out[-3000:]
     # the server stayed healthy throughout
     assert httpx.get(f"{server.url}/readyz", timeout=10).status_code == 200
