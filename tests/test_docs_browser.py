@@ -4,8 +4,8 @@ Headless Chromium (Debian's, driven by Playwright) opens the pages of a real ``v
 on loopback with every request that would leave the machine blocked and recorded, and checks
 that every operation of ``/openapi.json`` is rendered with the examples of its request body
 (each named example; on ``/redoc`` also the upload's multipart and raw-bytes examples, which
-Swagger UI shows as a form and a file field) and of each of its JSON responses, that no
-request left the machine,
+Swagger UI shows as a form and a file field) and of each of its responses (JSON, and the
+event stream's text), that no request left the machine,
 and that the console stayed free of errors. With API keys on, Swagger UI's Authorize takes a
 key and "Try it out" runs a call that needs it. Screenshots go to ``out/test-artifacts/``
 (``VISPLAN_TEST_ARTIFACTS`` to change).
@@ -59,7 +59,8 @@ def media_examples(spec: dict[str, Any], media: dict[str, Any]) -> list[tuple[st
 def operations(spec: dict[str, Any]) -> list[dict[str, Any]]:
     """Every operation, with its examples: ``request`` [(name, value)] of its JSON body,
     ``request_media`` [(media type, name, value)] of every body media type, and
-    ``responses`` {code: value} of its JSON answers."""
+    ``responses`` {code: value} of its JSON answers and of its text answers with an
+    example (the event stream)."""
     out = []
     for path, item in spec["paths"].items():
         for method, op in item.items():
@@ -73,9 +74,9 @@ def operations(spec: dict[str, Any]) -> list[dict[str, Any]]:
             responses: dict[str, Any] = {}
             for code, resp in op.get("responses", {}).items():
                 for ctype, media in resp.get("content", {}).items():
-                    found = media_examples(spec, media) if ctype in JSON_TYPES else []
-                    if found:
-                        responses[code] = found[0][1]
+                    found = media_examples(spec, media)
+                    if found and (ctype in JSON_TYPES or isinstance(found[0][1], str)):
+                        responses[code] = found[0][1]  # JSON, or text shown as it is
             out.append({"id": op["operationId"], "tag": (op.get("tags") or ["default"])[0],
                         "method": method, "path": path, "request": request,
                         "request_media": request_media, "responses": responses})
@@ -152,6 +153,8 @@ def test_spec_declares_bearer_auth_and_examples(spec: dict[str, Any]) -> None:
             assert any(bearer[0] in s for s in secured), (op["id"], secured)
         assert op["responses"] or op["id"] in {"get_part_glb", "get_regions_glb",
                                                "get_viewpoint_image", "metrics_endpoint"}, op
+    events = next(op for op in ops if op["id"] == "get_plan_events")
+    assert events["responses"]["200"].startswith("retry: "), events  # checked as text
 
 
 def test_docs_html_names_only_local_assets(server: ServerProcess) -> None:
@@ -195,7 +198,10 @@ def test_swagger_ui_renders_every_operation_offline(
             assert shown_json(body.locator(".microlight").first.text_content(), where) == value
         for code, value in op["responses"].items():
             text = block.locator(f"tr.response[data-code='{code}'] .microlight").first
-            assert shown_json(text.text_content(), f"/docs {op['id']} {code}") == value
+            if isinstance(value, str):
+                assert text.text_content() == value, f"/docs {op['id']} {code}"
+            else:
+                assert shown_json(text.text_content(), f"/docs {op['id']} {code}") == value
         block.locator(".opblock-summary-control").click()
     assert_local_only(watch, server)
 
@@ -235,9 +241,12 @@ def test_redoc_renders_every_operation_offline(
         samples = section.locator("h3:has-text('Response samples') + div")
         for code, value in op["responses"].items():
             samples.locator(f"[role=tab]:text-is('{code}')").click()
-            shown = samples.locator(
-                "[role=tabpanel].react-tabs__tab-panel--selected .redoc-json code")
-            assert shown_json(shown.text_content(), f"/redoc {op['id']} {code}") == value
+            panel = samples.locator("[role=tabpanel].react-tabs__tab-panel--selected")
+            if isinstance(value, str):
+                assert panel.locator("pre").first.text_content() == value, (op["id"], code)
+            else:
+                shown = panel.locator(".redoc-json code")
+                assert shown_json(shown.text_content(), f"/redoc {op['id']} {code}") == value
     assert_local_only(watch, server)
 
 
