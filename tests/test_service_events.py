@@ -3,6 +3,7 @@ on a real server, read with httpx streaming; API keys on."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import threading
@@ -199,3 +200,70 @@ def test_format_event_rejects_multiline_data() -> None:
     assert format_event('{"a":1}', event_id="7") == 'id: 7\nevent: status\ndata: {"a":1}\n\n'
     with pytest.raises(ValueError):
         format_event("a\nb")
+
+
+def _job(**changes: Any) -> Any:
+    from service.store import JobRecord
+
+    base = JobRecord(seq=1, id="pln_unit", owner="", part_id="prt_unit", request={},
+                     request_hash="", idempotency_key=None, status="running", stage="planning",
+                     fraction=0.5, attempts=1, lost_attempts=0, worker=None, worker_pid=None,
+                     error_kind=None, error=None, notes=[], stats={}, created_at=0.0,
+                     started_at=0.0, finished_at=None, updated_at=0.0)
+    return dataclasses.replace(base, **changes)
+
+
+class _Store:
+    """get_job answers the given records in turn, then the last one forever."""
+
+    def __init__(self, *jobs: Any) -> None:
+        self.jobs = list(jobs)
+        self.reads = 0
+
+    def get_job(self, job_id: str, owner: str | None = None) -> Any:
+        self.reads += 1
+        return self.jobs.pop(0) if len(self.jobs) > 1 else self.jobs[0]
+
+
+async def _collect(gen: Any, limit: int) -> list[str]:
+    out = []
+    async for chunk in gen:
+        out.append(chunk)
+        if len(out) >= limit:
+            break
+    return out
+
+
+def test_heartbeat_on_a_quiet_stream_and_failed_error() -> None:
+    import asyncio
+
+    from service.events import plan_events
+
+    store = _Store(_job(), _job(), _job(), _job(status="failed", error_kind="timeout",
+                                            error="took too long"))
+    chunks = asyncio.run(_collect(plan_events(store, _job(), "", poll_seconds=0.01,
+                                              heartbeat_seconds=0.015), 10))
+    assert chunks[0].startswith("retry: 2000\nid: 1\nevent: status\n")
+    assert ": keep-alive\n\n" in chunks[1:-1]
+    last = json.loads(chunks[-1].split("data: ", 1)[1])
+    assert chunks[-1].startswith("id: final\n") and last["status"] == "failed"
+    assert last["error"] == {"kind": "timeout", "message": "took too long"}
+
+
+def test_request_shutdown_ends_open_streams() -> None:
+    import asyncio
+
+    from service import events
+
+    store = _Store(_job())
+    try:
+        async def run() -> list[str]:
+            gen = events.plan_events(store, _job(), "", poll_seconds=0.01)
+            first = await gen.__anext__()
+            events.request_shutdown()
+            return [first] + await _collect(gen, 100)
+
+        chunks = asyncio.run(asyncio.wait_for(run(), 5))
+    finally:
+        events._shutdown.clear()
+    assert len(chunks) == 1 and store.reads <= 2
