@@ -232,9 +232,11 @@ def scene_to_glb(
 ) -> bytes:
     """Write named meshes (part coordinates) as one GLB in metres, Y-up, one node each.
 
-    Meshes with no faces are left out. ``markers`` are extra nodes ``(node name, mesh in
-    glTF units, material name, node matrix (4, 4))``, placed as given. ``extras`` go into the
-    glTF scene's ``extras`` together with the unit and axis conversion applied.
+    Meshes with no faces are left out; a mesh's ``vertex_attributes`` are kept (written as
+    application-specific glTF attributes, names starting with ``_``). ``markers`` are extra
+    nodes ``(node name, mesh in glTF units, material name, node matrix (4, 4))``, placed as
+    given. ``extras`` go into the glTF scene's ``extras`` together with the unit and axis
+    conversion applied.
     """
     scale, how = metres_per_unit(units)
     to_gltf = ZUP_TO_YUP @ np.diag([scale, scale, scale, 1.0])
@@ -242,7 +244,9 @@ def scene_to_glb(
     for name, mesh in meshes.items():
         if mesh is None or len(mesh.faces) == 0:
             continue
-        m = trimesh.Trimesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces), process=False)
+        m = trimesh.Trimesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces),
+                            vertex_attributes=dict(getattr(mesh, "vertex_attributes", {})),
+                            process=False)
         m.apply_transform(to_gltf)
         m.visual = trimesh.visual.TextureVisuals(material=_material(name))
         scene.add_geometry(m, geom_name=name, node_name=name)

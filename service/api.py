@@ -514,13 +514,15 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     @v1.get("/parts/{part_id}/mesh.glb", tags=["parts"], summary="The part as glTF",
             response_class=Response, responses={**glb_response, **problem_responses(404)})
     def get_part_glb(part_id: str, owner: Owner) -> Response:
-        """The part mesh as binary glTF, converted to metres and Y-up."""
+        """The part mesh as binary glTF, converted to metres and Y-up; every vertex carries
+        the planar face id of its triangles (attribute ``_FACE_ID``), so a picked triangle
+        names its face."""
         owned_part(part_id, owner)
-        found = artifacts.get(part_id, "mesh.glb")
+        found = artifacts.get(part_id, planning.PART_GLB_ARTIFACT)
         if found is None:
             glb = planning.part_glb(cached_part(part_id))
-            artifacts.put(part_id, "mesh.glb", glb, GLB_MEDIA_TYPE)
-            found = artifacts.get(part_id, "mesh.glb")
+            artifacts.put(part_id, planning.PART_GLB_ARTIFACT, glb, GLB_MEDIA_TYPE)
+            found = artifacts.get(part_id, planning.PART_GLB_ARTIFACT)
             if found is None:  # pragma: no cover - deleted in between
                 return Response(glb, media_type=GLB_MEDIA_TYPE)
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{part_id}.glb")

@@ -122,13 +122,41 @@ def face_list(part: Any) -> list[dict[str, Any]]:
     return to_jsonable(out)
 
 
+#: The artifact name of a part's GLB (renamed when its content changes, so that GLBs cached
+#: in a data folder by an older version are not served).
+PART_GLB_ARTIFACT = "mesh-v2.glb"
+#: The glTF vertex attribute of the part GLB that holds each vertex's planar face id.
+FACE_ID_ATTRIBUTE = "_FACE_ID"
+
+
+def face_split_mesh(part: Any) -> Any:
+    """The part mesh with its vertices split where planar faces meet, so that the three
+    vertices of every triangle carry that triangle's face id (vertex attribute
+    :data:`FACE_ID_ATTRIBUTE`, float32, exact below 2**24); triangle order is kept."""
+    import trimesh
+
+    tri = np.asarray(part.mesh.faces, dtype=np.int64)
+    face_of = np.asarray(part.triangle_face, dtype=np.int64)
+    pairs = np.stack([tri.ravel(), np.repeat(face_of, 3)], axis=1)
+    unique, inverse = np.unique(pairs, axis=0, return_inverse=True)
+    mesh = trimesh.Trimesh(vertices=np.asarray(part.mesh.vertices)[unique[:, 0]],
+                           faces=np.asarray(inverse).reshape(-1, 3), process=False)
+    mesh.vertex_attributes[FACE_ID_ATTRIBUTE] = unique[:, 1].astype(np.float32)
+    return mesh
+
+
 def part_glb(part: Any) -> bytes:
-    """The part as a binary glTF: metres and Y-up, as glTF requires (conversion in extras)."""
+    """The part as a binary glTF: metres and Y-up, as glTF requires (conversion in extras).
+
+    Every vertex carries the planar face id of its triangles in the attribute ``_FACE_ID``
+    (vertices are split where faces meet), and triangles keep the part mesh's order, so a
+    viewer maps a picked triangle to its face (``GET /v1/parts/{id}/faces``)."""
     return bytes(planner.exchange.scene_to_glb(
-        {"part": part.mesh}, units=part.units,
+        {"part": face_split_mesh(part)}, units=part.units,
         extras={"visplan": {"part": {"sha256": part.sha256, "units": part.units,
                                      "triangles": int(len(part.mesh.faces)),
-                                     "faces": len(part.faces)}}}))
+                                     "faces": len(part.faces),
+                                     "face_id_attribute": FACE_ID_ATTRIBUTE}}}))
 
 
 def plan_result(plan_id: str, part_id: str, part: Any, plan: Any) -> dict[str, Any]:

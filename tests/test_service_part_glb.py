@@ -1,0 +1,104 @@
+"""GET /v1/parts/{id}/mesh.glb carries the planar face id of every triangle (issue 15: the
+viewer maps a picked triangle to a face): checked on a real server against the part's face
+list (areas, normals) and against the planner's own triangle-to-face map."""
+
+from __future__ import annotations
+
+import json
+import struct
+from typing import Any, Iterator
+
+import httpx
+import numpy as np
+import pytest
+
+import planner
+import planner.scenes
+from service.planning import FACE_ID_ATTRIBUTE
+from service.testing import ServerProcess, gltf_validator_report
+
+COMPONENT = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
+WIDTH = {"SCALAR": 1, "VEC3": 3}
+
+
+def read_glb(glb: bytes) -> tuple[dict[str, Any], bytes]:
+    """The JSON and BIN chunks of a GLB."""
+    assert glb[:4] == b"glTF"
+    json_len, kind = struct.unpack_from("<II", glb, 12)
+    assert kind == 0x4E4F534A
+    doc = json.loads(glb[20:20 + json_len])
+    bin_len, kind = struct.unpack_from("<II", glb, 20 + json_len)
+    assert kind == 0x004E4942
+    start = 28 + json_len
+    return doc, glb[start:start + bin_len]
+
+
+def accessor(doc: dict[str, Any], blob: bytes, index: int) -> np.ndarray:
+    acc = doc["accessors"][index]
+    view = doc["bufferViews"][acc["bufferView"]]
+    dtype = COMPONENT[acc["componentType"]]
+    width = WIDTH[acc["type"]]
+    offset = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    data = np.frombuffer(blob, dtype=dtype, count=acc["count"] * width, offset=offset)
+    return data.reshape(acc["count"], width) if width > 1 else data
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    with ServerProcess(tmp_path_factory.mktemp("svc-glb") / "data", workers=1) as srv:
+        yield srv
+
+
+def test_every_triangle_names_its_planar_face(server: ServerProcess) -> None:
+    part, target, _ = planner.scenes.figure9()
+    stl = bytes(part.mesh.export(file_type="stl"))
+    with httpx.Client(base_url=server.url, timeout=60) as http:
+        info = http.post("/v1/parts?filename=f9.stl&units=mm", content=stl).json()
+        faces, cursor = [], None
+        while True:
+            page = http.get(f"/v1/parts/{info['id']}/faces",
+                            params={"limit": 10, **({"cursor": cursor} if cursor else {})}).json()
+            faces += page["items"]
+            cursor = page["next_cursor"]
+            if cursor is None:
+                break
+        r = http.get(f"/v1/parts/{info['id']}/mesh.glb")
+        assert r.status_code == 200 and r.headers["content-type"] == "model/gltf-binary"
+        again = http.get(f"/v1/parts/{info['id']}/mesh.glb").content
+    assert again == r.content  # kept as an artifact
+    report = gltf_validator_report(r.content)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+
+    doc, blob = read_glb(r.content)
+    extras = doc["scenes"][0]["extras"]
+    assert extras["visplan"]["part"]["face_id_attribute"] == FACE_ID_ATTRIBUTE
+    (prim,) = doc["meshes"][0]["primitives"]
+    pos = accessor(doc, blob, prim["attributes"]["POSITION"]).astype(float)
+    face_attr = accessor(doc, blob, prim["attributes"][FACE_ID_ATTRIBUTE])
+    tri = accessor(doc, blob, prim["indices"]).reshape(-1, 3)
+    assert len(tri) == info["triangle_count"]
+    ids = face_attr[tri]  # (n, 3)
+    assert np.all(ids == ids[:, :1]), "a triangle's vertices disagree on its face"
+    tri_face = ids[:, 0].astype(int)
+    assert np.array_equal(ids[:, 0], tri_face)  # whole numbers
+    assert sorted(set(tri_face)) == sorted(f["id"] for f in faces)
+
+    # the same order as the planner's own map for these bytes
+    local = planner.load_part(stl, file_type="stl", units="mm")
+    assert np.array_equal(tri_face, local.triangle_face)
+
+    # and each face's triangles are that face: area and normal (in glTF metres, Y up)
+    conv = np.asarray(extras["conversion"]["part_to_gltf"], float)
+    scale = extras["conversion"]["metres_per_part_unit"]
+    rot = conv[:3, :3] / scale
+    a, b, c = (pos[tri[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    for f in faces:
+        mine = tri_face == f["id"]
+        assert np.count_nonzero(mine) == f["triangle_count"], f
+        assert area[mine].sum() == pytest.approx(f["area"] * scale ** 2, rel=1e-6), f
+        normals = cross[mine] / np.linalg.norm(cross[mine], axis=1, keepdims=True)
+        assert np.allclose(normals, rot @ np.asarray(f["normal"], float), atol=1e-6), f
+    # the target face of the Figure-9 scene is one of them, with its triangles
+    assert np.count_nonzero(tri_face == target.face_id) >= 2
