@@ -209,7 +209,9 @@ def _part_info(rec: PartRecord) -> PartInfo:
                     units=rec.units, size_bytes=rec.size_bytes, triangle_count=rec.triangle_count,
                     vertex_count=rec.vertex_count, face_count=rec.face_count,
                     bounds={"min": rec.bounds[0], "max": rec.bounds[1]},
-                    watertight=rec.watertight, created_at=_iso(rec.created_at),
+                    watertight=rec.watertight,
+                    default_workspace=planning.default_workspace(rec.bounds),
+                    created_at=_iso(rec.created_at),
                     links=PartLinks(self=base, faces=f"{base}/faces",
                                     mesh_glb=f"{base}/mesh.glb"))
 

@@ -71,6 +71,7 @@ class PartInfo(BaseModel):
         "filename": "bracket.stl", "format": "stl", "units": "mm", "size_bytes": 68484,
         "triangle_count": 1368, "vertex_count": 686, "face_count": 42,
         "bounds": {"min": [0.0, 0.0, 0.0], "max": [80.0, 40.0, 25.0]}, "watertight": True,
+        "default_workspace": {"min": [-80.0, -100.0, -107.5], "max": [160.0, 140.0, 132.5]},
         "created_at": "2024-05-01T12:00:00Z",
         "links": {"self": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10",
                   "faces": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10/faces",
@@ -87,6 +88,9 @@ class PartInfo(BaseModel):
     face_count: int = Field(..., description="Number of planar faces (see /faces).")
     bounds: Bounds
     watertight: bool
+    default_workspace: Bounds = Field(..., description="The workspace of a plan of this part "
+                                      "whose request gives none: a cube centred on the "
+                                      "bounds, 3 times their largest extent on a side.")
     created_at: datetime
     links: PartLinks
 

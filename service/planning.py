@@ -103,6 +103,15 @@ def build_workspace(spec: Mapping[str, Any] | None, part: Any) -> Any:
                              np.asarray(spec["max"], dtype=np.float64))
 
 
+def default_workspace(bounds: Any) -> dict[str, list[float]]:
+    """``{"min", "max"}`` of the workspace :func:`build_workspace` uses when a request gives
+    none, from the part's bounds ((2, 3): min row, max row) alone."""
+    from types import SimpleNamespace
+
+    box = planner.Workspace.around(SimpleNamespace(bounds=np.asarray(bounds, dtype=np.float64)))
+    return box.to_dict()
+
+
 def part_summary(part: Any) -> dict[str, Any]:
     """Counts, bounds and watertightness of a loaded part."""
     mesh = part.mesh

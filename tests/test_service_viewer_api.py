@@ -1,11 +1,13 @@
-"""GET /v1/parts/{id}/mesh.glb carries the planar face id of every triangle (issue 15: the
-viewer maps a picked triangle to a face): checked on a real server against the part's face
-list (areas, normals) and against the planner's own triangle-to-face map."""
+"""The part API pieces the web viewer (issue 15) needs, on a real server:
+GET /v1/parts/{id}/mesh.glb carries the planar face id of every triangle (a picked triangle
+names its face), checked against the part's face list (areas, normals) and the planner's own
+triangle-to-face map; and a part states the default workspace its plans use."""
 
 from __future__ import annotations
 
 import json
 import struct
+import time
 from typing import Any, Iterator
 
 import httpx
@@ -102,3 +104,35 @@ def test_every_triangle_names_its_planar_face(server: ServerProcess) -> None:
         assert np.allclose(normals, rot @ np.asarray(f["normal"], float), atol=1e-6), f
     # the target face of the Figure-9 scene is one of them, with its triangles
     assert np.count_nonzero(tri_face == target.face_id) >= 2
+
+
+def test_default_workspace_is_the_one_plans_use(server: ServerProcess) -> None:
+    part, target, _ = planner.scenes.figure9()
+    stl = bytes(part.mesh.export(file_type="stl"))
+    local = planner.load_part(stl, file_type="stl", units="mm")
+    with httpx.Client(base_url=server.url, timeout=60) as http:
+        info = http.post("/v1/parts?filename=f9.stl&units=mm", content=stl).json()
+        box = info["default_workspace"]
+        assert http.get(f"/v1/parts/{info['id']}").json()["default_workspace"] == box
+        expected = planner.Workspace.around(local).to_dict()
+        assert np.allclose(box["min"], expected["min"]) and np.allclose(box["max"],
+                                                                        expected["max"])
+        lo, hi = np.asarray(info["bounds"]["min"]), np.asarray(info["bounds"]["max"])
+        side = np.asarray(box["max"]) - np.asarray(box["min"])
+        assert np.allclose(side, 3 * (hi - lo).max())  # a cube, 3 x the largest extent
+        assert np.allclose((np.asarray(box["max"]) + box["min"]) / 2, (lo + hi) / 2)
+        # a plan without a workspace and one with this box give the same region
+        volumes = []
+        for extra in ({}, {"workspace": box}):
+            plan = http.post("/v1/plans", json={"part_id": info["id"],
+                                                "target": {"face_id": target.face_id},
+                                                **extra}).json()
+            for _ in range(1200):
+                status = http.get(f"/v1/plans/{plan['id']}").json()["status"]
+                if status in ("succeeded", "failed", "canceled"):
+                    break
+                time.sleep(0.1)
+            assert status == "succeeded", status
+            result = http.get(f"/v1/plans/{plan['id']}/result").json()
+            volumes.append(result["visible_region"]["volume"])
+    assert volumes[0] > 0 and volumes[0] == pytest.approx(volumes[1], rel=1e-9)
