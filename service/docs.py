@@ -2,8 +2,9 @@
 service, with no request to a CDN: plant networks often have no internet (issue 18).
 
 The Swagger UI and ReDoc bundles are vendored from their npm packages into
-``service/static/docs/`` (versions, sources and licences: ``service/static/docs/README.md``)
-and shipped as package data. :func:`install_docs` wires them the way FastAPI documents
+``service/static/docs/`` by ``tools/vendor_docs_assets.py`` (versions, npm integrity and the
+SHA-256 of every file: ``service/static/docs/SOURCES.txt``; licences beside the files) and
+shipped as package data. :func:`install_docs` wires them the way FastAPI documents
 self-hosted docs assets: the app is built with ``docs_url=None, redoc_url=None``, the assets
 folder is mounted with :class:`~starlette.staticfiles.StaticFiles`, and the pages come from
 :func:`~fastapi.openapi.docs.get_swagger_ui_html` / :func:`~fastapi.openapi.docs.get_redoc_html`

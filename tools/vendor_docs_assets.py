@@ -86,8 +86,7 @@ def main() -> int:
         path.write_text(text.replace(old, new), encoding="utf-8")
         lines.append(f"patched {rel} (upstream sha256 {before}): {why}")
     lines.append("")
-    for path in sorted(p for p in DEST.rglob("*") if p.is_file() and p.name != "SOURCES.txt"
-                       and p.name != "README.md"):
+    for path in sorted(p for p in DEST.rglob("*") if p.is_file() and p.name != "SOURCES.txt"):
         lines.append(f"{_sha256(path)}  {path.relative_to(DEST)}")
     (DEST / "SOURCES.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print((DEST / "SOURCES.txt").read_text())
