@@ -267,3 +267,47 @@ def test_request_shutdown_ends_open_streams() -> None:
     finally:
         events._shutdown.clear()
     assert len(chunks) == 1 and store.reads <= 2
+
+
+_EVENT_SOURCE_JS = """
+(url) => new Promise((resolve) => {
+  const got = [];
+  let opens = 0;
+  const es = new EventSource(url);
+  es.onopen = () => { opens += 1; };
+  es.addEventListener('status', (e) => got.push({id: e.lastEventId, data: JSON.parse(e.data)}));
+  es.onerror = () => {
+    if (es.readyState === EventSource.CLOSED) resolve({got, opens, state: es.readyState});
+  };
+  setTimeout(() => { es.close(); resolve({got, opens, state: -1}); }, 60000);
+})
+"""
+
+
+@pytest.mark.browser
+def test_browser_event_source_follows_and_stops(tmp_path: Path) -> None:
+    """A real EventSource in Chromium (keys off: EventSource sends no headers) gets the
+    events to the final one, reconnects once as browsers do, gets 204 and stops."""
+    from playwright.sync_api import sync_playwright
+
+    from browser import launch, watched_page
+
+    with ServerProcess(tmp_path / "data", workers=1,
+                       env={"VISPLAN_DEBUG_JOB_DELAY": "2"}) as srv:
+        with httpx.Client(base_url=srv.url, timeout=60) as c, sync_playwright() as p:
+            b = launch(p)
+            try:
+                page, watch = watched_page(b)
+                page.goto(srv.url + "/healthz")
+                plan_id = submit(c, upload(c))
+                out = page.evaluate(_EVENT_SOURCE_JS, f"/v1/plans/{plan_id}/events")
+                page.context.close()
+            finally:
+                b.close()
+    assert out["state"] == 2 and out["opens"] == 1, out  # CLOSED, after one stream
+    states = [e["data"]["status"] for e in out["got"]]
+    assert states[-1] == "succeeded" and "running" in states, states
+    assert out["got"][-1]["id"] == FINAL_EVENT_ID
+    streams = [u for u in watch.requests if u.endswith("/events")]
+    assert len(streams) == 2, watch.requests  # the stream, and the reconnect answered 204
+    assert not watch.blocked and not watch.failed, watch.problems()
