@@ -28,9 +28,11 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.datastructures import UploadFile
 from starlette.types import ASGIApp, Message as AsgiMessage, Receive, Scope, Send
 
-from service import planning
+from service import planning, robot_files
 from service.artifacts import ArtifactStore
 from service.config import Settings
+from service.docs import install_docs
+from service.events import events_router
 from service.executor import Executor, LocalProcessExecutor
 from service.metrics import Metrics
 from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse, Health,
@@ -207,7 +209,9 @@ def _part_info(rec: PartRecord) -> PartInfo:
                     units=rec.units, size_bytes=rec.size_bytes, triangle_count=rec.triangle_count,
                     vertex_count=rec.vertex_count, face_count=rec.face_count,
                     bounds={"min": rec.bounds[0], "max": rec.bounds[1]},
-                    watertight=rec.watertight, created_at=_iso(rec.created_at),
+                    watertight=rec.watertight,
+                    default_workspace=planning.default_workspace(rec.bounds),
+                    created_at=_iso(rec.created_at),
                     links=PartLinks(self=base, faces=f"{base}/faces",
                                     mesh_glb=f"{base}/mesh.glb"))
 
@@ -352,7 +356,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                     "regions as JSON or glTF. Every error is application/problem+json.",
         lifespan=lifespan,
         generate_unique_id_function=lambda route: route.name,
+        docs_url=None, redoc_url=None,  # served from the package by install_docs (issue 18)
     )
+    install_docs(app)
     app.state.visplan = state
     install(app)
     app.add_middleware(_BodyLimit, upload_limit=settings.max_upload_bytes)
@@ -510,13 +516,15 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     @v1.get("/parts/{part_id}/mesh.glb", tags=["parts"], summary="The part as glTF",
             response_class=Response, responses={**glb_response, **problem_responses(404)})
     def get_part_glb(part_id: str, owner: Owner) -> Response:
-        """The part mesh as binary glTF, converted to metres and Y-up."""
+        """The part mesh as binary glTF, converted to metres and Y-up; every vertex carries
+        the planar face id of its triangles (attribute ``_FACE_ID``), so a picked triangle
+        names its face."""
         owned_part(part_id, owner)
-        found = artifacts.get(part_id, "mesh.glb")
+        found = artifacts.get(part_id, planning.PART_GLB_ARTIFACT)
         if found is None:
             glb = planning.part_glb(cached_part(part_id))
-            artifacts.put(part_id, "mesh.glb", glb, GLB_MEDIA_TYPE)
-            found = artifacts.get(part_id, "mesh.glb")
+            artifacts.put(part_id, planning.PART_GLB_ARTIFACT, glb, GLB_MEDIA_TYPE)
+            found = artifacts.get(part_id, planning.PART_GLB_ARTIFACT)
             if found is None:  # pragma: no cover - deleted in between
                 return Response(glb, media_type=GLB_MEDIA_TYPE)
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{part_id}.glb")
@@ -859,9 +867,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         return RobotProgram.model_validate(out)
 
     app.include_router(v1)
-    from service import robot_files  # GET /v1/robots/{name}/urdf (issue 16)
-
-    app.include_router(robot_files.router(Owner))
+    app.include_router(robot_files.router(Owner))  # GET /v1/robots/{name}/urdf and /srdf
+    app.include_router(events_router(_owner))  # GET /v1/plans/{id}/events (issue 15)
 
     # -- operations --------------------------------------------------------------------------
     @app.get("/healthz", response_model=Health, tags=["operations"], summary="Liveness")
