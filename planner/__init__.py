@@ -7,13 +7,20 @@ Pure geometry (no HTTP, no database). The public API::
     target = planner.Target.from_face(part, face_id)
     plan = planner.plan_visibility(part, target, workspace=planner.Workspace(lo, hi))
     plan.visible_region, plan.occluded_region, plan.components, plan.contains(points)
-    plan.viewpoints            # comfortable and critical viewpoints with camera poses
+
+    from planner.viewpoints import plan_viewpoints
+    plan_viewpoints(plan)      # comfortable and critical viewpoints with camera poses
+
+The modules form a one-way stack (``docs/architecture.md``): each imports only modules
+below it, which ``tests/test_planner_layers.py`` checks.
 """
 
 from planner.errors import PartError, PlanError, TargetError, VisplanError, WorkspaceError
 from planner.part import DEFAULT_MAX_TRIANGLES, Face, Part, load_part
-from planner.region import Component, Plan, Workspace, plan_visibility
+from planner.plan import Component, Plan
+from planner.region import plan_visibility
 from planner.target import Target
+from planner.workspace import Workspace
 
 __all__ = [
     "DEFAULT_MAX_TRIANGLES",

@@ -19,7 +19,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from planner.errors import PartError
-from planner.exchange import read_mesh
+from planner.io.mesh import read_mesh
 from planner.polygon import merge_convex, plane_frame, signed_area_2d
 
 #: default limit on the number of triangles of a part (configurable per call)

@@ -14,7 +14,7 @@ import trimesh
 
 from planner.part import Part, load_part
 from planner.polygon import plane_frame
-from planner.region import Workspace
+from planner.workspace import Workspace
 from planner.target import Target
 
 #: enclosure outer size (x, y, z) and wall thickness, mm

@@ -66,6 +66,19 @@ class Target:
         """Diameter of the target's bounding box, part units."""
         return float(np.linalg.norm(np.ptp(self.polygon, axis=0)))
 
+    @property
+    def min_width(self) -> float:
+        """Width (part units) of the target's narrowest convex piece: over its edges, the
+        smallest of the largest distances of its vertices from the edge's line."""
+        best = np.inf
+        for piece in self.pieces:
+            q = self.frame.to_2d(piece)
+            e = np.roll(q, -1, axis=0) - q
+            n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+            widths = np.abs(((q[None, :, :] - q[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
+            best = min(best, float(widths.min()))
+        return max(best, 1e-300)
+
     def mesh(self) -> trimesh.Trimesh:
         """The target as a triangle mesh (front-facing), for display."""
         verts, faces, base = [], [], 0

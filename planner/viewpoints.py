@@ -60,7 +60,9 @@ import trimesh
 
 from planner.camera import Camera, look_at
 from planner.errors import VisplanError
-from planner.region import Component, Plan, winding_number
+from planner.plan import Component, Plan
+from planner.units import unit_mm_of
+from planner.winding import winding_number
 
 __all__ = [
     "ViewConstraints",
@@ -75,11 +77,6 @@ __all__ = [
 ]
 
 CONSTRAINT_NAMES = ("fov", "resolution", "depth_of_field", "max_angle")
-
-_UNIT_MM = {"mm": 1.0, "millimeter": 1.0, "millimeters": 1.0, "cm": 10.0, "m": 1000.0,
-            "meter": 1000.0, "meters": 1000.0, "in": 25.4, "inch": 25.4, "inches": 25.4,
-            "um": 1e-3, "micron": 1e-3}
-
 
 class ViewpointError(VisplanError):
     """No viewpoint satisfies the constraints (``kind="no_viewpoint"``), or bad constraint
@@ -97,13 +94,6 @@ class ViewpointError(VisplanError):
                  infeasible: Sequence["Infeasible"] = ()) -> None:
         super().__init__(message, kind=kind)
         self.infeasible = list(infeasible)
-
-
-def unit_mm_of(units: str | None) -> float:
-    """Length of one scene unit in mm for a units string (``None`` or unknown: 1, mm)."""
-    if not units:
-        return 1.0
-    return _UNIT_MM.get(str(units).strip().lower(), 1.0)
 
 
 @dataclass(frozen=True)

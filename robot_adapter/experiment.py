@@ -74,8 +74,8 @@ import trimesh
 import planner
 from planner import scenes
 from planner.camera import Camera, look_at
-from planner.exchange import write_bytes_atomic
-from planner.region import Plan
+from planner.io.files import write_bytes_atomic
+from planner.plan import Plan
 from planner.render import encode_png, measure_seen
 from planner.viewpoints import (
     ViewConstraints,

@@ -28,6 +28,8 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.datastructures import UploadFile
 from starlette.types import ASGIApp, Message as AsgiMessage, Receive, Scope, Send
 
+from planner.io.mesh import FORMAT_MEDIA_TYPES, MESH_TYPES
+from planner.io.mesh import MEDIA_TYPES as MESH_MEDIA_TYPES
 from service import planning
 from service.artifacts import ArtifactStore
 from service.config import Settings
@@ -46,24 +48,12 @@ log = logging.getLogger("visplan.api")
 
 API_VERSION = "1.0.0"
 
-#: Part formats accepted by the upload, by file extension.
-EXTENSIONS: dict[str, str] = {
-    "stl": "stl", "obj": "obj", "ply": "ply", "off": "off", "glb": "glb", "gltf": "gltf",
-    "3mf": "3mf", "step": "step", "stp": "step",
-}
-#: Part formats by media type.
-MEDIA_TYPES: dict[str, str] = {
-    "model/stl": "stl", "application/sla": "stl", "application/vnd.ms-pki.stl": "stl",
-    "model/x.stl-binary": "stl", "model/x.stl-ascii": "stl", "model/obj": "obj",
-    "model/ply": "ply", "application/ply": "ply", "model/gltf-binary": "glb",
-    "model/gltf+json": "gltf", "model/3mf": "3mf",
-    "application/vnd.ms-package.3dmanufacturing-3dmodel+xml": "3mf",
-    "model/step": "step", "application/step": "step", "model/x-off": "off",
-}
-FORMAT_MEDIA: dict[str, str] = {"stl": "model/stl", "obj": "model/obj", "ply": "model/ply",
-                                "off": "application/octet-stream", "glb": "model/gltf-binary",
-                                "gltf": "model/gltf+json", "3mf": "model/3mf",
-                                "step": "model/step"}
+#: Part formats accepted by the upload, by file extension (the planner's table).
+EXTENSIONS: dict[str, str] = {ext: "step" if ext == "stp" else ext for ext in MESH_TYPES}
+#: Part formats by media type (the planner's table).
+MEDIA_TYPES: dict[str, str] = MESH_MEDIA_TYPES
+#: The media type each part format is served with (the planner's table).
+FORMAT_MEDIA: dict[str, str] = FORMAT_MEDIA_TYPES
 PartFormat = Literal["stl", "obj", "ply", "off", "glb", "gltf", "3mf", "step"]
 GLB_MEDIA_TYPE = "model/gltf-binary"
 JSON_BODY_LIMIT = 4 * 1024 * 1024

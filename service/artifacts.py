@@ -1,48 +1,19 @@
 """Artifact files (part sources, face lists, result JSON, GLB) in the data folder.
 
-Files are written atomically: to a temporary file in the destination folder, flushed and
-fsync'ed, then moved into place with :func:`os.replace`, so a crash never leaves a partial
-file under an artifact's name. Their metadata (path, size, digest, media type) goes into the
-:class:`~service.store.JobStore`.
+Files are written atomically by :func:`planner.io.files.write_bytes_atomic` (a temporary
+file in the destination folder, flushed and fsync'ed, then moved into place with
+:func:`os.replace`), so a crash never leaves a partial file under an artifact's name.
+Their metadata (path, size, digest, media type) goes into the :class:`~service.store.JobStore`.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import time
 from pathlib import Path
 
+from planner.io.files import TMP_PREFIX, write_bytes_atomic
 from service.store import ArtifactRecord, JobStore
-
-_TMP_PREFIX = ".tmp-"
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file + fsync + ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_TMP_PREFIX + path.name + ".")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename durable too
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:  # pragma: no cover - some file systems refuse directory fsync
-        pass
 
 
 class ArtifactStore:
@@ -63,7 +34,7 @@ class ArtifactStore:
     def put(self, subject: str, name: str, data: bytes, media_type: str) -> ArtifactRecord:
         """Store ``data`` as artifact (subject, name) and record it."""
         path = self.path_for(subject, name)
-        atomic_write(path, data)
+        write_bytes_atomic(path, data)
         rec = ArtifactRecord(subject=subject, name=name,
                              path=str(path.relative_to(self.data_dir)), media_type=media_type,
                              size=len(data), sha256=hashlib.sha256(data).hexdigest(),
@@ -90,7 +61,7 @@ class ArtifactStore:
         """Delete temporary files left by a crash; returns how many were removed."""
         n = 0
         cutoff = time.time() - older_than
-        for p in self.root.glob(f"*/{_TMP_PREFIX}*"):
+        for p in self.root.glob(f"*/{TMP_PREFIX}*"):
             try:
                 if p.stat().st_mtime <= cutoff:
                     p.unlink()

@@ -18,7 +18,8 @@ import trimesh
 import oracle
 import planner
 from planner import region as region_mod
-from planner.region import CLIP_HEIGHT, PLANE_TOL, select_faces
+from planner.faces import select_faces
+from planner.region import CLIP_HEIGHT, PLANE_TOL
 from planner.silhouette import occluded_points, silhouette_faces, split_cells
 
 MESHES = Path(__file__).parent / "data" / "meshes"

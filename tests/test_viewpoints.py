@@ -280,20 +280,3 @@ def test_other_seeds_agree_with_the_oracle(scene, seed):
     assert _oracle_sees(part, target, np.array([v.position for v in vps])).all()
     beyond = np.array([v.position + BEYOND_MM * v.exit_direction for v in vps if v.kind == "critical"])
     assert not _oracle_sees(part, target, beyond).any()
-
-
-def test_plan_viewpoints_property_is_the_default_camera_result() -> None:
-    """``plan.viewpoints`` (the planner API) gives the same viewpoints as plan_viewpoints(plan)."""
-    import planner
-    from planner import scenes
-    from planner.viewpoints import plan_viewpoints
-
-    part, target, ws = scenes.figure9()
-    plan = planner.plan_visibility(part, target, ws)
-    got = plan.viewpoints
-    want = plan_viewpoints(plan)
-    assert [v.id for v in got] == [v.id for v in want]
-    assert sorted(v.kind for v in got) == ["comfortable", "comfortable", "critical", "critical"]
-    for a, b in zip(got, want):
-        assert np.allclose(a.position, b.position) and np.allclose(a.camera2object, b.camera2object)
-    assert plan.viewpoints is got  # computed once

@@ -1,0 +1,186 @@
+"""Which faces can block the target, and how each is evaluated.
+
+:func:`select_faces` gives the candidate face sets of a part (every face for an open mesh;
+front-facing, back-facing and silhouette faces for a closed solid); :func:`face_jobs`
+groups the chosen faces into :class:`FaceJob` s (a loop tree, or convex pieces);
+:func:`cull_hidden` drops the faces hidden from the whole target behind a convex piece of
+material. The regions the jobs occlude are built in :mod:`planner.occlusion`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from planner.convex import viewing_halfspaces
+from planner.part import Face, Part, face_convex_pieces
+from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame
+from planner.silhouette import applicable, silhouette_faces
+from planner.target import Target
+from planner.trees import LoopNode, face_loop_trees, plane_key, split_material, tree_face_ids
+
+
+@dataclass
+class FaceJob:
+    """One occluding face (or a nest of coplanar faces) and how to evaluate it."""
+
+    face_ids: list[int]
+    frame: PlaneFrame | None = None
+    tree: LoopNode | None = None  # the loop tree, for faces wholly in front of the target
+    pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
+    grow: float = 0.0  # > 0: the slab that much around each piece counts as occluded too
+    owner: int = 0  # index of the part it belongs to: 0 the part, 1... the extra occluders
+
+
+def select_faces(part: Part, target: Target, tol: float, clip: float,
+                 silhouette: bool = True) -> dict[str, list[Face]]:
+    """The candidate sets of faces of ``part`` that can block the target.
+
+    Only faces reaching more than ``clip`` in front of the target plane can block. For an
+    open mesh every such face is kept (``{"all": ...}``). For a closed solid a blocked sight
+    line both enters and leaves the solid, so either the faces whose outward normal points
+    toward some target point (``"front-facing"``) suffice, or those pointing away from some
+    target point (``"back-facing"``, exact once the solid itself is also removed from the
+    viewing region); with ``silhouette`` also the far smaller set of
+    ``planner.silhouette.silhouette_faces`` (``"silhouette"``: exact once the solid is
+    removed and every component the faces leave open is labelled by an exact test). The
+    caller picks the cheapest.
+    """
+    v = np.asarray(part.mesh.vertices)
+    f = np.asarray(part.mesh.faces)
+    heights = v @ target.normal - target.offset
+    tv = np.vstack(target.pieces)
+    front, back, every = [], [], []
+    for face in part.faces:
+        if heights[f[face.triangles]].max() <= clip:
+            continue
+        every.append(face)
+        s = (tv - face.centroid) @ face.normal
+        if s.max() > tol:
+            front.append(face)
+        if s.min() < -tol:
+            back.append(face)
+    if not part.watertight:
+        return {"all": every}
+    options = {"front-facing": front, "back-facing": back}
+    if silhouette and applicable(part):
+        options["silhouette"] = silhouette_faces(part, tv, target.normal, target.offset, tol, clip)
+    return options
+
+
+RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
+
+
+def jobs_cost(jobs: list["FaceJob"], prune_depth: int | None) -> int:
+    """Rough number of convex regions the jobs will need."""
+    cost = 0
+    for job in jobs:
+        if job.tree is None:
+            cost += len(job.pieces) * (2 if job.grow > 0 else 1)
+        else:
+            c = job.tree.count()
+            cost += c["convex_nodes"] if prune_depth is None else 1
+    return cost
+
+
+def convex_simple(face: Face) -> bool:
+    """A face without holes whose outline is convex: its tree is a single node, so it is
+    one convex piece and needs no tree."""
+    if len(face.loops) != 1:
+        return False
+    frame = plane_frame(face.normal, face.centroid)
+    return is_convex_2d(frame.to_2d(face.loops[0]))
+
+
+def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
+              decomposition: str = "trees") -> list[FaceJob]:
+    """Group the selected faces into evaluation jobs: with ``decomposition="trees"`` a loop
+    tree for faces wholly in front of the target (coplanar faces nested in one another's
+    holes share one tree); convex pieces from the triangles for the rest (faces that reach
+    the target plane or whose loops pinch), and for every face with ``"pieces"``."""
+    v = np.asarray(part.mesh.vertices)
+    f = np.asarray(part.mesh.faces)
+    heights = v @ target.normal - target.offset
+    treeable = []
+    jobs: list[FaceJob] = []
+    # planes holding a face with holes: a convex face there may be an island in a hole
+    holed = {plane_key(part, fc) for fc in faces if len(fc.loops) > 1}
+    for face in faces:
+        simple = len(face.triangles) > 1 and convex_simple(face)
+        if (decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip
+                and (not simple or plane_key(part, face) in holed)):
+            treeable.append(face)
+        else:
+            # a convex face without holes is its own one piece
+            pieces = [face.loops[0]] if simple else face_convex_pieces(part, face)
+            jobs.append(FaceJob(face_ids=[face.id], pieces=pieces))
+    trees, rejected = face_loop_trees(part, treeable)
+    for face in rejected:
+        jobs.append(FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))
+    for frame, top in trees:
+        jobs.append(FaceJob(face_ids=tree_face_ids(top), frame=frame, tree=top))
+    return jobs
+
+
+#: how many of the largest solid convex material pieces are tried as blockers
+MAX_BLOCKERS = 24
+#: faces with more holes than this offer no blockers (their convex pieces are narrow)
+MAX_BLOCKER_HOLES = 8
+
+
+def job_vertices(job: FaceJob) -> np.ndarray:
+    if job.tree is not None:
+        return job.frame.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
+    return np.vstack(job.pieces)
+
+
+def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
+                prune_depth: int | None) -> tuple[list[FaceJob], int]:
+    """Drop the faces hidden from the whole target behind a solid convex piece of material.
+
+    If every point of a face lies in the umbra of a convex material polygon ``M`` (every
+    sight line from it to every target point crosses ``M``, which is ``V(M, conv T)`` with
+    ``M`` taken as a window), then any sight line blocked by the face is blocked by ``M``
+    too, so the face adds nothing to the occluded region. Blockers are the largest convex
+    pieces of the material (holes as kept after pruning) of the faces in front.
+    Returns the kept jobs and the number dropped.
+    """
+    hull_t = np.vstack(target.pieces)
+    frame = target.frame
+    pts2d = frame.to_2d(hull_t)
+    t_conv = frame.to_3d(pts2d[ConvexHull(pts2d).vertices])
+    cands: list[tuple[float, int, np.ndarray]] = []
+    for k, job in enumerate(jobs):
+        if job.tree is not None:
+            if len(job.tree.children) > MAX_BLOCKER_HOLES:
+                continue  # its material is strips between holes, and splitting it costs most
+            kept = job.tree.convex.kept_polygon(prune_depth)
+            for h in job.tree.children:
+                if not (prune_depth is not None and h.level > prune_depth):
+                    kept = kept.difference(h.polygon)
+            for piece in split_material(job.frame, kept):
+                cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
+        else:
+            for piece in job.pieces:
+                cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
+    cands.sort(key=lambda c: -c[0])
+    blockers = []
+    for _, k, piece in cands[:MAX_BLOCKERS]:
+        rows = viewing_halfspaces(piece, t_conv, tol=tol)
+        if rows is not None:
+            blockers.append((k, rows))
+    if not blockers:
+        return jobs, 0
+    verts = [job_vertices(job) for job in jobs]
+    starts = np.cumsum([0] + [len(v) for v in verts[:-1]])
+    allv = np.vstack(verts)
+    hidden = np.zeros(len(jobs), dtype=bool)
+    for kb, rows in blockers:
+        inside = ((allv @ rows[:, :3].T - rows[:, 3]) <= tol).all(axis=1)
+        whole = np.logical_and.reduceat(inside, starts)
+        whole[kb] = False  # a blocker does not hide itself
+        hidden |= whole
+    keep = [job for job, h in zip(jobs, hidden) if not h]
+    return keep, len(jobs) - len(keep)

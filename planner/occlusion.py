@@ -1,0 +1,187 @@
+"""The occluded region of each face job, as CSG over the seed's loop and convex trees.
+
+For one convex target piece ``T``: a material loop occludes ``O(its convex split) − ∪ V(its
+hole loops)``, a hole loop lets through ``V(its hull) − ∪ O(its gulfs) − ∪ O(its islands)``
+(:func:`material_region`, :func:`hole_region`), and a face split into convex pieces occludes
+the union of their ``O(B, T)`` (``planner.convex``). :class:`PlanContext` holds what every
+region of a plan shares; :func:`pruned_bound` bounds what pruning gives up;
+:func:`low_layer` is the thin layer above the target plane that counts as not visible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import manifold3d
+import numpy as np
+
+from planner.booleans import box_manifold
+from planner.convex import hull_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
+from planner.csg import Node, convex_node, convex_volume, diff_node, union_node
+from planner.faces import FaceJob
+from planner.polygon import PlaneFrame
+from planner.target import Target
+from planner.trees import ConvexNode, LoopNode, split_material
+
+
+@dataclass
+class PlanContext:
+    """What every region of one plan shares: the target, the clipping box, tolerances."""
+
+    target: Target
+    front: np.ndarray
+    tol: float
+    clip: float
+    prune_depth: int | None
+    #: vertices (k, 3) of the workspace in front of the target (None when it is empty)
+    front_vertices: np.ndarray | None = None
+    #: half-spaces (q, 4) of the sight hull: the convex hull of the target and the workspace
+    #: in front of it, which holds every sight line
+    sight: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, target: Target, front: np.ndarray, tol: float, clip: float,
+           prune_depth: int | None) -> "PlanContext":
+        """The context of one plan; ``front`` (q, 4) the workspace's half-spaces."""
+        fv = polytope_vertices(front, tol)
+        sight = None if fv is None else hull_halfspaces(np.vstack([fv, *target.pieces]))
+        return cls(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth,
+                   front_vertices=fv, sight=sight)
+
+    def outside_sight(self, points: np.ndarray) -> bool:
+        """True when the points (n, 3) lie beyond one plane of the sight hull: nothing
+        among them can block a sight line."""
+        if self.sight is None:
+            return False
+        d = points @ self.sight[:, :3].T - self.sight[:, 3]
+        return bool((d > self.tol).all(axis=0).any())
+
+    def occluded(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+        """``O(B, T)`` of the convex polygon ``B`` = ``poly3d`` (k, 3) and the convex target
+        piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target;
+        None when it is empty or ``B`` lies outside the sight hull."""
+        if self.outside_sight(poly3d):
+            return None
+        rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
+        return convex_node(rows, self.front, self.tol, self.hint(poly3d, piece))
+
+    def slab(self, poly3d: np.ndarray, grow: float) -> Node | None:
+        """The convex polygon grown by ``grow`` in every direction (its Minkowski sum with a
+        cube of half-side ``grow``), clipped to the workspace in front of the target."""
+        corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
+        rows = hull_halfspaces((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3))
+        return None if rows is None else convex_node(rows, self.front, self.tol, poly3d.mean(axis=0))
+
+    def viewing(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+        """``V(H, T)`` of the convex window ``H`` = ``poly3d`` (k, 3) and the convex target
+        piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target."""
+        rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
+        return convex_node(rows, self.front, self.tol, self.hint(poly3d, piece))
+
+    def hint(self, poly3d: np.ndarray, piece: np.ndarray) -> np.ndarray:
+        """A point (3,) likely inside both ``O`` and ``V`` of ``poly3d`` and ``piece``, to
+        start the polytope's vertex search from."""
+        # points c + s d beyond the polygon's centre c, away from the target's, lie inside
+        # both O and V (for small s > 0); take the middle of the stretch of that ray that
+        # lies inside the workspace box, or just beyond c when the ray misses the box
+        c = poly3d.mean(axis=0)
+        d = c - piece.mean(axis=0)
+        d = d / max(float(np.linalg.norm(d)), 1e-300)
+        lo, hi = -self.front[3:6, 3], self.front[0:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (lo - c) / d, (hi - c) / d
+        s0 = np.nanmax(np.minimum(t1, t2))
+        s1 = np.nanmin(np.maximum(t1, t2))
+        s0 = max(s0, 0.0)
+        if np.isfinite(s0) and np.isfinite(s1) and s1 > s0:
+            return c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1))
+        return c + d * 1e4 * self.tol
+
+
+def material_region(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> Node | None:
+    """O(material loop) = O(convex split of its kept polygon) − ∪ V(kept hole loops)."""
+    kept = loop.convex.kept_polygon(ctx.prune_depth)
+    mat = union_node(ctx.occluded(p, piece) for p in split_material(frame, kept))
+    holes = [
+        hole_region(ctx, frame, h, piece)
+        for h in loop.children
+        if not (ctx.prune_depth is not None and h.level > ctx.prune_depth)
+    ]
+    return diff_node(mat, holes)
+
+
+def hole_region(ctx: PlanContext, frame: PlaneFrame, hole: LoopNode, piece: np.ndarray) -> Node | None:
+    """V(hole loop) = V(hull) − ∪ O(gulfs, which are material) − ∪ O(island loops)."""
+    view = ctx.viewing(frame.to_3d(hole.convex.hull), piece)
+    if view is None:
+        return None
+    blockers: list[Node | None] = []
+    for g in hole.convex.children:  # gulfs of a hole: material, never pruned
+        blockers.extend(ctx.occluded(p, piece) for p in split_material(frame, g.kept_polygon(ctx.prune_depth)))
+    blockers.extend(material_region(ctx, frame, isl, piece) for isl in hole.children)
+    return diff_node(view, blockers)
+
+
+def job_region(ctx: PlanContext, job: FaceJob, piece: np.ndarray) -> Node | None:
+    """The occluded region of one job for one convex target piece."""
+    if job.tree is not None:
+        return material_region(ctx, job.frame, job.tree, piece)
+    return union_node(ctx.occluded(b, piece) for b in job.pieces)
+
+
+def pruned_bound(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> float:
+    """An upper bound on the viewing-region volume that pruning gives up in this loop tree:
+    a filled hole loses at most V(hull of the hole), a filled gulf of a material polygon at
+    most O(hull of the gulf) (each clipped to the workspace in front of the target)."""
+    k = ctx.prune_depth
+    if k is None:
+        return 0.0
+    total = 0.0
+
+    def gulfs(node: ConvexNode) -> None:
+        nonlocal total
+        for ch in node.children:
+            if not ch.material and ch.depth > k:
+                total += convex_volume(ctx.occluded(frame.to_3d(ch.hull), piece))
+            else:
+                gulfs(ch)
+
+    def walk(lp: LoopNode) -> None:
+        nonlocal total
+        gulfs(lp.convex)
+        for ch in lp.children:
+            if not ch.material and ch.level > k:
+                total += convex_volume(ctx.viewing(frame.to_3d(ch.convex.hull), piece))
+            else:
+                walk(ch)
+
+    walk(loop)
+    return total
+
+
+def low_layer(target: Target, front: np.ndarray, tol: float, clip: float,
+               directions: int = 8) -> list[manifold3d.Manifold]:
+    """Convex solids whose union lies in the layer above the target plane that
+    :meth:`Plan.contains` counts as not visible (height below ``2 clip (1 + D / W)``).
+
+    The occluded regions of faces that cross the clip plane can leave the viewing region
+    only a paper-thin floor (within a few ``tol`` of the clip height) between an occluded
+    component and the visible ones; filling the layer keeps such components apart when the
+    components are labelled. Each solid is ``height <= 2 clip (1 + u·(p − c) / W)`` for a unit
+    direction ``u`` in the target plane (``c``: the target's centroid), which stays below
+    the layer's top since ``u·(p − c) <= D``.
+    """
+    c = target.centroid
+    w = target.min_width
+    out = []
+    for k in range(directions):
+        a = 2.0 * np.pi * k / directions
+        u = np.cos(a) * target.frame.u + np.sin(a) * target.frame.v
+        # height = n·p − offset <= 2 clip + (2 clip / W) u·(p − c)
+        row_n = target.normal - (2.0 * clip / w) * u
+        row_d = target.offset + 2.0 * clip - (2.0 * clip / w) * (u @ c)
+        rows = np.vstack([front, np.concatenate([row_n, [row_d]])])
+        m = box_manifold(rows, tol)
+        if not m.is_empty():
+            out.append(m)
+    return out

@@ -1,0 +1,183 @@
+"""The viewing region through the windows of a separating face, as CSG nodes.
+
+When the plane of a face with holes has the whole target on one side and the whole
+workspace on the other, every sight line crosses it once, through a hole or around its
+outline: :func:`window_plan` plans each window on its own (with the chimneys and reach
+tests of :mod:`planner.windows`) and returns their disjoint union; :func:`find_separator`
+finds the face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import manifold3d
+import numpy as np
+import shapely
+
+from planner import windows
+from planner.booleans import to_trimesh, union
+from planner.convex import hull_halfspaces, viewing_halfspaces
+from planner.csg import Node, convex_node, diff_node, inter_node, union_node, union_nodes
+from planner.faces import FaceJob, job_vertices
+from planner.occlusion import PlanContext, hole_region, job_region, pruned_bound
+from planner.part import Face, Part
+from planner.polygon import plane_frame
+from planner.trees import LoopNode, face_loop_trees, split_material
+
+#: ``progress(fraction, stage)``: fraction in [0, 1], the stage's name
+ProgressFn = Callable[[float, str], None]
+
+
+@dataclass
+class WindowPlan:
+    """The viewing region as the disjoint union of window regions (``planner.windows``):
+    their CSG nodes and the union of their solids (before any solid is removed)."""
+
+    regions: list[Node]
+    seen: manifold3d.Manifold
+    separator_face: int
+    chimneys: int
+    reached: int
+    bound: float
+
+
+def flat_material(job: FaceJob, sep: windows.Separator, tol: float) -> Any:
+    """The job's material as a shapely polygon in the separator's plane coordinates when the
+    job lies in a plane parallel to it (else None): its loop tree's material loops less
+    their holes, or the union of its convex pieces."""
+    v = job_vertices(job)
+    h = sep.heights(v)
+    if h.max() - h.min() > tol:
+        return None
+    to2d = sep.frame.to_2d
+    if job.tree is None:
+        return shapely.union_all([shapely.Polygon(to2d(p)) for p in job.pieces])
+
+    def ring(loop: LoopNode) -> np.ndarray:
+        return to2d(job.frame.to_3d(np.asarray(loop.polygon.exterior.coords)))
+
+    def material(loop: LoopNode) -> Any:
+        # the loop less its holes; what stands on islands inside a hole is added back
+        poly = shapely.Polygon(ring(loop), [ring(h) for h in loop.children])
+        islands = [material(i) for h in loop.children for i in h.children]
+        return shapely.union_all([poly, *islands]) if islands else poly
+
+    return material(job.tree)
+
+
+def find_separator(ctx: PlanContext, parts: list[Part]) -> tuple[int, Face, windows.Separator] | None:
+    """The face with holes whose plane separates the target from the workspace, the one
+    nearest the target (the first plate a sight line crosses): its part's index, the face
+    and the separator; None when no face does."""
+    tv = np.vstack(ctx.target.pieces)
+    fv = ctx.front_vertices
+    if fv is None:
+        return None
+    best = None
+    for owner, p in enumerate(parts):
+        for f in p.faces:
+            if len(f.loops) < 2:
+                continue
+            sep = windows.separator(plane_frame(f.normal, f.centroid), tv, fv, ctx.tol)
+            if sep is not None:
+                key = (float(sep.heights(tv).max()), f.area)
+                if best is None or key > best[0]:
+                    best = (key, owner, f, sep)
+    return None if best is None else best[1:]
+
+
+def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
+                 found: tuple[int, Face, windows.Separator], check: Callable[[int], None],
+                 report: ProgressFn) -> WindowPlan | None:
+    """The window regions of the separating face ``found`` (:func:`find_separator`); None
+    when its loops make no tree. The face need not be among the jobs: any face blocks.
+    ``check(n)`` is called with the running count of convex regions before each window's
+    booleans (it raises when there are too many); ``report`` gets the progress."""
+    tv = np.vstack(ctx.target.pieces)
+    owner, face, sep = found
+    part = parts[owner]
+    k = next((i for i, j in enumerate(jobs)
+              if j.tree is not None and j.owner == owner and face.id in j.face_ids), None)
+    if k is not None:  # its loop tree, with any coplanar islands, is a job already
+        job = jobs[k]
+        frame, root = job.frame, job.tree
+        others = [j for i, j in enumerate(jobs) if i != k]
+    else:
+        trees, rejected = face_loop_trees(part, [face])
+        if rejected or len(trees) != 1:
+            return None
+        frame, root = trees[0]
+        others = list(jobs)
+    if root.face_id is None:
+        return None
+    face = part.faces[root.face_id]
+    occluders = windows.Occluders.of(sep, [job_vertices(j) for j in others],
+                                     [flat_material(j, sep, ctx.tol) for j in others])
+    max_height = float(sep.heights(ctx.front_vertices).min())
+    index = None
+    pieces = ctx.target.pieces
+    out: list[Node] = []
+    solids: list[manifold3d.Manifold] = []
+    chimneys = reached = count = 0
+    used: set[int] = set()  # indices into others of the occluders some window keeps
+
+    def window(view: Node | None, polygon: Any, stages: list[windows.Stage], exterior: bool) -> None:
+        nonlocal reached, count
+        if view is None:
+            return
+        check(count + view.count())
+        seen = view.manifold()
+        if seen.is_empty():
+            return
+        # (the walls on a cavity's boundary drop out there; those of a non-convex hole that
+        # stand inside its hull stay)
+        hit = windows.reaches(sep, tv, occluders, polygon, stages, ctx.tol, exterior=exterior)
+        if hit.any():
+            # and only what lies in the hull of the target and the window's viewpoints
+            rows = hull_halfspaces(np.vstack([tv, to_trimesh(seen).vertices]))
+            if rows is not None:
+                hit &= ~occluders.outside(rows, ctx.tol)
+        occ = [job_region(ctx, j, piece) for j, h in zip(others, hit) if h for piece in pieces]
+        occ = [o for o in occ if o is not None]
+        reached += int(hit.sum())
+        used.update(np.flatnonzero(hit).tolist())
+        node = diff_node(view, occ)
+        if node is not None:
+            count += node.count()
+            check(count)
+            out.append(node)
+            solids.append(seen - union_nodes(occ, ctx.target.centroid) if occ else seen)
+
+    prune = ctx.prune_depth
+    for i, hole in enumerate(root.children):
+        if i % 20 == 0:
+            report(0.05 + 0.6 * i / (len(root.children) + 1), "windows")
+        if prune is not None and hole.level > prune:
+            continue
+        stages: list[windows.Stage] = []
+        if not hole.children and hole.face_id == root.face_id:
+            index = index or windows.MeshIndex.of(part)
+            stages = windows.chimney(part, sep, face.loops[1 + i], {face.id}, max_height, ctx.tol, index).stages
+        chimneys += bool(stages)
+        views = [hole_region(ctx, frame, hole, piece) for piece in pieces]
+        # the stages' V(h_i): half-spaces, merged into the hole's own when that is convex
+        rows = [r for s in stages for piece in pieces
+                if (r := viewing_halfspaces(s.loop, piece, tol=ctx.tol)) is not None]
+        hint = ctx.hint(stages[-1].loop, pieces[0]) if stages else None
+        if rows and all(n is not None and n.op == "convex" for n in views):
+            view = convex_node(np.vstack([n.rows for n in views] + rows), ctx.front, ctx.tol, hint)
+        else:
+            view = inter_node(views + ([convex_node(np.vstack(rows), ctx.front, ctx.tol, hint)] if rows else []))
+        window(view, hole.polygon, stages, False)
+    kept = root.convex.kept_polygon(prune)
+    front_node = convex_node(np.zeros((0, 4)), ctx.front, ctx.tol)
+    outer = [union_node(ctx.occluded(p, piece) for p in split_material(frame, kept)) for piece in pieces]
+    window(diff_node(front_node, outer), kept, [], True)
+    # volume given up by pruning: the separator's filled holes, and the filled holes of the
+    # trees some window keeps (the others change nothing)
+    trees = [(frame, root)] + [(others[i].frame, others[i].tree) for i in sorted(used) if others[i].tree is not None]
+    bound = sum(pruned_bound(ctx, fr, t, p) for fr, t in trees for p in pieces)
+    return WindowPlan(regions=out, seen=union(solids), separator_face=face.id, chimneys=chimneys,
+                       reached=reached, bound=bound)
