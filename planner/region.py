@@ -342,7 +342,12 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     """The occluded region as one solid: the union of every target piece's regions (each
     union built neighbours first) and of the ``extra`` solids, clipped to ``front_box``."""
     per_piece = [union_nodes(nodes, target.centroid) for nodes in by_piece.values()]
-    return union(per_piece + extra) ^ front_box
+    occluded = union(per_piece + extra) ^ front_box
+    # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
+    # lazy operand that nothing else holds into its parent's batch, which changes the
+    # result in the last bits (and the meshes' triangles) against evaluating it on its own
+    occluded.volume()
+    return occluded
 
 
 @dataclass
