@@ -16,7 +16,7 @@ import pytest
 import sqlalchemy as sa
 
 import planner.scenes
-from service import artifacts as artifacts_mod
+from planner.io import files as atomic_files
 from service.artifacts import ArtifactStore
 from service.store import (CANCELED, FAILED, QUEUED, RUNNING, SUCCEEDED, IdempotencyConflict,
                            NewJob, PartRecord, SqlJobStore)
@@ -184,7 +184,7 @@ def test_artifacts_are_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     def crash(src: str, dst: str) -> None:
         raise OSError("disk gone mid-write")
 
-    monkeypatch.setattr(artifacts_mod.os, "replace", crash)
+    monkeypatch.setattr(atomic_files.os, "replace", crash)  # the writer artifacts use
     with pytest.raises(OSError):
         arts.put("pln_1", "result.json", b'{"ok": 2, "partial": true}', "application/json")
     monkeypatch.undo()
