@@ -76,7 +76,9 @@ def concatenate(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:
         return meshes[0]
     if not meshes:
         return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), process=False)
-    return trimesh.util.concatenate(meshes)
+    out = trimesh.util.concatenate(meshes)
+    assert isinstance(out, trimesh.Trimesh)  # triangle meshes concatenate to one
+    return out
 
 
 def box_manifold(rows: np.ndarray, tol: float) -> manifold3d.Manifold:

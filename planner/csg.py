@@ -29,11 +29,11 @@ class Node:
     """
 
     op: str
+    lo: np.ndarray
+    hi: np.ndarray
     rows: np.ndarray | None = None
     verts: np.ndarray | None = None
-    parts: list["Node"] = field(default_factory=list)
-    lo: np.ndarray = field(default=None)  # type: ignore[assignment]
-    hi: np.ndarray = field(default=None)  # type: ignore[assignment]
+    parts: list[Node] = field(default_factory=list)
 
     def count(self) -> int:
         """Number of convex leaves."""
@@ -42,6 +42,7 @@ class Node:
     def manifold(self) -> manifold3d.Manifold:
         """The region as a manifold3d solid."""
         if self.op == "convex":
+            assert self.verts is not None  # a convex node always has its vertices
             return manifold_hull(self.verts)
         if self.op == "union":
             return union([p.manifold() for p in self.parts])
@@ -63,6 +64,7 @@ class Node:
             return out
         q = pts[near]
         if self.op == "convex":
+            assert self.rows is not None  # a convex node always has its half-spaces
             d = (q @ self.rows[:, :3].T - self.rows[:, 3]).max(axis=1)
             res = d <= tol if inclusive else d <= -tol
         elif self.op == "union":
@@ -85,6 +87,7 @@ class Node:
     def to_summary(self) -> dict[str, Any]:
         """Operation counts, for the JSON result."""
         if self.op == "convex":
+            assert self.rows is not None
             return {"op": "convex", "planes": int(len(self.rows))}
         return {"op": self.op, "parts": [p.to_summary() for p in self.parts]}
 
@@ -124,8 +127,9 @@ def union_node(nodes: Iterable[Node | None]) -> Node | None:
 def inter_node(nodes: Iterable[Node | None]) -> Node | None:
     """The intersection of the nodes; None when one of them is empty (None) or their bounds
     do not meet."""
-    parts = list(nodes)
-    if not parts or any(n is None for n in parts):
+    given = list(nodes)
+    parts = [n for n in given if n is not None]
+    if not parts or len(parts) < len(given):
         return None
     if len(parts) == 1:
         return parts[0]
@@ -159,7 +163,9 @@ def anchor(node: Node, centre: np.ndarray) -> np.ndarray:
     """The vertex (3,) nearest ``centre`` (3,) of the node's first convex leaf."""
     while node.op != "convex":
         node = node.parts[0]
-    return node.verts[np.argmin(np.linalg.norm(node.verts - centre, axis=1))]
+    verts = node.verts
+    assert verts is not None
+    return np.asarray(verts[np.argmin(np.linalg.norm(verts - centre, axis=1))])
 
 
 def any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
@@ -171,16 +177,21 @@ def any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
         if len(chunk) == 0:
             continue
         pts = q[chunk]
-        near = ((pts[:, None, :] >= lo[None] - tol) & (pts[:, None, :] <= hi[None] + tol)).all(axis=2)
+        near = np.asarray(((pts[:, None, :] >= lo[None] - tol) & (pts[:, None, :] <= hi[None] + tol)).all(axis=2))
         cand = np.flatnonzero(near.any(axis=0))
         if len(cand) == 0:
             continue
-        sub = [nodes[c].rows for c in cand]
+        sub = [_rows(nodes[c]) for c in cand]
         r = np.vstack(sub)
-        s = np.cumsum([0] + [len(x) for x in sub[:-1]])
+        s = np.cumsum(np.array([0] + [len(x) for x in sub[:-1]]))
         worst = np.maximum.reduceat(pts @ r[:, :3].T - r[:, 3], s, axis=1)
         out[chunk] = ((worst <= tol) & near[:, cand]).any(axis=1)
     return out
+
+
+def _rows(node: Node) -> np.ndarray:
+    assert node.rows is not None, "a convex node has half-spaces"
+    return node.rows
 
 
 def convex_volume(node: Node | None) -> float:

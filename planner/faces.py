@@ -33,6 +33,12 @@ class FaceJob:
     grow: float = 0.0  # > 0: the slab that much around each piece counts as occluded too
     owner: int = 0  # index of the part it belongs to: 0 the part, 1... the extra occluders
 
+    @property
+    def plane(self) -> PlaneFrame:
+        """The frame of a loop-tree job's plane (jobs of convex pieces have none)."""
+        assert self.frame is not None, "only a loop-tree job has a plane frame"
+        return self.frame
+
 
 def select_faces(part: Part, target: Target, tol: float, clip: float,
                  silhouette: bool = True) -> dict[str, list[Face]]:
@@ -132,7 +138,7 @@ MAX_BLOCKER_HOLES = 8
 
 def job_vertices(job: FaceJob) -> np.ndarray:
     if job.tree is not None:
-        return job.frame.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
+        return job.plane.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
     return np.vstack(job.pieces)
 
 
@@ -160,7 +166,7 @@ def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
             for h in job.tree.children:
                 if not (prune_depth is not None and h.level > prune_depth):
                     kept = kept.difference(h.polygon)
-            for piece in split_material(job.frame, kept):
+            for piece in split_material(job.plane, kept):
                 cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
         else:
             for piece in job.pieces:

@@ -94,8 +94,8 @@ class PlanContext:
         s1 = np.nanmin(np.maximum(t1, t2))
         s0 = max(s0, 0.0)
         if np.isfinite(s0) and np.isfinite(s1) and s1 > s0:
-            return c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1))
-        return c + d * 1e4 * self.tol
+            return np.asarray(c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1)))
+        return np.asarray(c + d * 1e4 * self.tol)
 
 
 def material_region(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> Node | None:
@@ -125,7 +125,7 @@ def hole_region(ctx: PlanContext, frame: PlaneFrame, hole: LoopNode, piece: np.n
 def job_region(ctx: PlanContext, job: FaceJob, piece: np.ndarray) -> Node | None:
     """The occluded region of one job for one convex target piece."""
     if job.tree is not None:
-        return material_region(ctx, job.frame, job.tree, piece)
+        return material_region(ctx, job.plane, job.tree, piece)
     return union_node(ctx.occluded(b, piece) for b in job.pieces)
 
 

@@ -68,7 +68,7 @@ class Plan:
     warnings: list[str]
     regions: list[Node] = field(repr=False, default_factory=list)
     solids: list[trimesh.Trimesh] = field(repr=False, default_factory=list)
-    front: np.ndarray = field(repr=False, default=None)  # type: ignore[assignment]
+    front: np.ndarray = field(repr=False, default=None)  # type: ignore[arg-type]  # always given by plan_visibility
     tol: float = 0.0
     trees: list[dict[str, Any]] = field(repr=False, default_factory=list)
     prune_depth: int | None = None
@@ -104,7 +104,7 @@ class Plan:
         inside &= height > 2.0 * self.clip * (1.0 + dist / self.target.min_width)
         idx = np.flatnonzero(inside)
         if len(idx) == 0:
-            return inside
+            return np.asarray(inside)
         q = p[idx]
         live = np.ones(len(q), dtype=bool)
         convex = [r for r in self.regions if r.op == "convex"]
@@ -119,7 +119,7 @@ class Plan:
                 sub = np.flatnonzero(live)
                 live[sub[winding_number(solid, q[sub]) > 0.5]] = False
         inside[idx] = live
-        return inside
+        return np.asarray(inside)
 
     def summary(self) -> dict[str, Any]:
         """A JSON-serialisable summary: part, target, workspace, regions, stats, warnings."""

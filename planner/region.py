@@ -170,6 +170,7 @@ def _plan(
     if wplan is not None:
         occluded = union([front_box - wplan.seen, *extra]) ^ front_box
         front_node = convex_node(np.zeros((0, 4)), front, tol)
+        assert front_node is not None  # a window plan has viewpoints in front of the target
         regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
     else:
         occluded = _occluded_solid(by_piece, extra, front_box, target)
@@ -273,6 +274,7 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
             key = (cost, RULE_RANK[rule])
             if best is None or key < best[0]:
                 best = (key, rule, cand, hidden, len(faces))
+        assert best is not None  # "all" or "front-facing" is always an option
         _, rule, cand, hidden, n_faces = best
         if rule in ("back-facing", "silhouette"):
             sel.solids.append((p, solid))
@@ -316,7 +318,7 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     bound = 0.0
     for job in jobs:
         if job.tree is not None:
-            bound += sum(pruned_bound(ctx, job.frame, job.tree, piece) for piece in target.pieces)
+            bound += sum(pruned_bound(ctx, job.plane, job.tree, piece) for piece in target.pieces)
     total = max(1, len(jobs) * len(target.pieces))
     done = 0
     for j, piece in enumerate(target.pieces):

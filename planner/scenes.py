@@ -14,8 +14,8 @@ import trimesh
 
 from planner.part import Part, load_part
 from planner.polygon import plane_frame
-from planner.workspace import Workspace
 from planner.target import Target
+from planner.workspace import Workspace
 
 #: enclosure outer size (x, y, z) and wall thickness, mm
 ENCLOSURE = (100.0, 100.0, 60.0)

@@ -577,7 +577,7 @@ def plan_viewpoints(
                 inside = plan.contains(Q[idx])
                 idx2 = idx[inside]
                 if len(plan.components) > 1 and len(idx2):
-                    inside2 = winding_number(comp.mesh, Q[idx2]) > 0.5
+                    inside2 = winding_number(comp.mesh, Q[idx2]) > 0.5  # noqa: B023 - called in this iteration
                     idx2 = idx2[inside2]
                 ok[:] = False
                 ok[idx2] = True

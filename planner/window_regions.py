@@ -56,7 +56,7 @@ def flat_material(job: FaceJob, sep: windows.Separator, tol: float) -> Any:
         return shapely.union_all([shapely.Polygon(to2d(p)) for p in job.pieces])
 
     def ring(loop: LoopNode) -> np.ndarray:
-        return to2d(job.frame.to_3d(np.asarray(loop.polygon.exterior.coords)))
+        return to2d(job.plane.to_3d(np.asarray(loop.polygon.exterior.coords)))
 
     def material(loop: LoopNode) -> Any:
         # the loop less its holes; what stands on islands inside a hole is added back
@@ -102,7 +102,8 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
               if j.tree is not None and j.owner == owner and face.id in j.face_ids), None)
     if k is not None:  # its loop tree, with any coplanar islands, is a job already
         job = jobs[k]
-        frame, root = job.frame, job.tree
+        assert job.tree is not None  # k picks a loop-tree job
+        frame, root = job.plane, job.tree
         others = [j for i, j in enumerate(jobs) if i != k]
     else:
         trees, rejected = face_loop_trees(part, [face])
@@ -115,6 +116,7 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
     face = part.faces[root.face_id]
     occluders = windows.Occluders.of(sep, [job_vertices(j) for j in others],
                                      [flat_material(j, sep, ctx.tol) for j in others])
+    assert ctx.front_vertices is not None  # find_separator found a separator
     max_height = float(sep.heights(ctx.front_vertices).min())
     index = None
     pieces = ctx.target.pieces
@@ -139,8 +141,8 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
             rows = hull_halfspaces(np.vstack([tv, to_trimesh(seen).vertices]))
             if rows is not None:
                 hit &= ~occluders.outside(rows, ctx.tol)
-        occ = [job_region(ctx, j, piece) for j, h in zip(others, hit) if h for piece in pieces]
-        occ = [o for o in occ if o is not None]
+        found_occ = [job_region(ctx, j, piece) for j, h in zip(others, hit) if h for piece in pieces]
+        occ = [o for o in found_occ if o is not None]
         reached += int(hit.sum())
         used.update(np.flatnonzero(hit).tolist())
         node = diff_node(view, occ)
@@ -167,7 +169,8 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
                 if (r := viewing_halfspaces(s.loop, piece, tol=ctx.tol)) is not None]
         hint = ctx.hint(stages[-1].loop, pieces[0]) if stages else None
         if rows and all(n is not None and n.op == "convex" for n in views):
-            view = convex_node(np.vstack([n.rows for n in views] + rows), ctx.front, ctx.tol, hint)
+            own = [n.rows for n in views if n is not None and n.rows is not None]  # all of them here
+            view = convex_node(np.vstack(own + rows), ctx.front, ctx.tol, hint)
         else:
             view = inter_node(views + ([convex_node(np.vstack(rows), ctx.front, ctx.tol, hint)] if rows else []))
         window(view, hole.polygon, stages, False)
@@ -177,7 +180,7 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
     window(diff_node(front_node, outer), kept, [], True)
     # volume given up by pruning: the separator's filled holes, and the filled holes of the
     # trees some window keeps (the others change nothing)
-    trees = [(frame, root)] + [(others[i].frame, others[i].tree) for i in sorted(used) if others[i].tree is not None]
+    trees = [(frame, root)] + [(j.plane, j.tree) for j in (others[i] for i in sorted(used)) if j.tree is not None]
     bound = sum(pruned_bound(ctx, fr, t, p) for fr, t in trees for p in pieces)
     return WindowPlan(regions=out, seen=union(solids), separator_face=face.id, chimneys=chimneys,
                        reached=reached, bound=bound)
