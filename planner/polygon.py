@@ -8,6 +8,7 @@ counter-clockwise; they are re-oriented as needed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mapbox_earcut
@@ -185,7 +186,8 @@ def convex_pieces(frame: PlaneFrame, outer2d: np.ndarray, holes2d: list[np.ndarr
 
 
 def validate_polygon(
-    points: np.ndarray, holes: list[np.ndarray] | tuple = (), *, rel_tol: float = 1e-6
+    points: np.ndarray | Sequence[Sequence[float]], holes: Sequence[np.ndarray] = (), *,
+    rel_tol: float = 1e-6
 ) -> tuple[PlaneFrame, np.ndarray, list[np.ndarray]]:
     """Check that a 3-D polygon with holes is a usable planar target.
 

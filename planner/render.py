@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import shapely
@@ -228,14 +228,15 @@ class Scene:
             owner.append(np.full(len(f), i, dtype=np.int64))
             off += len(v)
         if faces:
-            self._mesh = trimesh.Trimesh(np.vstack(verts), np.vstack(faces), process=False)
+            mesh = trimesh.Trimesh(np.vstack(verts), np.vstack(faces), process=False)
+            self._mesh: trimesh.Trimesh | None = mesh
             self._owner = np.concatenate(owner)
-            tri = self._mesh.triangles
+            tri = mesh.triangles
             self._p0 = tri[:, 0, :]
             n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             nn = np.linalg.norm(n, axis=1, keepdims=True)
             self._normals = np.divide(n, nn, out=np.zeros_like(n), where=nn > 0)
-            self._intersector = _make_intersector(self._mesh)
+            self._intersector = _make_intersector(mesh)
         else:
             self._mesh = None
             self._owner = np.zeros(0, dtype=np.int64)
@@ -328,6 +329,7 @@ class Scene:
             f = np.where(lit, ambient + (1.0 - ambient) * cosang, 1.0)
             rgb[idx] = col * f[:, None]
         if np.any(tgt_first):
+            assert self.target is not None  # only a target is hit first
             idx = np.nonzero(tgt_first)[0]
             label[idx] = TARGET
             cosang = np.abs(dn[idx] @ self.target.normal)
@@ -339,6 +341,7 @@ class Scene:
         if np.any(mesh_first):
             normal[mesh_first] = self._normals[tri[mesh_first]]
         if np.any(tgt_first):
+            assert self.target is not None
             normal[tgt_first] = self.target.normal
         return rgb, label, t, normal
 
@@ -359,9 +362,10 @@ def scene_for(
     return Scene(objs, target=tgt)
 
 
-def _make_intersector(mesh: trimesh.Trimesh):
+def _make_intersector(mesh: trimesh.Trimesh) -> Any:
+    """trimesh's Embree ray intersector for the mesh, or its numpy one without Embree."""
     try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector  # type: ignore
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
 
         return RayMeshIntersector(mesh)
     except Exception:  # embreex missing or broken: numpy fallback (float64, slower)
@@ -635,7 +639,7 @@ def render_png(
     camera: Camera,
     camera2object: np.ndarray,
     scene: Scene | Iterable[SceneObject | trimesh.Trimesh] | trimesh.Trimesh,
-    **kwargs,
+    **kwargs: Any,
 ) -> bytes:
     """:func:`render` then :func:`encode_png`: PNG bytes at the camera's resolution."""
     return encode_png(render(camera, camera2object, scene, **kwargs))
@@ -703,7 +707,7 @@ def measure_seen(
     T = _check_pose(camera2object)
     tgt = TargetPolygon(target_polygon, holes)
     if occluder_mesh is None:
-        meshes: list = []
+        meshes: list[trimesh.Trimesh] = []
     elif isinstance(occluder_mesh, trimesh.Trimesh):
         meshes = [occluder_mesh]
     else:
@@ -714,12 +718,12 @@ def measure_seen(
         return SeenFraction(0.0, 0, 0, 1.0, 0.0)
     # image-space extent of the target: dense samples of its boundary
     loops = [tgt.polygon] + list(tgt.holes)
-    pts = []
+    samples = []
     for L in loops:
         Q = np.roll(L, -1, axis=0)
         w = np.linspace(0.0, 1.0, 65)[:-1]
-        pts.append((L[:, None, :] * (1 - w)[None, :, None] + Q[:, None, :] * w[None, :, None]).reshape(-1, 3))
-    pts = np.vstack(pts)
+        samples.append((L[:, None, :] * (1 - w)[None, :, None] + Q[:, None, :] * w[None, :, None]).reshape(-1, 3))
+    pts = np.vstack(samples)
     pc = (pts - eye) @ T[:3, :3]
     lo_img = np.array([-0.5, -0.5])
     hi_img = np.array([camera.width - 0.5, camera.height - 0.5])

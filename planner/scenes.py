@@ -8,6 +8,8 @@ Units are millimetres.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import manifold3d
 import numpy as np
 import trimesh
@@ -29,7 +31,7 @@ LARGE_HOLE = ((42.0, 18.0), (82.0, 18.0), (82.0, 40.0), (64.0, 40.0), (64.0, 58.
 CUBE = ((40.0, 30.0, WALL), 20.0)
 
 
-def _prism(xy: np.ndarray, z0: float, z1: float) -> manifold3d.Manifold:
+def _prism(xy: np.ndarray | Sequence[tuple[float, float]], z0: float, z1: float) -> manifold3d.Manifold:
     cs = manifold3d.CrossSection([np.asarray(xy, dtype=np.float64)])
     return manifold3d.Manifold.extrude(cs, z1 - z0).translate([0.0, 0.0, z0])
 

@@ -29,6 +29,8 @@ of the faces (the counter's threaded studs: 2,125 of 23,059 front-facing faces).
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import trimesh
 
@@ -163,7 +165,8 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     merged.merge_vertices()  # keeps the triangle order
     groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
                                                 min_len=1)
-    return [merged.submesh([g], append=True) for g in groups]
+    # one group each, appended: every submesh is a single Trimesh
+    return [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
 
 
 def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: list[np.ndarray],

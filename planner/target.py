@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -89,7 +91,7 @@ class Target:
             base += k
         return trimesh.Trimesh(np.vstack(verts), np.array(faces, dtype=np.int64), process=False)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable description."""
         return {
             "face_id": self.face_id,
@@ -103,7 +105,8 @@ class Target:
 
     @classmethod
     def from_polygon(
-        cls, points: np.ndarray | list, holes: tuple | list = (), *, rel_tol: float = 1e-6
+        cls, points: np.ndarray | Sequence[Sequence[float]], holes: Sequence[np.ndarray] = (), *,
+        rel_tol: float = 1e-6
     ) -> "Target":
         """A target from an explicit polygon (n, 3), counter-clockwise seen from the front,
         with optional holes. Raises :class:`TargetError` for a polygon that is not planar

@@ -228,7 +228,7 @@ def _face_tree(face: Face, frame: PlaneFrame) -> LoopNode | None:
     return tree
 
 
-def plane_key(part: Part, face: Face) -> tuple:
+def plane_key(part: Part, face: Face) -> tuple[Any, ...]:
     """A hashable key shared by the faces of a part that lie in one plane, facing one way."""
     return tuple(np.round(face.normal, 6)) + (round(face.offset / max(part.scale, 1e-300), 7),)
 
@@ -240,7 +240,7 @@ def face_loop_trees(part: Part, faces: list[Face]) -> tuple[list[tuple[PlaneFram
     Returns the trees with the frame of their plane, and the faces whose loops do not
     rebuild their area (pinched boundaries), which get no tree.
     """
-    groups: dict[tuple, list[Face]] = {}
+    groups: dict[tuple[Any, ...], list[Face]] = {}
     for face in faces:
         groups.setdefault(plane_key(part, face), []).append(face)
     out: list[tuple[PlaneFrame, LoopNode]] = []

@@ -240,7 +240,7 @@ class Infeasible:
                 "satisfiable_alone": self.satisfiable_alone, "message": self.message}
 
 
-class ViewpointList(list):
+class ViewpointList(list[Viewpoint]):
     """``list[Viewpoint]`` with ``.infeasible``: the components/kinds with no viewpoint."""
 
     infeasible: list[Infeasible]
@@ -324,7 +324,8 @@ def _target_samples(plan: Plan, per_edge: int = 48) -> np.ndarray:
 def _occluding_triangles(plan: Plan) -> tuple[np.ndarray, list[tuple[str, int]]]:
     """Triangles (t, 3, 3) of the part and occluders in front of the target, and per
     triangle (part label, face id)."""
-    tris, owners = [], []
+    tris: list[np.ndarray] = []
+    owners: list[tuple[str, int]] = []
     eps = 1e-9 * plan.workspace.diagonal
     for k, p in enumerate([plan.part, *plan.occluders]):
         label = "part" if k == 0 else f"occluder{k - 1}"
@@ -399,6 +400,7 @@ def evaluate_constraints(
     if "max_angle" in act:
         cosang = np.clip((-zc) @ t.normal, -1.0, 1.0)
         ang = np.degrees(np.arccos(cosang))
+        assert constraints.max_angle_deg is not None  # active
         lim = float(constraints.max_angle_deg)
         out["max_angle"] = {"value": ang, "limit": lim, "slack": lim - ang, "satisfied": ang <= lim}
     need_cam = [a for a in act if a != "max_angle"]
@@ -410,6 +412,7 @@ def evaluate_constraints(
     pc = np.einsum("nji,nkj->nki", R, verts[None] - P[:, None, :])  # (n, v, 3) camera coords
     if "fov" in act:
         uv = camera.project(pc.reshape(-1, 3)).reshape(len(P), -1, 2)
+        assert constraints.fov_margin_px is not None  # active
         m = float(constraints.fov_margin_px)
         with np.errstate(invalid="ignore"):
             s = np.minimum.reduce([uv[..., 0] + 0.5, camera.width - 0.5 - uv[..., 0],
@@ -430,6 +433,7 @@ def evaluate_constraints(
         JE = np.einsum("npij,njk->npik", J, Ec)  # (n, p, 2, 2)
         sv = np.linalg.svd(JE, compute_uv=False)[..., -1]
         sv = np.where(Z > 0, sv, 0.0).min(axis=1)
+        assert constraints.min_px_per_unit is not None  # active
         lim = float(constraints.min_px_per_unit)
         out["resolution"] = {"value": sv, "limit": lim, "slack": sv - lim, "satisfied": sv >= lim}
     if "depth_of_field" in act:
@@ -498,7 +502,7 @@ def _conflicts(region_ok: np.ndarray, sat: dict[str, np.ndarray]) -> tuple[list[
 def plan_viewpoints(
     plan: Plan,
     camera: Camera | None = None,
-    constraints: ViewConstraints | dict | None = None,
+    constraints: ViewConstraints | dict[str, Any] | None = None,
     roll: float = 0.0,
     seed: int = 0,
     min_distance: float | None = None,

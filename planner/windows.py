@@ -271,7 +271,7 @@ class Occluders:
         if len(self.vertices) == 0:
             return np.zeros(0, dtype=bool)
         d = self.stacked @ rows[:, :3].T - rows[:, 3]
-        return (np.minimum.reduceat(d, self.starts, axis=0) > tol).any(axis=1)
+        return np.asarray((np.minimum.reduceat(d, self.starts, axis=0) > tol).any(axis=1))
 
 
 def reaches(sep: Separator, target_vertices: np.ndarray, occ: Occluders, window: Polygon,
