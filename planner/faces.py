@@ -79,7 +79,7 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
 RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
 
 
-def jobs_cost(jobs: list["FaceJob"], prune_depth: int | None) -> int:
+def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:
     """Rough number of convex regions the jobs will need."""
     cost = 0
     for job in jobs:
@@ -137,6 +137,7 @@ MAX_BLOCKER_HOLES = 8
 
 
 def job_vertices(job: FaceJob) -> np.ndarray:
+    """The job's vertices (k, 3), part units: its tree's outer loop, or all its pieces'."""
     if job.tree is not None:
         return job.plane.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
     return np.vstack(job.pieces)

@@ -41,7 +41,7 @@ class PlanContext:
 
     @classmethod
     def of(cls, target: Target, front: np.ndarray, tol: float, clip: float,
-           prune_depth: int | None) -> "PlanContext":
+           prune_depth: int | None) -> PlanContext:
         """The context of one plan; ``front`` (q, 4) the workspace's half-spaces."""
         fv = polytope_vertices(front, tol)
         sight = None if fv is None else hull_halfspaces(np.vstack([fv, *target.pieces]))

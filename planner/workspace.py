@@ -33,7 +33,7 @@ class Workspace:
         object.__setattr__(self, "hi", hi)
 
     @classmethod
-    def around(cls, part: Part, factor: float = 3.0) -> "Workspace":
+    def around(cls, part: Part, factor: float = 3.0) -> Workspace:
         """A cube centred on the part's bounding box, ``factor`` times its largest extent."""
         b = part.bounds
         centre = b.mean(axis=0)
