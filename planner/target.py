@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -66,6 +68,19 @@ class Target:
         """Diameter of the target's bounding box, part units."""
         return float(np.linalg.norm(np.ptp(self.polygon, axis=0)))
 
+    @property
+    def min_width(self) -> float:
+        """Width (part units) of the target's narrowest convex piece: over its edges, the
+        smallest of the largest distances of its vertices from the edge's line."""
+        best = np.inf
+        for piece in self.pieces:
+            q = self.frame.to_2d(piece)
+            e = np.roll(q, -1, axis=0) - q
+            n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+            widths = np.abs(((q[None, :, :] - q[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
+            best = min(best, float(widths.min()))
+        return max(best, 1e-300)
+
     def mesh(self) -> trimesh.Trimesh:
         """The target as a triangle mesh (front-facing), for display."""
         verts, faces, base = [], [], 0
@@ -76,7 +91,7 @@ class Target:
             base += k
         return trimesh.Trimesh(np.vstack(verts), np.array(faces, dtype=np.int64), process=False)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable description."""
         return {
             "face_id": self.face_id,
@@ -90,7 +105,8 @@ class Target:
 
     @classmethod
     def from_polygon(
-        cls, points: np.ndarray | list, holes: tuple | list = (), *, rel_tol: float = 1e-6
+        cls, points: np.ndarray | Sequence[Sequence[float]], holes: Sequence[np.ndarray] = (), *,
+        rel_tol: float = 1e-6
     ) -> "Target":
         """A target from an explicit polygon (n, 3), counter-clockwise seen from the front,
         with optional holes. Raises :class:`TargetError` for a polygon that is not planar

@@ -60,7 +60,9 @@ import trimesh
 
 from planner.camera import Camera, look_at
 from planner.errors import VisplanError
-from planner.region import Component, Plan, winding_number
+from planner.plan import Component, Plan
+from planner.units import unit_mm_of
+from planner.winding import winding_number
 
 __all__ = [
     "ViewConstraints",
@@ -75,11 +77,6 @@ __all__ = [
 ]
 
 CONSTRAINT_NAMES = ("fov", "resolution", "depth_of_field", "max_angle")
-
-_UNIT_MM = {"mm": 1.0, "millimeter": 1.0, "millimeters": 1.0, "cm": 10.0, "m": 1000.0,
-            "meter": 1000.0, "meters": 1000.0, "in": 25.4, "inch": 25.4, "inches": 25.4,
-            "um": 1e-3, "micron": 1e-3}
-
 
 class ViewpointError(VisplanError):
     """No viewpoint satisfies the constraints (``kind="no_viewpoint"``), or bad constraint
@@ -97,13 +94,6 @@ class ViewpointError(VisplanError):
                  infeasible: Sequence["Infeasible"] = ()) -> None:
         super().__init__(message, kind=kind)
         self.infeasible = list(infeasible)
-
-
-def unit_mm_of(units: str | None) -> float:
-    """Length of one scene unit in mm for a units string (``None`` or unknown: 1, mm)."""
-    if not units:
-        return 1.0
-    return _UNIT_MM.get(str(units).strip().lower(), 1.0)
 
 
 @dataclass(frozen=True)
@@ -250,7 +240,7 @@ class Infeasible:
                 "satisfiable_alone": self.satisfiable_alone, "message": self.message}
 
 
-class ViewpointList(list):
+class ViewpointList(list[Viewpoint]):
     """``list[Viewpoint]`` with ``.infeasible``: the components/kinds with no viewpoint."""
 
     infeasible: list[Infeasible]
@@ -334,7 +324,8 @@ def _target_samples(plan: Plan, per_edge: int = 48) -> np.ndarray:
 def _occluding_triangles(plan: Plan) -> tuple[np.ndarray, list[tuple[str, int]]]:
     """Triangles (t, 3, 3) of the part and occluders in front of the target, and per
     triangle (part label, face id)."""
-    tris, owners = [], []
+    tris: list[np.ndarray] = []
+    owners: list[tuple[str, int]] = []
     eps = 1e-9 * plan.workspace.diagonal
     for k, p in enumerate([plan.part, *plan.occluders]):
         label = "part" if k == 0 else f"occluder{k - 1}"
@@ -409,6 +400,7 @@ def evaluate_constraints(
     if "max_angle" in act:
         cosang = np.clip((-zc) @ t.normal, -1.0, 1.0)
         ang = np.degrees(np.arccos(cosang))
+        assert constraints.max_angle_deg is not None  # active
         lim = float(constraints.max_angle_deg)
         out["max_angle"] = {"value": ang, "limit": lim, "slack": lim - ang, "satisfied": ang <= lim}
     need_cam = [a for a in act if a != "max_angle"]
@@ -420,6 +412,7 @@ def evaluate_constraints(
     pc = np.einsum("nji,nkj->nki", R, verts[None] - P[:, None, :])  # (n, v, 3) camera coords
     if "fov" in act:
         uv = camera.project(pc.reshape(-1, 3)).reshape(len(P), -1, 2)
+        assert constraints.fov_margin_px is not None  # active
         m = float(constraints.fov_margin_px)
         with np.errstate(invalid="ignore"):
             s = np.minimum.reduce([uv[..., 0] + 0.5, camera.width - 0.5 - uv[..., 0],
@@ -440,6 +433,7 @@ def evaluate_constraints(
         JE = np.einsum("npij,njk->npik", J, Ec)  # (n, p, 2, 2)
         sv = np.linalg.svd(JE, compute_uv=False)[..., -1]
         sv = np.where(Z > 0, sv, 0.0).min(axis=1)
+        assert constraints.min_px_per_unit is not None  # active
         lim = float(constraints.min_px_per_unit)
         out["resolution"] = {"value": sv, "limit": lim, "slack": sv - lim, "satisfied": sv >= lim}
     if "depth_of_field" in act:
@@ -508,7 +502,7 @@ def _conflicts(region_ok: np.ndarray, sat: dict[str, np.ndarray]) -> tuple[list[
 def plan_viewpoints(
     plan: Plan,
     camera: Camera | None = None,
-    constraints: ViewConstraints | dict | None = None,
+    constraints: ViewConstraints | dict[str, Any] | None = None,
     roll: float = 0.0,
     seed: int = 0,
     min_distance: float | None = None,
@@ -587,7 +581,7 @@ def plan_viewpoints(
                 inside = plan.contains(Q[idx])
                 idx2 = idx[inside]
                 if len(plan.components) > 1 and len(idx2):
-                    inside2 = winding_number(comp.mesh, Q[idx2]) > 0.5
+                    inside2 = winding_number(comp.mesh, Q[idx2]) > 0.5  # noqa: B023 - called in this iteration
                     idx2 = idx2[inside2]
                 ok[:] = False
                 ok[idx2] = True
