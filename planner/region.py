@@ -30,6 +30,7 @@ import numpy as np
 import trimesh
 
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
+from planner.cells import label_refined
 from planner.convex import box_halfspaces
 from planner.csg import Node, convex_node, union_nodes
 from planner.errors import PlanError
@@ -37,7 +38,7 @@ from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, jobs_cost,
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
 from planner.part import Part
 from planner.plan import Component, Plan
-from planner.silhouette import face_classes, label_cells, split_cells
+from planner.silhouette import face_classes
 from planner.target import Target
 from planner.window_regions import ProgressFn, WindowPlan, find_separator, window_plan
 from planner.workspace import Workspace
@@ -202,7 +203,7 @@ def _plan(
         components=out.components,
         stats=stats,
         warnings=sel.warnings,
-        regions=regions,
+        regions=regions + out.regions,
         solids=[p.mesh for p, _ in sel.solids] + out.filled,
         front=front,
         tol=tol,
@@ -363,6 +364,10 @@ class _Components:
     filled: list[trimesh.Trimesh]
     n_parts: int
     notes: list[str]
+    #: convex regions the refinement of unsure cells removed (``planner.cells``)
+    regions: list[Node] = field(default_factory=list)
+    #: refinement rounds run and faces added
+    refinement: dict[str, int] = field(default_factory=dict)
 
 
 def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, labelled: bool,
@@ -372,20 +377,22 @@ def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, lab
     ``min_vol`` (cubic part units). With ``labelled`` the cells the silhouette faces leave
     are labelled by an exact test against the triangles of ``parts`` (probes ``depth`` part
     units inside each cell) and the occluded ones join the occluded region."""
-    target = ctx.target
     filled: list[trimesh.Trimesh] = []
     notes: list[str] = []
+    added: list[Node] = []
+    refinement = {"rounds": 0, "faces_added": 0}
     if labelled:
         report(0.9, "labelling")
         # cells, not manifold3d's components: an occluded cell can touch a visible one
         # along the solid's silhouette curves, which joins them in one manifold component
-        cells = split_cells(to_trimesh(visible))
-        n_parts = len(cells)
-        with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of empty cells
-            cells = [c for c in cells if c.volume > min_vol]
-        tris = np.vstack([np.asarray(o.mesh.triangles, dtype=np.float64) for o in parts])
-        kept, filled, notes = label_cells(cells, tris, target.pieces, target.normal, target.offset, ctx.clip,
-                                          depth=depth)
+        lab = label_refined(ctx, parts, visible, occluded, min_vol, depth)
+        visible, occluded, n_parts = lab.visible, lab.occluded, lab.n_cells
+        added, refinement = lab.regions, {"rounds": lab.rounds, "faces_added": lab.faces_added}
+        kept, filled = lab.labels.visible, lab.labels.occluded
+        for cell, _ in lab.labels.unsure:  # still unsure after refinement: counted occluded
+            filled.append(cell)
+            notes.append(f"a viewing-region cell of {cell.volume:.4g} cubic units could not be "
+                         "labelled with certainty and is counted as occluded")
         kept.sort(key=lambda c: -c.volume)
         components = [Component(index=i, volume=float(c.volume), centroid=np.asarray(c.center_mass), mesh=c)
                       for i, c in enumerate(kept)]
@@ -410,7 +417,8 @@ def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, lab
     # gives the same closed surfaces as a union, without another boolean pass
     occluded_mesh = concatenate([to_trimesh(occluded), *filled])
     return _Components(visible_mesh=visible_mesh, occluded_mesh=occluded_mesh, components=components,
-                       filled=filled, n_parts=n_parts, notes=list(notes))
+                       filled=filled, n_parts=n_parts, notes=list(notes), regions=added,
+                       refinement=refinement)
 
 
 def _stats(part: Part, occluders: list[Part], target: Target, sel: _Selection, wplan: WindowPlan | None,
@@ -438,6 +446,7 @@ def _stats(part: Part, occluders: list[Part], target: Target, sel: _Selection, w
         "slivers_dropped": out.n_parts - len(out.components) - len(out.filled),
         "components_filled": len(out.filled),
         "cells_uncertain": len(out.notes),
+        "cells_refined": dict(out.refinement),
         "silhouette_fallback": 0,  # > 0: cells could not be labelled, planned again without
         "prune_depth": prune_depth,
         "volume_given_up_bound": bound,

@@ -29,6 +29,7 @@ of the faces (the counter's threaded studs: 2,125 of 23,059 front-facing faces).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import cast
 
 import numpy as np
@@ -98,31 +99,53 @@ def occluded_points(points: np.ndarray, triangles: np.ndarray, pieces: list[np.n
     tested against every triangle by the separating-axis theorem (faces of both, and the cross
     products of their edges). Points within ``2 clip`` of the target plane count as occluded.
     """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return np.array([bool(len(_blockers(p, triangles, pieces, normal, offset, clip, first=True)))
+                     for p in np.asarray(points, dtype=np.float64).reshape(-1, 3)], dtype=bool)
+
+
+def blocking_triangles(point: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray],
+                       normal: np.ndarray, offset: float, clip: float) -> np.ndarray:
+    """Indices (b,) of the occluding triangles (m, 3, 3) that meet the viewing pyramid of
+    ``point`` (3,) and some convex target piece, cut ``clip`` above the target plane (the
+    test of :func:`occluded_points`). Empty when ``point`` sees the whole target; a point
+    within ``2 clip`` of the target plane is blocked by nothing here (it counts as occluded
+    by its height alone)."""
+    return _blockers(np.asarray(point, dtype=np.float64).reshape(3), triangles, pieces, normal,
+                     offset, clip, first=False)
+
+
+def _blockers(p: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray], normal: np.ndarray,
+              offset: float, clip: float, first: bool) -> np.ndarray:
+    """Indices of the triangles meeting the pyramid of ``p``; with ``first`` only up to the
+    first chunk holding a hit (the answer to "is ``p`` occluded" only), and a point within
+    ``2 clip`` of the target plane gives ``[-1]``."""
     tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
-    out = np.zeros(len(pts), dtype=bool)
+    hp = float(p @ normal - offset)
+    if hp <= 2.0 * clip:
+        return np.array([-1]) if first else np.zeros(0, dtype=np.int64)
     tri_lo, tri_hi = tri.min(axis=1), tri.max(axis=1)
-    tri_e = np.roll(tri, -1, axis=1) - tri  # (m, 3, 3) edges
-    tri_n = np.cross(tri_e[:, 0], tri_e[:, 1])
-    for i, p in enumerate(pts):
-        hp = float(p @ normal - offset)
-        if hp <= 2.0 * clip:
-            out[i] = True
+    found: list[np.ndarray] = []
+    for piece in pieces:
+        base = piece + (clip / hp) * (p - piece)  # the pyramid's section at height clip
+        verts = np.vstack([base, p])
+        lo, hi = verts.min(axis=0), verts.max(axis=0)
+        near = np.flatnonzero(((tri_hi >= lo) & (tri_lo <= hi)).all(axis=1))
+        if not len(near):
             continue
-        for piece in pieces:
-            base = piece + (clip / hp) * (p - piece)  # the pyramid's section at height clip
-            verts = np.vstack([base, p])
-            lo, hi = verts.min(axis=0), verts.max(axis=0)
-            near = np.flatnonzero(((tri_hi >= lo) & (tri_lo <= hi)).all(axis=1))
-            if len(near) and _pyramid_hits(base, p, tri[near], tri_e[near], tri_n[near]):
-                out[i] = True
+        t = tri[near]
+        t_e = np.roll(t, -1, axis=1) - t  # (m, 3, 3) edges
+        hits = near[_pyramid_hits(base, p, t, t_e, np.cross(t_e[:, 0], t_e[:, 1]), first)]
+        if len(hits):
+            found.append(hits)
+            if first:
                 break
-    return out
+    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
 
 
 def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np.ndarray,
-                  tri_n: np.ndarray) -> bool:
-    """True when the pyramid (apex (3,), convex base (k, 3)) meets any triangle (m, 3, 3)."""
+                  tri_n: np.ndarray, first: bool = False) -> np.ndarray:
+    """Indices of the triangles (m, 3, 3) that meet the pyramid (apex (3,), convex base
+    (k, 3)); with ``first``, only those of the first chunk of :data:`_CHUNK` that has any."""
     k = len(base)
     verts = np.vstack([base, apex])  # (k+1, 3)
     base_e = np.roll(base, -1, axis=0) - base
@@ -138,6 +161,7 @@ def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np
     cut = ((tf.min(axis=2) > f_hi) | (tf.max(axis=2) < f_lo)).any(axis=1)
     keep = np.flatnonzero(~cut)
     tri, tri_e, tri_n = tri[keep], tri_e[keep], tri_n[keep]
+    out: list[np.ndarray] = []
     for s in range(0, len(tri), _CHUNK):
         t = tri[s : s + _CHUNK]
         m = len(t)
@@ -149,9 +173,12 @@ def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np
         pv = np.einsum("mak,vk->mav", axes, verts)
         tv = np.einsum("mak,mvk->mav", axes, t)
         sep = (pv.max(axis=2) < tv.min(axis=2)) | (tv.max(axis=2) < pv.min(axis=2))
-        if (~sep.any(axis=1)).any():
-            return True
-    return False
+        hit = np.flatnonzero(~sep.any(axis=1))
+        if len(hit):
+            out.append(keep[s + hit])
+            if first:
+                break
+    return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
 
 
 def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
@@ -169,28 +196,52 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     return [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
 
 
+@dataclass
+class Labels:
+    """The cells of :func:`label_cells`: ``visible`` and ``occluded`` ones, and the
+    ``unsure`` ones as (cell, (q, 3) its probe points found occluded; empty when the cell
+    gave no interior point)."""
+
+    visible: list[trimesh.Trimesh] = field(default_factory=list)
+    occluded: list[trimesh.Trimesh] = field(default_factory=list)
+    unsure: list[tuple[trimesh.Trimesh, np.ndarray]] = field(default_factory=list)
+
+
 def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: list[np.ndarray],
                 normal: np.ndarray, offset: float, clip: float, depth: float,
-                probes: int = PROBES) -> tuple[list[trimesh.Trimesh], list[trimesh.Trimesh], list[str]]:
+                probes: int = PROBES, seed: int = 0,
+                known: dict[tuple[float, ...], bool] | None = None) -> Labels:
     """Split the cells left open by silhouette faces into visible and occluded ones by the
     exact test (:func:`occluded_points`) of points inside each: three deep ones, and
-    ``probes`` just (``depth``) inside randomly chosen boundary triangles, which would catch
-    an occluded pocket joined to a visible cell by rounding. Each cell is wholly visible or
-    wholly occluded, so a cell whose points disagree, or that yields no interior point,
-    counts as occluded (the answer stays conservative) and a note says so.
-    Returns (visible cells, occluded cells, notes)."""
-    visible, occluded, notes = [], [], []
+    ``probes`` just (``depth``) inside randomly chosen boundary triangles (``seed``), which
+    would catch an occluded pocket joined to a visible cell by rounding. A cell whose points
+    disagree, or that yields no interior point, is ``unsure``. ``known`` maps
+    :func:`cell_key` to the label of cells labelled before (the cells a refinement left
+    unchanged); it is updated with the new labels."""
+    out = Labels()
     for cell in cells:
-        pts = interior_points(cell, probes=probes, depth=depth)
+        key = cell_key(cell)
+        if known is not None and key in known:
+            (out.occluded if known[key] else out.visible).append(cell)
+            continue
+        pts = interior_points(cell, probes=probes, depth=depth, seed=seed)
         votes = occluded_points(pts, triangles, pieces, normal, offset, clip)
         if len(pts) and not votes.any():
-            visible.append(cell)
+            out.visible.append(cell)
+        elif len(pts) and votes.all():
+            out.occluded.append(cell)
+        else:
+            out.unsure.append((cell, pts[votes]))
             continue
-        occluded.append(cell)
-        if len(pts) == 0 or not votes.all():
-            notes.append(f"a viewing-region cell of {cell.volume:.4g} cubic units could not be "
-                         "labelled with certainty and is counted as occluded")
-    return visible, occluded, notes
+        if known is not None:
+            known[key] = bool(votes.all())
+    return out
+
+
+def cell_key(cell: trimesh.Trimesh) -> tuple[float, ...]:
+    """A cell's identity across refinements: its triangle count and bounds (a cell that a
+    refinement's boolean did not touch keeps its triangles)."""
+    return (float(len(cell.faces)), *np.asarray(cell.bounds, dtype=np.float64).ravel().tolist())
 
 
 def interior_points(mesh: trimesh.Trimesh, count: int = 3, probes: int = 0, depth: float = 0.0,

@@ -29,7 +29,7 @@ LAYERS: list[list[str]] = [
     ["winding"],
     ["faces"],
     ["occlusion"],
-    ["window_regions"],
+    ["window_regions", "cells"],
     ["plan"],
     ["region"],
     ["camera"],

@@ -170,10 +170,11 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
 
 
-def test_a_cell_that_cannot_be_labelled_makes_the_plan_fall_back() -> None:
+def test_a_cell_joined_to_a_pocket_is_refined_not_replanned() -> None:
     """A lone box over a wider target (a case the random scenes found): its silhouette
     faces leave the umbra pocket joined to the visible cell, the probes catch it, and the
-    plan is made again with the front/back-facing faces, which agrees with the oracle."""
+    regions of the faces blocking them split the pocket off (``planner.cells``): no
+    re-planning with the front/back-facing faces, no unsure cell, and the oracle agrees."""
     xy = np.array([[0.01330604439758689, -0.15989208862618362], [-0.15334316995143724, -0.047205964157069666],
                    [0.15334316995143724, 0.047205964157069666], [-0.01330604439758689, 0.15989208862618362]])
     verts = np.array([[x, y, z] for x, y in xy for z in (0.3994140625, 0.6005859375)])
@@ -186,8 +187,10 @@ def test_a_cell_that_cannot_be_labelled_makes_the_plan_fall_back() -> None:
     ws = planner.Workspace([-1.6297657783299941, -1.5477732208062258, -1.0], [1.7505403420752221, 1.5614817437838138, 1.6005859375])
     part = planner.load_part(box)
     plan = planner.plan_visibility(part, target, ws)
-    assert plan.stats["silhouette_fallback"] >= 1 and plan.stats["cells_uncertain"] == 0
-    assert any("made again" in w for w in plan.warnings)
+    assert plan.stats["face_selection"][part.name] == "silhouette"
+    assert plan.stats["cells_refined"]["rounds"] >= 1 and plan.stats["cells_refined"]["faces_added"] >= 1
+    assert plan.stats["silhouette_fallback"] == 0 and plan.stats["cells_uncertain"] == 0
+    assert not any("made again" in w or "could not be labelled" in w for w in plan.warnings)
     rng = np.random.default_rng(2)
     pts = rng.uniform(ws.lo, ws.hi, size=(3000, 3))
     pts = pts[(pts[:, 2] > 1e-3) & (oracle.winding_number(verts, np.asarray(box.faces), pts) < 0.5)]

@@ -1,0 +1,101 @@
+"""The cells that silhouette faces leave open, labelled, with the unsure ones refined.
+
+``planner.silhouette`` proves that each cell of ``workspace − Ω`` (``Ω``: the solid and the
+occluded regions of its silhouette faces) is wholly visible or wholly occluded, so exact
+probes inside a cell label it. In floating point an occluded pocket can still be joined to a
+visible cell (rounding leaves a channel where ``Ω``'s pieces meet only along a curve); its
+probes then disagree. Such a cell is resolved here, not guessed:
+
+* every probe ``q`` found occluded is blocked by some triangles (found exactly by
+  :func:`planner.silhouette.blocking_triangles`); ``q`` lies in ``O(F)`` for each face ``F``
+  holding one, and ``O(F)`` is occluded exactly (every point of it has a sight line through
+  ``F``);
+* so removing ``∪ O(F)`` from the viewing region removes occluded points only, and ``Ω``
+  only grows, which keeps the cell argument (every boundary point of the occluded region
+  still lies in ``Ω``);
+* the cells are split again and the changed ones probed again with fresh probes, up to
+  :data:`REFINE_ROUNDS` times. Only faces that block a probe are added, never the whole
+  part; on the counter's underside four rounds and 302 of its 77,319 faces resolved the one
+  unsure cell of a 7 mm target.
+
+A cell still unsure after that (none in the test sweeps) is counted occluded and reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import manifold3d
+import numpy as np
+
+from planner.booleans import to_trimesh, union
+from planner.csg import Node
+from planner.occlusion import PlanContext
+from planner.part import Part, face_convex_pieces
+from planner.silhouette import PROBES, Labels, blocking_triangles, label_cells, split_cells
+
+#: rounds of refinement of the cells whose probes disagree
+REFINE_ROUNDS = 8
+#: probes per changed cell in a refinement round
+REFINE_PROBES = 48
+
+
+@dataclass
+class Labelled:
+    """The labelled cells (``labels``), the viewing and occluded solids after refinement,
+    the convex regions the refinement removed (``regions``, for ``Plan.contains``), the
+    number of cells before slivers were dropped, the rounds run and the faces added."""
+
+    labels: Labels
+    visible: manifold3d.Manifold
+    occluded: manifold3d.Manifold
+    regions: list[Node]
+    n_cells: int
+    rounds: int
+    faces_added: int
+
+
+def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manifold,
+                  occluded: manifold3d.Manifold, min_vol: float, depth: float) -> Labelled:
+    """Label the cells of the viewing region ``visible`` (a manifold3d solid) by exact
+    probes ``depth`` part units inside them, against every triangle of ``parts``; refine
+    the unsure ones as the module docstring says. Cells below ``min_vol`` (cubic part
+    units) are slivers and dropped."""
+    tris = np.vstack([np.asarray(p.mesh.triangles, dtype=np.float64) for p in parts])
+    owner = np.concatenate([np.full(len(p.mesh.faces), k) for k, p in enumerate(parts)])
+    tri_face = np.concatenate([p.triangle_face for p in parts])
+    target = ctx.target
+    known: dict[tuple[float, ...], bool] = {}
+    added: set[tuple[int, int]] = set()
+    regions: list[Node] = []
+    rounds = 0
+    while True:
+        cells = split_cells(to_trimesh(visible))
+        n_cells = len(cells)
+        with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of empty cells
+            cells = [c for c in cells if c.volume > min_vol]
+        labels = label_cells(cells, tris, target.pieces, target.normal, target.offset, ctx.clip, depth=depth,
+                             probes=PROBES if rounds == 0 else REFINE_PROBES, seed=rounds, known=known)
+        if not labels.unsure or rounds == REFINE_ROUNDS:
+            break
+        faces: set[tuple[int, int]] = set()
+        for _, bad in labels.unsure:
+            for q in bad:
+                hit = blocking_triangles(q, tris, target.pieces, target.normal, target.offset, ctx.clip)
+                faces.update(zip(owner[hit].tolist(), tri_face[hit].tolist()))
+        faces -= added
+        if not faces:
+            break  # nothing new blocks the probes: they lie in the layer over the target
+        added |= faces
+        nodes: list[Node] = []
+        for k, fid in sorted(faces):
+            for b in face_convex_pieces(parts[k], parts[k].faces[fid]):
+                nodes.extend(n for n in (ctx.occluded(b, piece) for piece in target.pieces) if n is not None)
+        if nodes:
+            more = union([n.manifold() for n in nodes])
+            visible = visible - more
+            occluded = occluded + more
+            regions.extend(nodes)
+        rounds += 1
+    return Labelled(labels=labels, visible=visible, occluded=occluded, regions=regions, n_cells=n_cells,
+                    rounds=rounds, faces_added=len(added))
