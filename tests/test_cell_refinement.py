@@ -174,7 +174,8 @@ def arrangements(draw):
 
 
 @pytest.mark.slow
-@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "8")), derandomize=True, deadline=None, database=None,
+@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "8")), derandomize=True, deadline=None,
+          database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(case=arrangements())
 def test_random_faces_and_workspaces_leave_no_cell_unlabelled(case):
@@ -188,5 +189,49 @@ def test_random_faces_and_workspaces_leave_no_cell_unlabelled(case):
     assert far_bad == 0, label
     heights = (pts - target.polygon[0]) @ target.normal
     # no false-visible point above the documented clipped layer over the target plane
+    layer = 2e-7 * ws.diagonal * (1.0 + ws.diagonal / (0.5 * target.size))
+    assert not np.any(got & ~truth & (heights > layer)), label
+
+
+@st.composite
+def stud_plates(draw):
+    """A plate with 1-4 finely tessellated studs (cylinders or frustums, 48-96 sides) hanging
+    below it at random places, a small triangle target on the underside and a random
+    workspace below: the silhouette face set wins on such parts, so their cells get labelled."""
+    plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
+    solid = plate
+    for _ in range(draw(st.integers(1, 4))):
+        x, y = draw(st.floats(-30, 30)), draw(st.floats(-30, 30))
+        if np.hypot(x, y) < 8:
+            x += 12.0
+        r0, r1 = draw(st.floats(1.5, 5.0)), draw(st.floats(1.0, 5.0))
+        h = draw(st.floats(3.0, 25.0))
+        n = draw(st.sampled_from([48, 64, 96]))
+        solid = solid + mf.Manifold.cylinder(h, r1, r0, n).translate([x, y, -h])
+    part = planner.load_part(_mesh(solid))
+    a = draw(st.floats(0, 2 * np.pi))
+    r = draw(st.floats(1.0, 4.0))
+    tri = np.array([[r * np.cos(a + k), r * np.sin(a + k), 0.0] for k in (0.0, -2.1, -4.2)])
+    target = planner.Target.from_polygon(tri)  # clockwise seen from above: facing down
+    lo = [-draw(st.floats(30, 70)), -draw(st.floats(30, 70)), -draw(st.floats(15, 50))]
+    hi = [draw(st.floats(30, 70)), draw(st.floats(30, 70)), 0.0]
+    return part, target, planner.Workspace(lo, hi)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "6")), derandomize=True, deadline=None,
+          database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=stud_plates())
+def test_random_stud_plates_leave_no_cell_unlabelled(case):
+    part, target, ws = case
+    plan = planner.plan_visibility(part, target, ws)
+    label = f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()} stats {plan.stats['cells_refined']}"
+    assert target.normal[2] < -0.99
+    assert plan.stats["cells_uncertain"] == 0, label
+    pts = _viewpoints(part, target, ws, 800, seed=7)
+    truth = _truth(part, target, pts)
+    far_bad, _, got = _far_disagreements(plan, truth, pts, ws)
+    assert far_bad == 0, label
+    heights = (pts - target.polygon[0]) @ target.normal
     layer = 2e-7 * ws.diagonal * (1.0 + ws.diagonal / (0.5 * target.size))
     assert not np.any(got & ~truth & (heights > layer)), label
