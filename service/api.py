@@ -333,6 +333,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # the data folder's lock first: a second server must not clean up a live one's files
+        await run_in_threadpool(executor.acquire)
         await run_in_threadpool(store.create_schema)
         removed = artifacts.sweep_temporary()
         if removed:

@@ -47,6 +47,10 @@ class Executor(abc.ABC):
     """Runs the jobs of a :class:`~service.store.JobStore`. The store holds all state; an
     executor only moves queued jobs through running to a final state."""
 
+    def acquire(self) -> None:
+        """Claim exclusive use of the data folder before anything cleans it up (raises
+        RuntimeError if another server holds it). A no-op for executors that own none."""
+
     @abc.abstractmethod
     def start(self) -> None:
         """Start running jobs (and recover jobs a previous instance left running)."""
@@ -140,12 +144,20 @@ class LocalProcessExecutor(Executor):
         self._ident = f"{socket.gethostname()}:{os.getpid()}"
 
     # -- interface -------------------------------------------------------------------------
+    def acquire(self) -> None:
+        """Take the data folder's lock (idempotent); raises RuntimeError naming the server
+        that holds it. Called before any cleanup of the folder."""
+        if self._lockfile is None:
+            self._take_lock()
+
     def start(self) -> None:
-        self._take_lock()
+        self.acquire()
         for job_id, status in self.store.recover_interrupted(self.settings.max_attempts):
             log.warning("job %s was left running by a previous server: now %s", job_id, status)
-        for slot in self._slots:
-            self._spawn(slot)
+        # The supervisor thread spawns, respawns and stops every worker: a worker's
+        # PR_SET_PDEATHSIG fires when the *thread* that forked it ends, so they must all come
+        # from one thread that lives exactly as long as the executor (not, say, a threadpool
+        # thread that is retired after a few idle seconds).
         self._thread = threading.Thread(target=self._run, name="visplan-supervisor", daemon=True)
         self._thread.start()
 
@@ -153,7 +165,15 @@ class LocalProcessExecutor(Executor):
         self._stopping.set()
         self.notify()
         if self._thread is not None:
-            self._thread.join(timeout=10)
+            self._thread.join(timeout=30)
+            if self._thread.is_alive():
+                log.error("the job supervisor did not stop within 30 s")
+        else:
+            self._release_lock()
+
+    def _shutdown_workers(self) -> None:
+        """Stop every worker (in the supervisor thread, their parent); running jobs go back to
+        the queue without counting as lost. Then release the data folder."""
         for slot in self._slots:
             p = slot.process
             if p is None:
@@ -274,6 +294,17 @@ class LocalProcessExecutor(Executor):
 
     # -- supervisor ----------------------------------------------------------------------------
     def _run(self) -> None:
+        try:
+            for slot in self._slots:
+                self._spawn(slot)
+            self._loop()
+        finally:
+            try:
+                self._shutdown_workers()
+            except Exception:
+                log.exception("stopping the workers failed")
+
+    def _loop(self) -> None:
         while not self._stopping.is_set():
             try:
                 self._tick()

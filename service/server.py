@@ -34,6 +34,11 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike
         print(f"visplan serve: {e}", file=sys.stderr)
         return 2
     app = create_app(settings)
+    try:  # before uvicorn starts, so a conflict is one line and no traceback
+        app.state.visplan.executor.acquire()
+    except RuntimeError as e:  # another server owns the data folder
+        print(f"visplan serve: {e}", file=sys.stderr)
+        return 1
     config = uvicorn.Config(app, host=host, port=int(port), log_level="warning",
                             access_log=False, lifespan="on", timeout_graceful_shutdown=10)
     server = uvicorn.Server(config)
