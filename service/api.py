@@ -28,10 +28,12 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from starlette.datastructures import UploadFile
 from starlette.types import ASGIApp, Message as AsgiMessage, Receive, Scope, Send
 
-from service import planning
+from service import parsing, planning
+from service.archives import ExpansionLimits
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.executor import Executor, LocalProcessExecutor
+from service.isolation import ChildFailure, Isolator
 from service.metrics import Metrics
 from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse, Health,
                             LocalizationRequest, LocalizationResponse, PartInfo, PartLinks,
@@ -82,7 +84,7 @@ class AppState:
     artifacts: ArtifactStore
     executor: Executor
     metrics: Metrics
-    parts: planning.PartCache
+    isolator: Isolator
 
 
 # ----------------------------------------------------------------------------- middleware
@@ -319,17 +321,47 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     executor = executor or LocalProcessExecutor(store, settings, metrics)
     metrics.watch_store(store, executor.worker_counts)
     artifacts = ArtifactStore(settings.data_dir, store)
-    def load_stored(part_id: str) -> Any:
-        rec = store.get_part(part_id)
-        data = artifacts.read(part_id, "source")
-        if rec is None or data is None:
-            raise ApiProblem(404, "not-found", f"Part {part_id!r} has no stored file; upload "
-                             f"it again.", kind="unknown_part")
-        return planning.load_part(data, rec.format, rec.units, settings.max_triangles,
-                                  name=rec.filename or part_id)
+    # every mesh read on behalf of a request happens in a child process (service.isolation)
+    isolator = Isolator(settings.parse_memory_mb * 1024 * 1024, settings.parse_timeout,
+                        settings.parse_concurrency)
+    limits = ExpansionLimits(total_bytes=settings.max_expanded_bytes,
+                             member_bytes=settings.max_expanded_bytes,
+                             ratio=settings.max_compression_ratio)
 
     state = AppState(settings=settings, store=store, artifacts=artifacts, executor=executor,
-                     metrics=metrics, parts=planning.PartCache(load_stored, size=8))
+                     metrics=metrics, isolator=isolator)
+
+    def source_of(path: str, fmt: str, units: str | None, name: str) -> parsing.Source:
+        return parsing.Source(path=path, format=fmt, units=units,
+                              max_triangles=settings.max_triangles, name=name, limits=limits)
+
+    def stored_source(part_id: str) -> parsing.Source:
+        rec = store.get_part(part_id)
+        found = artifacts.get(part_id, "source")
+        if rec is None or found is None:
+            raise ApiProblem(404, "not-found", f"Part {part_id!r} has no stored file; upload "
+                             f"it again.", kind="unknown_part")
+        return source_of(str(found[1]), rec.format, rec.units, rec.filename or part_id)
+
+    def in_child(func: Any, *args: Any, fmt: str = "") -> Any:
+        """``func(*args)`` in a parsing child process; its failures become problems."""
+        try:
+            return isolator.run(func, *args)
+        except ChildFailure as e:
+            if e.reason in ("memory", "died", "timeout") or e.kind == "too_large":
+                limit = {"memory": "VISPLAN_PARSE_MEMORY_MB", "died": "VISPLAN_PARSE_MEMORY_MB",
+                         "timeout": "VISPLAN_PARSE_TIMEOUT"}.get(e.reason)
+                hint = (f" Send a smaller mesh (decimate it) or ask the operator to raise "
+                        f"{limit}." if limit else "")
+                raise ApiProblem(413, "too-large", f"The part is too large to process: "
+                                 f"{e.message}.{hint}", kind="too_large",
+                                 reason=e.reason if limit else None) from None
+            if e.kind is not None:
+                raise ApiProblem(422, "unreadable-part", e.message, kind=e.kind) from None
+            what = f" as {fmt.upper()}" if fmt else ""
+            raise ApiProblem(422, "unreadable-part",
+                             f"The file could not be read{what} ({e.message}). Check the file "
+                             f"and its format.", kind="unreadable") from None
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -340,6 +372,10 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         if removed:
             log.warning("removed %d partial artifact file(s) left by a crash", removed)
         await run_in_threadpool(executor.start)
+        try:
+            await run_in_threadpool(isolator.warm)
+        except ChildFailure as e:  # uploads will report it; the rest of the API works
+            log.error("the parsing process does not start: %s", e)
         try:
             yield
         finally:
@@ -361,9 +397,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     app.add_middleware(_HttpMetrics, metrics=metrics)
 
     v1 = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
-
-    def cached_part(part_id: str) -> Any:
-        return state.parts.get(part_id)
 
     # -- parts -----------------------------------------------------------------------------
     upload_body = {
@@ -441,40 +474,37 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
 
     def _ingest(owner: str, data: bytes, fmt: str, units: str | None,
                 filename: str | None) -> tuple[PartRecord, bool]:
-        from planner.errors import PartError
-
         sha = hashlib.sha256(data).hexdigest()
         pid = "prt_" + hashlib.sha256(f"{owner}|{sha}|{fmt}|{units or ''}".encode()).hexdigest()[:24]
         existing = store.get_part(pid, owner)
         if existing is not None and artifacts.get(pid, "source") is not None:
             return existing, False
+        src_tmp = artifacts.temporary_path(pid, "source")
+        faces_tmp = artifacts.temporary_path(pid, "faces.json")
         try:
-            part = planning.load_part(data, fmt, units, settings.max_triangles,
-                                      name=filename or pid)
-        except PartError as e:
-            kind = getattr(e, "kind", "unreadable")
-            if kind == "too_large":
-                raise ApiProblem(413, "too-large", str(e), kind=kind) from None
-            raise ApiProblem(422, "unreadable-part", f"{e}", kind=kind) from None
-        except Exception as e:  # a reader choking on garbage: the file is at fault
-            log.info("upload not readable as %s: %s: %s", fmt, type(e).__name__, e)
-            raise ApiProblem(422, "unreadable-part",
-                             f"The file could not be read as {fmt.upper()} "
-                             f"({type(e).__name__}: {e}). Check the file and its format.",
-                             kind="unreadable") from None
-        summary = planning.part_summary(part)
-        faces = planning.face_list(part)
-        artifacts.put(pid, "source", data, FORMAT_MEDIA.get(fmt, "application/octet-stream"))
-        artifacts.put(pid, "faces.json", planning.dumps(faces), "application/json")
+            with open(src_tmp, "wb") as f:
+                f.write(data)
+            summary = in_child(parsing.parse_upload,
+                               source_of(str(src_tmp), fmt, units, filename or pid),
+                               str(faces_tmp), fmt=fmt)
+            artifacts.adopt(pid, "source", src_tmp,
+                            FORMAT_MEDIA.get(fmt, "application/octet-stream"), len(data), sha)
+            ff = summary["faces_file"]
+            artifacts.adopt(pid, "faces.json", faces_tmp, "application/json", ff["size"],
+                            ff["sha256"])
+        finally:
+            for tmp in (src_tmp, faces_tmp):
+                try:
+                    tmp.unlink()
+                except FileNotFoundError:
+                    pass
         rec = PartRecord(id=pid, owner=owner, sha256=sha, filename=filename, format=fmt,
                          units=summary["units"] if summary["units"] else units,
                          size_bytes=len(data), triangle_count=summary["triangle_count"],
                          vertex_count=summary["vertex_count"], face_count=summary["face_count"],
                          bounds=summary["bounds"], watertight=summary["watertight"],
                          created_at=time.time())
-        rec, created = store.add_part(rec)
-        state.parts.put(pid, part)
-        return rec, created
+        return store.add_part(rec)
 
     def owned_part(part_id: str, owner: str) -> PartRecord:
         rec = store.get_part(part_id, owner)
@@ -505,6 +535,18 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         nxt = _encode_cursor({"o": offset + limit}) if offset + limit < len(faces) else None
         return FacePage(items=[FaceInfo(**f) for f in page], total=len(faces), next_cursor=nxt)
 
+    def produce(subject: str, name: str, media_type: str, func: Any, *args: Any) -> None:
+        """Have ``func(*args, out_path)`` write artifact (subject, name) in a child process."""
+        tmp = artifacts.temporary_path(subject, name)
+        try:
+            info = in_child(func, *args, str(tmp))
+            artifacts.adopt(subject, name, tmp, media_type, info["size"], info["sha256"])
+        finally:
+            try:
+                tmp.unlink()
+            except FileNotFoundError:
+                pass
+
     glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up).",
                           "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
                                                                   "format": "binary"}}}}}
@@ -516,11 +558,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         owned_part(part_id, owner)
         found = artifacts.get(part_id, "mesh.glb")
         if found is None:
-            glb = planning.part_glb(cached_part(part_id))
-            artifacts.put(part_id, "mesh.glb", glb, GLB_MEDIA_TYPE)
+            produce(part_id, "mesh.glb", GLB_MEDIA_TYPE, parsing.part_glb,
+                    stored_source(part_id))
             found = artifacts.get(part_id, "mesh.glb")
             if found is None:  # pragma: no cover - deleted in between
-                return Response(glb, media_type=GLB_MEDIA_TYPE)
+                raise ApiProblem(404, "not-found", f"The GLB of part {part_id} vanished; "
+                                 f"retry.", kind="missing_artifact")
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{part_id}.glb")
 
     # -- plans -----------------------------------------------------------------------------
@@ -536,8 +579,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     }
 
     def validate_plan(body: PlanRequest, owner: str) -> None:
-        from planner.errors import VisplanError
-
         owned = store.get_part(body.part_id, owner)
         if owned is None:
             raise ApiProblem(422, "unknown-part", f"part_id {body.part_id!r} names no part of "
@@ -548,26 +589,11 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                 raise ApiProblem(422, "unknown-part", f"occluder_part_ids contains {pid!r}, "
                                  f"which names no part of yours; upload it first.",
                                  kind="unknown_part")
-        try:
-            part = cached_part(body.part_id)
-        except VisplanError as e:
-            raise ApiProblem(422, "unreadable-part", str(e), kind=getattr(e, "kind", None)) from None
-        doc = body.model_dump(mode="json")
-        for what, build in (("target", lambda: planning.build_target(part, doc["target"])),
-                            ("workspace", lambda: planning.build_workspace(doc["workspace"], part)),
-                            ("camera", lambda: planning.build_camera(doc.get("camera"))),
-                            ("constraints",
-                             lambda: planning.build_constraints(doc.get("constraints")))):
-            try:
-                build()
-            except VisplanError as e:
-                raise ApiProblem(422, f"invalid-{what}", f"Invalid {what}: {e}",
-                                 kind=getattr(e, "kind", None)) from None
-            except Exception as e:  # the planner choked on odd input: still the input's fault
-                log.warning("building the %s failed unexpectedly", what, exc_info=True)
-                raise ApiProblem(422, f"invalid-{what}", f"Invalid {what}: the planner could "
-                                 f"not build it ({type(e).__name__}: {e}).",
-                                 kind="invalid") from None
+        bad = in_child(parsing.validate_plan, stored_source(body.part_id),
+                       body.model_dump(mode="json"))
+        if bad is not None:
+            raise ApiProblem(422, f"invalid-{bad['what']}",
+                             f"Invalid {bad['what']}: {bad['message']}", kind=bad["kind"])
 
     @v1.post("/plans", status_code=202, response_model=PlanStatus, tags=["plans"],
              summary="Submit a plan job",
@@ -720,8 +746,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     def get_viewpoint_image(plan_id: str, viewpoint_id: str, owner: Owner) -> Response:
         """What the plan's camera sees from the viewpoint (part shaded, target in its own
         colour), rendered on first request and kept."""
-        from planner.errors import VisplanError
-
         job, doc = plan_viewpoints_doc(plan_id, owner)
         vp = next((v for v in doc["viewpoints"] if v.get("id") == viewpoint_id), None)
         if vp is None:
@@ -734,19 +758,20 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         if found is None:
             req = job.request
             try:
-                part = cached_part(req["part_id"])
-                target = planning.build_target(part, req["target"])
-                occluders = [cached_part(p) for p in req.get("occluder_part_ids") or ()]
-                camera = planning.build_camera(doc.get("camera") or req.get("camera"))
-                png = planning.render_viewpoint(part, target, occluders, camera,
-                                                vp["camera2object"])
-            except VisplanError as e:
-                raise ApiProblem(409, "cannot-render", f"The view cannot be rendered: {e}",
-                                 kind=getattr(e, "kind", None)) from None
-            artifacts.put(plan_id, name, png, "image/png")
+                produce(plan_id, name, "image/png", parsing.render_view,
+                        stored_source(req["part_id"]),
+                        [stored_source(p) for p in req.get("occluder_part_ids") or ()],
+                        req["target"], doc.get("camera") or req.get("camera"),
+                        vp["camera2object"])
+            except ApiProblem as e:
+                if e.status_code != 422:
+                    raise
+                raise ApiProblem(409, "cannot-render", f"The view cannot be rendered: "
+                                 f"{e.detail}", kind=e.kind) from None
             found = artifacts.get(plan_id, name)
             if found is None:  # pragma: no cover - deleted in between
-                return Response(png, media_type="image/png")
+                raise ApiProblem(404, "not-found", f"The image of viewpoint {viewpoint_id} "
+                                 f"vanished; retry.", kind="missing_artifact")
         return FileResponse(found[1], media_type="image/png",
                             filename=f"{plan_id}-{viewpoint_id}.png")
 

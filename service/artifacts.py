@@ -71,6 +71,27 @@ class ArtifactStore:
         self.store.put_artifact(rec)
         return rec
 
+    def temporary_path(self, subject: str, name: str) -> Path:
+        """A fresh temporary file name next to artifact (subject, name), for a writer in
+        another process; :meth:`adopt` moves it into place. Swept after a crash."""
+        final = self.path_for(subject, name)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=_TMP_PREFIX + name + ".")
+        os.close(fd)
+        return Path(tmp)
+
+    def adopt(self, subject: str, name: str, tmp: Path, media_type: str, size: int,
+              sha256: str) -> ArtifactRecord:
+        """Move the complete file ``tmp`` (see :meth:`temporary_path`) into place as artifact
+        (subject, name) and record it."""
+        path = self.path_for(subject, name)
+        os.replace(tmp, path)
+        rec = ArtifactRecord(subject=subject, name=name,
+                             path=str(path.relative_to(self.data_dir)), media_type=media_type,
+                             size=size, sha256=sha256, created_at=time.time())
+        self.store.put_artifact(rec)
+        return rec
+
     def get(self, subject: str, name: str) -> tuple[ArtifactRecord, Path] | None:
         """The record and file of an artifact, or None if either is missing."""
         rec = self.store.get_artifact(subject, name)

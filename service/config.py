@@ -60,6 +60,14 @@ class Settings:
     - ``api_keys`` [VISPLAN_API_KEYS]: comma-separated keys; empty means no authentication.
     - ``debug_job_delay`` [VISPLAN_DEBUG_JOB_DELAY]: seconds every job waits before
       planning (fault-injection for tests and demos; 0 in production).
+    - ``parse_memory_mb`` [VISPLAN_PARSE_MEMORY_MB]: address space (MiB) a parsing child
+      process may add to its start-up size (uploads, submit validation, mesh export).
+    - ``parse_timeout`` [VISPLAN_PARSE_TIMEOUT]: seconds a parsing child process may take.
+    - ``parse_concurrency`` [VISPLAN_PARSE_CONCURRENCY]: parsing child processes at a time.
+    - ``max_expanded_bytes`` [VISPLAN_MAX_EXPANDED_BYTES]: largest uncompressed size of an
+      archive upload (3MF), all members together and each member.
+    - ``max_compression_ratio`` [VISPLAN_MAX_COMPRESSION_RATIO]: largest uncompressed /
+      compressed ratio of an archive upload.
     """
 
     data_dir: Path = Path("./data")
@@ -72,6 +80,11 @@ class Settings:
     max_triangles: int | None = None
     api_keys: tuple[str, ...] = field(default=(), repr=False)
     debug_job_delay: float = 0.0
+    parse_memory_mb: int = 2048
+    parse_timeout: float = 300.0
+    parse_concurrency: int = 2
+    max_expanded_bytes: int = 512 * 1024 * 1024
+    max_compression_ratio: float = 100.0
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> "Settings":
@@ -90,6 +103,11 @@ class Settings:
             max_triangles=max_tri or None,
             api_keys=keys,
             debug_job_delay=_float(env, "VISPLAN_DEBUG_JOB_DELAY", 0.0),
+            parse_memory_mb=_int(env, "VISPLAN_PARSE_MEMORY_MB", 2048),
+            parse_timeout=_float(env, "VISPLAN_PARSE_TIMEOUT", 300.0),
+            parse_concurrency=_int(env, "VISPLAN_PARSE_CONCURRENCY", 2),
+            max_expanded_bytes=_int(env, "VISPLAN_MAX_EXPANDED_BYTES", 512 * 1024 * 1024),
+            max_compression_ratio=_float(env, "VISPLAN_MAX_COMPRESSION_RATIO", 100.0),
         )
         if overrides:
             s = replace(s, **overrides)  # type: ignore[arg-type]
@@ -107,6 +125,12 @@ class Settings:
             raise ValueError(f"max_attempts must be at least 1, got {self.max_attempts}")
         if self.job_timeout <= 0:
             raise ValueError(f"job_timeout must be positive, got {self.job_timeout}")
+        if self.parse_memory_mb < 64:
+            raise ValueError(f"parse_memory_mb must be at least 64, got {self.parse_memory_mb}")
+        if self.parse_timeout <= 0 or self.parse_concurrency < 1:
+            raise ValueError("parse_timeout must be positive and parse_concurrency at least 1")
+        if self.max_expanded_bytes < 1 or self.max_compression_ratio < 1:
+            raise ValueError("max_expanded_bytes and max_compression_ratio must be at least 1")
         return replace(self, data_dir=data_dir, database_url=url)
 
     @property

@@ -1,0 +1,96 @@
+"""The functions :class:`service.isolation.Isolator` runs in child processes: everything that
+reads a part mesh on behalf of the API (upload parsing and face extraction, target and
+workspace validation at submit, the part's GLB, viewpoint images). They take file paths and
+plain data and return plain data, so that nothing large crosses the process boundary; files
+they write go to temporary names the API moves into place.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from service import planning
+from service.archives import ZIP_FORMATS, ExpansionLimits, check_zip
+from service.artifacts import atomic_write
+
+
+@dataclass(frozen=True)
+class Source:
+    """A stored (or just uploaded) part file and how to read it."""
+
+    path: str
+    format: str
+    units: str | None
+    max_triangles: int | None
+    name: str
+    limits: ExpansionLimits = ExpansionLimits()
+
+
+def _load(src: Source) -> Any:
+    with open(src.path, "rb") as f:
+        data = f.read()
+    if src.format in ZIP_FORMATS:
+        check_zip(data, src.limits)
+    return planning.load_part(data, src.format, src.units, src.max_triangles, name=src.name)
+
+
+def _write(path: str, data: bytes) -> dict[str, Any]:
+    atomic_write(Path(path), data)
+    return {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def parse_upload(src: Source, faces_path: str) -> dict[str, Any]:
+    """Load an uploaded part, write its face list (JSON) to ``faces_path``; returns the
+    part summary (``planning.part_summary``) and the face file's size and digest."""
+    part = _load(src)
+    summary = planning.part_summary(part)
+    summary["faces_file"] = _write(faces_path, planning.dumps(planning.face_list(part)))
+    return summary
+
+
+def validate_plan(src: Source, doc: Mapping[str, Any]) -> dict[str, str] | None:
+    """Build the target, workspace, camera and constraints of a plan request on its part;
+    None when all are valid, else ``{"what", "kind", "message"}`` of the first that is
+    not. A part that cannot be read raises (``PartError``)."""
+    from planner.errors import VisplanError
+
+    part = _load(src)
+    builders = (("target", lambda: planning.build_target(part, doc["target"])),
+                ("workspace", lambda: planning.build_workspace(doc.get("workspace"), part)),
+                ("camera", lambda: planning.build_camera(doc.get("camera"))),
+                ("constraints", lambda: planning.build_constraints(doc.get("constraints"))))
+    for what, build in builders:
+        try:
+            build()
+        except VisplanError as e:
+            return {"what": what, "kind": str(getattr(e, "kind", None) or "invalid"),
+                    "message": str(e)}
+        except Exception as e:  # the planner choked on odd input: still the input's fault
+            return {"what": what, "kind": "invalid",
+                    "message": f"the planner could not build it ({type(e).__name__}: {e})"}
+    return None
+
+
+def part_glb(src: Source, out_path: str) -> dict[str, Any]:
+    """Write the part as GLB (metres, Y-up) to ``out_path``; returns size and digest."""
+    return _write(out_path, planning.part_glb(_load(src)))
+
+
+def render_view(src: Source, occluders: list[Source], target: Mapping[str, Any],
+                camera: Mapping[str, Any] | None, camera2object: Any,
+                out_path: str) -> dict[str, Any]:
+    """Render a viewpoint's synthetic image (PNG) to ``out_path``; returns size and digest."""
+    part = _load(src)
+    png = planning.render_viewpoint(part, planning.build_target(part, target),
+                                    [_load(o) for o in occluders],
+                                    planning.build_camera(camera), camera2object)
+    return _write(out_path, png)
+
+
+def child_pid() -> int:
+    """The pid of the process running this (tests check the work ran elsewhere)."""
+    return os.getpid()
