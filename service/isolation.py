@@ -117,7 +117,7 @@ class Isolator:
     def warm(self) -> None:
         """Start the fork server now (it imports the planner once) rather than at the
         first upload."""
-        self.run(os.getpid)
+        self.run(os.getpid, timeout=max(self.timeout, 120.0))
 
     def run(self, func: Callable[..., Any], *args: Any, timeout: float | None = None) -> Any:
         """``func(*args)`` in a child process; returns its result or raises

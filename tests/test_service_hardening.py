@@ -131,3 +131,171 @@ def test_second_server_on_live_folder_is_refused_cleanly(tmp_path: Path) -> None
         assert "another visplan server" in err_lines[0]
         assert str(srv.proc.pid) in err_lines[0]  # type: ignore[union-attr]
         assert httpx.get(srv.url + "/readyz", timeout=10).status_code == 200
+
+
+# ------------------------------------------------------------------ archives: zip bombs
+def deflate_zeros(n_bytes: int) -> tuple[bytes, int]:
+    """A raw deflate stream of ``n_bytes`` zeros, and their CRC-32, built cheaply: after a
+    full flush the compressor's output for the same 1 MiB block repeats byte for byte."""
+    import zlib
+
+    block = b"\0" * (1 << 20)
+    c = zlib.compressobj(9, zlib.DEFLATED, -15)
+    first = c.compress(block) + c.flush(zlib.Z_FULL_FLUSH)
+    again = c.compress(block) + c.flush(zlib.Z_FULL_FLUSH)
+    n = n_bytes >> 20
+    raw = first + again * (n - 1) + c.flush()
+    crc = 0
+    for _ in range(n):
+        crc = zlib.crc32(block, crc)
+    assert len(zlib.decompressobj(-15).decompress(raw[:len(first)])) == 1 << 20
+    return raw, crc
+
+
+def zip_with(members: list[tuple[str, int, bytes, int, int]]) -> bytes:
+    """A zip file from (name, method, stored bytes, crc, declared uncompressed size) tuples;
+    the declared sizes go into both headers as given (they may lie)."""
+    import struct
+
+    body = bytearray()
+    central = bytearray()
+    for name, method, data, crc, size in members:
+        nb = name.encode()
+        off = len(body)
+        body += struct.pack("<4s5H3I2H", b"PK\x03\x04", 20, 0, method, 0, 0x21, crc,
+                            len(data), size, len(nb), 0) + nb + data
+        central += struct.pack("<4s6H3I5H2I", b"PK\x01\x02", 20, 20, 0, method, 0, 0x21, crc,
+                               len(data), size, len(nb), 0, 0, 0, 0, 0, off) + nb
+    end = struct.pack("<4s4H2IH", b"PK\x05\x06", 0, 0, len(members), len(members),
+                      len(central), len(body), 0)
+    return bytes(body + central + end)
+
+
+def three_mf(model_member: tuple[str, int, bytes, int, int]) -> bytes:
+    """A 3MF package whose 3D model part is ``model_member``."""
+    import zlib
+
+    rels = (b'<?xml version="1.0" encoding="UTF-8"?><Relationships xmlns="http://schemas.'
+            b'openxmlformats.org/package/2006/relationships"><Relationship Target="/3D/'
+            b'3dmodel.model" Id="rel0" Type="http://schemas.microsoft.com/3dmanufacturing/'
+            b'2013/01/3dmodel"/></Relationships>')
+    return zip_with([("_rels/.rels", 0, rels, zlib.crc32(rels), len(rels)), model_member])
+
+
+class RssSampler:
+    """Samples the RSS of a process in a background thread; ``peak`` after ``stop``."""
+
+    def __init__(self, pid: int) -> None:
+        import threading
+
+        self.pid, self.peak = pid, rss_bytes(pid)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.peak = max(self.peak, rss_bytes(self.pid))
+            time.sleep(0.01)
+
+    def stop(self) -> int:
+        self._stop.set()
+        self._t.join()
+        return self.peak
+
+
+def leftover_files(data_dir: Path) -> list[Path]:
+    return [p for p in (data_dir / "artifacts").rglob("*") if p.is_file()]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    data = tmp_path_factory.mktemp("svc-hard") / "data"
+    with ServerProcess(data, workers=1) as srv:
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def http(server: ServerProcess) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=server.url, timeout=120) as c:
+        yield c
+
+
+def test_real_3mf_still_uploads(http: httpx.Client) -> None:
+    import trimesh
+
+    data = trimesh.creation.box(extents=(10, 20, 30)).export(file_type="3mf")
+    r = http.post("/v1/parts", params={"filename": "box.3mf"}, content=data)
+    assert r.status_code == 201, r.text
+    assert r.json()["triangle_count"] == 12 and r.json()["face_count"] == 6
+
+
+@pytest.mark.parametrize("lie", [False, True], ids=["honest-header", "lying-header"])
+def test_zip_bomb_is_413_before_memory_grows(server: ServerProcess, http: httpx.Client,
+                                            lie: bool) -> None:
+    """1 GiB of zeros deflated to about 1 MB, as the 3D model of a 3MF. With an honest header
+    the directory gives it away; with a header claiming 1000 bytes only the streamed inflate
+    does. Either way: 413 too_large, the API's memory flat, no file left behind."""
+    import zipfile
+
+    raw, crc = deflate_zeros(1 << 30)
+    assert len(raw) < 2_000_000
+    declared = 1000 if lie else 1 << 30
+    bomb = three_mf(("3D/3dmodel.model", zipfile.ZIP_DEFLATED, raw, crc, declared))
+    before = leftover_files(server.data_dir)
+    assert server.proc is not None
+    sampler = RssSampler(server.proc.pid)
+    base = sampler.peak
+    r = http.post("/v1/parts", params={"filename": "bomb.3mf"}, content=bomb)
+    peak = sampler.stop()
+    assert r.status_code == 413, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    body = r.json()
+    assert body["kind"] == "too_large" and "zip bomb" in body["detail"], body
+    assert ("inflates" in body["detail"]) == lie, body["detail"]
+    assert peak - base < 50 * 1024 * 1024, (base, peak)
+    assert leftover_files(server.data_dir) == before
+    assert http.get("/readyz").status_code == 200
+
+
+def test_parsing_runs_in_a_child_process(server: ServerProcess, http: httpx.Client) -> None:
+    """An 81,920-triangle part grows a parsing process by a few hundred MB; the API process
+    must stay flat while it is parsed, and /healthz keep answering."""
+    import trimesh
+
+    stl = trimesh.creation.icosphere(subdivisions=6, radius=50.0).export(file_type="stl")
+    assert server.proc is not None
+    sampler = RssSampler(server.proc.pid)
+    base = sampler.peak
+    r = http.post("/v1/parts", params={"filename": "ico6.stl", "units": "mm"}, content=stl)
+    peak = sampler.stop()
+    assert r.status_code == 201, r.text
+    assert r.json()["triangle_count"] == 81920
+    # the body (4 MB) is read and hashed in the API; the mesh is never built there
+    assert peak - base < 40 * 1024 * 1024, (base, peak)
+    faces = http.get(f"/v1/parts/{r.json()['id']}/faces", params={"limit": 5}).json()
+    assert faces["total"] == r.json()["face_count"]
+
+
+@pytest.mark.parametrize("env,reason", [({"VISPLAN_PARSE_MEMORY_MB": "64"}, ("memory", "died")),
+                                        ({"VISPLAN_PARSE_TIMEOUT": "0.5"}, ("timeout",))],
+                         ids=["memory-limit", "time-limit"])
+def test_parse_limits_give_a_clean_413(tmp_path: Path, fig9_stl: bytes, env: dict,
+                                       reason: tuple) -> None:
+    import trimesh
+
+    stl = trimesh.creation.icosphere(subdivisions=6, radius=50.0).export(file_type="stl")
+    with ServerProcess(tmp_path / "data", workers=1, env=env) as srv, \
+            httpx.Client(base_url=srv.url, timeout=120) as c:
+        r = c.post("/v1/parts", params={"filename": "ico6.stl"}, content=stl)
+        assert r.status_code == 413, r.text
+        body = r.json()
+        assert body["kind"] == "too_large" and body["reason"] in reason, body
+        assert "VISPLAN_PARSE_" in body["detail"], body
+        assert leftover_files(srv.data_dir) == []
+        # the API and its workers are unharmed: a small part uploads and plans
+        r = c.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"}, content=fig9_stl)
+        assert r.status_code == 201, r.text
+        r = c.post("/v1/plans", json={"part_id": r.json()["id"], "target": {"face_id": 0}})
+        assert r.status_code == 202, r.text
+        assert wait_final(c, r.json()["id"])["status"] == "succeeded"
