@@ -9,7 +9,7 @@ from datetime import datetime
 from enum import Enum
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 #: A finite coordinate, bounded so that geometry cannot overflow float64.
 Coord = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
@@ -133,6 +133,33 @@ class PolygonTarget(BaseModel):
         default_factory=list, max_length=64)
 
 
+def _target_kind(value: Any) -> str | None:
+    """Which target model a request's ``target`` is: by the key it carries."""
+    if isinstance(value, FaceTarget):
+        return "face_target"
+    if isinstance(value, PolygonTarget):
+        return "polygon_target"
+    if isinstance(value, dict):
+        if "face_id" in value:
+            return "face_target"
+        if "polygon" in value:
+            return "polygon_target"
+    return None
+
+
+#: Tags of the tagged unions; validation errors leave them out of the field path they name.
+UNION_TAGS = frozenset({"face_target", "polygon_target"})
+
+#: A target: a face by id or an explicit polygon, told apart by the key given, so that a
+#: validation error names the wrong field of the kind meant rather than of both kinds.
+TargetSpec = Annotated[
+    Union[Annotated[FaceTarget, Tag("face_target")],
+          Annotated[PolygonTarget, Tag("polygon_target")]],
+    Discriminator(_target_kind, custom_error_type="target_kind",
+                  custom_error_message="a target needs either 'face_id' (a planar face of "
+                  "the part) or 'polygon' (with optional 'holes')")]
+
+
 class WorkspaceBox(BaseModel):
     """Axis-aligned box the camera may occupy, in part coordinates (min < max)."""
 
@@ -213,7 +240,7 @@ class PlanRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [_PLAN_EXAMPLE]})
 
     part_id: str = Field(..., min_length=1, max_length=64)
-    target: Union[FaceTarget, PolygonTarget]
+    target: TargetSpec
     workspace: Optional[WorkspaceBox] = Field(
         None, description="Default: a box around the part several times its size.")
     prune_depth: Optional[int] = Field(

@@ -10,13 +10,15 @@ from __future__ import annotations
 import logging
 import uuid
 from http import HTTPStatus
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from service.models import UNION_TAGS
 
 log = logging.getLogger("visplan.service")
 
@@ -70,6 +72,22 @@ def problem(status: int, code: str, detail: str, instance: str | None = None, *,
     return ProblemResponse(jsonable_encoder(body), status_code=status, headers=dict(headers or {}))
 
 
+def field_path(loc: "Sequence[str | int]") -> str:
+    """The field a validation error is about, as a user writes it: ``target.polygon[2][1]``
+    for the loc ``("body", "target", "polygon", 2, 1)`` (the ``body``/``query`` prefix left
+    out, list indices in brackets)."""
+    parts = list(loc)
+    if parts and parts[0] in ("body", "query", "path", "header"):
+        parts = parts[1:]
+    out = ""
+    for p in parts:
+        if isinstance(p, int) or (isinstance(p, str) and p.isdigit()):
+            out += f"[{p}]"
+        else:
+            out += f".{p}" if out else str(p)
+    return out
+
+
 _DEFAULT_DETAILS = {
     404: "There is no such resource. The API lives under /v1; see /docs or /openapi.json.",
     405: "This method is not allowed on this resource; the Allow header lists the ones that are.",
@@ -101,12 +119,16 @@ def install(app: FastAPI) -> None:
         assert isinstance(exc, RequestValidationError)
         errors = []
         for e in exc.errors():
-            loc = [str(p) for p in e.get("loc", ())]
-            errors.append({"loc": loc, "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))})
-        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
-        where = ".".join(first["loc"]) or "request"
+            loc = [p for p in e.get("loc", ()) if not (isinstance(p, str) and p in UNION_TAGS)]
+            errors.append({"loc": [str(p) for p in loc], "field": field_path(loc),
+                           "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))})
+        first = errors[0] if errors else {"field": "", "msg": "invalid request"}
+        where = first["field"] or "request"
         more = f" (and {len(errors) - 1} more, see 'errors')" if len(errors) > 1 else ""
-        detail = f"Invalid {where}: {first['msg']}{more}. Fix the request and send it again."
+        msg = str(first["msg"])
+        if msg.startswith("Input should be "):
+            msg = "must be " + msg[len("Input should be "):]
+        detail = f"Invalid {where}: {msg}{more}. Fix the request and send it again."
         return problem(422, "invalid-request", detail, request.url.path, errors=errors,
                        kind="invalid_request")
 

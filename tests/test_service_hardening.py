@@ -299,3 +299,26 @@ def test_parse_limits_give_a_clean_413(tmp_path: Path, fig9_stl: bytes, env: dic
         r = c.post("/v1/plans", json={"part_id": r.json()["id"], "target": {"face_id": 0}})
         assert r.status_code == 202, r.text
         assert wait_final(c, r.json()["id"])["status"] == "succeeded"
+
+
+# ------------------------------------------------------------------ validation names the field
+@pytest.mark.parametrize("target,field,says", [
+    ('{"polygon": [[0,0,0],[1,0,0],[1,NaN,0]]}', "target.polygon[2][1]", "finite number"),
+    ('{"polygon": [[0,0,0],[1,0,0],[1,1,0]], "holes": [[[0,0,0],[1,0,0],[1,Infinity,0]]]}',
+     "target.holes[0][2][1]", "finite number"),
+    ('{"polygon": [[0,0,0],[1,0,0]]}', "target.polygon", "at least 3"),
+    ('{"face_id": -1}', "target.face_id", "greater than or equal to 0"),
+    ('{"face": 3}', "target", "either 'face_id'"),
+    ('{"face_id": 1, "polygon": [[0,0,0],[1,0,0],[1,1,0]]}', "target.polygon", "Extra inputs"),
+])
+def test_validation_error_names_the_field(http: httpx.Client, target: str, field: str,
+                                          says: str) -> None:
+    body = '{"part_id": "prt_x", "target": ' + target + "}"
+    r = http.post("/v1/plans", content=body, headers={"Content-Type": "application/json"})
+    assert r.status_code == 422, r.text
+    problem = r.json()
+    assert problem["detail"].startswith(f"Invalid {field}: "), problem["detail"]
+    assert says in problem["detail"], problem["detail"]
+    assert "FaceTarget" not in r.text and "PolygonTarget" not in r.text
+    assert "face_target" not in r.text and "polygon_target" not in r.text
+    assert problem["errors"][0]["field"] == field
