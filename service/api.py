@@ -39,6 +39,7 @@ from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse,
                             LocalizationRequest, LocalizationResponse, PartInfo, PartLinks,
                             PlanError, PlanLinks, PlanPage, PlanRequest, PlanResult, PlanState,
                             PlanStatus, Problem, Progress, RobotList, RobotProgram, Timings)
+from service.retention import Retention
 from service.problems import (PROBLEM_MEDIA_TYPE, ApiProblem, PayloadTooLarge, install,
                               problem, problem_responses)
 from service.store import (CANCELED, FINAL_STATUSES, RUNNING, SUCCEEDED, IdempotencyConflict,
@@ -376,9 +377,15 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             await run_in_threadpool(isolator.warm)
         except ChildFailure as e:  # uploads will report it; the rest of the API works
             log.error("the parsing process does not start: %s", e)
+        # orphan folders younger than this may be uploads still being parsed
+        retention = Retention(store, artifacts, settings.retention_days,
+                              settings.retention_sweep_seconds,
+                              orphan_age=max(3600.0, 2 * settings.parse_timeout))
+        retention.start()
         try:
             yield
         finally:
+            await run_in_threadpool(retention.stop)
             await run_in_threadpool(executor.stop)
             store.dispose()
 
@@ -422,7 +429,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
              summary="Upload a part mesh",
              responses={200: {"model": PartInfo,
                               "description": "These bytes were uploaded before: that part."},
-                        **problem_responses(400, 413)},
+                        **problem_responses(400, 413, 429)},
              openapi_extra={"requestBody": upload_body})
     async def upload_part(
         request: Request, response: Response, owner: Owner,
@@ -479,6 +486,13 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         existing = store.get_part(pid, owner)
         if existing is not None and artifacts.get(pid, "source") is not None:
             return existing, False
+        if settings.quota_parts or settings.quota_bytes:
+            use = store.usage(owner)
+            hint = "delete parts you no longer need (DELETE /v1/parts/{id})"
+            if settings.quota_parts and use["parts"] >= settings.quota_parts:
+                raise over_quota("parts", use["parts"], settings.quota_parts, hint)
+            if settings.quota_bytes and use["bytes"] + len(data) > settings.quota_bytes:
+                raise over_quota("bytes", use["bytes"] + len(data), settings.quota_bytes, hint)
         src_tmp = artifacts.temporary_path(pid, "source")
         faces_tmp = artifacts.temporary_path(pid, "faces.json")
         try:
@@ -505,6 +519,33 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                          bounds=summary["bounds"], watertight=summary["watertight"],
                          created_at=time.time())
         return store.add_part(rec)
+
+    def over_quota(what: str, used: int, limit: int, hint: str,
+                   retry_after: int | None = None) -> ApiProblem:
+        if retry_after is None:  # frees up only by deletes, or at the next retention sweep
+            retry_after = int(min(settings.retention_sweep_seconds, 3600)) \
+                if settings.retention_days else 3600
+        return ApiProblem(429, "quota-exceeded", f"Your API key is at its quota of {limit} "
+                          f"{what.replace('_', ' ')} (this request would make it {used}); "
+                          f"{hint}, or ask the operator to raise VISPLAN_QUOTA_{what.upper()}.",
+                          kind="quota_exceeded", quota=what, limit=limit,
+                          headers={"Retry-After": str(max(1, retry_after))})
+
+    @v1.delete("/parts/{part_id}", status_code=204, response_class=Response, tags=["parts"],
+               summary="Delete a part", responses=problem_responses(404, 409))
+    def delete_part(part_id: str, owner: Owner) -> Response:
+        """Delete the part and its files. 409 while a queued or running plan uses it (as its
+        part or an occluder); finished plans of the part keep their results."""
+        outcome, users = store.delete_part(part_id, owner)
+        if outcome == "missing":
+            raise _not_found("part", part_id, "Upload it with POST /v1/parts.")
+        if outcome == "in_use":
+            raise ApiProblem(409, "part-in-use", f"Part {part_id} is used by plan(s) "
+                             f"{', '.join(users)}, which are queued or running; cancel them "
+                             f"(POST /v1/plans/{{id}}/cancel) or wait until they finish.",
+                             kind="part_in_use", plans=users)
+        artifacts.remove_subject(part_id)
+        return Response(status_code=204)
 
     def owned_part(part_id: str, owner: str) -> PartRecord:
         rec = store.get_part(part_id, owner)
@@ -601,7 +642,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                                              "Poll the Location.",
                               "headers": {"Location": {"schema": {"type": "string"}},
                                           "Retry-After": {"schema": {"type": "integer"}}}},
-                        **problem_responses(400, 413)})
+                        **problem_responses(400, 413, 429)})
     def submit_plan(
         body: Annotated[PlanRequest, Body(openapi_examples=plan_examples)], owner: Owner,
         idempotency_key: Annotated[Optional[str], Header(
@@ -619,6 +660,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             if job is not None and job.request_hash != digest:
                 raise _idem_conflict(key)
         if job is None:
+            if settings.quota_live_jobs:
+                live = store.usage(owner)["live_jobs"]
+                if live >= settings.quota_live_jobs:
+                    raise over_quota("live_jobs", live + 1, settings.quota_live_jobs,
+                                     "wait until some of your queued or running plans finish "
+                                     "or cancel them", retry_after=5)
             validate_plan(body, owner)
             try:
                 job, created = store.create_job(NewJob(owner=owner, part_id=body.part_id,
@@ -682,6 +729,21 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             raise ApiProblem(409, "already-final", f"Plan {plan_id} {after.status} before it "
                              f"could be canceled.", kind="already_final")
         return plan_status(after)
+
+    @v1.delete("/plans/{plan_id}", status_code=204, response_class=Response, tags=["plans"],
+               summary="Delete a plan", responses=problem_responses(404, 409))
+    def delete_plan(plan_id: str, owner: Owner) -> Response:
+        """Delete a finished (succeeded, failed or canceled) plan and its files (result, GLB,
+        images). 409 while it is queued or running: cancel it first."""
+        outcome, status = store.delete_job(plan_id, owner)
+        if outcome == "missing":
+            raise _not_found("plan", plan_id, "List your plans with GET /v1/plans.")
+        if outcome == "in_use":
+            raise ApiProblem(409, "plan-active", f"Plan {plan_id} is {status}; cancel it "
+                             f"(POST /v1/plans/{plan_id}/cancel) before deleting it.",
+                             kind="plan_active")
+        artifacts.remove_subject(plan_id)
+        return Response(status_code=204)
 
     def succeeded_job(plan_id: str, owner: str) -> JobRecord:
         job = owned_job(plan_id, owner)

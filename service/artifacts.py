@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -106,6 +107,34 @@ class ArtifactStore:
         """The bytes of an artifact, or None."""
         found = self.get(subject, name)
         return None if found is None else found[1].read_bytes()
+
+    def remove_subject(self, subject: str) -> None:
+        """Delete every file of a part or plan (its records are the store's to delete)."""
+        folder = self.root / subject
+        if "/" in subject or subject.startswith(".") or not subject:
+            raise ValueError(f"bad artifact subject {subject!r}")
+        shutil.rmtree(folder, ignore_errors=True)
+
+    def sweep_orphans(self, older_than: float) -> int:
+        """Delete artifact folders of no stored part or plan (left by a crash between a
+        delete's records and its files, or an upload that never got recorded) whose last
+        change is older than ``older_than`` seconds; returns how many."""
+        cutoff = time.time() - older_than
+        folders = [p for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")]
+        known = self.store.known_subjects([p.name for p in folders])
+        n = 0
+        for folder in folders:
+            if folder.name in known:
+                continue
+            try:
+                newest = max([folder.stat().st_mtime] +
+                             [f.stat().st_mtime for f in folder.iterdir()])
+            except FileNotFoundError:
+                continue
+            if newest <= cutoff:
+                shutil.rmtree(folder, ignore_errors=True)
+                n += 1
+        return n
 
     def sweep_temporary(self, older_than: float = 0.0) -> int:
         """Delete temporary files left by a crash; returns how many were removed."""

@@ -68,6 +68,12 @@ class Settings:
       archive upload (3MF), all members together and each member.
     - ``max_compression_ratio`` [VISPLAN_MAX_COMPRESSION_RATIO]: largest uncompressed /
       compressed ratio of an archive upload.
+    - ``retention_days`` [VISPLAN_RETENTION_DAYS]: plans and parts older than this are
+      deleted by the server (0: kept forever).
+    - ``retention_sweep_seconds`` [VISPLAN_RETENTION_SWEEP_SECONDS]: seconds between sweeps.
+    - ``quota_parts``, ``quota_bytes``, ``quota_live_jobs`` [VISPLAN_QUOTA_PARTS,
+      VISPLAN_QUOTA_BYTES, VISPLAN_QUOTA_LIVE_JOBS]: per API key, most parts, bytes of part
+      files, and queued or running plans (0: no limit); past one the request gets 429.
     """
 
     data_dir: Path = Path("./data")
@@ -85,6 +91,11 @@ class Settings:
     parse_concurrency: int = 2
     max_expanded_bytes: int = 512 * 1024 * 1024
     max_compression_ratio: float = 100.0
+    retention_days: float = 0.0
+    retention_sweep_seconds: float = 3600.0
+    quota_parts: int = 0
+    quota_bytes: int = 0
+    quota_live_jobs: int = 0
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> "Settings":
@@ -108,6 +119,11 @@ class Settings:
             parse_concurrency=_int(env, "VISPLAN_PARSE_CONCURRENCY", 2),
             max_expanded_bytes=_int(env, "VISPLAN_MAX_EXPANDED_BYTES", 512 * 1024 * 1024),
             max_compression_ratio=_float(env, "VISPLAN_MAX_COMPRESSION_RATIO", 100.0),
+            retention_days=_float(env, "VISPLAN_RETENTION_DAYS", 0.0),
+            retention_sweep_seconds=_float(env, "VISPLAN_RETENTION_SWEEP_SECONDS", 3600.0),
+            quota_parts=_int(env, "VISPLAN_QUOTA_PARTS", 0),
+            quota_bytes=_int(env, "VISPLAN_QUOTA_BYTES", 0),
+            quota_live_jobs=_int(env, "VISPLAN_QUOTA_LIVE_JOBS", 0),
         )
         if overrides:
             s = replace(s, **overrides)  # type: ignore[arg-type]
@@ -131,6 +147,10 @@ class Settings:
             raise ValueError("parse_timeout must be positive and parse_concurrency at least 1")
         if self.max_expanded_bytes < 1 or self.max_compression_ratio < 1:
             raise ValueError("max_expanded_bytes and max_compression_ratio must be at least 1")
+        if self.retention_days < 0 or self.retention_sweep_seconds <= 0:
+            raise ValueError("retention_days must be >= 0 and retention_sweep_seconds > 0")
+        if min(self.quota_parts, self.quota_bytes, self.quota_live_jobs) < 0:
+            raise ValueError("quotas must be >= 0 (0: no limit)")
         return replace(self, data_dir=data_dir, database_url=url)
 
     @property

@@ -196,6 +196,32 @@ class JobStore(abc.ABC):
     def count_by_status(self) -> dict[str, int]:
         """Number of jobs in each state (every state present, zeros included)."""
 
+    # -- deletion, retention, quotas
+    @abc.abstractmethod
+    def delete_part(self, part_id: str, owner: str | None = None) -> tuple[str, list[str]]:
+        """Delete a part and its artifact records unless a queued or running job uses it (as
+        its part or an occluder). Returns ``("deleted", [])``, ``("missing", [])`` or
+        ``("in_use", job_ids)``. The files are the caller's to remove."""
+
+    @abc.abstractmethod
+    def delete_job(self, job_id: str, owner: str | None = None) -> tuple[str, str | None]:
+        """Delete a final job and its artifact records. Returns ``("deleted", None)``,
+        ``("missing", None)`` or ``("in_use", status)`` for a queued or running one."""
+
+    @abc.abstractmethod
+    def expired(self, cutoff: float, limit: int = 500) -> tuple[list[str], list[str]]:
+        """(job ids, part ids) past retention: final jobs that finished before ``cutoff``;
+        parts created before it that no job created since names as its part."""
+
+    @abc.abstractmethod
+    def known_subjects(self, ids: Sequence[str]) -> set[str]:
+        """Which of ``ids`` are the ids of a stored part or job."""
+
+    @abc.abstractmethod
+    def usage(self, owner: str) -> dict[str, int]:
+        """The owner's ``parts``, their ``bytes`` (source files) and ``live_jobs`` (queued or
+        running), for quotas."""
+
     # -- artifacts
     @abc.abstractmethod
     def put_artifact(self, artifact: ArtifactRecord) -> None:
@@ -533,6 +559,80 @@ class SqlJobStore(JobStore):
             for status, n in c.execute(q):
                 counts[status] = int(n)
         return counts
+
+    # -- deletion, retention, quotas -----------------------------------------------------------
+    def _users_of_part(self, c: Any, part_id: str, owner: str) -> list[str]:
+        j = self.jobs
+        q = sa.select(j.c.id, j.c.part_id, j.c.request).where(
+            j.c.owner == owner, j.c.status.in_([QUEUED, RUNNING]))
+        users = []
+        for row in c.execute(q):
+            occ = json.loads(row.request).get("occluder_part_ids") or ()
+            if row.part_id == part_id or part_id in occ:
+                users.append(row.id)
+        return users
+
+    def delete_part(self, part_id: str, owner: str | None = None) -> tuple[str, list[str]]:
+        p, a = self.parts, self.artifacts
+        with self.engine.begin() as c:
+            q = sa.select(p.c.owner).where(p.c.id == part_id)
+            if owner is not None:
+                q = q.where(p.c.owner == owner)
+            row = c.execute(q).first()
+            if row is None:
+                return "missing", []
+            users = self._users_of_part(c, part_id, row.owner)
+            if users:
+                return "in_use", users
+            c.execute(sa.delete(p).where(p.c.id == part_id))
+            c.execute(sa.delete(a).where(a.c.subject == part_id))
+        return "deleted", []
+
+    def delete_job(self, job_id: str, owner: str | None = None) -> tuple[str, str | None]:
+        j, a = self.jobs, self.artifacts
+        with self.engine.begin() as c:
+            q = sa.delete(j).where(j.c.id == job_id, j.c.status.in_(list(FINAL_STATUSES)))
+            if owner is not None:
+                q = q.where(j.c.owner == owner)
+            if c.execute(q).rowcount == 1:
+                c.execute(sa.delete(a).where(a.c.subject == job_id))
+                return "deleted", None
+        job = self.get_job(job_id, owner)
+        if job is None:
+            return "missing", None
+        return "in_use", job.status
+
+    def expired(self, cutoff: float, limit: int = 500) -> tuple[list[str], list[str]]:
+        j, p = self.jobs, self.parts
+        finished = sa.func.coalesce(j.c.finished_at, j.c.updated_at)
+        jq = (sa.select(j.c.id).where(j.c.status.in_(list(FINAL_STATUSES)), finished < cutoff)
+              .order_by(j.c.seq).limit(limit))
+        recent = sa.select(j.c.id).where(j.c.part_id == p.c.id, j.c.created_at >= cutoff)
+        pq = (sa.select(p.c.id).where(p.c.created_at < cutoff, ~sa.exists(recent))
+              .order_by(p.c.created_at).limit(limit))
+        with self.engine.connect() as c:
+            return [r.id for r in c.execute(jq)], [r.id for r in c.execute(pq)]
+
+    def known_subjects(self, ids: Sequence[str]) -> set[str]:
+        ids = list(ids)
+        out: set[str] = set()
+        with self.engine.connect() as c:
+            for i in range(0, len(ids), 500):
+                chunk = ids[i:i + 500]
+                out |= {r.id for r in c.execute(
+                    sa.select(self.parts.c.id).where(self.parts.c.id.in_(chunk)))}
+                out |= {r.id for r in c.execute(
+                    sa.select(self.jobs.c.id).where(self.jobs.c.id.in_(chunk)))}
+        return out
+
+    def usage(self, owner: str) -> dict[str, int]:
+        p, j = self.parts, self.jobs
+        with self.engine.connect() as c:
+            n, size = c.execute(sa.select(sa.func.count(), sa.func.coalesce(
+                sa.func.sum(p.c.size_bytes), 0)).where(p.c.owner == owner)).one()
+            live = c.execute(sa.select(sa.func.count()).where(
+                j.c.owner == owner, j.c.status.in_([QUEUED, RUNNING]))).scalar_one()
+        return {"parts": int(n), "bytes": int(size), "live_jobs": int(live)}
 
     # -- artifacts -------------------------------------------------------------------------
     def put_artifact(self, artifact: ArtifactRecord) -> None:

@@ -229,3 +229,74 @@ def test_server_on_postgresql(tmp_path: Path) -> None:
         with engine.begin() as c:
             c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
         engine.dispose()
+
+
+# ------------------------------------------------------------------ delete, retention, quotas
+def job_on(store: SqlJobStore, owner: str, part_id: str, occluders: tuple[str, ...] = ()) -> str:
+    job, _ = store.create_job(NewJob(owner=owner, part_id=part_id,
+                                     request={"part_id": part_id,
+                                              "occluder_part_ids": list(occluders)},
+                                     request_hash=uuid.uuid4().hex))
+    return job.id
+
+
+def finish_job(store: SqlJobStore, job_id: str, status: str = SUCCEEDED) -> None:
+    job = store.claim_next("w", 1)
+    assert job is not None and job.id == job_id
+    assert store.finish(job_id, job.attempts, status)
+
+
+def test_delete_part_refused_while_a_live_job_uses_it(store: SqlJobStore) -> None:
+    part, occ = part_record("alice"), part_record("alice")
+    store.add_part(part)
+    store.add_part(occ)
+    assert store.delete_part(part.id, "bob") == ("missing", [])
+    live = job_on(store, "alice", part.id, occluders=(occ.id,))
+    assert store.delete_part(part.id, "alice") == ("in_use", [live])
+    assert store.delete_part(occ.id, "alice") == ("in_use", [live])  # as an occluder
+    store.put_artifact(artifacts_mod.ArtifactRecord(
+        subject=part.id, name="source", path=f"artifacts/{part.id}/source",
+        media_type="model/stl", size=10, sha256="0" * 64, created_at=time.time()))
+    finish_job(store, live)
+    assert store.delete_part(part.id, "alice") == ("deleted", [])
+    assert store.get_part(part.id) is None and store.get_artifact(part.id, "source") is None
+    assert store.delete_part(part.id, "alice") == ("missing", [])
+    assert store.get_job(live) is not None  # finished plans keep their results
+
+
+def test_delete_job_only_when_final(store: SqlJobStore) -> None:
+    a = job_on(store, "alice", "prt_x")
+    assert store.delete_job(a, "alice") == ("in_use", QUEUED)
+    assert store.delete_job(a, "bob") == ("missing", None)
+    store.claim_next("w", 1)
+    assert store.delete_job(a, "alice") == ("in_use", RUNNING)
+    assert store.finish(a, 1, FAILED, error="x")
+    assert store.delete_job(a, "alice") == ("deleted", None)
+    assert store.get_job(a) is None
+    assert store.delete_job(a) == ("missing", None)
+
+
+def test_expired_and_usage(store: SqlJobStore) -> None:
+    import dataclasses
+
+    now = time.time()
+    long_ago = now - 1000
+
+    def rec(created: float) -> PartRecord:
+        return dataclasses.replace(part_record("alice"), created_at=created)
+
+    stale, fresh, reused, busy = rec(long_ago), rec(now), rec(long_ago), rec(long_ago)
+    for r in (stale, fresh, reused, busy):
+        store.add_part(r)
+    done = job_on(store, "alice", reused.id)
+    finish_job(store, done)
+    live = job_on(store, "alice", busy.id)
+    assert store.usage("alice") == {"parts": 4, "bytes": 40, "live_jobs": 1}
+    assert store.usage("bob") == {"parts": 0, "bytes": 0, "live_jobs": 0}
+    # cutoff between: only the part nobody named since, and no plan (they finished now)
+    assert store.expired(now - 500) == ([], [stale.id])
+    # cutoff in the future: every final plan, every part no plan named since
+    jobs, parts = store.expired(now + 10)
+    assert jobs == [done] and set(parts) == {stale.id, fresh.id, reused.id, busy.id}
+    assert store.known_subjects([stale.id, done, live, "prt_gone", "pln_gone"]) == {
+        stale.id, done, live}
