@@ -322,3 +322,136 @@ def test_validation_error_names_the_field(http: httpx.Client, target: str, field
     assert "FaceTarget" not in r.text and "PolygonTarget" not in r.text
     assert "face_target" not in r.text and "polygon_target" not in r.text
     assert problem["errors"][0]["field"] == field
+
+
+# ------------------------------------------------------------------ delete, quotas, retention
+PG_URL = os.environ.get("VISPLAN_TEST_POSTGRES", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_env(request: pytest.FixtureRequest) -> Iterator[dict[str, str]]:
+    """Server environment for a store: SQLite in the data folder, or a fresh PostgreSQL
+    schema (dropped afterwards)."""
+    if request.param == "sqlite":
+        yield {}
+        return
+    import uuid
+
+    import sqlalchemy as sa
+
+    schema = "visplan_hard_" + uuid.uuid4().hex[:10]
+    try:
+        yield {"VISPLAN_DATABASE_URL": PG_URL, "VISPLAN_DATABASE_SCHEMA": schema}
+    finally:
+        engine = sa.create_engine(PG_URL)
+        with engine.begin() as c:
+            c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
+        engine.dispose()
+
+
+def artifact_dir(srv: ServerProcess, subject: str) -> Path:
+    return srv.data_dir / "artifacts" / subject
+
+
+def test_delete_parts_and_plans(tmp_path: Path, fig9_stl: bytes,
+                                store_env: dict[str, str]) -> None:
+    env = dict(store_env, VISPLAN_DEBUG_JOB_DELAY="3")
+    with ServerProcess(tmp_path / "data", workers=1, env=env) as srv, \
+            httpx.Client(base_url=srv.url, timeout=60) as c:
+        part = c.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"},
+                      content=fig9_stl).json()["id"]
+        assert c.get(f"/v1/parts/{part}/mesh.glb").status_code == 200
+        assert (artifact_dir(srv, part) / "source").is_file()
+        plan = c.post("/v1/plans", json={"part_id": part, "target": {"face_id": 0}}).json()["id"]
+        # while the plan is queued or running, neither the part nor the plan may go
+        r = c.delete(f"/v1/parts/{part}")
+        assert r.status_code == 409 and r.json()["kind"] == "part_in_use", r.text
+        assert r.json()["plans"] == [plan]
+        r = c.delete(f"/v1/plans/{plan}")
+        assert r.status_code == 409 and r.json()["kind"] == "plan_active", r.text
+        assert wait_final(c, plan)["status"] == "succeeded"
+        assert (artifact_dir(srv, plan) / "result.json").is_file()
+        # the part goes; its finished plan keeps its result
+        assert c.delete(f"/v1/parts/{part}").status_code == 204
+        assert not artifact_dir(srv, part).exists()
+        assert c.get(f"/v1/parts/{part}").status_code == 404
+        assert c.get(f"/v1/plans/{plan}/result").status_code == 200
+        r = c.post("/v1/plans", json={"part_id": part, "target": {"face_id": 0}})
+        assert r.status_code == 422 and r.json()["kind"] == "unknown_part"
+        # then the plan
+        assert c.delete(f"/v1/plans/{plan}").status_code == 204
+        assert not artifact_dir(srv, plan).exists()
+        assert c.get(f"/v1/plans/{plan}").status_code == 404
+        r = c.delete(f"/v1/plans/{plan}")
+        assert r.status_code == 404 and r.json()["kind"] == "unknown_plan"
+        assert c.delete(f"/v1/parts/{part}").status_code == 404
+
+
+def test_quotas_answer_429_with_retry_after(tmp_path: Path, fig9_stl: bytes) -> None:
+    import trimesh
+
+    env = {"VISPLAN_API_KEYS": "k1,k2", "VISPLAN_QUOTA_PARTS": "2",
+           "VISPLAN_QUOTA_BYTES": str(len(fig9_stl) + 2000), "VISPLAN_QUOTA_LIVE_JOBS": "1",
+           "VISPLAN_DEBUG_JOB_DELAY": "30"}
+    box = trimesh.creation.box().export(file_type="stl")  # 684 bytes
+    box2 = trimesh.creation.box(extents=(1, 2, 3)).export(file_type="stl")
+    cone = trimesh.creation.cone(1.0, 2.0, sections=32).export(file_type="stl")
+    with ServerProcess(tmp_path / "data", workers=1, env=env) as srv:
+        k1 = httpx.Client(base_url=srv.url, timeout=60, headers={"Authorization": "Bearer k1"})
+        k2 = httpx.Client(base_url=srv.url, timeout=60, headers={"Authorization": "Bearer k2"})
+        with k1, k2:
+            f9 = k1.post("/v1/parts", params={"filename": "f9.stl"}, content=fig9_stl)
+            assert f9.status_code == 201, f9.text
+            # bytes: fig9 + a cone (over 2000 bytes) is past the byte quota
+            assert len(cone) > 2000
+            r = k1.post("/v1/parts", params={"filename": "cone.stl"}, content=cone)
+            assert r.status_code == 429, r.text
+            assert r.json()["quota"] == "bytes" and int(r.headers["Retry-After"]) >= 1
+            assert k1.post("/v1/parts", params={"filename": "box.stl"},
+                           content=box).status_code == 201
+            r = k1.post("/v1/parts", params={"filename": "box2.stl"}, content=box2)
+            assert r.status_code == 429 and r.json()["quota"] == "parts", r.text
+            assert r.headers["content-type"].startswith("application/problem+json")
+            # the same bytes again are no new part: not refused
+            assert k1.post("/v1/parts", params={"filename": "box.stl"},
+                           content=box).status_code == 200
+            # another key has its own quota
+            assert k2.post("/v1/parts", params={"filename": "box.stl"},
+                           content=box).status_code == 201
+            body = {"part_id": f9.json()["id"], "target": {"face_id": 0}}
+            first = k1.post("/v1/plans", json=body, headers={"Idempotency-Key": "a"})
+            assert first.status_code == 202
+            r = k1.post("/v1/plans", json=body, headers={"Idempotency-Key": "b"})
+            assert r.status_code == 429 and r.json()["quota"] == "live_jobs", r.text
+            assert int(r.headers["Retry-After"]) >= 1
+            # a replay of the accepted submission still answers with its job
+            again = k1.post("/v1/plans", json=body, headers={"Idempotency-Key": "a"})
+            assert again.status_code == 202 and again.json()["id"] == first.json()["id"]
+            # a delete frees the part quota
+            assert k1.post(f"/v1/plans/{first.json()['id']}/cancel").status_code == 202
+            boxid = k1.post("/v1/parts", params={"filename": "box.stl"}, content=box).json()["id"]
+            assert k1.delete(f"/v1/parts/{boxid}").status_code == 204
+            assert k1.post("/v1/parts", params={"filename": "box2.stl"},
+                           content=box2).status_code == 201
+
+
+def test_retention_sweeps_old_plans_and_parts(tmp_path: Path, fig9_stl: bytes,
+                                              store_env: dict[str, str]) -> None:
+    keep = 4.0  # seconds
+    env = dict(store_env, VISPLAN_RETENTION_DAYS=str(keep / 86400),
+               VISPLAN_RETENTION_SWEEP_SECONDS="0.5")
+    with ServerProcess(tmp_path / "data", workers=1, env=env) as srv, \
+            httpx.Client(base_url=srv.url, timeout=60) as c:
+        part = c.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"},
+                      content=fig9_stl).json()["id"]
+        plan = c.post("/v1/plans", json={"part_id": part, "target": {"face_id": 0}}).json()["id"]
+        assert wait_final(c, plan)["status"] == "succeeded"
+        assert c.get(f"/v1/plans/{plan}").status_code == 200  # young enough
+        assert artifact_dir(srv, plan).is_dir() and artifact_dir(srv, part).is_dir()
+        deadline = time.monotonic() + 60
+        while c.get(f"/v1/plans/{plan}").status_code != 404 or \
+                c.get(f"/v1/parts/{part}").status_code != 404:
+            assert time.monotonic() < deadline, "retention did not remove the plan and part"
+            time.sleep(0.25)
+        assert not artifact_dir(srv, plan).exists() and not artifact_dir(srv, part).exists()
+        assert "retention removed" in srv.log()
