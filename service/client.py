@@ -225,6 +225,14 @@ class Client:
         return PlanStatus.model_validate(
             _check(self.http.post(f"/v1/plans/{plan_id}/cancel")).json())
 
+    def delete_part(self, part_id: str) -> None:
+        """Delete a part and its files (ApiError 409 while a live plan uses it)."""
+        _check(self.http.delete(f"/v1/parts/{part_id}"))
+
+    def delete_plan(self, plan_id: str) -> None:
+        """Delete a finished plan and its files (ApiError 409 while it is queued or running)."""
+        _check(self.http.delete(f"/v1/plans/{plan_id}"))
+
     def wait(self, plan_id: str, *, timeout: float = 900.0, poll_interval: float | None = None,
              progress: ProgressCallback | None = None, raise_on_failure: bool = True) -> PlanStatus:
         """Poll until the plan is final; ``progress(fraction, stage)`` on every change.
@@ -403,6 +411,14 @@ class AsyncClient:
         """See :meth:`Client.cancel`."""
         return PlanStatus.model_validate(
             _check(await self.http.post(f"/v1/plans/{plan_id}/cancel")).json())
+
+    async def delete_part(self, part_id: str) -> None:
+        """See :meth:`Client.delete_part`."""
+        _check(await self.http.delete(f"/v1/parts/{part_id}"))
+
+    async def delete_plan(self, plan_id: str) -> None:
+        """See :meth:`Client.delete_plan`."""
+        _check(await self.http.delete(f"/v1/plans/{plan_id}"))
 
     async def wait(self, plan_id: str, *, timeout: float = 900.0,
                    poll_interval: float | None = None, progress: ProgressCallback | None = None,

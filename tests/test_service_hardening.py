@@ -378,8 +378,11 @@ def test_delete_parts_and_plans(tmp_path: Path, fig9_stl: bytes,
         assert c.get(f"/v1/plans/{plan}/result").status_code == 200
         r = c.post("/v1/plans", json={"part_id": part, "target": {"face_id": 0}})
         assert r.status_code == 422 and r.json()["kind"] == "unknown_part"
-        # then the plan
-        assert c.delete(f"/v1/plans/{plan}").status_code == 204
+        # then the plan, through the client
+        from service.client import Client
+
+        with Client(srv.url) as client:
+            client.delete_plan(plan)
         assert not artifact_dir(srv, plan).exists()
         assert c.get(f"/v1/plans/{plan}").status_code == 404
         r = c.delete(f"/v1/plans/{plan}")
