@@ -70,6 +70,9 @@ FORMAT_MEDIA: dict[str, str] = {"stl": "model/stl", "obj": "model/obj", "ply": "
 PartFormat = Literal["stl", "obj", "ply", "off", "glb", "gltf", "3mf", "step"]
 GLB_MEDIA_TYPE = "model/gltf-binary"
 JSON_BODY_LIMIT = 4 * 1024 * 1024
+#: plan requests whose polygon target has at most this many vertices are checked in the API
+#: process; larger ones in a child process (service.isolation)
+INLINE_POLYGON_VERTICES = 256
 
 
 def _iso(t: float | None) -> datetime | None:
@@ -349,6 +352,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         try:
             return isolator.run(func, *args)
         except ChildFailure as e:
+            if e.reason == "crashed":
+                log.error("parsing child failed: %s", e.message)
+                raise ApiProblem(500, "internal", f"The server failed to process the part "
+                                 f"({e.message}); this is not your request's fault. Retry "
+                                 f"later; if it persists tell the operator (see the server "
+                                 f"log).", kind="parser_crashed") from None
             if e.reason in ("memory", "died", "timeout") or e.kind == "too_large":
                 limit = {"memory": "VISPLAN_PARSE_MEMORY_MB", "died": "VISPLAN_PARSE_MEMORY_MB",
                          "timeout": "VISPLAN_PARSE_TIMEOUT"}.get(e.reason)
@@ -620,6 +629,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     }
 
     def validate_plan(body: PlanRequest, owner: str) -> None:
+        doc = body.model_dump(mode="json")
         owned = store.get_part(body.part_id, owner)
         if owned is None:
             raise ApiProblem(422, "unknown-part", f"part_id {body.part_id!r} names no part of "
@@ -630,8 +640,21 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                 raise ApiProblem(422, "unknown-part", f"occluder_part_ids contains {pid!r}, "
                                  f"which names no part of yours; upload it first.",
                                  kind="unknown_part")
-        bad = in_child(parsing.validate_plan, stored_source(body.part_id),
-                       body.model_dump(mode="json"))
+        target = doc["target"]
+        if "face_id" in target:
+            if target["face_id"] >= owned.face_count:
+                raise ApiProblem(422, "invalid-target", f"Invalid target: face "
+                                 f"{target['face_id']} does not exist: the part has faces "
+                                 f"0..{owned.face_count - 1} (GET /v1/parts/{body.part_id}/"
+                                 f"faces).", kind="unknown_face")
+        # a polygon of a few hundred vertices builds in well under a millisecond; larger ones
+        # (a 3.3 MB polygon with holes took 10 s) go to a child process like mesh parsing
+        size = sum(len(ring) for ring in [target.get("polygon") or []] + list(
+            target.get("holes") or []))
+        if size <= INLINE_POLYGON_VERTICES:
+            bad = parsing.validate_request(doc)
+        else:
+            bad = in_child(parsing.validate_request, doc)
         if bad is not None:
             raise ApiProblem(422, f"invalid-{bad['what']}",
                              f"Invalid {bad['what']}: {bad['message']}", kind=bad["kind"])

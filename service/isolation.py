@@ -41,8 +41,9 @@ class ChildFailure(Exception):
     ----------
     reason : str
         ``memory`` (hit the memory limit), ``timeout`` (killed at the time limit),
-        ``error`` (the function raised; ``kind`` and ``message`` say what) or ``died``
-        (killed by a signal or exited without a result, most likely at the memory limit).
+        ``error`` (the function raised; ``kind`` and ``message`` say what), ``died``
+        (killed by a signal, most likely at the memory limit) or ``crashed`` (exited without
+        a result: a bug or a broken installation, not the input's fault).
     kind : str or None
         The ``kind`` of a ``planner.errors.VisplanError`` raised by the function.
     message : str
@@ -142,10 +143,15 @@ class Isolator:
             except (EOFError, OSError):
                 p.join(5)
                 code = p.exitcode
-                what = (f"was killed by {signal.Signals(-code).name}" if code and code < 0
-                        else f"exited with code {code}")
-                raise ChildFailure("died", f"the parsing process {what}, most likely at "
-                                           f"its memory limit") from None
+                if code is not None and code < 0:
+                    try:
+                        name = signal.Signals(-code).name
+                    except ValueError:
+                        name = f"signal {-code}"
+                    raise ChildFailure("died", f"the parsing process was killed by {name}, "
+                                               f"most likely at its memory limit") from None
+                raise ChildFailure("crashed", f"the parsing process exited with code {code} "
+                                              f"without a result") from None
         finally:
             recv.close()
             if p.pid is not None and p.is_alive():

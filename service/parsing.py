@@ -1,6 +1,6 @@
 """The functions :class:`service.isolation.Isolator` runs in child processes: everything that
-reads a part mesh on behalf of the API (upload parsing and face extraction, target and
-workspace validation at submit, the part's GLB, viewpoint images). They take file paths and
+reads a part mesh on behalf of the API (upload parsing and face extraction, the part's GLB,
+viewpoint images) and the validation of large plan requests. They take file paths and
 plain data and return plain data, so that nothing large crosses the process boundary; files
 they write go to temporary names the API moves into place.
 """
@@ -52,15 +52,21 @@ def parse_upload(src: Source, faces_path: str) -> dict[str, Any]:
     return summary
 
 
-def validate_plan(src: Source, doc: Mapping[str, Any]) -> dict[str, str] | None:
-    """Build the target, workspace, camera and constraints of a plan request on its part;
-    None when all are valid, else ``{"what", "kind", "message"}`` of the first that is
-    not. A part that cannot be read raises (``PartError``)."""
+def validate_request(doc: Mapping[str, Any]) -> dict[str, str] | None:
+    """Check what of a plan request does not depend on the part: a polygon target (a face
+    target is checked against the part's face count by the API), the workspace, camera and
+    constraints. None when valid, else ``{"what", "kind", "message"}`` of the first that is
+    not. Cheap for small requests; a large polygon is worth a child process."""
     from planner.errors import VisplanError
 
-    part = _load(src)
-    builders = (("target", lambda: planning.build_target(part, doc["target"])),
-                ("workspace", lambda: planning.build_workspace(doc.get("workspace"), part)),
+    def polygon_target() -> Any:
+        if "polygon" in doc["target"]:
+            return planning.build_target(None, doc["target"])
+        return None
+
+    builders = (("target", polygon_target),
+                ("workspace", lambda: doc.get("workspace") and
+                 planning.build_workspace(doc["workspace"], None)),
                 ("camera", lambda: planning.build_camera(doc.get("camera"))),
                 ("constraints", lambda: planning.build_constraints(doc.get("constraints"))))
     for what, build in builders:

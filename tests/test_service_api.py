@@ -237,7 +237,7 @@ def test_problem_json_errors(http: httpx.Client, fig9_part: dict) -> None:
     assert_problem(http.get("/v1/parts/prt_nope"), 404)
     assert_problem(http.get("/v1/parts/prt_nope/faces"), 404)
     assert_problem(http.get("/no/such/route"), 404)
-    p = assert_problem(http.delete(f"/v1/parts/{fig9_part['id']}"), 405)
+    p = assert_problem(http.put(f"/v1/parts/{fig9_part['id']}"), 405)
     assert "allow" in {k.lower() for k in http.delete("/v1/plans").headers}
     assert p["type"].startswith("urn:visplan:problem:")
     # 413: a file over the limit, refused from Content-Length and from a streamed body

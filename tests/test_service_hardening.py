@@ -458,3 +458,28 @@ def test_retention_sweeps_old_plans_and_parts(tmp_path: Path, fig9_stl: bytes,
             time.sleep(0.25)
         assert not artifact_dir(srv, plan).exists() and not artifact_dir(srv, part).exists()
         assert "retention removed" in srv.log()
+
+
+def test_large_polygon_is_validated_in_a_child(http: httpx.Client, fig9_stl: bytes) -> None:
+    """Polygons over api.INLINE_POLYGON_VERTICES vertices are checked in a parsing child:
+    the answer is the same problem as for a small one."""
+    import numpy as np
+
+    from service.api import INLINE_POLYGON_VERTICES
+
+    part = http.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"},
+                     content=fig9_stl).json()["id"]
+    n = 4 * INLINE_POLYGON_VERTICES
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ring = np.c_[5 + 2 * np.cos(t), 5 + 2 * np.sin(t), np.full(n, 10.0)]
+    bent = ring.copy()
+    bent[n // 2, 2] += 1.0
+    r = http.post("/v1/plans", json={"part_id": part, "target": {"polygon": bent.tolist()}})
+    assert r.status_code == 422, r.text
+    assert r.json()["kind"] == "non_planar" and r.json()["detail"].startswith("Invalid target")
+    r = http.post("/v1/plans", json={"part_id": part, "target": {"polygon": ring.tolist()},
+                                     "workspace": {"min": [1, 1, 1], "max": [0, 2, 2]}})
+    assert r.status_code == 422 and r.json()["type"].endswith("invalid-workspace"), r.text
+    r = http.post("/v1/plans", json={"part_id": part, "target": {"polygon": ring.tolist()}})
+    assert r.status_code == 202, r.text
+    assert http.post(f"/v1/plans/{r.json()['id']}/cancel").status_code == 202
