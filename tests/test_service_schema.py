@@ -57,15 +57,21 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
             time.sleep(0.1)
     config = tmp_path / "schemathesis.toml"
     config.write_text(f'[parameters]\npart_id = "{part_id}"\nplan_id = "{plan_id}"\n')
-    cmd = _st_command() + [
+    base = _st_command() + [
         "--config-file", str(config), "--no-color", "run", f"{server.url}/openapi.json",
         "--checks", CHECKS, "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
-        "--phases", "examples,coverage,fuzzing,stateful", "--request-timeout", "60",
+        "--request-timeout", "60",
         "--seed", "20240501", "--suppress-health-check", "too_slow,filter_too_much",
     ]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    out = run.stdout + run.stderr
-    assert run.returncode == 0, out[-15000:]
-    assert "Operations:       18 selected / 18 total" in out or "18 selected" in out, out[-3000:]
+    # the deletes last, so that they do not remove the pinned part and plan before the
+    # other operations' success responses are checked
+    for selection, count in (
+            (["--exclude-method", "DELETE", "--phases", "examples,coverage,fuzzing,stateful"], 18),
+            (["--include-method", "DELETE", "--phases", "examples,coverage,fuzzing"], 2)):
+        run = subprocess.run(base + selection, capture_output=True, text=True, timeout=300,
+                             cwd=tmp_path)
+        out = run.stdout + run.stderr
+        assert run.returncode == 0, out[-15000:]
+        assert f"Operations:       {count} selected / 20 total" in out, out[-3000:]
     # the server stayed healthy throughout
     assert httpx.get(f"{server.url}/readyz", timeout=10).status_code == 200
