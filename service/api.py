@@ -201,6 +201,10 @@ def _owner(request: Request,
 
 Owner = Annotated[str, Depends(_owner)]
 
+_metrics_bearer = HTTPBearer(auto_error=False, scheme_name="MetricsKey",
+                             description="The operator's metrics key, when the server has "
+                             "VISPLAN_METRICS_KEY set.")
+
 
 def _not_found(kind: str, ident: str, hint: str) -> ApiProblem:
     return ApiProblem(404, "not-found", f"No {kind} {ident!r} (or it belongs to another API "
@@ -516,11 +520,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             artifacts.adopt(pid, "faces.json", faces_tmp, "application/json", ff["size"],
                             ff["sha256"])
         finally:
-            for tmp in (src_tmp, faces_tmp):
-                try:
-                    tmp.unlink()
-                except FileNotFoundError:
-                    pass
+            artifacts.discard(src_tmp, faces_tmp)
         rec = PartRecord(id=pid, owner=owner, sha256=sha, filename=filename, format=fmt,
                          units=summary["units"] if summary["units"] else units,
                          size_bytes=len(data), triangle_count=summary["triangle_count"],
@@ -592,10 +592,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             info = in_child(func, *args, str(tmp))
             artifacts.adopt(subject, name, tmp, media_type, info["size"], info["sha256"])
         finally:
-            try:
-                tmp.unlink()
-            except FileNotFoundError:
-                pass
+            artifacts.discard(tmp)
 
     glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up).",
                           "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
@@ -915,9 +912,10 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             if len(nums) != 16 or not all(abs(x) < 1e9 for x in nums):
                 raise ValueError
         except ValueError:
-            raise ApiProblem(422, "invalid-transform", f"{name} must be 16 comma-separated "
+            # the same problem type as a matrix the robot adapter refuses (TransformError)
+            raise ApiProblem(422, "bad-transform", f"{name} must be 16 comma-separated "
                              f"finite numbers (a 4 x 4 matrix, row by row, metres).",
-                             kind="invalid_transform") from None
+                             kind="bad_transform") from None
         return [nums[i:i + 4] for i in range(0, 16, 4)]
 
     matrix_doc = ("4 x 4 matrix as 16 comma-separated numbers, row by row (metres). "
@@ -989,9 +987,21 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics",
              response_class=Response,
              responses={200: {"description": "Prometheus text format.",
-                              "content": {"text/plain": {"schema": {"type": "string"}}}}})
-    def metrics_endpoint() -> Response:
-        """Jobs by state, queue depth, job durations, worker losses, HTTP latency."""
+                              "content": {"text/plain": {"schema": {"type": "string"}}}},
+                        **problem_responses(401)})
+    def metrics_endpoint(
+            creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_metrics_bearer)],
+    ) -> Response:
+        """Jobs by state, queue depth, job durations, worker losses, HTTP latency. When the
+        server has VISPLAN_METRICS_KEY set, send it as 'Authorization: Bearer <key>'."""
+        if settings.metrics_key:
+            given = creds.credentials.encode() if creds is not None else b""
+            if not hmac.compare_digest(settings.metrics_key.encode(), given):
+                raise ApiProblem(401, "unauthorized", "The metrics need the operator's metrics "
+                                 "key (VISPLAN_METRICS_KEY) as 'Authorization: Bearer <key>'; "
+                                 "API keys do not open them.",
+                                 headers={"WWW-Authenticate": 'Bearer realm="visplan-metrics"'},
+                                 kind="missing_api_key" if creds is None else "invalid_api_key")
         return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
 
     def openapi() -> dict[str, Any]:

@@ -76,10 +76,29 @@ class ArtifactStore:
         """A fresh temporary file name next to artifact (subject, name), for a writer in
         another process; :meth:`adopt` moves it into place. Swept after a crash."""
         final = self.path_for(subject, name)
-        final.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=_TMP_PREFIX + name + ".")
-        os.close(fd)
-        return Path(tmp)
+        for _ in range(3):  # a failed writer of the same subject may rmdir it in between
+            final.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=_TMP_PREFIX + name + ".")
+            except FileNotFoundError:
+                continue
+            os.close(fd)
+            return Path(tmp)
+        raise RuntimeError(f"cannot create a temporary file in {final.parent}")
+
+    def discard(self, *tmps: Path) -> None:
+        """Remove temporary files (see :meth:`temporary_path`) that were not adopted, and
+        their folder if that leaves it empty."""
+        for tmp in tmps:
+            try:
+                tmp.unlink()
+            except FileNotFoundError:
+                pass
+        for folder in {t.parent for t in tmps}:
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (the subject has files) or already gone
+                pass
 
     def adopt(self, subject: str, name: str, tmp: Path, media_type: str, size: int,
               sha256: str) -> ArtifactRecord:

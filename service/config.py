@@ -74,6 +74,8 @@ class Settings:
     - ``quota_parts``, ``quota_bytes``, ``quota_live_jobs`` [VISPLAN_QUOTA_PARTS,
       VISPLAN_QUOTA_BYTES, VISPLAN_QUOTA_LIVE_JOBS]: per API key, most parts, bytes of part
       files, and queued or running plans (0: no limit); past one the request gets 429.
+    - ``metrics_key`` [VISPLAN_METRICS_KEY]: when set, ``/metrics`` needs
+      ``Authorization: Bearer <metrics_key>`` (it shows queue depth across API keys).
     """
 
     data_dir: Path = Path("./data")
@@ -96,6 +98,7 @@ class Settings:
     quota_parts: int = 0
     quota_bytes: int = 0
     quota_live_jobs: int = 0
+    metrics_key: str = field(default="", repr=False)
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> "Settings":
@@ -124,6 +127,7 @@ class Settings:
             quota_parts=_int(env, "VISPLAN_QUOTA_PARTS", 0),
             quota_bytes=_int(env, "VISPLAN_QUOTA_BYTES", 0),
             quota_live_jobs=_int(env, "VISPLAN_QUOTA_LIVE_JOBS", 0),
+            metrics_key=env.get("VISPLAN_METRICS_KEY", "").strip(),
         )
         if overrides:
             s = replace(s, **overrides)  # type: ignore[arg-type]

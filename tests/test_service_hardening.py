@@ -205,7 +205,8 @@ class RssSampler:
 
 
 def leftover_files(data_dir: Path) -> list[Path]:
-    return [p for p in (data_dir / "artifacts").rglob("*") if p.is_file()]
+    """Files and folders under the artifacts folder."""
+    return sorted((data_dir / "artifacts").rglob("*"))
 
 
 @pytest.fixture(scope="module")
@@ -483,3 +484,18 @@ def test_large_polygon_is_validated_in_a_child(http: httpx.Client, fig9_stl: byt
     r = http.post("/v1/plans", json={"part_id": part, "target": {"polygon": ring.tolist()}})
     assert r.status_code == 202, r.text
     assert http.post(f"/v1/plans/{r.json()['id']}/cancel").status_code == 202
+
+
+def test_metrics_key_guards_metrics(tmp_path: Path) -> None:
+    env = {"VISPLAN_METRICS_KEY": "scrape-me", "VISPLAN_API_KEYS": "user-key"}
+    with ServerProcess(tmp_path / "data", workers=1, env=env) as srv:
+        r = httpx.get(srv.url + "/metrics", timeout=10)
+        assert r.status_code == 401 and r.json()["kind"] == "missing_api_key", r.text
+        assert r.headers["www-authenticate"].startswith("Bearer")
+        r = httpx.get(srv.url + "/metrics", headers={"Authorization": "Bearer user-key"},
+                      timeout=10)
+        assert r.status_code == 401 and r.json()["kind"] == "invalid_api_key", r.text
+        r = httpx.get(srv.url + "/metrics", headers={"Authorization": "Bearer scrape-me"},
+                      timeout=10)
+        assert r.status_code == 200 and "visplan_queue_depth" in r.text, r.text[:500]
+        assert httpx.get(srv.url + "/healthz", timeout=10).status_code == 200

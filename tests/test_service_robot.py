@@ -159,8 +159,13 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
                for v in views), views
     assert any(v["error"]["joint"] == "x" for v in views)
 
-    assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
-                            params={"object2world": "1,2,3"}), 422)
+    # one problem type for a bad matrix, malformed or not rigid
+    short = assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
+                                    params={"object2world": "1,2,3"}), 422)
+    scaled = assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program", params={
+        "camera2gripper": "2,0,0,0,0,2,0,0,0,0,2,0,0,0,0,1"}), 422)
+    assert short["type"] == scaled["type"] == "urn:visplan:problem:bad-transform", (short, scaled)
+    assert short["kind"] == scaled["kind"] == "bad_transform"
     assert_problem(http.get(f"/v1/plans/{vplan['id']}/robot-program",
                             params={"robot": "nope"}), 404)
     assert_problem(http.get("/v1/plans/pln_nope/robot-program"), 404)
