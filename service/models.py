@@ -356,6 +356,14 @@ class RegionInfo(BaseModel):
     components: list[ComponentInfo] = Field(default_factory=list)
 
 
+class BoundingFeature(BaseModel):
+    """The feature nearest a viewpoint that bounds its clearance."""
+
+    model_config = ConfigDict(extra="allow")
+    part: Optional[str] = Field(None, description="'part' or the occluder it belongs to.")
+    face_id: Optional[int] = None
+
+
 class ViewpointInfo(BaseModel):
     """A candidate camera placement (``planner.viewpoints.Viewpoint.to_dict``): position and
     pose in part coordinates, OpenCV camera frame (z forward through the target centre,
@@ -375,11 +383,192 @@ class ViewpointInfo(BaseModel):
     position: Vector3
     clearance: float = Field(..., description="Distance to the occlusion boundary, part units.")
     distance: Optional[float] = Field(None, description="From the target centre, part units.")
-    bounding_feature: Optional[dict[str, Any]] = None
+    bounding_feature: Optional[BoundingFeature] = None
     bounded_by: list[str] = Field(default_factory=list)
     camera2object: list[list[float]] = Field(..., description="4 x 4 pose, camera to part.")
     constraints: dict[str, Any] = Field(default_factory=dict)
     exit_direction: Optional[list[float]] = None
+
+
+class WindowStats(BaseModel):
+    """How a plan through windows went (``plan.stats["windows"]``)."""
+
+    model_config = ConfigDict(extra="allow")
+    separator_face: Optional[int] = Field(None, description="The face the windows lie in.")
+    windows: int = Field(0, description="Window regions planned.")
+    chimneys: int = Field(0, description="Windows that needed chimney stages.")
+    occluders_reached: int = Field(0, description="Occluders reached through the windows.")
+
+
+class PlanStats(BaseModel):
+    """The planner's counters and timings (``plan.stats``). Planner versions may add keys;
+    these are the ones this version writes."""
+
+    model_config = ConfigDict(extra="allow")
+    triangles: Optional[int] = Field(None, description="Triangles of the part and occluders.")
+    faces: Optional[int] = Field(None, description="Planar faces of the part and occluders.")
+    occluding_faces: Optional[int] = Field(None, description="Faces kept as occluders.")
+    face_selection: dict[str, str] = Field(
+        default_factory=dict, description="Per part: the face set used (front-facing, "
+        "back-facing or silhouette).")
+    face_jobs: Optional[int] = None
+    faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden.")
+    windows: Optional[WindowStats] = Field(None, description="Null unless planned through "
+                                           "windows.")
+    decomposition: Optional[str] = Field(None, description="How occluders were decomposed.")
+    tree_faces: Optional[int] = None
+    target_pieces: Optional[int] = Field(None, description="Convex pieces of the target.")
+    convex_regions: Optional[int] = None
+    solids_removed: Optional[int] = None
+    slivers_dropped: Optional[int] = None
+    components_filled: Optional[int] = None
+    cells_uncertain: Optional[int] = None
+    silhouette_fallback: Optional[int] = Field(
+        None, description="> 0: cells could not be labelled and the plan started again.")
+    prune_depth: Optional[int] = None
+    volume_given_up_bound: Optional[float] = None
+    timings_s: dict[str, float] = Field(default_factory=dict,
+                                        description="Seconds per stage (faces, convex_regions, "
+                                        "union, difference, total).")
+
+
+class CameraInfo(BaseModel):
+    """The camera of a plan's viewpoints (``planner.camera.Camera.to_dict``)."""
+
+    model_config = ConfigDict(extra="allow")
+    name: Optional[str] = None
+    width: int
+    height: int
+    camera_matrix: list[list[float]] = Field(..., description="3 x 3, px.")
+    dist_coeffs: list[float] = Field(default_factory=list)
+    focal_length_mm: Optional[float] = None
+    pixel_size_mm: Optional[list[float]] = None
+    f_number: Optional[float] = None
+    focus_distance_mm: Optional[float] = None
+    coc_mm: Optional[float] = None
+
+
+class ViewpointInfeasible(BaseModel):
+    """A component (and viewpoint kind) where no viewpoint met every constraint."""
+
+    model_config = ConfigDict(extra="allow")
+    component: int
+    kind: str
+    conflicts: list[list[str]] = Field(default_factory=list,
+                                       description="Sets of constraints that cannot hold "
+                                       "together.")
+    satisfiable_alone: dict[str, Any] = Field(default_factory=dict)
+    message: str = ""
+
+
+class ConvexNode(BaseModel):
+    """A node of a face loop's convex decomposition tree."""
+
+    model_config = ConfigDict(extra="allow")
+    kind: str = Field(..., description="'material' or 'hole'.")
+    depth: int
+    vertices: int
+    area: float
+    children: list["ConvexNode"] = Field(default_factory=list)
+
+
+class LoopNode(BaseModel):
+    """A node of a face's loop tree (outer boundary, holes, islands in holes)."""
+
+    model_config = ConfigDict(extra="allow")
+    kind: str = Field(..., description="'material' or 'hole'.")
+    level: int
+    face_id: Optional[int] = None
+    vertices: int
+    area: float
+    convex_tree: Optional[ConvexNode] = None
+    children: list["LoopNode"] = Field(default_factory=list)
+
+
+class DecompositionTree(BaseModel):
+    """The decomposition of one occluding face set."""
+
+    model_config = ConfigDict(extra="allow")
+    face_ids: list[int]
+    loop_tree: LoopNode
+    loops: int
+    convex_nodes: int
+    depth: int
+
+
+class Decomposition(BaseModel):
+    """The decomposition trees of the occluding faces."""
+
+    model_config = ConfigDict(extra="allow")
+    method: Optional[str] = None
+    trees: list[DecompositionTree] = Field(default_factory=list)
+
+
+class SummaryPart(BaseModel):
+    """The part as the planner saw it."""
+
+    model_config = ConfigDict(extra="allow")
+    name: Optional[str] = None
+    sha256: Optional[str] = None
+    units: Optional[str] = None
+    triangles: int
+    faces: int
+    watertight: bool
+
+
+class SummaryTarget(BaseModel):
+    """The target as planned: polygon, holes, normal, centroid, area (part units)."""
+
+    model_config = ConfigDict(extra="allow")
+    face_id: Optional[int] = None
+    polygon: list[list[float]]
+    holes: list[list[list[float]]] = Field(default_factory=list)
+    normal: list[float]
+    centroid: list[float]
+    area: float
+    convex_pieces: Optional[int] = None
+
+
+class SummaryComponent(BaseModel):
+    """A viewing-region component with its bounding box."""
+
+    model_config = ConfigDict(extra="allow")
+    index: int
+    volume: float
+    centroid: Optional[list[float]] = None
+    bounds: Optional[list[list[float]]] = Field(None, description="[min, max].")
+
+
+class SummaryRegion(BaseModel):
+    """A region's volume (and, for the viewing one, watertightness and components)."""
+
+    model_config = ConfigDict(extra="allow")
+    volume: float
+    watertight: Optional[bool] = None
+    components: list[SummaryComponent] = Field(default_factory=list)
+
+
+class SummaryRegions(BaseModel):
+    """The viewing and occluded regions."""
+
+    model_config = ConfigDict(extra="allow")
+    visible: SummaryRegion
+    occluded: SummaryRegion
+
+
+class PlanSummary(BaseModel):
+    """``planner.exchange.plan_summary`` without its decomposition (that is the result's
+    top-level ``decomposition``)."""
+
+    model_config = ConfigDict(extra="allow")
+    part: Optional[SummaryPart] = None
+    target: Optional[SummaryTarget] = None
+    workspace: Optional[Bounds] = None
+    regions: Optional[SummaryRegions] = None
+    stats: Optional[PlanStats] = None
+    warnings: list[str] = Field(default_factory=list)
+    prune_depth: Optional[int] = None
+    volume_given_up_bound: Optional[float] = None
 
 
 class PlanResult(BaseModel):
@@ -400,22 +589,22 @@ class PlanResult(BaseModel):
     units: Optional[str] = None
     visible_region: RegionInfo
     occluded_region: RegionInfo
-    stats: dict[str, Any] = Field(default_factory=dict)
+    stats: PlanStats = Field(default_factory=PlanStats)
     warnings: list[str] = Field(default_factory=list)
     prune_depth: Optional[int] = None
-    camera: Optional[dict[str, Any]] = Field(
+    camera: Optional[CameraInfo] = Field(
         None, description="The camera of the viewpoints (Camera.to_dict), when computed.")
     viewpoints: Optional[list["ViewpointInfo"]] = Field(
         None, description="Comfortable and critical viewpoints per component (null when the "
         "request asked for none).")
-    viewpoints_infeasible: list[dict[str, Any]] = Field(
+    viewpoints_infeasible: list[ViewpointInfeasible] = Field(
         default_factory=list, description="Components (and kinds) where no viewpoint met "
         "every constraint, with the conflicting constraints.")
     volume_given_up_bound: Optional[float] = Field(
         None, description="With prune_depth: a bound on the viewing volume given up.")
-    decomposition: Optional[dict[str, Any]] = Field(
+    decomposition: Optional[Decomposition] = Field(
         None, description="The decomposition trees of the occluding faces (method, trees).")
-    summary: dict[str, Any] = Field(default_factory=dict,
+    summary: PlanSummary = Field(default_factory=PlanSummary,
                                     description="planner.exchange.plan_summary (its decomposition "
                                     "trees are the top-level 'decomposition').")
 
@@ -438,6 +627,42 @@ Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4,
 _EYE = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 
 
+class Origin(BaseModel):
+    """A URDF origin: translation (m) and roll-pitch-yaw (rad)."""
+
+    model_config = ConfigDict(extra="allow")
+    xyz: list[float]
+    rpy: list[float]
+
+
+class JointInfo(BaseModel):
+    """A URDF-like joint: frames, axis, limits (m or rad), speed and acceleration limits."""
+
+    model_config = ConfigDict(extra="allow")
+    name: str
+    type: str = Field(..., description="'prismatic' or 'revolute'.")
+    parent: Optional[str] = None
+    child: Optional[str] = None
+    origin: Optional[Origin] = None
+    axis: Optional[list[float]] = None
+    lower: Optional[float] = None
+    upper: Optional[float] = None
+    max_velocity: Optional[float] = None
+    max_acceleration: Optional[float] = None
+    effort: Optional[float] = None
+    note: Optional[str] = None
+
+
+class FixedFrame(BaseModel):
+    """A fixed frame of the robot (flange, gripper centre point)."""
+
+    model_config = ConfigDict(extra="allow")
+    parent: Optional[str] = None
+    child: Optional[str] = None
+    origin: Optional[Origin] = None
+    note: Optional[str] = None
+
+
 class RobotInfo(BaseModel):
     """A robot description (the shipped JSON file, plus ``joint_names`` in program order)."""
 
@@ -445,7 +670,15 @@ class RobotInfo(BaseModel):
     name: str
     title: Optional[str] = None
     joint_names: list[str]
-    joints: list[dict[str, Any]] = Field(default_factory=list)
+    joints: list[JointInfo] = Field(default_factory=list)
+    description: Optional[str] = None
+    sources: list[str] = Field(default_factory=list)
+    units: dict[str, str] = Field(default_factory=dict, description="e.g. length m, angle rad.")
+    world_frame: Optional[str] = None
+    flange: Optional[FixedFrame] = None
+    gripper_frame: Optional[FixedFrame] = None
+    gripper: Optional[JointInfo] = None
+    home: dict[str, float] = Field(default_factory=dict, description="Joint values at home.")
 
 
 class RobotList(BaseModel):
@@ -545,6 +778,27 @@ class ProgramPoint(BaseModel):
     time_from_start: TimeFromStart
 
 
+class ReachError(BaseModel):
+    """Why a viewpoint is unreachable: the failing joint, the value it would need, its
+    limits."""
+
+    model_config = ConfigDict(extra="allow")
+    kind: str
+    message: str
+    joint: Optional[str] = None
+    value: Optional[float] = None
+    lower: Optional[float] = None
+    upper: Optional[float] = None
+
+
+class Waypoint(BaseModel):
+    """A labelled point of the program (start, approach/view/retreat of a viewpoint)."""
+
+    model_config = ConfigDict(extra="allow")
+    index: int
+    label: str
+
+
 class ViewReach(BaseModel):
     """Whether the robot reaches a viewpoint: its joints, or the joint that fails."""
 
@@ -555,8 +809,16 @@ class ViewReach(BaseModel):
     reachable: bool
     joints: Optional[list[float]] = None
     camera_roll: Optional[float] = Field(None, description="Roll (rad) added about the axis.")
-    error: Optional[dict[str, Any]] = Field(
+    error: Optional[ReachError] = Field(
         None, description="Unreachable: kind, message, joint, value, lower, upper.")
+    camera2object: Optional[list[list[float]]] = Field(
+        None, description="Reachable: the camera pose used, in the object frame (4 x 4, "
+        "metres), the camera roll included.")
+    gripper2world: Optional[list[list[float]]] = Field(
+        None, description="Reachable: the gripper pose in the robot base (4 x 4, metres).")
+    margin: Optional[float] = Field(
+        None, description="Reachable: smallest distance of an arm joint from its limits, as a "
+        "fraction of its range.")
 
 
 class RobotProgram(BaseModel):
@@ -578,9 +840,12 @@ class RobotProgram(BaseModel):
     plan_id: Optional[str] = None
     joint_names: list[str]
     points: list[ProgramPoint]
-    waypoints: list[dict[str, Any]] = Field(default_factory=list)
+    waypoints: list[Waypoint] = Field(default_factory=list)
     views: list[ViewReach]
     object2world: list[list[float]]
     camera2gripper: list[list[float]]
     metres_per_part_unit: float
     duration: float
+    units: dict[str, str] = Field(default_factory=dict, description="e.g. length m, angle "
+                                  "rad, time s.")
+    units_source: Optional[str] = Field(None, description="Where the part's units came from.")

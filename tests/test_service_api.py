@@ -124,7 +124,8 @@ def test_figure9_whole_flow(http: httpx.Client, client: Client, fig9_part: dict,
     # one viewing-region component through each hole of the enclosure's top
     assert len(res.visible_region.components) == 2
     assert res.visible_region.volume > 0 and res.occluded_region.volume > 0
-    assert res.summary["regions"]["visible"]["components"]
+    assert res.summary.regions is not None and res.summary.regions.visible.components
+    assert res.stats.timings_s["total"] > 0 and res.stats.convex_regions
 
     glb = http.get(f"/v1/plans/{plan_id}/regions.glb")
     assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
@@ -152,8 +153,9 @@ def test_figure9_whole_flow(http: httpx.Client, client: Client, fig9_part: dict,
     pruned = client.submit(part["id"], face_id=top.id, workspace=workspace, prune_depth=1)
     client.wait(pruned.id, timeout=120)
     pres = client.result(pruned.id)
-    assert pres.summary["prune_depth"] == 1 and pres.prune_depth == 1
-    assert res.decomposition and res.decomposition["trees"]
+    assert pres.summary.prune_depth == 1 and pres.prune_depth == 1
+    assert res.decomposition and res.decomposition.trees
+    assert res.decomposition.trees[0].loop_tree.kind == "material"
     assert 0 <= pres.visible_region.volume <= res.visible_region.volume * (1 + 1e-9)
 
 

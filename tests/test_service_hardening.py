@@ -499,3 +499,46 @@ def test_metrics_key_guards_metrics(tmp_path: Path) -> None:
                       timeout=10)
         assert r.status_code == 200 and "visplan_queue_depth" in r.text, r.text[:500]
         assert httpx.get(srv.url + "/healthz", timeout=10).status_code == 200
+
+
+# ------------------------------------------------------------------ every returned field declared
+def undeclared(model: object, path: str = "") -> list[str]:
+    """Fields of a parsed response that its model does not declare (pydantic extras)."""
+    from pydantic import BaseModel
+
+    out: list[str] = []
+    if not isinstance(model, BaseModel):
+        return out
+    out += [f"{path}.{k}" for k in (model.__pydantic_extra__ or {})]
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        for item in value if isinstance(value, list) else [value]:
+            out += undeclared(item, f"{path}.{name}")
+    return out
+
+
+def test_every_returned_field_is_declared(http: httpx.Client, fig9_stl: bytes) -> None:
+    from service.models import PlanResult, RobotList, RobotProgram
+
+    part = http.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"},
+                     content=fig9_stl).json()["id"]
+    faces = http.get(f"/v1/parts/{part}/faces", params={"limit": 1000}).json()["items"]
+    top = max(faces, key=lambda f: (f["normal"][2] > 0.99, f["centroid"][2], -f["area"]))
+    plans = {}
+    for name, extra in (("plain", {}), ("pruned", {"prune_depth": 1}),
+                        ("viewpoints", {"viewpoints": True})):
+        r = http.post("/v1/plans", json={"part_id": part, "target": {"face_id": top["id"]},
+                                         **extra})
+        assert r.status_code == 202, r.text
+        plans[name] = r.json()["id"]
+    for name, plan in plans.items():
+        assert wait_final(http, plan)["status"] == "succeeded", name
+        res = PlanResult.model_validate(http.get(f"/v1/plans/{plan}/result").json())
+        assert undeclared(res) == [], name
+        assert res.summary.stats is not None and res.stats.timings_s
+    program = http.get(f"/v1/plans/{plans['viewpoints']}/robot-program")
+    assert program.status_code == 200, program.text
+    prog = RobotProgram.model_validate(program.json())
+    assert undeclared(prog) == []
+    assert any(v.reachable for v in prog.views) or all(v.error for v in prog.views)
+    assert undeclared(RobotList.model_validate(http.get("/v1/robots").json())) == []
