@@ -594,9 +594,13 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         finally:
             artifacts.discard(tmp)
 
-    glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up).",
-                          "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
-                                                                  "format": "binary"}}}}}
+    # application/octet-stream as well: client generators that know no model/* or image/*
+    # type keep the download as bytes instead of dropping the response
+    binary = {"schema": {"type": "string", "format": "binary"}}
+    glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up); served as "
+                                         "model/gltf-binary.",
+                          "content": {GLB_MEDIA_TYPE: binary,
+                                      "application/octet-stream": binary}}}
 
     @v1.get("/parts/{part_id}/mesh.glb", tags=["parts"], summary="The part as glTF",
             response_class=Response, responses={**glb_response, **problem_responses(404)})
@@ -802,9 +806,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{plan_id}.glb")
 
     # -- viewpoints ---------------------------------------------------------------------------
-    png_response = {200: {"description": "PNG at the camera's resolution.",
-                          "content": {"image/png": {"schema": {"type": "string",
-                                                               "format": "binary"}}}}}
+    png_response = {200: {"description": "PNG at the camera's resolution; served as "
+                                         "image/png.",
+                          "content": {"image/png": binary, "application/octet-stream": binary}}}
 
     def plan_viewpoints_doc(plan_id: str, owner: str) -> tuple[JobRecord, dict[str, Any]]:
         """The succeeded job and its result document, which must have viewpoints (409 if
@@ -1033,6 +1037,26 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         for path, op in (("/v1/plans/{plan_id}", "get"), ("/v1/plans/{plan_id}/cancel", "post")):
             paths[path][op]["responses"]["200" if op == "get" else "202"]["links"] = {
                 k: v for k, v in plan_links.items() if k != "GetPlan" or op == "post"}
+        # the document describes this server: with no API keys (or no metrics key) nothing
+        # needs credentials, so no operation declares a security requirement
+        comps_root = schema.get("components", {})
+        schemes = comps_root.get("securitySchemes", {})
+        drop = set()
+        if not settings.api_keys:
+            drop.add("HTTPBearer")
+        if not settings.metrics_key:
+            drop.add("MetricsKey")
+        for path_item in schema.get("paths", {}).values():
+            for op in path_item.values():
+                if "security" in op:
+                    op["security"] = [req for req in op["security"]
+                                      if not (set(req) & drop)]
+                    if not op["security"]:
+                        del op["security"]
+        for name in drop:
+            schemes.pop(name, None)
+        if not schemes:
+            comps_root.pop("securitySchemes", None)
         app.openapi_schema = schema
         return schema
 
