@@ -2,7 +2,11 @@
 
 1. Latency (p50, p99) of ``POST /v1/plans`` (submit) and ``GET /v1/plans/{id}`` (status)
    under N concurrent clients (default 50), against a real ``visplan serve`` subprocess.
-2. End-to-end time of a small job (the Figure-9 scene: submit, run in a worker, poll until
+2. The same two loads against bare FastAPI apps (``benchmarks/bare_app.py``: async and sync
+   handlers with nothing behind them, same uvicorn settings), started by this script, and the
+   service's throughput as a fraction of theirs (issue 13's target: status at least 0.5 of
+   the async app's, submit p99 at most 100 ms).
+3. End-to-end time of a small job (the Figure-9 scene: submit, run in a worker, poll until
    succeeded) against the bare ``planner.plan_visibility`` call on the same input.
 
     python benchmarks/bench_service.py [--clients 50] [--requests 10] [--workers 2]
@@ -13,6 +17,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -24,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import planner  # noqa: E402
 import planner.scenes  # noqa: E402
-from service.testing import ServerProcess  # noqa: E402
+from service.testing import ServerProcess, free_port  # noqa: E402
 
 
 def pct(values: list[float], q: float) -> float:
@@ -59,6 +64,37 @@ def report(name: str, lat: list[float], wall: float) -> None:
           f"throughput={len(lat) / wall:7.1f} req/s")
 
 
+def bare_app_load(kind: str, clients: int, submits: int, statuses: int,
+                  body: dict) -> tuple[tuple[list[float], float], tuple[list[float], float]]:
+    """Submit and status loads against the bare app of ``kind`` in a subprocess."""
+    port = free_port()
+    script = Path(__file__).resolve().parent / "bare_app.py"
+    proc = subprocess.Popen([sys.executable, str(script), str(port), kind])
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                httpx.get(url + "/v1/plans/pln_0", timeout=2).raise_for_status()
+                break
+            except httpx.HTTPError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+
+        async def submit(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+            return await c.post("/v1/plans", json=body)
+
+        async def status(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+            return await c.get(f"/v1/plans/pln_{i}_{j}")
+
+        return (asyncio.run(load(url, clients, submits, submit)),
+                asyncio.run(load(url, clients, statuses, status)))
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clients", type=int, default=50)
@@ -90,11 +126,11 @@ def main(argv: list[str] | None = None) -> int:
             while http.get(loc).json()["status"] not in ("succeeded", "failed", "canceled"):
                 time.sleep(0.005)
             e2e.append(time.perf_counter() - t0)
-        bare = []
+        bare_planner = []
         for _ in range(args.e2e_runs):
             t0 = time.perf_counter()
             planner.plan_visibility(part, target, workspace=ws)
-            bare.append(time.perf_counter() - t0)
+            bare_planner.append(time.perf_counter() - t0)
 
         # -- latency under concurrency
         async def submit(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
@@ -116,10 +152,23 @@ def main(argv: list[str] | None = None) -> int:
         st_lat, st_wall = asyncio.run(load(srv.url, args.clients, args.status_requests, status))
         http.close()
 
+    bare = {kind: bare_app_load(kind, args.clients, args.requests, args.status_requests, body)
+            for kind in ("async", "sync")}
+
     print(f"\nlatency under {args.clients} concurrent clients (loopback, one connection each):")
     report("submit", sub_lat, sub_wall)
     report("status", st_lat, st_wall)
-    m_e2e, m_bare = statistics.median(e2e), statistics.median(bare)
+    for kind, ((b_sub, b_sub_wall), (b_st, b_st_wall)) in bare.items():
+        print(f"bare FastAPI app, {kind} handlers (same load):")
+        report("submit", b_sub, b_sub_wall)
+        report("status", b_st, b_st_wall)
+    (a_sub, a_sub_wall), (a_st, a_st_wall) = bare["async"]
+    st_ratio = (len(st_lat) / st_wall) / (len(a_st) / a_st_wall)
+    sub_ratio = (len(sub_lat) / sub_wall) / (len(a_sub) / a_sub_wall)
+    print(f"service / bare async app throughput: status {st_ratio:.2f} (target >= 0.50), "
+          f"submit {sub_ratio:.2f}; submit p99 {pct(sub_lat, 99) * 1e3:.1f} ms "
+          f"(target <= 100 ms)")
+    m_e2e, m_bare = statistics.median(e2e), statistics.median(bare_planner)
     print(f"\nsmall job (Figure 9), median of {args.e2e_runs}:")
     print(f"  service end to end (submit -> worker -> succeeded, 5 ms polling): {m_e2e * 1e3:8.1f} ms")
     print(f"  bare planner.plan_visibility call:                                 {m_bare * 1e3:8.1f} ms")
