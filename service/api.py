@@ -179,9 +179,10 @@ _bearer = HTTPBearer(auto_error=False, description="API key, when the server has
                      "VISPLAN_API_KEYS set.")
 
 
-def _owner(request: Request,
-           creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
-    """The owner id of the caller's API key ("" when authentication is off)."""
+async def _owner(request: Request,
+                 creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
+    """The owner id of the caller's API key ("" when authentication is off). Async because
+    it does no I/O: a sync dependency would cost every request a threadpool round trip."""
     owners = _state(request).settings.owners
     if not owners:
         return ""
