@@ -30,17 +30,20 @@ from starlette.types import ASGIApp, Message as AsgiMessage, Receive, Scope, Sen
 
 from planner.io.mesh import FORMAT_MEDIA_TYPES, MESH_TYPES
 from planner.io.mesh import MEDIA_TYPES as MESH_MEDIA_TYPES
-from service import planning, robot_files
+from service import parsing, planning, robot_files
+from service.archives import ExpansionLimits
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.docs import install_docs
 from service.events import events_router
 from service.executor import Executor, LocalProcessExecutor
+from service.isolation import ChildFailure, Isolator
 from service.metrics import Metrics
 from service.models import (FacePage, FaceInfo, HandEyeRequest, HandEyeResponse, Health,
                             LocalizationRequest, LocalizationResponse, PartInfo, PartLinks,
                             PlanError, PlanLinks, PlanPage, PlanRequest, PlanResult, PlanState,
                             PlanStatus, Problem, Progress, RobotList, RobotProgram, Timings)
+from service.retention import Retention
 from service.problems import (PROBLEM_MEDIA_TYPE, ApiProblem, PayloadTooLarge, install,
                               problem, problem_responses)
 from service.store import (CANCELED, FINAL_STATUSES, RUNNING, SUCCEEDED, IdempotencyConflict,
@@ -59,6 +62,9 @@ FORMAT_MEDIA: dict[str, str] = FORMAT_MEDIA_TYPES
 PartFormat = Literal["stl", "obj", "ply", "off", "glb", "gltf", "3mf", "step"]
 GLB_MEDIA_TYPE = "model/gltf-binary"
 JSON_BODY_LIMIT = 4 * 1024 * 1024
+#: plan requests whose polygon target has at most this many vertices are checked in the API
+#: process; larger ones in a child process (service.isolation)
+INLINE_POLYGON_VERTICES = 256
 
 
 def _iso(t: float | None) -> datetime | None:
@@ -74,7 +80,7 @@ class AppState:
     artifacts: ArtifactStore
     executor: Executor
     metrics: Metrics
-    parts: planning.PartCache
+    isolator: Isolator
 
 
 # ----------------------------------------------------------------------------- middleware
@@ -165,9 +171,10 @@ _bearer = HTTPBearer(auto_error=False, description="API key, when the server has
                      "VISPLAN_API_KEYS set.")
 
 
-def _owner(request: Request,
-           creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
-    """The owner id of the caller's API key ("" when authentication is off)."""
+async def _owner(request: Request,
+                 creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_bearer)]) -> str:
+    """The owner id of the caller's API key ("" when authentication is off). Async because
+    it does no I/O: a sync dependency would cost every request a threadpool round trip."""
     owners = _state(request).settings.owners
     if not owners:
         return ""
@@ -186,6 +193,10 @@ def _owner(request: Request,
 
 
 Owner = Annotated[str, Depends(_owner)]
+
+_metrics_bearer = HTTPBearer(auto_error=False, scheme_name="MetricsKey",
+                             description="The operator's metrics key, when the server has "
+                             "VISPLAN_METRICS_KEY set.")
 
 
 def _not_found(kind: str, ident: str, hint: str) -> ApiProblem:
@@ -313,28 +324,76 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     executor = executor or LocalProcessExecutor(store, settings, metrics)
     metrics.watch_store(store, executor.worker_counts)
     artifacts = ArtifactStore(settings.data_dir, store)
-    def load_stored(part_id: str) -> Any:
-        rec = store.get_part(part_id)
-        data = artifacts.read(part_id, "source")
-        if rec is None or data is None:
-            raise ApiProblem(404, "not-found", f"Part {part_id!r} has no stored file; upload "
-                             f"it again.", kind="unknown_part")
-        return planning.load_part(data, rec.format, rec.units, settings.max_triangles,
-                                  name=rec.filename or part_id)
+    # every mesh read on behalf of a request happens in a child process (service.isolation)
+    isolator = Isolator(settings.parse_memory_mb * 1024 * 1024, settings.parse_timeout,
+                        settings.parse_concurrency)
+    limits = ExpansionLimits(total_bytes=settings.max_expanded_bytes,
+                             member_bytes=settings.max_expanded_bytes,
+                             ratio=settings.max_compression_ratio)
 
     state = AppState(settings=settings, store=store, artifacts=artifacts, executor=executor,
-                     metrics=metrics, parts=planning.PartCache(load_stored, size=8))
+                     metrics=metrics, isolator=isolator)
+
+    def source_of(path: str, fmt: str, units: str | None, name: str) -> parsing.Source:
+        return parsing.Source(path=path, format=fmt, units=units,
+                              max_triangles=settings.max_triangles, name=name, limits=limits)
+
+    def stored_source(part_id: str) -> parsing.Source:
+        rec = store.get_part(part_id)
+        found = artifacts.get(part_id, "source")
+        if rec is None or found is None:
+            raise ApiProblem(404, "not-found", f"Part {part_id!r} has no stored file; upload "
+                             f"it again.", kind="unknown_part")
+        return source_of(str(found[1]), rec.format, rec.units, rec.filename or part_id)
+
+    def in_child(func: Any, *args: Any, fmt: str = "") -> Any:
+        """``func(*args)`` in a parsing child process; its failures become problems."""
+        try:
+            return isolator.run(func, *args)
+        except ChildFailure as e:
+            if e.reason == "crashed":
+                log.error("parsing child failed: %s", e.message)
+                raise ApiProblem(500, "internal", f"The server failed to process the part "
+                                 f"({e.message}); this is not your request's fault. Retry "
+                                 f"later; if it persists tell the operator (see the server "
+                                 f"log).", kind="parser_crashed") from None
+            if e.reason in ("memory", "died", "timeout") or e.kind == "too_large":
+                limit = {"memory": "VISPLAN_PARSE_MEMORY_MB", "died": "VISPLAN_PARSE_MEMORY_MB",
+                         "timeout": "VISPLAN_PARSE_TIMEOUT"}.get(e.reason)
+                hint = (f" Send a smaller mesh (decimate it) or ask the operator to raise "
+                        f"{limit}." if limit else "")
+                raise ApiProblem(413, "too-large", f"The part is too large to process: "
+                                 f"{e.message}.{hint}", kind="too_large",
+                                 reason=e.reason if limit else None) from None
+            if e.kind is not None:
+                raise ApiProblem(422, "unreadable-part", e.message, kind=e.kind) from None
+            what = f" as {fmt.upper()}" if fmt else ""
+            raise ApiProblem(422, "unreadable-part",
+                             f"The file could not be read{what} ({e.message}). Check the file "
+                             f"and its format.", kind="unreadable") from None
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # the data folder's lock first: a second server must not clean up a live one's files
+        await run_in_threadpool(executor.acquire)
         await run_in_threadpool(store.create_schema)
         removed = artifacts.sweep_temporary()
         if removed:
             log.warning("removed %d partial artifact file(s) left by a crash", removed)
         await run_in_threadpool(executor.start)
         try:
+            await run_in_threadpool(isolator.warm)
+        except ChildFailure as e:  # uploads will report it; the rest of the API works
+            log.error("the parsing process does not start: %s", e)
+        # orphan folders younger than this may be uploads still being parsed
+        retention = Retention(store, artifacts, settings.retention_days,
+                              settings.retention_sweep_seconds,
+                              orphan_age=max(3600.0, 2 * settings.parse_timeout))
+        retention.start()
+        try:
             yield
         finally:
+            await run_in_threadpool(retention.stop)
             await run_in_threadpool(executor.stop)
             store.dispose()
 
@@ -355,9 +414,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     app.add_middleware(_HttpMetrics, metrics=metrics)
 
     v1 = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
-
-    def cached_part(part_id: str) -> Any:
-        return state.parts.get(part_id)
 
     # -- parts -----------------------------------------------------------------------------
     upload_body = {
@@ -383,7 +439,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
              summary="Upload a part mesh",
              responses={200: {"model": PartInfo,
                               "description": "These bytes were uploaded before: that part."},
-                        **problem_responses(400, 413)},
+                        **problem_responses(400, 413, 429)},
              openapi_extra={"requestBody": upload_body})
     async def upload_part(
         request: Request, response: Response, owner: Owner,
@@ -435,40 +491,67 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
 
     def _ingest(owner: str, data: bytes, fmt: str, units: str | None,
                 filename: str | None) -> tuple[PartRecord, bool]:
-        from planner.errors import PartError
-
         sha = hashlib.sha256(data).hexdigest()
         pid = "prt_" + hashlib.sha256(f"{owner}|{sha}|{fmt}|{units or ''}".encode()).hexdigest()[:24]
         existing = store.get_part(pid, owner)
         if existing is not None and artifacts.get(pid, "source") is not None:
             return existing, False
+        if settings.quota_parts or settings.quota_bytes:
+            use = store.usage(owner)
+            hint = "delete parts you no longer need (DELETE /v1/parts/{id})"
+            if settings.quota_parts and use["parts"] >= settings.quota_parts:
+                raise over_quota("parts", use["parts"], settings.quota_parts, hint)
+            if settings.quota_bytes and use["bytes"] + len(data) > settings.quota_bytes:
+                raise over_quota("bytes", use["bytes"] + len(data), settings.quota_bytes, hint)
+        src_tmp = artifacts.temporary_path(pid, "source")
+        faces_tmp = artifacts.temporary_path(pid, "faces.json")
         try:
-            part = planning.load_part(data, fmt, units, settings.max_triangles,
-                                      name=filename or pid)
-        except PartError as e:
-            kind = getattr(e, "kind", "unreadable")
-            if kind == "too_large":
-                raise ApiProblem(413, "too-large", str(e), kind=kind) from None
-            raise ApiProblem(422, "unreadable-part", f"{e}", kind=kind) from None
-        except Exception as e:  # a reader choking on garbage: the file is at fault
-            log.info("upload not readable as %s: %s: %s", fmt, type(e).__name__, e)
-            raise ApiProblem(422, "unreadable-part",
-                             f"The file could not be read as {fmt.upper()} "
-                             f"({type(e).__name__}: {e}). Check the file and its format.",
-                             kind="unreadable") from None
-        summary = planning.part_summary(part)
-        faces = planning.face_list(part)
-        artifacts.put(pid, "source", data, FORMAT_MEDIA.get(fmt, "application/octet-stream"))
-        artifacts.put(pid, "faces.json", planning.dumps(faces), "application/json")
+            with open(src_tmp, "wb") as f:
+                f.write(data)
+            summary = in_child(parsing.parse_upload,
+                               source_of(str(src_tmp), fmt, units, filename or pid),
+                               str(faces_tmp), fmt=fmt)
+            artifacts.adopt(pid, "source", src_tmp,
+                            FORMAT_MEDIA.get(fmt, "application/octet-stream"), len(data), sha)
+            ff = summary["faces_file"]
+            artifacts.adopt(pid, "faces.json", faces_tmp, "application/json", ff["size"],
+                            ff["sha256"])
+        finally:
+            artifacts.discard(src_tmp, faces_tmp)
         rec = PartRecord(id=pid, owner=owner, sha256=sha, filename=filename, format=fmt,
                          units=summary["units"] if summary["units"] else units,
                          size_bytes=len(data), triangle_count=summary["triangle_count"],
                          vertex_count=summary["vertex_count"], face_count=summary["face_count"],
                          bounds=summary["bounds"], watertight=summary["watertight"],
                          created_at=time.time())
-        rec, created = store.add_part(rec)
-        state.parts.put(pid, part)
-        return rec, created
+        return store.add_part(rec)
+
+    def over_quota(what: str, used: int, limit: int, hint: str,
+                   retry_after: int | None = None) -> ApiProblem:
+        if retry_after is None:  # frees up only by deletes, or at the next retention sweep
+            retry_after = int(min(settings.retention_sweep_seconds, 3600)) \
+                if settings.retention_days else 3600
+        return ApiProblem(429, "quota-exceeded", f"Your API key is at its quota of {limit} "
+                          f"{what.replace('_', ' ')} (this request would make it {used}); "
+                          f"{hint}, or ask the operator to raise VISPLAN_QUOTA_{what.upper()}.",
+                          kind="quota_exceeded", quota=what, limit=limit,
+                          headers={"Retry-After": str(max(1, retry_after))})
+
+    @v1.delete("/parts/{part_id}", status_code=204, response_class=Response, tags=["parts"],
+               summary="Delete a part", responses=problem_responses(404, 409))
+    def delete_part(part_id: str, owner: Owner) -> Response:
+        """Delete the part and its files. 409 while a queued or running plan uses it (as its
+        part or an occluder); finished plans of the part keep their results."""
+        outcome, users = store.delete_part(part_id, owner)
+        if outcome == "missing":
+            raise _not_found("part", part_id, "Upload it with POST /v1/parts.")
+        if outcome == "in_use":
+            raise ApiProblem(409, "part-in-use", f"Part {part_id} is used by plan(s) "
+                             f"{', '.join(users)}, which are queued or running; cancel them "
+                             f"(POST /v1/plans/{{id}}/cancel) or wait until they finish.",
+                             kind="part_in_use", plans=users)
+        artifacts.remove_subject(part_id)
+        return Response(status_code=204)
 
     def owned_part(part_id: str, owner: str) -> PartRecord:
         rec = store.get_part(part_id, owner)
@@ -499,9 +582,22 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         nxt = _encode_cursor({"o": offset + limit}) if offset + limit < len(faces) else None
         return FacePage(items=[FaceInfo(**f) for f in page], total=len(faces), next_cursor=nxt)
 
-    glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up).",
-                          "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
-                                                                  "format": "binary"}}}}}
+    def produce(subject: str, name: str, media_type: str, func: Any, *args: Any) -> None:
+        """Have ``func(*args, out_path)`` write artifact (subject, name) in a child process."""
+        tmp = artifacts.temporary_path(subject, name)
+        try:
+            info = in_child(func, *args, str(tmp))
+            artifacts.adopt(subject, name, tmp, media_type, info["size"], info["sha256"])
+        finally:
+            artifacts.discard(tmp)
+
+    # application/octet-stream as well: client generators that know no model/* or image/*
+    # type keep the download as bytes instead of dropping the response
+    binary = {"schema": {"type": "string", "format": "binary"}}
+    glb_response = {200: {"description": "Binary glTF 2.0 (metres, Y-up); served as "
+                                         "model/gltf-binary.",
+                          "content": {GLB_MEDIA_TYPE: binary,
+                                      "application/octet-stream": binary}}}
 
     @v1.get("/parts/{part_id}/mesh.glb", tags=["parts"], summary="The part as glTF",
             response_class=Response, responses={**glb_response, **problem_responses(404)})
@@ -512,11 +608,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         owned_part(part_id, owner)
         found = artifacts.get(part_id, planning.PART_GLB_ARTIFACT)
         if found is None:
-            glb = planning.part_glb(cached_part(part_id))
-            artifacts.put(part_id, planning.PART_GLB_ARTIFACT, glb, GLB_MEDIA_TYPE)
+            produce(part_id, planning.PART_GLB_ARTIFACT, GLB_MEDIA_TYPE, parsing.part_glb,
+                    stored_source(part_id))
             found = artifacts.get(part_id, planning.PART_GLB_ARTIFACT)
             if found is None:  # pragma: no cover - deleted in between
-                return Response(glb, media_type=GLB_MEDIA_TYPE)
+                raise ApiProblem(404, "not-found", f"The GLB of part {part_id} vanished; "
+                                 f"retry.", kind="missing_artifact")
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{part_id}.glb")
 
     # -- plans -----------------------------------------------------------------------------
@@ -532,8 +629,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     }
 
     def validate_plan(body: PlanRequest, owner: str) -> None:
-        from planner.errors import VisplanError
-
+        doc = body.model_dump(mode="json")
         owned = store.get_part(body.part_id, owner)
         if owned is None:
             raise ApiProblem(422, "unknown-part", f"part_id {body.part_id!r} names no part of "
@@ -544,26 +640,24 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                 raise ApiProblem(422, "unknown-part", f"occluder_part_ids contains {pid!r}, "
                                  f"which names no part of yours; upload it first.",
                                  kind="unknown_part")
-        try:
-            part = cached_part(body.part_id)
-        except VisplanError as e:
-            raise ApiProblem(422, "unreadable-part", str(e), kind=getattr(e, "kind", None)) from None
-        doc = body.model_dump(mode="json")
-        for what, build in (("target", lambda: planning.build_target(part, doc["target"])),
-                            ("workspace", lambda: planning.build_workspace(doc["workspace"], part)),
-                            ("camera", lambda: planning.build_camera(doc.get("camera"))),
-                            ("constraints",
-                             lambda: planning.build_constraints(doc.get("constraints")))):
-            try:
-                build()
-            except VisplanError as e:
-                raise ApiProblem(422, f"invalid-{what}", f"Invalid {what}: {e}",
-                                 kind=getattr(e, "kind", None)) from None
-            except Exception as e:  # the planner choked on odd input: still the input's fault
-                log.warning("building the %s failed unexpectedly", what, exc_info=True)
-                raise ApiProblem(422, f"invalid-{what}", f"Invalid {what}: the planner could "
-                                 f"not build it ({type(e).__name__}: {e}).",
-                                 kind="invalid") from None
+        target = doc["target"]
+        if "face_id" in target:
+            if target["face_id"] >= owned.face_count:
+                raise ApiProblem(422, "invalid-target", f"Invalid target: face "
+                                 f"{target['face_id']} does not exist: the part has faces "
+                                 f"0..{owned.face_count - 1} (GET /v1/parts/{body.part_id}/"
+                                 f"faces).", kind="unknown_face")
+        # a polygon of a few hundred vertices builds in well under a millisecond; larger ones
+        # (a 3.3 MB polygon with holes took 10 s) go to a child process like mesh parsing
+        size = sum(len(ring) for ring in [target.get("polygon") or []] + list(
+            target.get("holes") or []))
+        if size <= INLINE_POLYGON_VERTICES:
+            bad = parsing.validate_request(doc)
+        else:
+            bad = in_child(parsing.validate_request, doc)
+        if bad is not None:
+            raise ApiProblem(422, f"invalid-{bad['what']}",
+                             f"Invalid {bad['what']}: {bad['message']}", kind=bad["kind"])
 
     @v1.post("/plans", status_code=202, response_model=PlanStatus, tags=["plans"],
              summary="Submit a plan job",
@@ -571,7 +665,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                                              "Poll the Location.",
                               "headers": {"Location": {"schema": {"type": "string"}},
                                           "Retry-After": {"schema": {"type": "integer"}}}},
-                        **problem_responses(400, 413)})
+                        **problem_responses(400, 413, 429)})
     def submit_plan(
         body: Annotated[PlanRequest, Body(openapi_examples=plan_examples)], owner: Owner,
         idempotency_key: Annotated[Optional[str], Header(
@@ -589,6 +683,12 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             if job is not None and job.request_hash != digest:
                 raise _idem_conflict(key)
         if job is None:
+            if settings.quota_live_jobs:
+                live = store.usage(owner)["live_jobs"]
+                if live >= settings.quota_live_jobs:
+                    raise over_quota("live_jobs", live + 1, settings.quota_live_jobs,
+                                     "wait until some of your queued or running plans finish "
+                                     "or cancel them", retry_after=5)
             validate_plan(body, owner)
             try:
                 job, created = store.create_job(NewJob(owner=owner, part_id=body.part_id,
@@ -653,6 +753,21 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                              f"could be canceled.", kind="already_final")
         return plan_status(after)
 
+    @v1.delete("/plans/{plan_id}", status_code=204, response_class=Response, tags=["plans"],
+               summary="Delete a plan", responses=problem_responses(404, 409))
+    def delete_plan(plan_id: str, owner: Owner) -> Response:
+        """Delete a finished (succeeded, failed or canceled) plan and its files (result, GLB,
+        images). 409 while it is queued or running: cancel it first."""
+        outcome, status = store.delete_job(plan_id, owner)
+        if outcome == "missing":
+            raise _not_found("plan", plan_id, "List your plans with GET /v1/plans.")
+        if outcome == "in_use":
+            raise ApiProblem(409, "plan-active", f"Plan {plan_id} is {status}; cancel it "
+                             f"(POST /v1/plans/{plan_id}/cancel) before deleting it.",
+                             kind="plan_active")
+        artifacts.remove_subject(plan_id)
+        return Response(status_code=204)
+
     def succeeded_job(plan_id: str, owner: str) -> JobRecord:
         job = owned_job(plan_id, owner)
         if job.status == SUCCEEDED:
@@ -690,9 +805,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         return FileResponse(found[1], media_type=GLB_MEDIA_TYPE, filename=f"{plan_id}.glb")
 
     # -- viewpoints ---------------------------------------------------------------------------
-    png_response = {200: {"description": "PNG at the camera's resolution.",
-                          "content": {"image/png": {"schema": {"type": "string",
-                                                               "format": "binary"}}}}}
+    png_response = {200: {"description": "PNG at the camera's resolution; served as "
+                                         "image/png.",
+                          "content": {"image/png": binary, "application/octet-stream": binary}}}
 
     def plan_viewpoints_doc(plan_id: str, owner: str) -> tuple[JobRecord, dict[str, Any]]:
         """The succeeded job and its result document, which must have viewpoints (409 if
@@ -716,8 +831,6 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     def get_viewpoint_image(plan_id: str, viewpoint_id: str, owner: Owner) -> Response:
         """What the plan's camera sees from the viewpoint (part shaded, target in its own
         colour), rendered on first request and kept."""
-        from planner.errors import VisplanError
-
         job, doc = plan_viewpoints_doc(plan_id, owner)
         vp = next((v for v in doc["viewpoints"] if v.get("id") == viewpoint_id), None)
         if vp is None:
@@ -730,19 +843,20 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         if found is None:
             req = job.request
             try:
-                part = cached_part(req["part_id"])
-                target = planning.build_target(part, req["target"])
-                occluders = [cached_part(p) for p in req.get("occluder_part_ids") or ()]
-                camera = planning.build_camera(doc.get("camera") or req.get("camera"))
-                png = planning.render_viewpoint(part, target, occluders, camera,
-                                                vp["camera2object"])
-            except VisplanError as e:
-                raise ApiProblem(409, "cannot-render", f"The view cannot be rendered: {e}",
-                                 kind=getattr(e, "kind", None)) from None
-            artifacts.put(plan_id, name, png, "image/png")
+                produce(plan_id, name, "image/png", parsing.render_view,
+                        stored_source(req["part_id"]),
+                        [stored_source(p) for p in req.get("occluder_part_ids") or ()],
+                        req["target"], doc.get("camera") or req.get("camera"),
+                        vp["camera2object"])
+            except ApiProblem as e:
+                if e.status_code != 422:
+                    raise
+                raise ApiProblem(409, "cannot-render", f"The view cannot be rendered: "
+                                 f"{e.detail}", kind=e.kind) from None
             found = artifacts.get(plan_id, name)
             if found is None:  # pragma: no cover - deleted in between
-                return Response(png, media_type="image/png")
+                raise ApiProblem(404, "not-found", f"The image of viewpoint {viewpoint_id} "
+                                 f"vanished; retry.", kind="missing_artifact")
         return FileResponse(found[1], media_type="image/png",
                             filename=f"{plan_id}-{viewpoint_id}.png")
 
@@ -801,9 +915,10 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
             if len(nums) != 16 or not all(abs(x) < 1e9 for x in nums):
                 raise ValueError
         except ValueError:
-            raise ApiProblem(422, "invalid-transform", f"{name} must be 16 comma-separated "
+            # the same problem type as a matrix the robot adapter refuses (TransformError)
+            raise ApiProblem(422, "bad-transform", f"{name} must be 16 comma-separated "
                              f"finite numbers (a 4 x 4 matrix, row by row, metres).",
-                             kind="invalid_transform") from None
+                             kind="bad_transform") from None
         return [nums[i:i + 4] for i in range(0, 16, 4)]
 
     matrix_doc = ("4 x 4 matrix as 16 comma-separated numbers, row by row (metres). "
@@ -833,9 +948,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         views, frames and units beside it. Each viewpoint is reported reachable (joints, roll) or not (the failing
         joint, its needed value and limits). Viewpoint poses are scaled from part units to
         metres."""
-        from planner.errors import VisplanError
         from robot_adapter import available_robots
-        from service import robotics
 
         if robot not in available_robots():
             raise _not_found("robot", robot, f"Known robots: {', '.join(available_robots())} "
@@ -843,16 +956,17 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         o2w = parse_matrix(object2world, "object2world")
         c2g = parse_matrix(camera2gripper, "camera2gripper")
         job, doc = plan_viewpoints_doc(plan_id, owner)
-        try:
-            part = cached_part(job.request["part_id"])  # moves are checked against the part
-            occluders = [cached_part(p) for p in job.request.get("occluder_part_ids") or ()]
-            out = robotics.robot_program(robot, doc["viewpoints"], doc.get("units"), o2w, c2g,
-                                         approach_distance=approach_distance,
-                                         part_mesh=part.mesh,
-                                         occluder_meshes=[o.mesh for o in occluders],
-                                         planning_scene=planning_scene)
-        except VisplanError as e:
-            raise robot_problem(e) from None
+        # the moves are checked against the part's mesh, which is read in a child process
+        # (service.isolation) like every mesh read for a request
+        res = in_child(parsing.robot_program, stored_source(job.request["part_id"]),
+                       [stored_source(p) for p in job.request.get("occluder_part_ids") or ()],
+                       robot, doc["viewpoints"], doc.get("units"), o2w, c2g, approach_distance,
+                       planning_scene)
+        if "error" in res:
+            err = res["error"]
+            raise ApiProblem(422, str(err["kind"] or "invalid").replace("_", "-"), err["message"],
+                             kind=err["kind"], **{k: err[k] for k in ("reason", "joint") if err[k] is not None})
+        out = res["program"]
         out["plan_id"] = plan_id
         return RobotProgram.model_validate(out)
 
@@ -887,9 +1001,21 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics",
              response_class=Response,
              responses={200: {"description": "Prometheus text format.",
-                              "content": {"text/plain": {"schema": {"type": "string"}}}}})
-    def metrics_endpoint() -> Response:
-        """Jobs by state, queue depth, job durations, worker losses, HTTP latency."""
+                              "content": {"text/plain": {"schema": {"type": "string"}}}},
+                        **problem_responses(401)})
+    def metrics_endpoint(
+            creds: Annotated[Optional[HTTPAuthorizationCredentials], Depends(_metrics_bearer)],
+    ) -> Response:
+        """Jobs by state, queue depth, job durations, worker losses, HTTP latency. When the
+        server has VISPLAN_METRICS_KEY set, send it as 'Authorization: Bearer <key>'."""
+        if settings.metrics_key:
+            given = creds.credentials.encode() if creds is not None else b""
+            if not hmac.compare_digest(settings.metrics_key.encode(), given):
+                raise ApiProblem(401, "unauthorized", "The metrics need the operator's metrics "
+                                 "key (VISPLAN_METRICS_KEY) as 'Authorization: Bearer <key>'; "
+                                 "API keys do not open them.",
+                                 headers={"WWW-Authenticate": 'Bearer realm="visplan-metrics"'},
+                                 kind="missing_api_key" if creds is None else "invalid_api_key")
         return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
 
     def openapi() -> dict[str, Any]:
@@ -921,6 +1047,26 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         for path, op in (("/v1/plans/{plan_id}", "get"), ("/v1/plans/{plan_id}/cancel", "post")):
             paths[path][op]["responses"]["200" if op == "get" else "202"]["links"] = {
                 k: v for k, v in plan_links.items() if k != "GetPlan" or op == "post"}
+        # the document describes this server: with no API keys (or no metrics key) nothing
+        # needs credentials, so no operation declares a security requirement
+        comps_root = schema.get("components", {})
+        schemes = comps_root.get("securitySchemes", {})
+        drop = set()
+        if not settings.api_keys:
+            drop.add("HTTPBearer")
+        if not settings.metrics_key:
+            drop.add("MetricsKey")
+        for path_item in schema.get("paths", {}).values():
+            for op in path_item.values():
+                if "security" in op:
+                    op["security"] = [req for req in op["security"]
+                                      if not (set(req) & drop)]
+                    if not op["security"]:
+                        del op["security"]
+        for name in drop:
+            schemes.pop(name, None)
+        if not schemes:
+            comps_root.pop("securitySchemes", None)
         app.openapi_schema = schema
         return schema
 

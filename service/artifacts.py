@@ -9,6 +9,9 @@ Their metadata (path, size, digest, media type) goes into the :class:`~service.s
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -42,6 +45,46 @@ class ArtifactStore:
         self.store.put_artifact(rec)
         return rec
 
+    def temporary_path(self, subject: str, name: str) -> Path:
+        """A fresh temporary file name next to artifact (subject, name), for a writer in
+        another process; :meth:`adopt` moves it into place. Swept after a crash."""
+        final = self.path_for(subject, name)
+        for _ in range(3):  # a failed writer of the same subject may rmdir it in between
+            final.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=TMP_PREFIX + name + ".")
+            except FileNotFoundError:
+                continue
+            os.close(fd)
+            return Path(tmp)
+        raise RuntimeError(f"cannot create a temporary file in {final.parent}")
+
+    def discard(self, *tmps: Path) -> None:
+        """Remove temporary files (see :meth:`temporary_path`) that were not adopted, and
+        their folder if that leaves it empty."""
+        for tmp in tmps:
+            try:
+                tmp.unlink()
+            except FileNotFoundError:
+                pass
+        for folder in {t.parent for t in tmps}:
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (the subject has files) or already gone
+                pass
+
+    def adopt(self, subject: str, name: str, tmp: Path, media_type: str, size: int,
+              sha256: str) -> ArtifactRecord:
+        """Move the complete file ``tmp`` (see :meth:`temporary_path`) into place as artifact
+        (subject, name) and record it."""
+        path = self.path_for(subject, name)
+        os.replace(tmp, path)
+        rec = ArtifactRecord(subject=subject, name=name,
+                             path=str(path.relative_to(self.data_dir)), media_type=media_type,
+                             size=size, sha256=sha256, created_at=time.time())
+        self.store.put_artifact(rec)
+        return rec
+
     def get(self, subject: str, name: str) -> tuple[ArtifactRecord, Path] | None:
         """The record and file of an artifact, or None if either is missing."""
         rec = self.store.get_artifact(subject, name)
@@ -56,6 +99,34 @@ class ArtifactStore:
         """The bytes of an artifact, or None."""
         found = self.get(subject, name)
         return None if found is None else found[1].read_bytes()
+
+    def remove_subject(self, subject: str) -> None:
+        """Delete every file of a part or plan (its records are the store's to delete)."""
+        folder = self.root / subject
+        if "/" in subject or subject.startswith(".") or not subject:
+            raise ValueError(f"bad artifact subject {subject!r}")
+        shutil.rmtree(folder, ignore_errors=True)
+
+    def sweep_orphans(self, older_than: float) -> int:
+        """Delete artifact folders of no stored part or plan (left by a crash between a
+        delete's records and its files, or an upload that never got recorded) whose last
+        change is older than ``older_than`` seconds; returns how many."""
+        cutoff = time.time() - older_than
+        folders = [p for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")]
+        known = self.store.known_subjects([p.name for p in folders])
+        n = 0
+        for folder in folders:
+            if folder.name in known:
+                continue
+            try:
+                newest = max([folder.stat().st_mtime] +
+                             [f.stat().st_mtime for f in folder.iterdir()])
+            except FileNotFoundError:
+                continue
+            if newest <= cutoff:
+                shutil.rmtree(folder, ignore_errors=True)
+                n += 1
+        return n
 
     def sweep_temporary(self, older_than: float = 0.0) -> int:
         """Delete temporary files left by a crash; returns how many were removed."""
