@@ -5,7 +5,8 @@ Pure geometry (no HTTP, no database). The public API::
     import planner
     part = planner.load_part("part.stl")
     target = planner.Target.from_face(part, face_id)
-    plan = planner.plan_visibility(part, target, workspace=planner.Workspace(lo, hi))
+    plan = planner.plan_visibility(part, target, workspace=planner.Workspace(lo, hi),
+                                   budget=planner.Budget(seconds=60))  # optional limits
     plan.visible_region, plan.occluded_region, plan.components, plan.contains(points)
 
     from planner.viewpoints import plan_viewpoints
@@ -15,6 +16,7 @@ The modules form a one-way stack (``docs/architecture.md``): each imports only m
 below it, which ``tests/test_planner_layers.py`` checks.
 """
 
+from planner.budget import Budget
 from planner.errors import PartError, PlanError, TargetError, VisplanError, WorkspaceError
 from planner.part import DEFAULT_MAX_TRIANGLES, Face, Part, load_part
 from planner.plan import Component, Plan
@@ -24,6 +26,7 @@ from planner.workspace import Workspace
 
 __all__ = [
     "DEFAULT_MAX_TRIANGLES",
+    "Budget",
     "Component",
     "Face",
     "Part",

@@ -23,6 +23,7 @@ A cell still unsure after that (none in the test sweeps) is counted occluded and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import manifold3d
@@ -56,11 +57,13 @@ class Labelled:
 
 
 def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manifold,
-                  occluded: manifold3d.Manifold, min_vol: float, depth: float) -> Labelled:
+                  occluded: manifold3d.Manifold, min_vol: float, depth: float,
+                  check: Callable[[str], None] | None = None) -> Labelled:
     """Label the cells of the viewing region ``visible`` (a manifold3d solid) by exact
     probes ``depth`` part units inside them, against every triangle of ``parts``; refine
     the unsure ones as the module docstring says. Cells below ``min_vol`` (cubic part
-    units) are slivers and dropped."""
+    units) are slivers and dropped. ``check(stage)`` is called before each round (a plan's
+    budget, ``planner.budget.Meter.check``)."""
     tris = np.vstack([np.asarray(p.mesh.triangles, dtype=np.float64) for p in parts])
     owner = np.concatenate([np.full(len(p.mesh.faces), k) for k, p in enumerate(parts)])
     tri_face = np.concatenate([p.triangle_face for p in parts])
@@ -70,6 +73,8 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
     regions: list[Node] = []
     rounds = 0
     while True:
+        if check is not None:
+            check(f"labelling the cells (round {rounds})")
         cells = split_cells(to_trimesh(visible))
         n_cells = len(cells)
         with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of empty cells

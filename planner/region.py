@@ -30,6 +30,7 @@ import numpy as np
 import trimesh
 
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
+from planner.budget import Budget, Meter
 from planner.cells import label_refined
 from planner.convex import box_halfspaces
 from planner.csg import Node, convex_node, union_nodes
@@ -52,9 +53,9 @@ CLIP_HEIGHT = 1e-7
 SEAL = 1e-6
 #: components with less volume than this fraction of the workspace are slivers
 SLIVER_VOLUME = 1e-9
-#: default limit on the number of convex occluded regions an exact plan may union; the
-#: union's cost grows faster than linearly with it (about 3 s at 600 regions, 90 s at 6,400
-#: on one core), so larger problems are refused with a clear error instead of running on
+#: limit on the number of convex occluded regions of the front/back-facing attempt made
+#: when a silhouette cell stays unsure (``plan_visibility``): the face sets it uses are many
+#: times the silhouette set, and past this the attempt is not worth its time
 DEFAULT_MAX_REGIONS = 4000
 
 
@@ -65,8 +66,9 @@ def plan_visibility(
     occluders: Sequence[Part] | Iterable[Part] = (),
     prune_depth: int | None = None,
     progress: ProgressFn | None = None,
-    max_regions: int = DEFAULT_MAX_REGIONS,
+    max_regions: int | None = None,
     decomposition: str = "trees",
+    budget: Budget | None = None,
 ) -> Plan:
     """Compute the viewing region of ``target`` among the faces of ``part`` and of any extra
     ``occluders`` (fixtures), within ``workspace`` (default: :meth:`Workspace.around`).
@@ -80,22 +82,28 @@ def plan_visibility(
     per hole; and when a face with holes separates the target from the workspace, its
     windows, ``planner.windows``) or ``"pieces"`` (every occluding face split into convex
     pieces: the plain union; pruning needs the trees).
+    ``budget`` (``planner.budget.Budget``) limits the plan's wall time and memory; it is
+    checked at every stage and between a stage's pieces. ``max_regions`` optionally caps the
+    number of convex regions too (None: no cap).
 
     For a closed solid the silhouette face set (``planner.silhouette``) leaves cells to be
-    labelled; when a cell cannot be labelled with certainty the plan is made again with the
-    face sets turned toward and away from the target (exact without labelling), unless that
-    needs more than ``max_regions`` regions: then the cell counts as occluded and
-    ``plan.warnings`` says so.
+    labelled, and the cells whose probes disagree are refined (``planner.cells``); a cell
+    still unsure after that makes the plan start again with the face sets turned toward and
+    away from the target (exact without labelling; that attempt is capped at
+    :data:`DEFAULT_MAX_REGIONS` regions unless ``max_regions`` is given); if it is refused,
+    the cell counts as occluded and ``plan.warnings`` says so.
 
-    Raises :class:`PlanError`: kind ``too_complex`` when more than ``max_regions`` convex
-    regions would have to be combined, ``bad_prune_depth`` for a depth below 1.
+    Raises :class:`PlanError`: kind ``too_complex`` past the budget or ``max_regions``,
+    ``bad_prune_depth`` for a depth below 1.
     """
-    args = (part, target, workspace, list(occluders), prune_depth, progress, max_regions, decomposition)
-    plan = _plan(*args, silhouette=True)
+    meter = (budget or Budget()).meter()
+    args = (part, target, workspace, list(occluders), prune_depth, progress)
+    plan = _plan(*args, max_regions, decomposition, meter, silhouette=True)
     if plan.stats["cells_uncertain"] == 0:
         return plan
     try:
-        again = _plan(*args, silhouette=False)
+        again = _plan(*args, DEFAULT_MAX_REGIONS if max_regions is None else max_regions, decomposition, meter,
+                      silhouette=False)
     except PlanError as exc:
         if exc.kind != "too_complex":
             raise
@@ -114,8 +122,9 @@ def _plan(
     occluders: list[Part],
     prune_depth: int | None,
     progress: ProgressFn | None,
-    max_regions: int,
+    max_regions: int | None,
     decomposition: str,
+    meter: Meter,
     silhouette: bool,
 ) -> Plan:
     """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``."""
@@ -149,7 +158,7 @@ def _plan(
 
     report(0.05, "convex regions")
     t0 = time.perf_counter()
-    check = _region_limit(max_regions, len(sel.jobs), len(target.pieces))
+    check = _region_limit(max_regions, len(sel.jobs), len(target.pieces), meter, "the convex regions")
     # a face whose plane separates the target from the workspace splits the problem into its
     # windows (planner.windows)
     wplan = None if sel.labelled or found is None else window_plan(ctx, all_parts, sel.jobs, found, check, report)
@@ -177,11 +186,12 @@ def _plan(
         occluded = _occluded_solid(by_piece, extra, front_box, target)
     occluded.volume()  # force evaluation for the timing
     timings["union"] = time.perf_counter() - t0
+    meter.check("the union")
 
     report(0.85, "difference")
     t0 = time.perf_counter()
     out = _components(front_box - occluded, occluded, sel.labelled, ctx, [part, *occluders],
-                      SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report)
+                      SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report, meter)
     sel.warnings.extend(out.notes)
     timings["difference"] = time.perf_counter() - t0
 
@@ -290,12 +300,14 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
     return sel
 
 
-def _region_limit(max_regions: int, n_jobs: int, n_pieces: int) -> Callable[[int], None]:
+def _region_limit(max_regions: int | None, n_jobs: int, n_pieces: int, meter: Meter,
+                  stage: str) -> Callable[[int], None]:
     """``check(count)``: raises :class:`PlanError` (``too_complex``) once a plan's running
-    count of convex regions exceeds ``max_regions``."""
+    count of convex regions exceeds ``max_regions`` (None: no limit), or the plan is past
+    its budget (``meter``)."""
 
     def check(count: int) -> None:
-        if count > max_regions:
+        if max_regions is not None and count > max_regions:
             raise PlanError(
                 f"the plan needs more than {max_regions} convex regions "
                 f"({n_jobs} occluding faces x {n_pieces} target pieces); "
@@ -303,6 +315,7 @@ def _region_limit(max_regions: int, n_jobs: int, n_pieces: int) -> Callable[[int
                 "a prune depth, or raise max_regions",
                 kind="too_complex",
             )
+        meter.check(f"{stage} ({count} convex regions)")
 
     return check
 
@@ -372,7 +385,7 @@ class _Components:
 
 def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, labelled: bool,
                 ctx: PlanContext, parts: list[Part], min_vol: float, depth: float,
-                report: ProgressFn) -> _Components:
+                report: ProgressFn, meter: Meter) -> _Components:
     """Split the viewing region ``visible`` into components, dropping slivers below
     ``min_vol`` (cubic part units). With ``labelled`` the cells the silhouette faces leave
     are labelled by an exact test against the triangles of ``parts`` (probes ``depth`` part
@@ -385,7 +398,7 @@ def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, lab
         report(0.9, "labelling")
         # cells, not manifold3d's components: an occluded cell can touch a visible one
         # along the solid's silhouette curves, which joins them in one manifold component
-        lab = label_refined(ctx, parts, visible, occluded, min_vol, depth)
+        lab = label_refined(ctx, parts, visible, occluded, min_vol, depth, check=meter.check)
         visible, occluded, n_parts = lab.visible, lab.occluded, lab.n_cells
         added, refinement = lab.regions, {"rounds": lab.rounds, "faces_added": lab.faces_added}
         kept, filled = lab.labels.visible, lab.labels.occluded

@@ -245,9 +245,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         target = planner.Target.from_polygon(args.target_polygon)
     ws = planner.Workspace(args.workspace[:3], args.workspace[3:]) if args.workspace else None
     occluders = [planner.load_part(p) for p in args.occluder]
+    budget = planner.Budget(seconds=args.time_budget,
+                            memory_bytes=None if args.memory_budget is None else int(args.memory_budget * 2**20))
     plan = planner.plan_visibility(part, target, workspace=ws, occluders=occluders,
                                    prune_depth=args.prune_depth,
-                                   progress=_stderr_progress(args.quiet))
+                                   progress=_stderr_progress(args.quiet), budget=budget)
     source = {"part": os.path.abspath(args.part), "units": args.units,
               "occluders": [os.path.abspath(p) for p in args.occluder],
               "target_face": args.target_face, "target_polygon": args.target_polygon}
@@ -289,6 +291,10 @@ def _add_planner_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPars
     p.add_argument("--occluder", action="append", default=[],
                    help="extra occluder mesh file (fixtures); may repeat")
     p.add_argument("--prune-depth", type=int, default=None, help="conservative pruning depth")
+    p.add_argument("--time-budget", type=float, default=None, metavar="S",
+                   help="stop with a too_complex error past this many seconds (default: none)")
+    p.add_argument("--memory-budget", type=float, default=None, metavar="MIB",
+                   help="stop with a too_complex error past this resident memory (default: none)")
     p.add_argument("--units", help="units of the part's coordinates, e.g. mm")
     _add_outputs(p)
     _add_viewpoint_options(p)

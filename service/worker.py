@@ -145,6 +145,7 @@ class JobRunner:
     def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress) -> dict[str, Any]:
         import planner
 
+        started = time.monotonic()
         pl = self.planning
         part = self.parts.get(request["part_id"])
         progress.report(0.03, "building target", force=True)
@@ -158,8 +159,12 @@ class JobRunner:
                 progress.report(0.05 * (1 - left / delay), "debug delay")
                 time.sleep(min(0.1, left))
         progress.report(0.05, "planning", force=True)
+        # the planner stops with a too_complex error at the job's time limit (a little
+        # before the supervisor would kill the worker), so the job fails with the reason
+        left = 0.95 * self.settings.job_timeout - (time.monotonic() - started)
         plan = planner.plan_visibility(part, target, workspace=workspace, occluders=occluders,
-                                       prune_depth=request.get("prune_depth"), progress=progress)
+                                       prune_depth=request.get("prune_depth"), progress=progress,
+                                       budget=planner.Budget(seconds=max(left, 1e-3)))
         progress.report(0.96, "writing results", force=True)
         result = pl.plan_result(job_id, request["part_id"], part, plan)
         viewpoints = None

@@ -19,6 +19,7 @@ PLANNER = Path(__file__).resolve().parent.parent / "planner"
 #: bottom first; a module may import only modules in earlier layers
 LAYERS: list[list[str]] = [
     ["errors", "units", "io"],
+    ["budget"],
     ["io.files", "io.mesh", "polygon"],
     ["convex"],
     ["part"],

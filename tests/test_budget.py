@@ -1,0 +1,70 @@
+"""Time and memory budgets in place of a region cap (issue 12): a plan past its budget
+stops with ``too_complex`` naming the budget and the stage; a plan that needs more convex
+regions than the old cap of 4,000 is no longer refused."""
+
+from __future__ import annotations
+
+import pytest
+
+import planner
+from planner import scenes
+from planner.budget import Budget, resident_bytes
+
+
+def test_a_plan_past_its_time_budget_stops_with_the_stage_named() -> None:
+    part, target, ws = scenes.figure9()
+    with pytest.raises(planner.PlanError) as e:
+        planner.plan_visibility(part, target, ws, budget=Budget(seconds=1e-9))
+    assert e.value.kind == "too_complex"
+    assert "time budget" in str(e.value) and "during" in str(e.value)
+
+
+def test_a_plan_past_its_memory_budget_stops() -> None:
+    part, target, ws = scenes.figure9()
+    assert resident_bytes() > 10 * 2**20  # this process holds numpy, trimesh, manifold3d
+    with pytest.raises(planner.PlanError) as e:
+        planner.plan_visibility(part, target, ws, budget=Budget(memory_bytes=2**20))
+    assert e.value.kind == "too_complex" and "memory budget" in str(e.value)
+
+
+def test_a_budget_the_plan_fits_in_changes_nothing() -> None:
+    part, target, ws = scenes.figure9()
+    free = planner.plan_visibility(part, target, ws)
+    held = planner.plan_visibility(part, target, ws, budget=Budget(seconds=600, memory_bytes=64 * 2**30))
+    assert held.visible_volume == free.visible_volume
+    assert held.stats["convex_regions"] == free.stats["convex_regions"]
+
+
+@pytest.mark.parametrize("bad", [dict(seconds=0), dict(seconds=-1.0), dict(memory_bytes=0)])
+def test_a_budget_must_be_positive(bad: dict) -> None:
+    with pytest.raises(planner.PlanError) as e:
+        Budget(**bad)
+    assert e.value.kind == "bad_budget"
+
+
+def test_no_region_count_refuses_a_plan_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The region cap is gone from the plan itself (only the front/back-facing retry of an
+    unsure silhouette cell keeps it): with the cap lowered to 5 the Figure-9 plan, which
+    needs more, is still made, while an explicit ``max_regions=5`` refuses it."""
+    from planner import region
+
+    monkeypatch.setattr(region, "DEFAULT_MAX_REGIONS", 5)
+    part, target, ws = scenes.figure9()
+    plan = planner.plan_visibility(part, target, ws, decomposition="pieces")
+    assert plan.stats["convex_regions"] > 5
+    with pytest.raises(planner.PlanError) as e:
+        planner.plan_visibility(part, target, ws, decomposition="pieces", max_regions=5)
+    assert e.value.kind == "too_complex" and "5 convex regions" in str(e.value)
+
+
+def test_cli_time_budget_exits_2_with_too_complex(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from service.cli import main
+
+    path = tmp_path / "figure9.stl"
+    scenes.figure9_mesh().export(path)
+    part, target, _ = scenes.figure9()
+    rc = main(["plan", str(path), "--target-face", str(scenes.figure9_target_face(part)),
+               "--time-budget", "1e-9", "--quiet"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "too_complex" in err and "time budget" in err
