@@ -1,4 +1,5 @@
-"""A plan's progress as server-sent events: ``GET /v1/plans/{plan_id}/events`` (issue 15).
+"""A plan's progress as server-sent events (issue 15), served by ``GET
+/v1/plans/{plan_id}/events`` (:mod:`service.api.routes.events`).
 
 The stream sends one ``status`` event (state, progress fraction and stage, attempts, error)
 at once and another whenever any of these changes, read from the job store (the only truth
@@ -11,21 +12,15 @@ ends early when the server shuts down (:func:`request_shutdown`), so a stop neve
 open streams.
 """
 
-# No ``from __future__ import annotations``: the route's Annotated[..., Depends(...)] names a
-# local of events_router, which FastAPI must see as an object, not a string.
-
 import asyncio
 import threading
 import time
-from typing import Annotated, Any, AsyncIterator, Callable, Optional
+from typing import Any, AsyncIterator, Optional
 
-from fastapi import APIRouter, Depends, Header, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from service.models import PlanError, PlanState, Progress
-from service.problems import ApiProblem, problem_responses
 from service.store import FINAL_STATUSES, JobRecord, JobStore
 
 EVENT_STREAM = "text/event-stream"
@@ -114,7 +109,8 @@ async def plan_events(store: JobStore, job: JobRecord, owner: str, *,
         current = await run_in_threadpool(store.get_job, job.id, owner)
 
 
-_EXAMPLE_STREAM = (
+#: An example stream (the OpenAPI document shows it).
+EXAMPLE_STREAM = (
     'retry: 2000\nid: 1\nevent: status\ndata: {"id":"pln_0123456789abcdef0123","status":'
     '"queued","progress":{"fraction":0.0,"stage":"queued"},"attempts":0,"error":null,'
     '"final":false}\n\n'
@@ -123,48 +119,3 @@ _EXAMPLE_STREAM = (
     '"final":false}\n\n'
     'id: final\nevent: status\ndata: {"id":"pln_0123456789abcdef0123","status":"succeeded",'
     '"progress":{"fraction":1.0,"stage":"done"},"attempts":1,"error":null,"final":true}\n\n')
-
-
-def events_router(owner_dependency: Callable[..., str]) -> APIRouter:
-    """The ``/v1/plans/{plan_id}/events`` route; ``owner_dependency`` gives the caller's
-    owner id (the API's API-key dependency), and the store is ``app.state.visplan.store``."""
-    router = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
-
-    @router.get(
-        "/plans/{plan_id}/events", tags=["plans"], summary="Progress of a plan as events",
-        response_class=StreamingResponse,
-        responses={
-            200: {"description": "A text/event-stream of `status` events whose `data` is a "
-                                 "PlanEvent (JSON, one line): at once, on every change of "
-                                 "state, progress or attempts, and last the final state "
-                                 "(event id `final`), after which the stream ends.",
-                  "content": {EVENT_STREAM: {
-                      "schema": {"type": "string",
-                                 "x-event-data": PlanEvent.model_json_schema()},
-                      "example": _EXAMPLE_STREAM}}},
-            204: {"description": "Last-Event-ID was `final` and the plan is final: "
-                                 "nothing more will come (EventSource stops reconnecting)."},
-            **problem_responses(404)})
-    async def get_plan_events(
-        plan_id: str, request: Request, owner: Annotated[str, Depends(owner_dependency)],
-        last_event_id: Annotated[Optional[str], Header(
-            alias="Last-Event-ID", max_length=64,
-            description="Sent by EventSource when it reconnects.")] = None,
-    ) -> Response:
-        """Watch a plan without polling: server-sent events of its state, progress
-        (fraction and stage), attempts and error, ending after a final state. In a browser:
-        `new EventSource(url)` (with API keys on, pass the key with a fetch-based client,
-        since EventSource sends no headers)."""
-        store: JobStore = request.app.state.visplan.store
-        job = await run_in_threadpool(store.get_job, plan_id, owner)
-        if job is None:
-            raise ApiProblem(404, "not-found", f"No plan {plan_id!r} (or it belongs to another "
-                             f"API key). List your plans with GET /v1/plans.",
-                             kind="unknown_plan")
-        if last_event_id is not None and last_event_id.strip() == FINAL_EVENT_ID and job.final:
-            return Response(status_code=204)
-        return StreamingResponse(plan_events(store, job, owner), media_type=EVENT_STREAM,
-                                 headers={"Cache-Control": "no-cache",
-                                          "X-Accel-Buffering": "no"})
-
-    return router
