@@ -31,14 +31,17 @@ Command = Callable[[argparse.Namespace], int]
 
 def _add_serve(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser("serve", help="run the HTTP API and its worker processes")
-    p.add_argument("--host", default=os.environ.get("VISPLAN_HOST", "127.0.0.1"),
+    # the defaults are the settings' (service.config.Settings, VISPLAN_* variables): a flag
+    # given here overrides its variable
+    p.add_argument("--host", default=None,
                    help="bind address (env VISPLAN_HOST; default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=int(os.environ.get("VISPLAN_PORT", "8000")),
+    p.add_argument("--port", type=int, default=None,
                    help="TCP port (env VISPLAN_PORT; default 8000)")
-    p.add_argument("--data-dir", default=os.environ.get("VISPLAN_DATA_DIR", "./data"),
-                   help="folder for the job database and artifacts (env VISPLAN_DATA_DIR)")
-    p.add_argument("--workers", type=int, default=int(os.environ.get("VISPLAN_WORKERS", "2")),
-                   help="number of planning worker processes (env VISPLAN_WORKERS)")
+    p.add_argument("--data-dir", default=None,
+                   help="folder for the job database and artifacts (env VISPLAN_DATA_DIR; "
+                        "default ./data)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="number of planning worker processes (env VISPLAN_WORKERS; default 2)")
 
     def run(args: argparse.Namespace) -> int:
         from service.server import serve  # imported late: the planner commands need no web stack

@@ -1,39 +1,27 @@
 """Settings of the visplan service, read from the environment.
 
-Every setting has an environment variable (listed on :class:`Settings`); ``visplan serve``
-overrides the data folder and the worker count from its command line.
+:class:`Settings` is a :class:`pydantic_settings.BaseSettings`: every field is read from the
+environment variable ``VISPLAN_<FIELD>`` (``VISPLAN_WORKERS`` for ``workers``), the one
+source of every ``VISPLAN_*`` setting of the server, ``visplan serve``'s host, port and log
+level included. ``visplan serve`` overrides the host, port, data folder and worker count from
+its command line. An invalid value is one line naming the variable (:meth:`Settings.from_env`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
-from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping
+from typing import Annotated, Any, Mapping
+
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, EnvSettingsSource, NoDecode, SettingsConfigDict
 
 #: Default upload limit: 64 MiB.
 DEFAULT_MAX_UPLOAD_BYTES = 64 * 1024 * 1024
-
-
-def _int(env: Mapping[str, str], name: str, default: int) -> int:
-    raw = env.get(name, "").strip()
-    if not raw:
-        return default
-    try:
-        return int(raw)
-    except ValueError:
-        raise ValueError(f"{name}={raw!r} is not an integer") from None
-
-
-def _float(env: Mapping[str, str], name: str, default: float) -> float:
-    raw = env.get(name, "").strip()
-    if not raw:
-        return default
-    try:
-        return float(raw)
-    except ValueError:
-        raise ValueError(f"{name}={raw!r} is not a number") from None
+ENV_PREFIX = "VISPLAN_"
+LOG_LEVELS = ("CRITICAL", "ERROR", "WARNING", "INFO", "DEBUG")
 
 
 def key_owner(api_key: str) -> str:
@@ -41,8 +29,12 @@ def key_owner(api_key: str) -> str:
     return "key_" + hashlib.sha256(api_key.encode("utf-8")).hexdigest()[:16]
 
 
-@dataclass(frozen=True)
-class Settings:
+def env_name(field: str) -> str:
+    """The environment variable of a setting (``workers`` -> ``VISPLAN_WORKERS``)."""
+    return ENV_PREFIX + field.upper()
+
+
+class Settings(BaseSettings):
     """Configuration of one service instance.
 
     Attributes (environment variable in brackets):
@@ -51,12 +43,14 @@ class Settings:
     - ``database_url`` [VISPLAN_DATABASE_URL]: SQLAlchemy URL of the job store; default
       ``sqlite:///<data_dir>/visplan.db``; ``postgresql+psycopg://...`` works as well.
     - ``database_schema`` [VISPLAN_DATABASE_SCHEMA]: PostgreSQL schema of the tables (optional).
+    - ``host``, ``port`` [VISPLAN_HOST, VISPLAN_PORT]: where ``visplan serve`` listens.
+    - ``log_level`` [VISPLAN_LOG_LEVEL]: server log level (stderr).
     - ``workers`` [VISPLAN_WORKERS]: number of planning worker processes.
     - ``job_timeout`` [VISPLAN_JOB_TIMEOUT]: per-job time limit in seconds.
     - ``max_attempts`` [VISPLAN_MAX_ATTEMPTS]: how many times a job may lose its worker
       (killed, out of memory, server crash) before it is failed.
     - ``max_upload_bytes`` [VISPLAN_MAX_UPLOAD_BYTES]: largest accepted part file.
-    - ``max_triangles`` [VISPLAN_MAX_TRIANGLES]: largest accepted triangle count.
+    - ``max_triangles`` [VISPLAN_MAX_TRIANGLES]: largest accepted triangle count (0: none).
     - ``api_keys`` [VISPLAN_API_KEYS]: comma-separated keys; empty means no authentication.
     - ``debug_job_delay`` [VISPLAN_DEBUG_JOB_DELAY]: seconds every job waits before
       planning (fault-injection for tests and demos; 0 in production).
@@ -78,86 +72,123 @@ class Settings:
       ``Authorization: Bearer <metrics_key>`` (it shows queue depth across API keys).
     """
 
+    # an empty variable means the default, as it always has
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, env_ignore_empty=True,
+                                      frozen=True, extra="forbid")
+
     data_dir: Path = Path("./data")
     database_url: str = ""
     database_schema: str | None = None
-    workers: int = 2
-    job_timeout: float = 900.0
-    max_attempts: int = 3
-    max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES
-    max_triangles: int | None = None
-    api_keys: tuple[str, ...] = field(default=(), repr=False)
-    debug_job_delay: float = 0.0
-    parse_memory_mb: int = 2048
-    parse_timeout: float = 300.0
-    parse_concurrency: int = 2
-    max_expanded_bytes: int = 512 * 1024 * 1024
-    max_compression_ratio: float = 100.0
-    retention_days: float = 0.0
-    retention_sweep_seconds: float = 3600.0
-    quota_parts: int = 0
-    quota_bytes: int = 0
-    quota_live_jobs: int = 0
-    metrics_key: str = field(default="", repr=False)
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+    log_level: str = "INFO"
+    workers: int = Field(2, ge=1)
+    job_timeout: float = Field(900.0, gt=0)
+    max_attempts: int = Field(3, ge=1)
+    max_upload_bytes: int = Field(DEFAULT_MAX_UPLOAD_BYTES, ge=1)
+    max_triangles: int | None = Field(None, ge=0)
+    api_keys: Annotated[tuple[str, ...], NoDecode] = Field((), repr=False)
+    debug_job_delay: float = Field(0.0, ge=0)
+    parse_memory_mb: int = Field(2048, ge=64)
+    parse_timeout: float = Field(300.0, gt=0)
+    parse_concurrency: int = Field(2, ge=1)
+    max_expanded_bytes: int = Field(512 * 1024 * 1024, ge=1)
+    max_compression_ratio: float = Field(100.0, ge=1)
+    retention_days: float = Field(0.0, ge=0)
+    retention_sweep_seconds: float = Field(3600.0, gt=0)
+    quota_parts: int = Field(0, ge=0)
+    quota_bytes: int = Field(0, ge=0)
+    quota_live_jobs: int = Field(0, ge=0)
+    metrics_key: str = Field("", repr=False)
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return tuple(k.strip() for k in value.split(",") if k.strip())
+        return value
+
+    @field_validator("database_url", "metrics_key", "host", mode="before")
+    @classmethod
+    def _strip(cls, value: Any) -> Any:
+        return value.strip() if isinstance(value, str) else value
+
+    @field_validator("database_schema", mode="before")
+    @classmethod
+    def _schema(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return value.strip() or None
+        return value
+
+    @field_validator("max_triangles", mode="after")
+    @classmethod
+    def _no_limit(cls, value: int | None) -> int | None:
+        return value or None  # 0: no limit
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _level(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            value = value.strip().upper()
+            if value not in LOG_LEVELS:
+                raise ValueError(f"use one of {', '.join(LOG_LEVELS)}")
+        return value
 
     @classmethod
-    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> "Settings":
-        """Settings from environment variables (``os.environ`` by default), then ``overrides``."""
-        env = os.environ if env is None else env
-        keys = tuple(k.strip() for k in env.get("VISPLAN_API_KEYS", "").split(",") if k.strip())
-        max_tri = _int(env, "VISPLAN_MAX_TRIANGLES", 0)
-        s = cls(
-            data_dir=Path(env.get("VISPLAN_DATA_DIR", "./data")),
-            database_url=env.get("VISPLAN_DATABASE_URL", "").strip(),
-            database_schema=env.get("VISPLAN_DATABASE_SCHEMA", "").strip() or None,
-            workers=_int(env, "VISPLAN_WORKERS", 2),
-            job_timeout=_float(env, "VISPLAN_JOB_TIMEOUT", 900.0),
-            max_attempts=_int(env, "VISPLAN_MAX_ATTEMPTS", 3),
-            max_upload_bytes=_int(env, "VISPLAN_MAX_UPLOAD_BYTES", DEFAULT_MAX_UPLOAD_BYTES),
-            max_triangles=max_tri or None,
-            api_keys=keys,
-            debug_job_delay=_float(env, "VISPLAN_DEBUG_JOB_DELAY", 0.0),
-            parse_memory_mb=_int(env, "VISPLAN_PARSE_MEMORY_MB", 2048),
-            parse_timeout=_float(env, "VISPLAN_PARSE_TIMEOUT", 300.0),
-            parse_concurrency=_int(env, "VISPLAN_PARSE_CONCURRENCY", 2),
-            max_expanded_bytes=_int(env, "VISPLAN_MAX_EXPANDED_BYTES", 512 * 1024 * 1024),
-            max_compression_ratio=_float(env, "VISPLAN_MAX_COMPRESSION_RATIO", 100.0),
-            retention_days=_float(env, "VISPLAN_RETENTION_DAYS", 0.0),
-            retention_sweep_seconds=_float(env, "VISPLAN_RETENTION_SWEEP_SECONDS", 3600.0),
-            quota_parts=_int(env, "VISPLAN_QUOTA_PARTS", 0),
-            quota_bytes=_int(env, "VISPLAN_QUOTA_BYTES", 0),
-            quota_live_jobs=_int(env, "VISPLAN_QUOTA_LIVE_JOBS", 0),
-            metrics_key=env.get("VISPLAN_METRICS_KEY", "").strip(),
-        )
-        if overrides:
-            s = replace(s, **overrides)  # type: ignore[arg-type]
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: object) -> Settings:
+        """Settings from environment variables (``os.environ`` by default), then ``overrides``,
+        resolved. Raises ValueError with one line naming each bad variable."""
+        source = _MappingEnvSource(cls, os.environ if env is None else env)
+        try:
+            # model_validate, not cls(...): only the given mapping is read, not os.environ
+            s = cls.model_validate({**source(), **overrides})
+        except ValidationError as e:
+            raise ValueError(describe(e)) from None
         return s.resolved()
 
-    def resolved(self) -> "Settings":
-        """A copy with an absolute data folder and a concrete database URL, checked."""
+    def resolved(self) -> Settings:
+        """A copy with an absolute data folder and a concrete database URL."""
         data_dir = Path(self.data_dir).expanduser().resolve()
         url = self.database_url or f"sqlite:///{data_dir / 'visplan.db'}"
         if url.startswith("postgresql://"):
             url = "postgresql+psycopg://" + url[len("postgresql://"):]
-        if self.workers < 1:
-            raise ValueError(f"workers must be at least 1, got {self.workers}")
-        if self.max_attempts < 1:
-            raise ValueError(f"max_attempts must be at least 1, got {self.max_attempts}")
-        if self.job_timeout <= 0:
-            raise ValueError(f"job_timeout must be positive, got {self.job_timeout}")
-        if self.parse_memory_mb < 64:
-            raise ValueError(f"parse_memory_mb must be at least 64, got {self.parse_memory_mb}")
-        if self.parse_timeout <= 0 or self.parse_concurrency < 1:
-            raise ValueError("parse_timeout must be positive and parse_concurrency at least 1")
-        if self.max_expanded_bytes < 1 or self.max_compression_ratio < 1:
-            raise ValueError("max_expanded_bytes and max_compression_ratio must be at least 1")
-        if self.retention_days < 0 or self.retention_sweep_seconds <= 0:
-            raise ValueError("retention_days must be >= 0 and retention_sweep_seconds > 0")
-        if min(self.quota_parts, self.quota_bytes, self.quota_live_jobs) < 0:
-            raise ValueError("quotas must be >= 0 (0: no limit)")
-        return replace(self, data_dir=data_dir, database_url=url)
+        return self.model_copy(update={"data_dir": data_dir, "database_url": url})
 
     @property
     def owners(self) -> dict[str, str]:
         """Map of API key to owner id (empty when authentication is off)."""
         return {k: key_owner(k) for k in self.api_keys}
+
+    def configure_logging(self) -> None:
+        """The server's log format on stderr, at :attr:`log_level`."""
+        import sys
+
+        logging.basicConfig(level=self.log_level,
+                            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                            stream=sys.stderr)
+
+
+class _MappingEnvSource(EnvSettingsSource):
+    """The environment source over a given mapping instead of ``os.environ``."""
+
+    def __init__(self, settings_cls: type[BaseSettings], env: Mapping[str, str]) -> None:
+        self._env = env
+        super().__init__(settings_cls)
+
+    def _load_env_vars(self) -> Mapping[str, str | None]:
+        # names matched case-insensitively, as on os.environ; blank values mean unset
+        return {(k if self.case_sensitive else k.lower()): v for k, v in self._env.items()
+                if v.strip()}
+
+
+def describe(error: ValidationError) -> str:
+    """One line for a settings validation error: each bad variable, its value and why."""
+    parts = []
+    for err in error.errors():
+        field = str(err["loc"][0]) if err["loc"] else "settings"
+        value = err.get("input")
+        shown = "" if isinstance(value, dict) else f"={value!r}"
+        if field in Settings.model_fields and Settings.model_fields[field].repr is False:
+            shown = ""  # keys are not printed
+        parts.append(f"{env_name(field)}{shown}: {err['msg']}")
+    return "invalid settings: " + "; ".join(parts)

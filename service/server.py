@@ -28,10 +28,11 @@ def _server_class() -> type:
     return Server
 
 
-def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike[str] = "./data",
-          workers: int = 2) -> int:
+def serve(host: str | None = None, port: int | None = None,
+          data_dir: str | os.PathLike[str] | None = None, workers: int | None = None) -> int:
     """Serve the API on ``host:port`` with ``workers`` planning processes, storing jobs and
-    artifacts in ``data_dir`` (other settings from the environment, see
+    artifacts in ``data_dir``; each left None comes from the settings (VISPLAN_HOST,
+    VISPLAN_PORT, VISPLAN_DATA_DIR, VISPLAN_WORKERS), as does everything else (see
     :class:`service.config.Settings`). Blocks until SIGINT/SIGTERM; returns the exit code.
 
     The executor is started and stopped by the app's lifespan: on a clean stop, running jobs
@@ -41,25 +42,25 @@ def serve(host: str = "127.0.0.1", port: int = 8000, data_dir: str | os.PathLike
 
     from service.api import create_app
 
-    logging.basicConfig(level=os.environ.get("VISPLAN_LOG_LEVEL", "INFO").upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-                        stream=sys.stderr)
+    given: dict[str, object] = {"host": host, "port": port, "workers": workers,
+                                "data_dir": None if data_dir is None else Path(data_dir)}
     try:
-        settings = Settings.from_env(data_dir=Path(data_dir), workers=int(workers))
+        settings = Settings.from_env(None, **{k: v for k, v in given.items() if v is not None})
     except ValueError as e:
         print(f"visplan serve: {e}", file=sys.stderr)
         return 2
+    settings.configure_logging()
     app = create_app(settings)
     try:  # before uvicorn starts, so a conflict is one line and no traceback
         app.state.visplan.executor.acquire()
     except RuntimeError as e:  # another server owns the data folder
         print(f"visplan serve: {e}", file=sys.stderr)
         return 1
-    config = uvicorn.Config(app, host=host, port=int(port), log_level="warning",
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
                             access_log=False, lifespan="on", timeout_graceful_shutdown=10)
     server = _server_class()(config)
-    log.info("visplan API on http://%s:%d, data in %s, %d worker(s)", host, port,
-             settings.data_dir, settings.workers)
+    log.info("visplan API on http://%s:%d, data in %s, %d worker(s)", settings.host,
+             settings.port, settings.data_dir, settings.workers)
     try:
         server.run()
     except RuntimeError as e:  # e.g. another server owns the data folder

@@ -57,6 +57,47 @@ def test_settings_from_env(tmp_path: Path) -> None:
         Settings.from_env({"VISPLAN_WORKERS": "many"})
     with pytest.raises(ValueError):
         Settings.from_env({"VISPLAN_WORKERS": "0"})
+    # blank means the default; the serve command's host, port and log level are settings too
+    s = Settings.from_env({"VISPLAN_WORKERS": " ", "VISPLAN_HOST": "0.0.0.0", "VISPLAN_PORT": "9001",
+                           "VISPLAN_LOG_LEVEL": "debug", "VISPLAN_MAX_TRIANGLES": "0"})
+    assert (s.workers, s.host, s.port, s.log_level, s.max_triangles) == (2, "0.0.0.0", 9001, "DEBUG", None)
+    # only the given mapping is read, and overrides win over it
+    assert Settings.from_env({"VISPLAN_WORKERS": "5"}, workers=1).workers == 1
+
+
+@pytest.mark.parametrize("env, named", [
+    ({"VISPLAN_WORKERS": "many"}, ["VISPLAN_WORKERS='many'"]),
+    ({"VISPLAN_PORT": "70000", "VISPLAN_JOB_TIMEOUT": "-1"}, ["VISPLAN_PORT='70000'", "VISPLAN_JOB_TIMEOUT='-1'"]),
+    ({"VISPLAN_LOG_LEVEL": "loud"}, ["VISPLAN_LOG_LEVEL='loud'", "INFO"]),
+    ({"VISPLAN_METRICS_KEY": "sekrit", "VISPLAN_QUOTA_PARTS": "x"}, ["VISPLAN_QUOTA_PARTS='x'"]),
+])
+def test_bad_settings_are_one_line_naming_the_variable(env: dict[str, str], named: list[str]) -> None:
+    with pytest.raises(ValueError) as err:
+        Settings.from_env(env)
+    line = str(err.value)
+    assert "\n" not in line and line.startswith("invalid settings: ")
+    for text in named:
+        assert text in line
+    assert "sekrit" not in line
+
+
+def test_bad_settings_stop_serve_with_one_line(tmp_path: Path) -> None:
+    """``visplan serve`` with invalid VISPLAN_* values exits 2 before starting anything, with
+    one line on stderr that names the bad variables and their values (never a key)."""
+    import os
+    import subprocess
+    import sys
+
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("VISPLAN_")}
+    env = {"VISPLAN_WORKERS": "many", "VISPLAN_LOG_LEVEL": "loud", "VISPLAN_API_KEYS": "sekrit"}
+    out = subprocess.run([sys.executable, "-m", "service.cli", "serve", "--data-dir", str(tmp_path)],
+                         env={**clean, **env}, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2, out
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("visplan serve: invalid settings: "), out.stderr
+    assert "VISPLAN_WORKERS='many'" in lines[0] and "VISPLAN_LOG_LEVEL='loud'" in lines[0]
+    assert "sekrit" not in out.stderr
+    assert not any(tmp_path.iterdir())  # nothing was started or created
 
 
 def test_500_is_problem_json_and_api_uses_any_executor(tmp_path: Path) -> None:
