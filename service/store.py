@@ -232,8 +232,78 @@ class JobStore(abc.ABC):
         """The artifact (subject, name) or None."""
 
 
+#: PostgreSQL advisory lock held while the schema is migrated ("visplan" in ASCII).
+_MIGRATION_LOCK = 0x76697370_6C616E
+
+
 def _now() -> float:
     return time.time()
+
+
+def job_store_metadata(schema: str | None = None) -> sa.MetaData:
+    """The tables of the job store (in ``schema``, when given). The database is built from
+    the migrations in :mod:`service.migrations`; ``tests/test_service_migrations.py`` checks
+    that they and these tables agree."""
+    md = sa.MetaData(schema=schema)
+    sa.Table(
+        "visplan_parts", md,
+        sa.Column("id", sa.String(64), primary_key=True),
+        sa.Column("owner", sa.String(64), nullable=False, index=True),
+        sa.Column("sha256", sa.String(64), nullable=False),
+        sa.Column("filename", sa.String(255)),
+        sa.Column("format", sa.String(16), nullable=False),
+        sa.Column("units", sa.String(32)),
+        sa.Column("size_bytes", sa.BigInteger, nullable=False),
+        sa.Column("triangle_count", sa.Integer, nullable=False),
+        sa.Column("vertex_count", sa.Integer, nullable=False),
+        sa.Column("face_count", sa.Integer, nullable=False),
+        sa.Column("bounds", sa.Text, nullable=False),
+        sa.Column("watertight", sa.Boolean, nullable=False),
+        sa.Column("created_at", sa.Double, nullable=False),
+    )
+    sa.Table(
+        "visplan_jobs", md,
+        sa.Column("seq", sa.Integer, primary_key=True, autoincrement=True),
+        sa.Column("id", sa.String(32), nullable=False, unique=True),
+        sa.Column("owner", sa.String(64), nullable=False),
+        sa.Column("part_id", sa.String(64), nullable=False),
+        sa.Column("request", sa.Text, nullable=False),
+        sa.Column("request_hash", sa.String(64), nullable=False),
+        sa.Column("idempotency_key", sa.String(255)),
+        sa.Column("status", sa.String(16), nullable=False),
+        sa.Column("stage", sa.String(64), nullable=False, default="queued"),
+        sa.Column("fraction", sa.Double, nullable=False, default=0.0),
+        sa.Column("attempts", sa.Integer, nullable=False, default=0),
+        sa.Column("lost_attempts", sa.Integer, nullable=False, default=0),
+        sa.Column("worker", sa.String(128)),
+        sa.Column("worker_pid", sa.Integer),
+        sa.Column("error_kind", sa.String(64)),
+        sa.Column("error", sa.Text),
+        sa.Column("notes", sa.Text, nullable=False, default="[]"),
+        sa.Column("stats", sa.Text, nullable=False, default="{}"),
+        sa.Column("created_at", sa.Double, nullable=False),
+        sa.Column("started_at", sa.Double),
+        sa.Column("finished_at", sa.Double),
+        sa.Column("updated_at", sa.Double, nullable=False),
+        sa.UniqueConstraint("owner", "idempotency_key", name="uq_visplan_jobs_idem"),
+        sa.Index("ix_visplan_jobs_status_seq", "status", "seq"),
+        sa.Index("ix_visplan_jobs_owner_seq", "owner", "seq"),
+    )
+    sa.Table(
+        "visplan_artifacts", md,
+        sa.Column("subject", sa.String(64), primary_key=True),
+        sa.Column("name", sa.String(64), primary_key=True),
+        sa.Column("path", sa.Text, nullable=False),
+        sa.Column("media_type", sa.String(128), nullable=False),
+        sa.Column("size", sa.BigInteger, nullable=False),
+        sa.Column("sha256", sa.String(64), nullable=False),
+        sa.Column("created_at", sa.Double, nullable=False),
+    )
+    return md
+
+
+def _qualified(table: str, schema: str | None) -> str:
+    return f"{schema}.{table}" if schema else table
 
 
 class SqlJobStore(JobStore):
@@ -267,76 +337,36 @@ class SqlJobStore(JobStore):
         else:
             self.engine = sa.create_engine(url, pool_size=pool_size, max_overflow=2 * pool_size,
                                            pool_pre_ping=True)
-        md = sa.MetaData(schema=schema)
-        self.parts = sa.Table(
-            "visplan_parts", md,
-            sa.Column("id", sa.String(64), primary_key=True),
-            sa.Column("owner", sa.String(64), nullable=False, index=True),
-            sa.Column("sha256", sa.String(64), nullable=False),
-            sa.Column("filename", sa.String(255)),
-            sa.Column("format", sa.String(16), nullable=False),
-            sa.Column("units", sa.String(32)),
-            sa.Column("size_bytes", sa.BigInteger, nullable=False),
-            sa.Column("triangle_count", sa.Integer, nullable=False),
-            sa.Column("vertex_count", sa.Integer, nullable=False),
-            sa.Column("face_count", sa.Integer, nullable=False),
-            sa.Column("bounds", sa.Text, nullable=False),
-            sa.Column("watertight", sa.Boolean, nullable=False),
-            sa.Column("created_at", sa.Double, nullable=False),
-        )
-        self.jobs = sa.Table(
-            "visplan_jobs", md,
-            sa.Column("seq", sa.Integer, primary_key=True, autoincrement=True),
-            sa.Column("id", sa.String(32), nullable=False, unique=True),
-            sa.Column("owner", sa.String(64), nullable=False),
-            sa.Column("part_id", sa.String(64), nullable=False),
-            sa.Column("request", sa.Text, nullable=False),
-            sa.Column("request_hash", sa.String(64), nullable=False),
-            sa.Column("idempotency_key", sa.String(255)),
-            sa.Column("status", sa.String(16), nullable=False),
-            sa.Column("stage", sa.String(64), nullable=False, default="queued"),
-            sa.Column("fraction", sa.Double, nullable=False, default=0.0),
-            sa.Column("attempts", sa.Integer, nullable=False, default=0),
-            sa.Column("lost_attempts", sa.Integer, nullable=False, default=0),
-            sa.Column("worker", sa.String(128)),
-            sa.Column("worker_pid", sa.Integer),
-            sa.Column("error_kind", sa.String(64)),
-            sa.Column("error", sa.Text),
-            sa.Column("notes", sa.Text, nullable=False, default="[]"),
-            sa.Column("stats", sa.Text, nullable=False, default="{}"),
-            sa.Column("created_at", sa.Double, nullable=False),
-            sa.Column("started_at", sa.Double),
-            sa.Column("finished_at", sa.Double),
-            sa.Column("updated_at", sa.Double, nullable=False),
-            sa.UniqueConstraint("owner", "idempotency_key", name="uq_visplan_jobs_idem"),
-            sa.Index("ix_visplan_jobs_status_seq", "status", "seq"),
-            sa.Index("ix_visplan_jobs_owner_seq", "owner", "seq"),
-        )
-        self.artifacts = sa.Table(
-            "visplan_artifacts", md,
-            sa.Column("subject", sa.String(64), primary_key=True),
-            sa.Column("name", sa.String(64), primary_key=True),
-            sa.Column("path", sa.Text, nullable=False),
-            sa.Column("media_type", sa.String(128), nullable=False),
-            sa.Column("size", sa.BigInteger, nullable=False),
-            sa.Column("sha256", sa.String(64), nullable=False),
-            sa.Column("created_at", sa.Double, nullable=False),
-        )
+        md = job_store_metadata(schema)
+        self.parts = md.tables[_qualified("visplan_parts", schema)]
+        self.jobs = md.tables[_qualified("visplan_jobs", schema)]
+        self.artifacts = md.tables[_qualified("visplan_artifacts", schema)]
         self.metadata = md
 
     # -- lifecycle -------------------------------------------------------------------------
     def create_schema(self) -> None:
+        """Create or upgrade the tables: the Alembic migrations of :mod:`service.migrations`
+        up to the newest (a database made by ``create_all`` before them is adopted)."""
+        from service.migrations import upgrade
+
         with self.engine.begin() as c:
-            if self.schema and not self.is_sqlite:
-                c.execute(sa.text(f'CREATE SCHEMA IF NOT EXISTS "{self.schema}"'))
-        self.metadata.create_all(self.engine)
+            if not self.is_sqlite:
+                # one server at a time migrates; the others wait, then find nothing to do
+                c.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _MIGRATION_LOCK})
+                if self.schema:
+                    c.execute(sa.text(f'CREATE SCHEMA IF NOT EXISTS "{self.schema}"'))
+            upgrade(c, self.schema)
 
     def drop_schema(self) -> None:
         """Drop the tables (and the schema, on PostgreSQL). For tests."""
+        from service.migrations import VERSION_TABLE
+
         self.metadata.drop_all(self.engine)
-        if self.schema and not self.is_sqlite:
-            with self.engine.begin() as c:
+        with self.engine.begin() as c:
+            if self.schema and not self.is_sqlite:
                 c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{self.schema}" CASCADE'))
+            else:
+                sa.Table(VERSION_TABLE, sa.MetaData(schema=self.schema)).drop(c, checkfirst=True)
 
     def ping(self) -> None:
         with self.engine.connect() as c:

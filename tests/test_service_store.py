@@ -18,7 +18,7 @@ import sqlalchemy as sa
 import planner.scenes
 from planner.io import files as atomic_files
 from service.artifacts import ArtifactStore
-from service.store import (CANCELED, FAILED, QUEUED, RUNNING, SUCCEEDED, IdempotencyConflict,
+from service.store import (CANCELED, FAILED, QUEUED, RUNNING, SUCCEEDED, ArtifactRecord, IdempotencyConflict,
                            NewJob, PartRecord, SqlJobStore)
 from service.testing import ServerProcess
 
@@ -254,7 +254,7 @@ def test_delete_part_refused_while_a_live_job_uses_it(store: SqlJobStore) -> Non
     live = job_on(store, "alice", part.id, occluders=(occ.id,))
     assert store.delete_part(part.id, "alice") == ("in_use", [live])
     assert store.delete_part(occ.id, "alice") == ("in_use", [live])  # as an occluder
-    store.put_artifact(artifacts_mod.ArtifactRecord(
+    store.put_artifact(ArtifactRecord(
         subject=part.id, name="source", path=f"artifacts/{part.id}/source",
         media_type="model/stl", size=10, sha256="0" * 64, created_at=time.time()))
     finish_job(store, live)

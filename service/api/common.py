@@ -11,7 +11,7 @@ from planner.io.mesh import MEDIA_TYPES as MESH_MEDIA_TYPES
 from service import planning
 from service.artifacts import ArtifactStore
 from service.config import Settings
-from service.models import (PartInfo, PartLinks, PlanError, PlanLinks, PlanRequest, PlanState,
+from service.models import (Bounds, PartInfo, PartLinks, PlanError, PlanLinks, PlanRequest, PlanState,
                             PlanStatus, Progress, Timings)
 from service.problems import ApiProblem
 from service.store import JobRecord, PartRecord
@@ -43,8 +43,13 @@ PNG_RESPONSE: dict[int | str, dict[str, Any]] = {
 
 
 def iso(t: float | None) -> datetime | None:
-    """A store timestamp (seconds since the epoch) as an aware datetime."""
-    return None if t is None else datetime.fromtimestamp(t, tz=timezone.utc)
+    """A store timestamp (seconds since the epoch) as an aware datetime (None stays None)."""
+    return None if t is None else utc(t)
+
+
+def utc(t: float) -> datetime:
+    """Seconds since the epoch as an aware datetime."""
+    return datetime.fromtimestamp(t, tz=timezone.utc)
 
 
 def part_info(rec: PartRecord) -> PartInfo:
@@ -53,10 +58,11 @@ def part_info(rec: PartRecord) -> PartInfo:
     return PartInfo(id=rec.id, sha256=rec.sha256, filename=rec.filename, format=rec.format,
                     units=rec.units, size_bytes=rec.size_bytes, triangle_count=rec.triangle_count,
                     vertex_count=rec.vertex_count, face_count=rec.face_count,
-                    bounds={"min": rec.bounds[0], "max": rec.bounds[1]},
+                    bounds=Bounds.model_validate({"min": rec.bounds[0], "max": rec.bounds[1]}),
                     watertight=rec.watertight,
-                    default_workspace=planning.default_workspace(rec.bounds),
-                    created_at=iso(rec.created_at),
+                    default_workspace=Bounds.model_validate(
+                        planning.default_workspace(rec.bounds)),
+                    created_at=utc(rec.created_at),
                     links=PartLinks(self=base, faces=f"{base}/faces",
                                     mesh_glb=f"{base}/mesh.glb"))
 
@@ -80,7 +86,7 @@ def plan_status(job: JobRecord) -> PlanStatus:
         id=job.id, status=PlanState(job.status), part_id=job.part_id,
         progress=Progress(fraction=min(max(job.fraction, 0.0), 1.0), stage=job.stage),
         attempts=job.attempts,
-        timings=Timings(created_at=iso(job.created_at), started_at=iso(job.started_at),
+        timings=Timings(created_at=utc(job.created_at), started_at=iso(job.started_at),
                         finished_at=iso(job.finished_at), queued_seconds=max(queued_s, 0.0),
                         run_seconds=None if run_s is None else max(run_s, 0.0),
                         planner={k: float(v) for k, v in planner_t.items()
