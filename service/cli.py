@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 Command = Callable[[argparse.Namespace], int]
 
@@ -72,7 +72,7 @@ def _polygon(text: str) -> list[list[float]]:
 def _stderr_progress(quiet: bool) -> Callable[[float, str], None] | None:
     if quiet:
         return None
-    last = {"stage": None}
+    last: dict[str, str | None] = {"stage": None}
 
     tty = sys.stderr.isatty()
 
@@ -87,7 +87,7 @@ def _stderr_progress(quiet: bool) -> Callable[[float, str], None] | None:
     return report
 
 
-def _print_faces(part, tree: bool) -> None:  # noqa: ANN001
+def _print_faces(part: Any, tree: bool) -> None:
     print(f"# {part.name}: {len(part.mesh.faces)} triangles, {len(part.faces)} planar faces, "
           f"units {part.units or 'unknown'}, watertight {part.watertight}")
     print(f"{'id':>6} {'area':>12} {'loops':>5}  {'normal':<26} centroid")
@@ -106,7 +106,7 @@ def _print_faces(part, tree: bool) -> None:  # noqa: ANN001
             _print_loop(root, "")
 
 
-def _print_loop(node, indent: str) -> None:  # noqa: ANN001
+def _print_loop(node: Any, indent: str) -> None:
     kind = "material" if node.material else "hole"
     print(f"{indent}face {node.face_id} level {node.level} {kind} loop: "
           f"{len(node.polygon.exterior.coords) - 1} vertices, area {node.polygon.area:.6g}")
@@ -115,7 +115,7 @@ def _print_loop(node, indent: str) -> None:  # noqa: ANN001
         _print_loop(ch, indent + "  ")
 
 
-def _print_convex(node, indent: str) -> None:  # noqa: ANN001
+def _print_convex(node: Any, indent: str) -> None:
     kind = "material" if node.material else "hole"
     print(f"{indent}convex depth {node.depth} {kind}: hull of {len(node.hull)} vertices")
     for ch in node.children:
@@ -130,8 +130,8 @@ def _cmd_faces(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None,  # noqa: ANN001
-                   viewpoints=None) -> None:  # noqa: ANN001
+def _write_outputs(plan: Any, args: argparse.Namespace, extra: dict[str, Any] | None = None,
+                   viewpoints: Any = None) -> None:
     import json
 
     from planner import exchange
@@ -158,7 +158,7 @@ def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None,  #
         print(f"warning: {w}", file=sys.stderr)
 
 
-def _read_json(path: str) -> dict:
+def _read_json(path: str) -> dict[str, Any]:
     import json
 
     from planner.errors import VisplanError
@@ -170,7 +170,8 @@ def _read_json(path: str) -> dict:
         raise VisplanError(f"cannot read JSON file {path!r}: {exc}", kind="unreadable") from exc
 
 
-def _viewpoints_extra(plan, args: argparse.Namespace, source: dict) -> tuple[dict, list | None]:  # noqa: ANN001
+def _viewpoints_extra(plan: Any, args: argparse.Namespace,
+                     source: dict[str, Any]) -> tuple[dict[str, Any], list[Any] | None]:
     """With ``--camera``: the viewpoints, and for the JSON summary the viewpoints, the
     camera, constraints and what ``visplan view`` needs to re-render (the part's source and
     the target)."""

@@ -228,7 +228,7 @@ class LocalProcessExecutor(Executor):
 
     def worker_pids(self) -> dict[str, int]:
         """Job id -> pid of the worker process running it (for operators and tests)."""
-        return {s.job_id: s.pid for s in self._slots if s.job_id and s.pid}  # type: ignore[misc]
+        return {s.job_id: s.pid for s in self._slots if s.job_id and s.pid}
 
     # -- single instance per data folder -------------------------------------------------------
     def _take_lock(self) -> None:

@@ -229,7 +229,7 @@ class ConstraintsSpec(BaseModel):
     unit_mm: Optional[Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]] = Field(
         None, description="One part unit in mm (default: from the part's units, else mm).")
 
-_PLAN_EXAMPLE = {
+_PLAN_EXAMPLE: dict[str, Any] = {
     "part_id": "prt_5b0c2f7e1e8a4c1d9f3a2b10",
     "target": {"face_id": 3},
     "workspace": {"min": [-200.0, -200.0, 0.0], "max": [200.0, 200.0, 300.0]},
@@ -604,7 +604,7 @@ class PlanResult(BaseModel):
     units: Optional[str] = None
     visible_region: RegionInfo
     occluded_region: RegionInfo
-    stats: PlanStats = Field(default_factory=PlanStats)
+    stats: PlanStats = Field(default_factory=lambda: PlanStats.model_validate({}))
     warnings: list[str] = Field(default_factory=list)
     prune_depth: Optional[int] = None
     camera: Optional[CameraInfo] = Field(
@@ -639,7 +639,7 @@ Row4 = Annotated[list[Coord], Field(min_length=4, max_length=4)]
 Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4,
                                       description="4 x 4 homogeneous transform, row-major "
                                       "nested list; a2b @ p_a = p_b; metres.")]
-_EYE = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+_EYE: Any = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 
 
 class Origin(BaseModel):

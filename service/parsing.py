@@ -11,7 +11,7 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from service import planning
 from service.archives import ZIP_FORMATS, ExpansionLimits, check_zip
@@ -64,7 +64,8 @@ def validate_request(doc: Mapping[str, Any]) -> dict[str, str] | None:
             return planning.build_target(None, doc["target"])
         return None
 
-    builders = (("target", polygon_target),
+    builders: tuple[tuple[str, Callable[[], object]], ...] = (
+                ("target", polygon_target),
                 ("workspace", lambda: doc.get("workspace") and
                  planning.build_workspace(doc["workspace"], None)),
                 ("camera", lambda: planning.build_camera(doc.get("camera"))),

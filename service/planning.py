@@ -10,7 +10,7 @@ import json
 import math
 import threading
 from collections import OrderedDict
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, cast
 
 import numpy as np
 
@@ -108,7 +108,9 @@ def default_workspace(bounds: Any) -> dict[str, list[float]]:
     none, from the part's bounds ((2, 3): min row, max row) alone."""
     from types import SimpleNamespace
 
-    box = planner.Workspace.around(SimpleNamespace(bounds=np.asarray(bounds, dtype=np.float64)))
+    # around() reads only .bounds: a stand-in, not a Part read from the file
+    stand_in = cast("planner.Part", SimpleNamespace(bounds=np.asarray(bounds, dtype=np.float64)))
+    box = planner.Workspace.around(stand_in)
     return box.to_dict()
 
 

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 from types import TracebackType
-from typing import Mapping
+from typing import Any, Mapping
 
 import httpx
 
@@ -125,7 +125,7 @@ validator.validateBytes(new Uint8Array(data), {maxIssues: 200})
 """
 
 
-def gltf_validator_report(glb: bytes, root: str | os.PathLike[str] | None = None) -> dict:
+def gltf_validator_report(glb: bytes, root: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Validate ``glb`` with the Khronos glTF validator (npm ``gltf-validator``, installed in
     ``<root>/node_modules`` by ``npm install --no-save gltf-validator@2.0.0-dev.3.10``) and
     return its report (``report["issues"]["numErrors"]`` etc.).
