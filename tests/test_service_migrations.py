@@ -86,6 +86,17 @@ def _shape(store: SqlJobStore) -> dict[str, Any]:
     return out
 
 
+def _renamed(value: Any, old: str, new: str) -> Any:
+    """``value`` with ``old`` replaced by ``new`` in every string inside it."""
+    if isinstance(value, str):
+        return value.replace(old, new)
+    if isinstance(value, dict):
+        return {k: _renamed(v, old, new) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_renamed(v, old, new) for v in value)
+    return value
+
+
 def _old_create_all(store: SqlJobStore) -> None:
     """The schema as visplan made it before migrations: create_all of the models."""
     with store.engine.begin() as c:
@@ -122,7 +133,7 @@ def test_the_initial_revision_is_exactly_the_old_create_all_schema(fresh: SqlJob
         _old_create_all(old)
         migrated, made = _shape(fresh), _shape(old)
         if not fresh.is_sqlite:  # the schema name is part of some index names
-            made = eval(repr(made).replace(str(old.schema), str(fresh.schema)))
+            made = _renamed(made, str(old.schema), str(fresh.schema))
         assert migrated == made
     finally:
         old.drop_schema()
