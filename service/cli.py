@@ -24,21 +24,24 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 Command = Callable[[argparse.Namespace], int]
 
 
 def _add_serve(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     p = sub.add_parser("serve", help="run the HTTP API and its worker processes")
-    p.add_argument("--host", default=os.environ.get("VISPLAN_HOST", "127.0.0.1"),
+    # the defaults are the settings' (service.config.Settings, VISPLAN_* variables): a flag
+    # given here overrides its variable
+    p.add_argument("--host", default=None,
                    help="bind address (env VISPLAN_HOST; default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=int(os.environ.get("VISPLAN_PORT", "8000")),
+    p.add_argument("--port", type=int, default=None,
                    help="TCP port (env VISPLAN_PORT; default 8000)")
-    p.add_argument("--data-dir", default=os.environ.get("VISPLAN_DATA_DIR", "./data"),
-                   help="folder for the job database and artifacts (env VISPLAN_DATA_DIR)")
-    p.add_argument("--workers", type=int, default=int(os.environ.get("VISPLAN_WORKERS", "2")),
-                   help="number of planning worker processes (env VISPLAN_WORKERS)")
+    p.add_argument("--data-dir", default=None,
+                   help="folder for the job database and artifacts (env VISPLAN_DATA_DIR; "
+                        "default ./data)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="number of planning worker processes (env VISPLAN_WORKERS; default 2)")
 
     def run(args: argparse.Namespace) -> int:
         from service.server import serve  # imported late: the planner commands need no web stack
@@ -69,7 +72,7 @@ def _polygon(text: str) -> list[list[float]]:
 def _stderr_progress(quiet: bool) -> Callable[[float, str], None] | None:
     if quiet:
         return None
-    last = {"stage": None}
+    last: dict[str, str | None] = {"stage": None}
 
     tty = sys.stderr.isatty()
 
@@ -84,7 +87,7 @@ def _stderr_progress(quiet: bool) -> Callable[[float, str], None] | None:
     return report
 
 
-def _print_faces(part, tree: bool) -> None:  # noqa: ANN001
+def _print_faces(part: Any, tree: bool) -> None:
     print(f"# {part.name}: {len(part.mesh.faces)} triangles, {len(part.faces)} planar faces, "
           f"units {part.units or 'unknown'}, watertight {part.watertight}")
     print(f"{'id':>6} {'area':>12} {'loops':>5}  {'normal':<26} centroid")
@@ -103,7 +106,7 @@ def _print_faces(part, tree: bool) -> None:  # noqa: ANN001
             _print_loop(root, "")
 
 
-def _print_loop(node, indent: str) -> None:  # noqa: ANN001
+def _print_loop(node: Any, indent: str) -> None:
     kind = "material" if node.material else "hole"
     print(f"{indent}face {node.face_id} level {node.level} {kind} loop: "
           f"{len(node.polygon.exterior.coords) - 1} vertices, area {node.polygon.area:.6g}")
@@ -112,7 +115,7 @@ def _print_loop(node, indent: str) -> None:  # noqa: ANN001
         _print_loop(ch, indent + "  ")
 
 
-def _print_convex(node, indent: str) -> None:  # noqa: ANN001
+def _print_convex(node: Any, indent: str) -> None:
     kind = "material" if node.material else "hole"
     print(f"{indent}convex depth {node.depth} {kind}: hull of {len(node.hull)} vertices")
     for ch in node.children:
@@ -127,8 +130,8 @@ def _cmd_faces(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None,  # noqa: ANN001
-                   viewpoints=None) -> None:  # noqa: ANN001
+def _write_outputs(plan: Any, args: argparse.Namespace, extra: dict[str, Any] | None = None,
+                   viewpoints: Any = None) -> None:
     import json
 
     from planner import exchange
@@ -155,7 +158,7 @@ def _write_outputs(plan, args: argparse.Namespace, extra: dict | None = None,  #
         print(f"warning: {w}", file=sys.stderr)
 
 
-def _read_json(path: str) -> dict:
+def _read_json(path: str) -> dict[str, Any]:
     import json
 
     from planner.errors import VisplanError
@@ -167,7 +170,8 @@ def _read_json(path: str) -> dict:
         raise VisplanError(f"cannot read JSON file {path!r}: {exc}", kind="unreadable") from exc
 
 
-def _viewpoints_extra(plan, args: argparse.Namespace, source: dict) -> tuple[dict, list | None]:  # noqa: ANN001
+def _viewpoints_extra(plan: Any, args: argparse.Namespace,
+                     source: dict[str, Any]) -> tuple[dict[str, Any], list[Any] | None]:
     """With ``--camera``: the viewpoints, and for the JSON summary the viewpoints, the
     camera, constraints and what ``visplan view`` needs to re-render (the part's source and
     the target)."""
