@@ -20,6 +20,14 @@ that generation had) behind a 16 mm C-mount lens at f/5.6 focused at 250 mm (abo
 standoff of the built-in Figure-9 scene, whose workspace reaches 235 mm above the target),
 with a permissible circle of confusion of 0.025 mm (two pixels): depth of field 221.6 mm to
 286.7 mm. Fields of view 22.6 deg x 17.1 deg.
+
+The camera's physical body (:class:`CameraBody`, optional on a :class:`Camera`) is a box
+behind the optical centre and a lens cylinder along the optical axis ending at the optical
+centre, sized in metres in the OpenCV camera frame. :data:`DEFAULT_CAMERA_BODY` (a compact
+industrial CCD camera with a C-mount lens, 50 x 45 x 70 mm body, lens 14 mm radius and 30 mm
+long) is the body of :meth:`Camera.javelin` and the one truth for the robot side too
+(``robot_adapter.solids`` takes its default camera solids from it). The viewpoint search
+(``planner.viewpoints``) keeps this body clear of the part.
 """
 
 from __future__ import annotations
@@ -32,7 +40,7 @@ import numpy as np
 
 from planner.errors import VisplanError
 
-__all__ = ["CameraError", "Camera", "look_at", "optical_axis_error"]
+__all__ = ["CameraError", "CameraBody", "DEFAULT_CAMERA_BODY", "Camera", "look_at", "optical_axis_error"]
 
 _DIST_LENGTHS = (0, 4, 5, 8, 12)
 
@@ -44,6 +52,101 @@ class CameraError(VisplanError):
     """
 
     kind = "bad_camera"
+
+
+@dataclass(frozen=True)
+class CameraBody:
+    """The camera's physical body: a box behind the optical centre and a lens cylinder.
+
+    Sizes are in **metres**, in the OpenCV camera frame (origin at the optical centre, ``z``
+    forward along the optical axis). The lens is a cylinder of radius ``lens_radius`` on the
+    optical axis from ``z = -lens_length`` to ``z = 0`` (it ends at the optical centre); the
+    body is a box of ``body_size = (sx, sy, sz)`` centred on the axis, from
+    ``z = -lens_length - sz`` to ``z = -lens_length``.
+
+    Attributes
+    ----------
+    body_size : (3,) tuple of float
+        Box size along camera x (right), y (down), z (optical axis), m.
+    lens_radius : float
+        Lens radius, m.
+    lens_length : float
+        Lens length along the optical axis, m.
+    """
+
+    body_size: tuple[float, float, float]
+    lens_radius: float
+    lens_length: float
+
+    def __post_init__(self) -> None:
+        try:
+            size = tuple(float(v) for v in self.body_size)
+        except (TypeError, ValueError) as e:
+            raise CameraError(f"body_size must be three numbers (m): {e}") from e
+        if len(size) != 3:
+            raise CameraError(f"body_size must be three numbers (m), got {len(size)}")
+        vals = (*size, float(self.lens_radius), float(self.lens_length))
+        if not all(math.isfinite(v) and v > 0 for v in vals):
+            raise CameraError("camera body sizes (body_size, lens_radius, lens_length) must be "
+                              f"positive finite numbers of metres, got {vals}")
+        object.__setattr__(self, "body_size", size)
+        object.__setattr__(self, "lens_radius", float(self.lens_radius))
+        object.__setattr__(self, "lens_length", float(self.lens_length))
+
+    def box_origin(self) -> np.ndarray:
+        """(4, 4) ``box2camera``: the body box's centre frame in the camera frame (m; axes
+        those of the camera)."""
+        T = np.eye(4)
+        T[2, 3] = -self.lens_length - self.body_size[2] / 2.0
+        return T
+
+    def lens_origin(self) -> np.ndarray:
+        """(4, 4) ``lens2camera``: the lens cylinder's centre frame (its axis is ``z``, the
+        optical axis), m."""
+        T = np.eye(4)
+        T[2, 3] = -self.lens_length / 2.0
+        return T
+
+    @property
+    def roll_radius(self) -> float:
+        """Radius (m) of the cylinder about the optical axis that the body sweeps over every
+        roll: the larger of the box's half xy diagonal and the lens radius."""
+        sx, sy, _ = self.body_size
+        return max(math.hypot(sx / 2.0, sy / 2.0), self.lens_radius)
+
+    @property
+    def depth(self) -> float:
+        """Length (m) of the whole body behind the optical centre (lens plus box)."""
+        return self.lens_length + self.body_size[2]
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"body_size": [sx, sy, sz], "lens_radius", "lens_length"}``, m (the keys of a
+        robot description's ``camera`` entry)."""
+        return {"body_size": list(self.body_size), "lens_radius": self.lens_radius,
+                "lens_length": self.lens_length}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "CameraBody":
+        """From the keys of :meth:`to_dict` (all required, metres)."""
+        if not isinstance(d, dict):
+            raise CameraError("a camera body must be a JSON object")
+        keys = {"body_size", "lens_radius", "lens_length"}
+        if set(d) != keys:
+            raise CameraError(f"a camera body needs exactly the keys {sorted(keys)}, got {sorted(d)}")
+        try:
+            return cls(tuple(d["body_size"]), d["lens_radius"], d["lens_length"])
+        except TypeError as e:
+            raise CameraError(f"bad camera body: {e}") from e
+
+
+#: The built-in camera body (m): 50 x 45 x 70 mm box and a 14 mm radius, 30 mm lens, a
+#: compact industrial CCD camera with a C-mount lens (plausible sizes, not measured). The
+#: body of :meth:`Camera.javelin` and the robot side's default camera solids.
+DEFAULT_CAMERA_BODY = CameraBody((0.05, 0.045, 0.07), 0.014, 0.03)
+
+
+def _body(b: CameraBody | dict[str, Any] | None) -> CameraBody | None:
+    return b if b is None or isinstance(b, CameraBody) else CameraBody.from_dict(b)
 
 
 def _as_float_array(x: Any, shape: tuple[int, ...] | None, name: str) -> np.ndarray:
@@ -83,6 +186,9 @@ class Camera:
         Permissible circle of confusion (mm) on the sensor.
     name : str
         Free label.
+    body : CameraBody or None
+        The physical body (box and lens, m), or None when unknown (then the viewpoint
+        search does not check it against the part).
     """
 
     width: int
@@ -95,6 +201,7 @@ class Camera:
     focus_distance_mm: float = 500.0
     coc_mm: float = 0.025
     name: str = "camera"
+    body: CameraBody | None = None
 
     def __post_init__(self) -> None:
         w, h = int(self.width), int(self.height)
@@ -133,6 +240,8 @@ class Camera:
             object.__setattr__(self, nm, v)
         if self.focus_distance_mm <= self.focal_length_mm:
             raise CameraError("focus_distance_mm must exceed the focal length")
+        if self.body is not None and not isinstance(self.body, CameraBody):
+            object.__setattr__(self, "body", CameraBody.from_dict(self.body))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -148,11 +257,13 @@ class Camera:
         focus_distance_mm: float = 500.0,
         coc_mm: float | None = None,
         name: str = "camera",
+        body: CameraBody | dict[str, Any] | None = None,
     ) -> "Camera":
         """Camera from focal length and pixel pitch (both mm).
 
         ``principal_point`` (px) defaults to the image centre ``((w-1)/2, (h-1)/2)``;
-        ``coc_mm`` defaults to two pixel pitches (the larger one).
+        ``coc_mm`` defaults to two pixel pitches (the larger one); ``body`` (m, a
+        :class:`CameraBody` or its dict) defaults to none.
         """
         ps = np.broadcast_to(np.asarray(pixel_size_mm, dtype=np.float64).reshape(-1), (2,)).copy()
         if np.any(ps <= 0) or focal_length_mm <= 0:
@@ -170,6 +281,7 @@ class Camera:
             focus_distance_mm=focus_distance_mm,
             coc_mm=float(coc_mm) if coc_mm is not None else 2.0 * float(ps.max()),
             name=name,
+            body=_body(body),
         )
 
     @classmethod
@@ -185,11 +297,13 @@ class Camera:
         focus_distance_mm: float = 500.0,
         coc_mm: float | None = None,
         name: str = "camera",
+        body: CameraBody | dict[str, Any] | None = None,
     ) -> "Camera":
         """Camera from a 3 x 3 camera matrix (px).
 
         The lens focal length is needed only for the depth of field; give it, or the pixel
         pitch (then ``f = fx * pixel_size``); with neither, a 0.0125 mm pitch is assumed.
+        ``body`` (m) defaults to none.
         """
         K = _as_float_array(camera_matrix, (3, 3), "camera_matrix")
         if pixel_size_mm is None and focal_length_mm is None:
@@ -213,6 +327,7 @@ class Camera:
             focus_distance_mm=focus_distance_mm,
             coc_mm=float(coc_mm) if coc_mm is not None else 2.0 * float(np.max(ps)),
             name=name,
+            body=_body(body),
         )
 
     @classmethod
@@ -221,7 +336,8 @@ class Camera:
 
         1/2-inch format (6.4 mm x 4.8 mm) so pixels are 0.013333 mm x 0.0125 mm
         (``fx = 1200``, ``fy = 1280`` px); 16 mm lens at f/5.6 focused at 250 mm; circle of
-        confusion 0.025 mm. Keyword overrides go to :meth:`from_sensor`.
+        confusion 0.025 mm; body :data:`DEFAULT_CAMERA_BODY`. Keyword overrides go to
+        :meth:`from_sensor` (``body=None`` for a camera without a body).
         """
         kw: dict[str, Any] = dict(
             width=480,
@@ -232,6 +348,7 @@ class Camera:
             focus_distance_mm=250.0,
             coc_mm=0.025,
             name="javelin-480x384",
+            body=DEFAULT_CAMERA_BODY,
         )
         kw.update(overrides)
         return cls.from_sensor(**kw)
@@ -249,6 +366,7 @@ class Camera:
             "f_number": self.f_number,
             "focus_distance_mm": self.focus_distance_mm,
             "coc_mm": self.coc_mm,
+            "body": None if self.body is None else self.body.to_dict(),
         }
 
     @classmethod
@@ -257,18 +375,19 @@ class Camera:
 
         Keys: ``width``, ``height`` (required), ``camera_matrix`` (3 x 3 nested list, px),
         ``focal_length_mm``, ``pixel_size_mm`` (number or pair), ``principal_point`` (px),
-        ``dist_coeffs``, ``f_number``, ``focus_distance_mm``, ``coc_mm``, ``name``.
+        ``dist_coeffs``, ``f_number``, ``focus_distance_mm``, ``coc_mm``, ``name``,
+        ``body`` (:meth:`CameraBody.to_dict`, m; null or left out: no body).
         """
         if not isinstance(d, dict):
             raise CameraError("a camera description must be a JSON object")
         known = {"name", "width", "height", "camera_matrix", "dist_coeffs", "focal_length_mm",
-                 "pixel_size_mm", "principal_point", "f_number", "focus_distance_mm", "coc_mm"}
+                 "pixel_size_mm", "principal_point", "f_number", "focus_distance_mm", "coc_mm", "body"}
         unknown = set(d) - known
         if unknown:
             raise CameraError(f"unknown camera keys: {sorted(unknown)}")
         if "width" not in d or "height" not in d:
             raise CameraError("a camera description needs width and height (px)")
-        common = {k: d[k] for k in ("f_number", "focus_distance_mm", "coc_mm", "name") if k in d}
+        common = {k: d[k] for k in ("f_number", "focus_distance_mm", "coc_mm", "name", "body") if k in d}
         try:
             if "camera_matrix" in d:
                 return cls.from_matrix(

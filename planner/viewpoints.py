@@ -55,10 +55,11 @@ import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+import fcl
 import numpy as np
 import trimesh
 
-from planner.camera import Camera, look_at
+from planner.camera import Camera, CameraBody, look_at
 from planner.errors import VisplanError
 from planner.plan import Component, Plan
 from planner.units import unit_mm_of
@@ -73,6 +74,7 @@ __all__ = [
     "plan_viewpoints",
     "evaluate_constraints",
     "unit_mm_of",
+    "BodyCheck",
     "CONSTRAINT_NAMES",
 ]
 
@@ -171,8 +173,9 @@ class Viewpoint:
     position : (3,) float64
         Camera centre, part units.
     clearance : float
-        Distance (part units) to the component's occlusion boundary (workspace faces
-        excluded); about 0 for a critical viewpoint.
+        Part units: the smaller of the distance to the component's boundary (the mesh of
+        ``plan.components[component]``; about 0 for a critical viewpoint) and, with a camera
+        body, ``body_clearance``.
     bounding_feature : dict or None
         ``{"part": "part" | "occluder<k>", "face_id": int}``: the occluding face that blocks
         the target just beyond the nearest boundary; ``None`` if none was found.
@@ -188,6 +191,9 @@ class Viewpoint:
     exit_direction : (3,) float64 or None
         Unit direction out of the region at the nearest boundary (for a critical viewpoint:
         the bisection direction; a point a small step along it is occluded).
+    body_clearance : float or None
+        Distance (part units) from the camera's body and lens, posed at ``camera2object``,
+        to the part and occluders (:class:`BodyCheck`); None when the camera has no body.
     """
 
     id: str
@@ -201,6 +207,7 @@ class Viewpoint:
     constraints: dict[str, dict[str, Any]]
     distance: float
     exit_direction: np.ndarray | None = None
+    body_clearance: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable description (lists of floats, the pose as a nested 4 x 4 list)."""
@@ -216,6 +223,7 @@ class Viewpoint:
             "camera2object": np.asarray(self.camera2object, dtype=np.float64).tolist(),
             "constraints": self.constraints,
             "exit_direction": None if self.exit_direction is None else [float(x) for x in self.exit_direction],
+            "body_clearance": None if self.body_clearance is None else float(self.body_clearance),
         }
 
 
@@ -358,6 +366,97 @@ def _bounding_feature(plan: Plan, point: np.ndarray, direction: np.ndarray,
             (label, fid), _ = max(counts.items(), key=lambda kv: (kv[1], kv[0][0] == "part", -kv[0][1]))
             return {"part": label, "face_id": fid}
     return None
+
+
+# ---------------------------------------------------------------------------- camera body
+def _fcl_transform(M: np.ndarray) -> Any:
+    return fcl.Transform(np.ascontiguousarray(M[:3, :3]), np.ascontiguousarray(M[:3, 3]))
+
+
+class BodyCheck:
+    """The camera's body (:class:`planner.camera.CameraBody`) against the part and occluders.
+
+    The body's box and lens are ``python-fcl`` primitives (an ``fcl.Box`` and an
+    ``fcl.Cylinder``, exact shapes, not tessellated), scaled from metres to part units by
+    ``1 / metres_per_unit``; the part and every occluder are ``fcl.BVHModel`` triangle meshes
+    in part units. The distance is fcl's (GJK on the triangles the BVH does not cull, double
+    precision): exact up to the solver's tolerance (on the Figure-9 part it matches
+    hand-computed plate and wall gaps to 1e-9 mm), not a sampled estimate. An fcl mesh is a
+    surface, so a body wholly inside a closed part touches no triangle: when a solid touches
+    nothing, its centre is tested with the generalised winding number (a body disjoint from
+    the surface lies wholly on the side of its centre), and a solid inside reads as meeting.
+
+    Parameters
+    ----------
+    plan : Plan
+        Its part and occluders are the obstacles (part units).
+    body : CameraBody
+        Sizes in metres, OpenCV camera frame.
+    metres_per_unit : float
+        Length of one part unit in metres.
+    any_roll : bool
+        Replace the box by the cylinder it sweeps about the optical axis (radius
+        :attr:`CameraBody.roll_radius`), so that a clear verdict holds at every roll about the
+        optical axis (a robot that searches the roll may turn the camera).
+    """
+
+    def __init__(self, plan: Plan, body: CameraBody, metres_per_unit: float, any_roll: bool = False) -> None:
+        if not (math.isfinite(metres_per_unit) and metres_per_unit > 0):
+            raise ViewpointError("metres_per_unit must be positive", kind="bad_constraints")
+        s = 1.0 / float(metres_per_unit)
+        self.body = body
+        self.units_per_metre = s
+        self.any_roll = bool(any_roll)
+        sx, sy, sz = body.body_size
+        box_geom = (fcl.Cylinder(body.roll_radius * s, sz * s) if any_roll
+                    else fcl.Box(sx * s, sy * s, sz * s))
+        self.solids: list[tuple[str, Any, np.ndarray]] = []
+        for name, geom, origin in (("camera_body", box_geom, body.box_origin()),
+                                   ("lens", fcl.Cylinder(body.lens_radius * s, body.lens_length * s),
+                                    body.lens_origin())):
+            o = origin.copy()
+            o[:3, 3] *= s
+            self.solids.append((name, geom, o))
+        self._meshes: list[trimesh.Trimesh] = []
+        self._objects: list[Any] = []
+        self.labels: list[str] = []
+        for k, p in enumerate([plan.part, *plan.occluders]):
+            m = p.mesh
+            v = np.ascontiguousarray(m.vertices, dtype=np.float64)
+            f = np.ascontiguousarray(m.faces, dtype=np.int64)
+            if len(f) == 0:
+                continue
+            bvh = fcl.BVHModel()
+            bvh.beginModel(len(v), len(f))
+            bvh.addSubModel(v, f)
+            bvh.endModel()
+            self._objects.append(fcl.CollisionObject(bvh, fcl.Transform()))
+            self._meshes.append(m)
+            self.labels.append("part" if k == 0 else f"occluder{k - 1}")
+
+    def distance(self, camera2object: np.ndarray) -> tuple[float, str | None]:
+        """Smallest distance (part units) from the body posed at ``camera2object`` ((4, 4),
+        part units, OpenCV camera frame) to the part and occluders, and what meets or comes
+        closest (``"camera_body@part"``, ``"lens@occluder0"``, ...); 0.0 when a solid touches,
+        overlaps or is inside an obstacle."""
+        T = np.asarray(camera2object, dtype=np.float64)
+        best, what = math.inf, None
+        for name, geom, origin in self.solids:
+            M = T @ origin
+            obj = fcl.CollisionObject(geom, _fcl_transform(M))
+            for label, ob, mesh in zip(self.labels, self._objects, self._meshes):
+                d = float(fcl.distance(obj, ob, fcl.DistanceRequest(), fcl.DistanceResult()))
+                if d > 0 and winding_number(mesh, M[None, :3, 3])[0] > 0.5:
+                    d = 0.0  # wholly inside a closed obstacle
+                d = max(d, 0.0)
+                if d < best:
+                    best, what = d, f"{name}@{label}"
+        return best, what
+
+    def distances(self, camera2objects: np.ndarray) -> np.ndarray:
+        """(n,) :meth:`distance` of (n, 4, 4) poses, part units."""
+        P = np.asarray(camera2objects, dtype=np.float64).reshape(-1, 4, 4)
+        return np.array([self.distance(T)[0] for T in P], dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------- constraints
@@ -509,6 +608,8 @@ def plan_viewpoints(
     max_distance: float | None = None,
     n_samples: int = 6000,
     raise_if_none: bool = False,
+    body_margin: float = 0.0,
+    body_any_roll: bool = False,
 ) -> ViewpointList:
     """Comfortable and critical viewpoints for every component of the viewing region.
 
@@ -534,6 +635,13 @@ def plan_viewpoints(
     raise_if_none : bool
         Raise :class:`ViewpointError` (listing the conflicts) when no component has any
         viewpoint, instead of returning an empty list with ``.infeasible`` filled.
+    body_margin : float
+        With a camera that has a ``body``: the distance (**metres**) the body and lens must
+        keep from the part and occluders (default 0: they must not touch). Ignored without a
+        body.
+    body_any_roll : bool
+        Check the body as the cylinder its box sweeps about the optical axis, so that the
+        verdict holds at every roll (see :class:`BodyCheck`); default the posed box.
 
     Returns
     -------
@@ -554,8 +662,27 @@ def plan_viewpoints(
     dmax = float(diag if max_distance is None else max_distance)
     if not (0 <= dmin < dmax):
         raise ViewpointError(f"need 0 <= min_distance < max_distance, got {dmin}, {dmax}", kind="bad_constraints")
+    if not (math.isfinite(float(body_margin)) and body_margin >= 0):
+        raise ViewpointError(f"body_margin must be a non-negative number of metres, got {body_margin!r}",
+                             kind="bad_constraints")
     rng = np.random.default_rng(seed)
     tris, owners = _occluding_triangles(plan)
+    body: BodyCheck | None = None
+    margin_u = 0.0
+    if cam.body is not None:
+        unit_mm = cons.unit_mm if cons.unit_mm is not None else unit_mm_of(plan.part.units)
+        body = BodyCheck(plan, cam.body, unit_mm * 1e-3, any_roll=body_any_roll)
+        margin_u = float(body_margin) * body.units_per_metre
+
+    def body_at(Q: np.ndarray) -> np.ndarray:
+        """(n,) body distances (part units; +inf without a body) at camera centres Q."""
+        if body is None:
+            return np.full(len(Q), np.inf)
+        return body.distances(np.array([look_at(q, c, roll) for q in Q]).reshape(-1, 4, 4))
+
+    def body_clear(d: np.ndarray) -> np.ndarray:
+        return (d > 0.0) & (d >= margin_u)
+
     result: list[Viewpoint] = []
     infeasible: list[Infeasible] = []
     for comp in plan.components:
@@ -616,26 +743,65 @@ def plan_viewpoints(
                 okr[np.flatnonzero(okr)[~s2]] = False
             return okr
 
-        # local pattern search from the best few samples
+        # the best sample by clearance = min(region clearance, body distance), the body
+        # clear; the body is evaluated in decreasing region clearance, stopping once no later
+        # sample can beat the best (the minimum is at most the region clearance)
         order = np.argsort(-clr)
-        best_p, best_c = good[order[0]].copy(), float(clr[order[0]])
+        body_d = np.full(len(good), np.nan)
+        best_i, best_c = -1, -math.inf
+        for i in order:
+            if clr[i] <= best_c:
+                break
+            body_d[i] = body_at(good[i][None])[0]
+            if body_clear(body_d[i : i + 1])[0] and min(clr[i], body_d[i]) > best_c:
+                best_i, best_c = int(i), float(min(clr[i], body_d[i]))
+        if best_i < 0:
+            # no feasible sample keeps the body clear: report what conflicts with the body
+            full = {k2: np.zeros(len(P), dtype=bool) for k2 in ev}
+            for k2, e in ev.items():
+                full[k2][region_ok] = e["satisfied"]
+            bfull = np.zeros(len(P), dtype=bool)
+            bfull[region_ok] = body_clear(body_at(P[region_ok]))
+            full["camera_body"] = bfull
+            conf, alone = _conflicts(region_ok, full)
+            msg = (f"component {comp.index}: the camera body would meet the part or an occluder at "
+                   f"every sampled viewpoint satisfying {', '.join(['region within standoff', *cons.active])}"
+                   + (f" (margin {body_margin * 1e3:g} mm)" if body_margin else "")
+                   + "; conflicting: " + "; ".join(" + ".join(s) for s in conf))
+            infeasible.append(Infeasible(comp.index, "comfortable", conf, alone, msg))
+            infeasible.append(Infeasible(comp.index, "critical", conf, alone, msg))
+            continue
+        best_p = good[best_i].copy()
+        best_body = float(body_d[best_i])
+
+        # local pattern search from the best sample
         r = 0.25 * float(np.max(hi - lo)) / k
         for _ in range(14):
             cand = best_p + rng.normal(size=(48, 3)) * r
             okc = all_ok(cand)
+            improved = False
             if okc.any():
-                _, cc = _closest(boundary, cand[okc])
-                j = int(np.argmax(cc))
-                if cc[j] > best_c:
-                    best_p, best_c = cand[okc][j].copy(), float(cc[j])
-                    continue
-            r *= 0.6
+                cq = cand[okc]
+                _, cc = _closest(boundary, cq)
+                for j in np.argsort(-cc):
+                    if cc[j] <= best_c:
+                        break
+                    bj = body_at(cq[j][None])[0]
+                    if body_clear(np.array([bj]))[0] and min(cc[j], bj) > best_c:
+                        best_p, best_c, best_body = cq[j].copy(), float(min(cc[j], bj)), float(bj)
+                        improved = True
+                        break
+            if not improved:
+                r *= 0.6
         q, _ = _closest(occ_boundary, best_p[None])
         exit_dir = q[0] - best_p
         exit_dir = exit_dir / max(np.linalg.norm(exit_dir), 1e-300)
         ev1 = evaluate_constraints(plan, cam, cons, best_p[None], roll)
         scales = _scales(ev1, cam)
+        region_c = float(_closest(boundary, best_p[None])[1][0])
         bounded = ["occlusion"] + _active_names(ev1, 0, scales)
+        if body is not None and best_body <= region_c * (1 + 0.02):
+            bounded.append("camera_body")
         dist = float(np.linalg.norm(best_p - c))
         if dist >= dmax * (1 - 0.02):
             bounded.append("standoff_max")
@@ -644,6 +810,7 @@ def plan_viewpoints(
         result.append(Viewpoint(
             id=f"c{comp.index}-comfortable", kind="comfortable", component=comp.index,
             position=best_p, clearance=best_c,
+            body_clearance=best_body if body is not None else None,
             bounding_feature=_bounding_feature(plan, q[0], exit_dir, tris, owners),
             camera2object=look_at(best_p, c, roll), bounded_by=bounded,
             constraints=_constraint_report(ev1, 0), distance=dist, exit_direction=exit_dir))
@@ -651,6 +818,7 @@ def plan_viewpoints(
         # critical: bisect from well-cleared feasible points towards their nearest boundary
         starts = [best_p] + [good[i] for i in order[: min(len(order), 24)]]
         crit = None
+        body_hits: list[str] = []
         for p0 in starts:
             q0, _ = _closest(occ_boundary, p0[None])
             d = q0[0] - p0
@@ -676,20 +844,37 @@ def plan_viewpoints(
                     p_out = mid
             okc = all_ok(p_in[None])[0]
             if okc:
+                if body is not None:
+                    bd, what = body.distance(look_at(p_in, c, roll))
+                    if not body_clear(np.array([bd]))[0]:
+                        body_hits.append(f"{what} at {bd:.3g} part units")
+                        continue
                 crit = (p_in, d)
                 break
         if crit is None:
-            infeasible.append(Infeasible(comp.index, "critical", [["region", *cons.active]],
-                                         {n: True for n in cons.active},
-                                         f"component {comp.index}: no occlusion-boundary point "
-                                         "reached from the feasible samples satisfies the constraints"))
+            if body_hits:
+                names = sorted({h.split(" at ")[0] for h in body_hits})
+                infeasible.append(Infeasible(
+                    comp.index, "critical", [["region", *cons.active, "camera_body"]],
+                    {**{n: True for n in cons.active}, "camera_body": False},
+                    f"component {comp.index}: the camera body would meet the part or an occluder at "
+                    f"every occlusion-boundary point reached from the feasible samples ({len(body_hits)} "
+                    f"tried, that satisfy the constraints; {', '.join(names)}"
+                    + (f", margin {body_margin * 1e3:g} mm" if body_margin else "") + ")"))
+            else:
+                infeasible.append(Infeasible(comp.index, "critical", [["region", *cons.active]],
+                                             {n: True for n in cons.active},
+                                             f"component {comp.index}: no occlusion-boundary point "
+                                             "reached from the feasible samples satisfies the constraints"))
             continue
         pc_, dc = crit
         _, cl = _closest(boundary, pc_[None])
+        crit_body = body.distance(look_at(pc_, c, roll))[0] if body is not None else None
         ev2 = evaluate_constraints(plan, cam, cons, pc_[None], roll)
         result.append(Viewpoint(
             id=f"c{comp.index}-critical", kind="critical", component=comp.index,
-            position=pc_, clearance=float(cl[0]),
+            position=pc_, clearance=float(cl[0]) if crit_body is None else min(float(cl[0]), crit_body),
+            body_clearance=crit_body,
             bounding_feature=_bounding_feature(plan, pc_, dc, tris, owners),
             camera2object=look_at(pc_, c, roll),
             bounded_by=["occlusion"] + _active_names(ev2, 0, _scales(ev2, cam)),
