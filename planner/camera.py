@@ -40,7 +40,7 @@ import numpy as np
 
 from planner.errors import VisplanError
 
-__all__ = ["CameraError", "CameraBody", "DEFAULT_CAMERA_BODY", "Camera", "look_at", "optical_axis_error"]
+__all__ = ["CameraError", "BodySolid", "CameraBody", "DEFAULT_CAMERA_BODY", "Camera", "look_at", "optical_axis_error"]
 
 _DIST_LENGTHS = (0, 4, 5, 8, 12)
 
@@ -52,6 +52,85 @@ class CameraError(VisplanError):
     """
 
     kind = "bad_camera"
+
+
+@dataclass(frozen=True, eq=False)
+class BodySolid:
+    """A solid rigidly attached to the camera (its mount, the gripper it rides on, ...).
+
+    Attributes
+    ----------
+    name : str
+        What it is (``"moving_jaw"``, ...).
+    shape : str
+        ``"box"`` (centred on its frame) or ``"cylinder"`` (centred, axis along its ``z``).
+    dims : tuple of float
+        Box ``(size_x, size_y, size_z)``; cylinder ``(radius, length)``; m.
+    origin : (4, 4) ndarray
+        ``solid2camera``: its centre frame in the OpenCV camera frame, translation in m.
+    """
+
+    name: str
+    shape: str
+    dims: tuple[float, ...]
+    origin: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("box", "cylinder"):
+            raise CameraError(f"an attached solid is a 'box' or a 'cylinder', got {self.shape!r}")
+        try:
+            dims = tuple(float(v) for v in self.dims)
+        except (TypeError, ValueError) as e:
+            raise CameraError(f"bad dims of attached solid {self.name!r}: {e}") from e
+        if len(dims) != (3 if self.shape == "box" else 2) or not all(math.isfinite(v) and v > 0 for v in dims):
+            raise CameraError(f"attached {self.shape} {self.name!r} needs "
+                              f"{'three sizes' if self.shape == 'box' else 'radius and length'} > 0 (m), got {dims}")
+        T = _as_float_array(self.origin, (4, 4), f"origin of attached solid {self.name!r}")
+        R = T[:3, :3]
+        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
+                and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0])):
+            raise CameraError(f"origin of attached solid {self.name!r} must be a rigid transform")
+        T = T.copy()
+        T.setflags(write=False)
+        object.__setattr__(self, "name", str(self.name))
+        object.__setattr__(self, "dims", dims)
+        object.__setattr__(self, "origin", T)
+
+    def corners(self) -> np.ndarray:
+        """(k, 3) points in the camera frame (m) whose convex hull contains the solid (a
+        cylinder's circumscribed 16-gon prism)."""
+        if self.shape == "box":
+            h = np.asarray(self.dims) / 2.0
+            pts = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+        else:
+            r, length = self.dims
+            a = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+            rc = r / math.cos(math.pi / 16)
+            ring = np.column_stack([rc * np.cos(a), rc * np.sin(a)])
+            pts = np.vstack([np.column_stack([ring, np.full(16, z)]) for z in (-length / 2, length / 2)])
+        return pts @ self.origin[:3, :3].T + self.origin[:3, 3]
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"name", "shape", "dims", "origin"}`` (m; origin a nested 4 x 4 list)."""
+        return {"name": self.name, "shape": self.shape, "dims": list(self.dims), "origin": self.origin.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "BodySolid":
+        """From the keys of :meth:`to_dict` (all required)."""
+        keys = {"name", "shape", "dims", "origin"}
+        if not isinstance(d, dict) or set(d) != keys:
+            raise CameraError(f"an attached solid needs exactly the keys {sorted(keys)}")
+        try:
+            return cls(d["name"], d["shape"], tuple(d["dims"]), np.asarray(d["origin"], dtype=np.float64))
+        except (TypeError, ValueError) as e:
+            if isinstance(e, CameraError):
+                raise
+            raise CameraError(f"bad attached solid: {e}") from e
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, BodySolid) and self.to_dict() == other.to_dict()
+
+    __hash__ = object.__hash__
 
 
 @dataclass(frozen=True)
@@ -72,11 +151,15 @@ class CameraBody:
         Lens radius, m.
     lens_length : float
         Lens length along the optical axis, m.
+    attachments : tuple of BodySolid
+        Further solids rigidly fixed to the camera (e.g. the gripper the camera is mounted
+        on, as ``robot_adapter.solids.tool_attachments`` gives them), camera frame, m.
     """
 
     body_size: tuple[float, float, float]
     lens_radius: float
     lens_length: float
+    attachments: tuple[BodySolid, ...] = ()
 
     def __post_init__(self) -> None:
         try:
@@ -92,6 +175,8 @@ class CameraBody:
         object.__setattr__(self, "body_size", size)
         object.__setattr__(self, "lens_radius", float(self.lens_radius))
         object.__setattr__(self, "lens_length", float(self.lens_length))
+        att = tuple(a if isinstance(a, BodySolid) else BodySolid.from_dict(a) for a in self.attachments)
+        object.__setattr__(self, "attachments", att)
 
     def box_origin(self) -> np.ndarray:
         """(4, 4) ``box2camera``: the body box's centre frame in the camera frame (m; axes
@@ -109,10 +194,14 @@ class CameraBody:
 
     @property
     def roll_radius(self) -> float:
-        """Radius (m) of the cylinder about the optical axis that the body sweeps over every
-        roll: the larger of the box's half xy diagonal and the lens radius."""
+        """Radius (m) of the cylinder about the optical axis that the box and lens sweep over
+        every roll: the larger of the box's half xy diagonal and the lens radius."""
         sx, sy, _ = self.body_size
         return max(math.hypot(sx / 2.0, sy / 2.0), self.lens_radius)
+
+    def with_attachments(self, attachments: Sequence[BodySolid]) -> "CameraBody":
+        """The same box and lens with ``attachments`` added to its own."""
+        return replace(self, attachments=(*self.attachments, *attachments))
 
     @property
     def depth(self) -> float:
@@ -122,19 +211,28 @@ class CameraBody:
     def to_dict(self) -> dict[str, Any]:
         """``{"body_size": [sx, sy, sz], "lens_radius", "lens_length"}``, m (the keys of a
         robot description's ``camera`` entry)."""
-        return {"body_size": list(self.body_size), "lens_radius": self.lens_radius,
-                "lens_length": self.lens_length}
+        out: dict[str, Any] = {"body_size": list(self.body_size), "lens_radius": self.lens_radius,
+                               "lens_length": self.lens_length}
+        if self.attachments:
+            out["attachments"] = [a.to_dict() for a in self.attachments]
+        return out
 
     @classmethod
     def from_dict(cls, d: Any) -> "CameraBody":
-        """From the keys of :meth:`to_dict` (all required, metres)."""
+        """From the keys of :meth:`to_dict` (``body_size``, ``lens_radius``, ``lens_length``
+        required, metres; ``attachments`` optional)."""
         if not isinstance(d, dict):
             raise CameraError("a camera body must be a JSON object")
         keys = {"body_size", "lens_radius", "lens_length"}
-        if set(d) != keys:
-            raise CameraError(f"a camera body needs exactly the keys {sorted(keys)}, got {sorted(d)}")
+        if not keys <= set(d) <= keys | {"attachments"}:
+            raise CameraError(f"a camera body needs the keys {sorted(keys)} (and optionally "
+                              f"attachments), got {sorted(d)}")
+        att = d.get("attachments") or []
+        if not isinstance(att, list):
+            raise CameraError("camera body attachments must be a list")
         try:
-            return cls(tuple(d["body_size"]), d["lens_radius"], d["lens_length"])
+            return cls(tuple(d["body_size"]), d["lens_radius"], d["lens_length"],
+                       tuple(BodySolid.from_dict(a) for a in att))
         except TypeError as e:
             raise CameraError(f"bad camera body: {e}") from e
 

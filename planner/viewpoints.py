@@ -376,7 +376,7 @@ def _fcl_transform(M: np.ndarray) -> Any:
 class BodyCheck:
     """The camera's body (:class:`planner.camera.CameraBody`) against the part and occluders.
 
-    The body's box and lens are ``python-fcl`` primitives (an ``fcl.Box`` and an
+    The body's box, lens and attached solids are ``python-fcl`` primitives (``fcl.Box`` and
     ``fcl.Cylinder``, exact shapes, not tessellated), scaled from metres to part units by
     ``1 / metres_per_unit``; the part and every occluder are ``fcl.BVHModel`` triangle meshes
     in part units. The distance is fcl's (GJK on the triangles the BVH does not cull, double
@@ -396,8 +396,10 @@ class BodyCheck:
         Length of one part unit in metres.
     any_roll : bool
         Replace the box by the cylinder it sweeps about the optical axis (radius
-        :attr:`CameraBody.roll_radius`), so that a clear verdict holds at every roll about the
-        optical axis (a robot that searches the roll may turn the camera).
+        :attr:`CameraBody.roll_radius`), and every attached solid by the cylinder about the
+        optical axis that contains its sweep (radius: the largest distance of its corners from
+        the axis; its z extent), so that a clear verdict holds at every roll about the optical
+        axis (a robot that searches the roll may turn the camera).
     """
 
     def __init__(self, plan: Plan, body: CameraBody, metres_per_unit: float, any_roll: bool = False) -> None:
@@ -411,9 +413,22 @@ class BodyCheck:
         box_geom = (fcl.Cylinder(body.roll_radius * s, sz * s) if any_roll
                     else fcl.Box(sx * s, sy * s, sz * s))
         self.solids: list[tuple[str, Any, np.ndarray]] = []
-        for name, geom, origin in (("camera_body", box_geom, body.box_origin()),
-                                   ("lens", fcl.Cylinder(body.lens_radius * s, body.lens_length * s),
-                                    body.lens_origin())):
+        parts: list[tuple[str, Any, np.ndarray]] = [
+            ("camera_body", box_geom, body.box_origin()),
+            ("lens", fcl.Cylinder(body.lens_radius * s, body.lens_length * s), body.lens_origin())]
+        for a in body.attachments:
+            if any_roll:
+                pts = a.corners()
+                z0, z1 = float(pts[:, 2].min()), float(pts[:, 2].max())
+                rad = float(np.hypot(pts[:, 0], pts[:, 1]).max())
+                o = np.eye(4)
+                o[2, 3] = (z0 + z1) / 2.0
+                parts.append((a.name, fcl.Cylinder(rad * s, (z1 - z0) * s), o))
+            elif a.shape == "box":
+                parts.append((a.name, fcl.Box(*(v * s for v in a.dims)), np.array(a.origin)))
+            else:
+                parts.append((a.name, fcl.Cylinder(a.dims[0] * s, a.dims[1] * s), np.array(a.origin)))
+        for name, geom, origin in parts:
             o = origin.copy()
             o[:3, 3] *= s
             self.solids.append((name, geom, o))
@@ -437,8 +452,8 @@ class BodyCheck:
     def distance(self, camera2object: np.ndarray) -> tuple[float, str | None]:
         """Smallest distance (part units) from the body posed at ``camera2object`` ((4, 4),
         part units, OpenCV camera frame) to the part and occluders, and what meets or comes
-        closest (``"camera_body@part"``, ``"lens@occluder0"``, ...); 0.0 when a solid touches,
-        overlaps or is inside an obstacle."""
+        closest (``"camera_body@part"``, ``"lens@occluder0"``, ``"<attachment>@part"``, ...);
+        0.0 when a solid touches, overlaps or is inside an obstacle."""
         T = np.asarray(camera2object, dtype=np.float64)
         best, what = math.inf, None
         for name, geom, origin in self.solids:

@@ -21,7 +21,8 @@ For the supported gantry (three prismatic joints, then a spherical wrist, see
   and the fixed jaw, whose inner face is the closed position of the finger;
 * the finger link (the gripper joint's child): the moving jaw;
 * ``camera`` (when a ``camera2gripper`` mount is given): the camera body behind the optical
-  centre and the lens in front of it, sizes from the description's ``camera`` entry.
+  centre and the lens in front of it, sizes from the description's ``camera`` entry, by
+  default the planner's built-in camera body (:data:`DEFAULT_CAMERA_BODY`).
 
 The cross sections (0.06 m ram, 0.08 m beam, ...) are plausible values for a table-top gantry,
 not manufacturer data, like the description's numbers (see its ``sources``).
@@ -34,17 +35,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+import planner.camera
 from robot_adapter.transforms import make_transform, rotation_from_rpy
 
 if TYPE_CHECKING:  # pragma: no cover
     from robot_adapter.description import RobotDescription
 
-__all__ = ["Solid", "robot_solids", "camera_solids", "DEFAULT_CAMERA_BODY"]
+__all__ = ["Solid", "robot_solids", "camera_solids", "tool_attachments", "camera_body_on", "DEFAULT_CAMERA_BODY"]
 
-DEFAULT_CAMERA_BODY: dict[str, Any] = {"body_size": [0.05, 0.045, 0.07], "lens_radius": 0.014,
-                                       "lens_length": 0.03}
+DEFAULT_CAMERA_BODY: dict[str, Any] = planner.camera.DEFAULT_CAMERA_BODY.to_dict()
 """Camera body (box, x y z in the OpenCV camera frame) and lens (cylinder along the optical
-axis, ending at the optical centre), m: a compact industrial CCD camera with a C-mount lens."""
+axis, ending at the optical centre), m: the planner's built-in camera body
+(``planner.camera.DEFAULT_CAMERA_BODY``, that of ``Camera.javelin()``), so the viewpoints the
+planner keeps clear of the part and the robot's collision checks use one size."""
 
 
 @dataclass(frozen=True)
@@ -151,6 +154,62 @@ def camera_solids(robot: "RobotDescription", link: str = "camera") -> list[Solid
     r, ll = float(c["lens_radius"]), float(c["lens_length"])
     return [_box(link, "camera_body", [-sx / 2, -sy / 2, -ll - sz], [sx / 2, sy / 2, -ll]),
             _cylinder(link, "lens", r, -ll, 0.0, "z")]
+
+
+def tool_attachments(robot: "RobotDescription", camera2gripper: np.ndarray) -> tuple[planner.camera.BodySolid, ...]:
+    """The robot's solids that move rigidly with a camera mounted at ``camera2gripper``, as
+    ``planner.camera.BodySolid`` in the camera frame (m), for the planner's viewpoint check
+    (``planner.camera.CameraBody.attachments``).
+
+    These are the solids of the links after the last wrist joint: the roll link, the flange,
+    the gripper body and the moving jaw. The jaw is taken over its whole stroke (the box
+    swept along the gripper axis from the lower to the upper opening), so the result holds at
+    any opening. Links before the roll joint (the wrist motors, the gantry) turn or move
+    relative to the camera and are left to the robot side's checks
+    (``robot_adapter.collision``).
+    """
+    from robot_adapter.kinematics import Kinematics
+
+    c2g = np.asarray(camera2gripper, dtype=np.float64)
+    kin = Kinematics(robot)
+    g = robot.gripper
+    q = np.r_[robot.home[:6], g.lower]
+    L = kin.forward_chain(q)
+    camera2world = L[robot.tcp_link] @ c2g
+    world2camera = np.linalg.inv(camera2world)
+    rigid = {robot.arm[5].child, robot.flange_link, robot.gripper_body_link, g.child}
+    out: list[planner.camera.BodySolid] = []
+    stroke = float(g.upper - g.lower)
+    for sol in robot_solids(robot):
+        if sol.link not in rigid:
+            continue
+        origin = np.array(sol.origin, dtype=np.float64)
+        dims = tuple(sol.dims)
+        if sol.link == g.child:
+            # the finger moves along g.axis (in the finger's parent frame = the finger frame
+            # at the lower opening): sweep the jaw box along it, which stays a box when the
+            # axis is one of the box's axes
+            ax = origin[:3, :3].T @ (np.asarray(g.axis, dtype=np.float64) / np.linalg.norm(g.axis))
+            k = int(np.argmax(np.abs(ax)))
+            if sol.shape != "box" or abs(abs(ax[k]) - 1.0) > 1e-9:
+                raise ValueError("tool_attachments: the moving jaw must be a box with an axis along the stroke")
+            d = list(dims)
+            d[k] += stroke
+            dims = tuple(d)
+            origin[:3, 3] += np.asarray(g.axis, dtype=np.float64) / np.linalg.norm(g.axis) * stroke / 2.0
+        pose = world2camera @ L[sol.link] @ origin
+        out.append(planner.camera.BodySolid(f"{sol.link}/{sol.name}", sol.shape, dims, pose))
+    return tuple(out)
+
+
+def camera_body_on(robot: "RobotDescription", camera2gripper: np.ndarray) -> planner.camera.CameraBody:
+    """The camera body of the description's ``camera`` entry (default
+    :data:`DEFAULT_CAMERA_BODY`) with :func:`tool_attachments` at ``camera2gripper``: what the
+    planner should keep clear of the part for a camera carried by this robot (m)."""
+    c = {**DEFAULT_CAMERA_BODY, **(robot.raw.get("camera") or {})}
+    base = planner.camera.CameraBody(tuple(float(v) for v in c["body_size"]),  # type: ignore[arg-type]
+                                     float(c["lens_radius"]), float(c["lens_length"]))
+    return base.with_attachments(tool_attachments(robot, camera2gripper))
 
 
 def _frame_with_x(x: np.ndarray) -> np.ndarray:

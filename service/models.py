@@ -182,6 +182,33 @@ _CAMERA_EXAMPLE: dict[str, Any] = {
 PositiveFloat = Annotated[float, Field(gt=0, le=1e9, allow_inf_nan=False)]
 
 
+class AttachedSolidSpec(BaseModel):
+    """A solid rigidly fixed to the camera (``planner.camera.BodySolid``), camera frame, m."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(..., max_length=128)
+    shape: Literal["box", "cylinder"]
+    dims: Annotated[list[PositiveFloat], Field(min_length=2, max_length=3)] = Field(
+        ..., description="Box: size x, y, z; cylinder: radius, length (axis z); m.")
+    origin: Annotated[list[Annotated[list[Coord], Field(min_length=4, max_length=4)]],
+                      Field(min_length=4, max_length=4)] = Field(
+        ..., description="4 x 4 solid2camera (centre frame in the OpenCV camera frame), m.")
+
+
+class CameraBodySpec(BaseModel):
+    """The camera's physical body (``planner.camera.CameraBody``), m, OpenCV camera frame: a
+    box behind the lens and a lens cylinder on the optical axis ending at the optical centre,
+    and optional solids fixed to the camera. Viewpoints whose body would meet the part are
+    not offered."""
+
+    model_config = ConfigDict(extra="forbid")
+    body_size: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)] = Field(
+        ..., description="Box size along camera x, y, z, m.")
+    lens_radius: PositiveFloat = Field(..., description="m.")
+    lens_length: PositiveFloat = Field(..., description="m.")
+    attachments: Optional[Annotated[list[AttachedSolidSpec], Field(max_length=64)]] = None
+
+
 class CameraSpec(BaseModel):
     """A pinhole camera, as ``planner.camera.Camera.to_dict`` writes it: image size and either
     a 3 x 3 ``camera_matrix`` (px) or ``focal_length_mm`` + ``pixel_size_mm``; optional
@@ -205,6 +232,8 @@ class CameraSpec(BaseModel):
     f_number: Optional[PositiveFloat] = None
     focus_distance_mm: Optional[PositiveFloat] = None
     coc_mm: Optional[PositiveFloat] = None
+    body: Optional[CameraBodySpec] = Field(
+        None, description="The camera's body (m); left out or null: none, not checked.")
 
     def to_planner(self) -> dict[str, Any]:
         """The dict for ``Camera.from_dict`` (unset fields left out)."""
@@ -385,13 +414,16 @@ class ViewpointInfo(BaseModel):
     kind: str = Field(..., description="'comfortable' or 'critical'.")
     component: int
     position: Vector3
-    clearance: float = Field(..., description="Distance to the occlusion boundary, part units.")
+    clearance: float = Field(..., description="The smaller of the distance to the viewing "
+                             "region's boundary and body_clearance, part units.")
     distance: Optional[float] = Field(None, description="From the target centre, part units.")
     bounding_feature: Optional[BoundingFeature] = None
     bounded_by: list[str] = Field(default_factory=list)
     camera2object: list[list[float]] = Field(..., description="4 x 4 pose, camera to part.")
     constraints: dict[str, Any] = Field(default_factory=dict)
     exit_direction: Optional[list[float]] = None
+    body_clearance: Optional[float] = Field(
+        None, description="Distance of the camera body to the part and occluders, part units.")
 
 
 class WindowStats(BaseModel):
@@ -461,6 +493,9 @@ class CameraInfo(BaseModel):
     f_number: Optional[float] = None
     focus_distance_mm: Optional[float] = None
     coc_mm: Optional[float] = None
+    body: Optional[CameraBodySpec] = Field(
+        None, description="The body kept clear of the part (m); with the default camera, the "
+        "Javelin's body and the default cell's gripper (crr at the default camera2gripper).")
 
 
 class ViewpointInfeasible(BaseModel):

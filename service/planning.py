@@ -221,11 +221,33 @@ def build_constraints(spec: Mapping[str, Any] | None) -> Any:
     return ViewConstraints.from_dict(d)
 
 
+#: The robot whose gripper carries the default camera: the robot-program endpoint's default.
+DEFAULT_CELL_ROBOT = "crr"
+
+
+def default_viewpoint_camera() -> Any:
+    """The camera of a plan request that names none: the Javelin
+    (``planner.camera.Camera.javelin``) as mounted in the default cell, so its body is the
+    Javelin's body and lens plus the gripper it rides on (``robot_adapter.solids.camera_body_on``
+    for :data:`DEFAULT_CELL_ROBOT` at the robot-program endpoint's default ``camera2gripper``).
+    Viewpoints whose camera or gripper would meet the part are then not offered, and the
+    robot program's views of the default cell do not collide at the view."""
+    from planner.camera import Camera
+    from robot_adapter.description import load_robot
+    from robot_adapter.solids import camera_body_on
+    from service.robotics import defaults
+
+    body = camera_body_on(load_robot(DEFAULT_CELL_ROBOT), np.asarray(defaults()["camera2gripper"], float))
+    return Camera.javelin(body=body)
+
+
 def compute_viewpoints(plan: Any, request: Mapping[str, Any], part: Any) -> tuple[Any, Any]:
-    """``(camera, viewpoints)`` of a plan for a request (``plan_viewpoints``, seed 0)."""
+    """``(camera, viewpoints)`` of a plan for a request (``plan_viewpoints``, seed 0); without
+    a camera in the request, :func:`default_viewpoint_camera`."""
     from planner.viewpoints import plan_viewpoints, unit_mm_of
 
-    camera = build_camera(request.get("camera"))
+    spec = request.get("camera")
+    camera = default_viewpoint_camera() if spec is None else build_camera(spec)
     cons = build_constraints(request.get("constraints"))
     if cons.unit_mm is None and part.units:
         import dataclasses
