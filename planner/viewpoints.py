@@ -380,8 +380,11 @@ class BodyCheck:
     ``fcl.Cylinder``, exact shapes, not tessellated), scaled from metres to part units by
     ``1 / metres_per_unit``; the part and every occluder are ``fcl.BVHModel`` triangle meshes
     in part units. The distance is fcl's (GJK on the triangles the BVH does not cull, double
-    precision): exact up to the solver's tolerance (on the Figure-9 part it matches
-    hand-computed plate and wall gaps to 1e-9 mm), not a sampled estimate. An fcl mesh is a
+    precision): exact up to the solver's tolerance, about 1e-6 relative (on the Figure-9
+    part it matches hand-computed plate and wall gaps to 1e-9 mm; the same pose in mm and in
+    m agrees to 5e-8 relative), not a sampled estimate; :func:`plan_viewpoints` asks for
+    1e-6 x the workspace diagonal more than the margin, so a view at the tolerance is not
+    called clear. An fcl mesh is a
     surface, so a body wholly inside a closed part touches no triangle: when a solid touches
     nothing, its centre is tested with the generalised winding number (a body disjoint from
     the surface lies wholly on the side of its centre), and a solid inside reads as meeting.
@@ -652,8 +655,11 @@ def plan_viewpoints(
         viewpoint, instead of returning an empty list with ``.infeasible`` filled.
     body_margin : float
         With a camera that has a ``body``: the distance (**metres**) the body and lens must
-        keep from the part and occluders (default 0: they must not touch). Ignored without a
-        body.
+        keep from the part and occluders (default 0: they must not touch; 1e-6 x the workspace
+        diagonal is asked for on top, for fcl's tolerance). Ignored without a body. The body
+        is converted to part units with ``constraints.unit_mm`` when given, else with the
+        part's units (:func:`planner.units.unit_mm_of`: millimetres when unknown), as the
+        depth of field is.
     body_any_roll : bool
         Check the body as the cylinder its box sweeps about the optical axis, so that the
         verdict holds at every roll (see :class:`BodyCheck`); default the posed box.
@@ -688,6 +694,7 @@ def plan_viewpoints(
         unit_mm = cons.unit_mm if cons.unit_mm is not None else unit_mm_of(plan.part.units)
         body = BodyCheck(plan, cam.body, unit_mm * 1e-3, any_roll=body_any_roll)
         margin_u = float(body_margin) * body.units_per_metre
+    body_what = "the camera body" + (" or a solid attached to it" if cam.body and cam.body.attachments else "")
 
     def body_at(Q: np.ndarray) -> np.ndarray:
         """(n,) body distances (part units; +inf without a body) at camera centres Q."""
@@ -695,8 +702,10 @@ def plan_viewpoints(
             return np.full(len(Q), np.inf)
         return body.distances(np.array([look_at(q, c, roll) for q in Q]).reshape(-1, 4, 4))
 
+    body_slack = 1e-6 * diag  # beyond fcl's tolerance (see BodyCheck)
+
     def body_clear(d: np.ndarray) -> np.ndarray:
-        return (d > 0.0) & (d >= margin_u)
+        return np.asarray(d >= margin_u + body_slack)
 
     result: list[Viewpoint] = []
     infeasible: list[Infeasible] = []
@@ -779,7 +788,7 @@ def plan_viewpoints(
             bfull[region_ok] = body_clear(body_at(P[region_ok]))
             full["camera_body"] = bfull
             conf, alone = _conflicts(region_ok, full)
-            msg = (f"component {comp.index}: the camera body would meet the part or an occluder at "
+            msg = (f"component {comp.index}: {body_what} would meet the part or an occluder at "
                    f"every sampled viewpoint satisfying {', '.join(['region within standoff', *cons.active])}"
                    + (f" (margin {body_margin * 1e3:g} mm)" if body_margin else "")
                    + "; conflicting: " + "; ".join(" + ".join(s) for s in conf))
@@ -831,7 +840,15 @@ def plan_viewpoints(
             constraints=_constraint_report(ev1, 0), distance=dist, exit_direction=exit_dir))
 
         # critical: bisect from well-cleared feasible points towards their nearest boundary
-        starts = [best_p] + [good[i] for i in order[: min(len(order), 24)]]
+        # (with a body: the samples whose body is clear first, by clearance with the body)
+        if body is not None:
+            known = np.flatnonzero(np.isfinite(body_d) & (body_d >= margin_u + body_slack))
+            known = known[np.argsort(-np.minimum(clr[known], body_d[known]))]
+            rest = [i for i in order if i not in set(known.tolist())]
+            start_idx = [*known.tolist(), *rest][:24]
+        else:
+            start_idx = list(order[: min(len(order), 24)])
+        starts = [best_p] + [good[i] for i in start_idx]
         crit = None
         body_hits: list[str] = []
         for p0 in starts:
@@ -841,6 +858,15 @@ def plan_viewpoints(
             if n <= 0:
                 continue
             d /= n
+            if body is not None:
+                # the bisection ends within ~1e-11 x diag of q0 (the segment p0 -> q0 is
+                # inside the region: q0 is the nearest boundary point), so a body that meets
+                # the part at q0 (short of a 1e-6 x diag slack) is not worth the bisection; the
+                # end point is checked exactly below either way
+                bq, what_q = body.distance(look_at(q0[0], c, roll))
+                if bq + 1e-6 * diag < margin_u + body_slack:
+                    body_hits.append(str(what_q))
+                    continue
             p_in = p0.copy()
             p_out = q0[0] + d * 1e-6 * diag
             grow = 0
@@ -862,20 +888,20 @@ def plan_viewpoints(
                 if body is not None:
                     bd, what = body.distance(look_at(p_in, c, roll))
                     if not body_clear(np.array([bd]))[0]:
-                        body_hits.append(f"{what} at {bd:.3g} part units")
+                        body_hits.append(str(what))
                         continue
                 crit = (p_in, d)
                 break
         if crit is None:
             if body_hits:
-                names = sorted({h.split(" at ")[0] for h in body_hits})
+                names = sorted(set(body_hits))
                 infeasible.append(Infeasible(
                     comp.index, "critical", [["region", *cons.active, "camera_body"]],
                     {**{n: True for n in cons.active}, "camera_body": False},
-                    f"component {comp.index}: the camera body would meet the part or an occluder at "
-                    f"every occlusion-boundary point reached from the feasible samples ({len(body_hits)} "
-                    f"tried, that satisfy the constraints; {', '.join(names)}"
-                    + (f", margin {body_margin * 1e3:g} mm" if body_margin else "") + ")"))
+                    f"component {comp.index}: {body_what} would meet the part or an occluder at "
+                    f"every occlusion-boundary point reached from the feasible samples that satisfies "
+                    f"the constraints ({len(body_hits)} tried; solid@obstacle: {', '.join(names)}"
+                    + (f"; margin {body_margin * 1e3:g} mm" if body_margin else "") + ")"))
             else:
                 infeasible.append(Infeasible(comp.index, "critical", [["region", *cons.active]],
                                              {n: True for n in cons.active},
