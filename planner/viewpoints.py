@@ -3,8 +3,8 @@
 For every component of ``plan.components`` (one window the target is seen through):
 
 * a **comfortable** viewpoint: the point of the component, within the allowed standoff
-  from the target centre and satisfying the optical constraints, with the largest
-  *clearance*, the distance to the component's *occlusion boundary*;
+  from the target centre, satisfying the optical constraints and with the camera's body
+  clear of the part, with the largest *clearance* (see below);
 * a **critical** viewpoint: a point on the occlusion boundary, where an occluder just clears
   the target (the seed's viewpoints C and D), found by bisection on ``plan.contains`` from a
   well-cleared point towards its nearest boundary point, and kept on the inner side (within
@@ -12,12 +12,24 @@ For every component of ``plan.components`` (one window the target is seen throug
 
 Decisions (documented)
 ----------------------
-* *Clearance* is measured to the component mesh's triangles that do **not** lie on a face
-  of the workspace box. The workspace box is where the camera is allowed to go, not an
-  occlusion: a camera placement error across a workspace face does not hide the target. So
-  the comfortable viewpoint of a region that widens away from the part (the large hole of
-  Figure 9) lies on the workspace's far side or on the maximum standoff, as the seed's
-  viewpoint B did. Candidates are still inside the workspace (``plan.contains``).
+* *Clearance* is the smaller of two distances (part units): from the camera centre to the
+  component's boundary (its whole mesh, the faces on the workspace box included, so the
+  comfortable viewpoint keeps away from the workspace's faces too), and, when the camera
+  has a body (:attr:`planner.camera.Camera.body`), from the body posed at the view's
+  ``camera2object`` to the part and occluders (``body_clearance``). The critical views'
+  bisection and the bounding feature use the *occlusion boundary*: the component mesh's
+  triangles that do not lie on a face of the workspace box (a workspace face is where the
+  camera may go, not an occlusion).
+* *Camera body*: a viewpoint whose body (box, lens and attached solids, metres, scaled to
+  part units with ``constraints.unit_mm`` or the part's units) would meet the part or an
+  occluder is not offered. The check is python-fcl's distance between the exact box and
+  cylinder primitives and the part's triangle BVH, plus a winding-number test for a body
+  wholly inside (:class:`BodyCheck`); it is not a sampled test. The comfortable search takes
+  the best sample (and pattern-search step) whose body is clear; a critical candidate whose
+  body would collide is passed over for the next start, and when none is left the critical
+  view is reported in ``infeasible`` with ``"camera_body"`` in its conflict (likewise the
+  comfortable one, with the constraints the body conflicts with). A camera without a body
+  is not checked (the behaviour before the body existed).
 * The search is sampling plus a local pattern search (deterministic for a given ``seed``):
   ``n_samples`` quasi-uniform points in the component's bounding box clipped to the
   standoff box, kept when ``plan.contains`` holds, when they are in that component (a
