@@ -392,11 +392,11 @@ class BodyCheck:
     ``fcl.Cylinder``, exact shapes, not tessellated), scaled from metres to part units by
     ``1 / metres_per_unit``; the part and every occluder are ``fcl.BVHModel`` triangle meshes
     in part units. The distance is fcl's (GJK on the triangles the BVH does not cull, double
-    precision): exact up to the solver's tolerance, about 1e-6 relative (on the Figure-9
-    part it matches hand-computed plate and wall gaps to 1e-9 mm; the same pose in mm and in
-    m agrees to 5e-8 relative), not a sampled estimate; :func:`plan_viewpoints` asks for
-    1e-6 x the workspace diagonal more than the margin, so a view at the tolerance is not
-    called clear. An fcl mesh is a
+    precision): exact up to the solver's tolerance, which stops about 1e-6 of the model's
+    units short (on the Figure-9 part it matches hand-computed plate and wall gaps to 1e-9 mm;
+    a lens-to-part distance computed in m by the robot side differed by 1.6e-7 m), not a
+    sampled estimate; :func:`plan_viewpoints` asks for 1e-6 x the workspace diagonal plus
+    2e-6 part units more than the margin, so a view within the tolerance is not called clear. An fcl mesh is a
     surface, so a body wholly inside a closed part touches no triangle: when a solid touches
     nothing, its centre is tested with the generalised winding number (a body disjoint from
     the surface lies wholly on the side of its centre), and a solid inside reads as meeting.
@@ -668,7 +668,7 @@ def plan_viewpoints(
     body_margin : float
         With a camera that has a ``body``: the distance (**metres**) the body and lens must
         keep from the part and occluders (default 0: they must not touch; 1e-6 x the workspace
-        diagonal is asked for on top, for fcl's tolerance). Ignored without a body. The body
+        diagonal plus 2e-6 part units are asked for on top, for fcl's tolerance). Ignored without a body. The body
         is converted to part units with ``constraints.unit_mm`` when given, else with the
         part's units (:func:`planner.units.unit_mm_of`: millimetres when unknown), as the
         depth of field is.
@@ -714,7 +714,7 @@ def plan_viewpoints(
             return np.full(len(Q), np.inf)
         return body.distances(np.array([look_at(q, c, roll) for q in Q]).reshape(-1, 4, 4))
 
-    body_slack = 1e-6 * diag  # beyond fcl's tolerance (see BodyCheck)
+    body_slack = 1e-6 * diag + 2e-6  # beyond fcl's tolerance (see BodyCheck)
 
     def body_clear(d: np.ndarray) -> np.ndarray:
         return np.asarray(d >= margin_u + body_slack)

@@ -192,7 +192,10 @@ def tool_attachments(robot: "RobotDescription", camera2gripper: np.ndarray) -> t
             ax = origin[:3, :3].T @ (np.asarray(g.axis, dtype=np.float64) / np.linalg.norm(g.axis))
             k = int(np.argmax(np.abs(ax)))
             if sol.shape != "box" or abs(abs(ax[k]) - 1.0) > 1e-9:
-                raise ValueError("tool_attachments: the moving jaw must be a box with an axis along the stroke")
+                from robot_adapter.errors import RobotError
+
+                raise RobotError("tool_attachments: the moving jaw must be a box with an axis along the "
+                                 "stroke", kind="bad_robot_description")
             d = list(dims)
             d[k] += stroke
             dims = tuple(d)
@@ -207,8 +210,8 @@ def camera_body_on(robot: "RobotDescription", camera2gripper: np.ndarray) -> pla
     :data:`DEFAULT_CAMERA_BODY`) with :func:`tool_attachments` at ``camera2gripper``: what the
     planner should keep clear of the part for a camera carried by this robot (m)."""
     c = {**DEFAULT_CAMERA_BODY, **(robot.raw.get("camera") or {})}
-    base = planner.camera.CameraBody(tuple(float(v) for v in c["body_size"]),  # type: ignore[arg-type]
-                                     float(c["lens_radius"]), float(c["lens_length"]))
+    sx, sy, sz = (float(v) for v in c["body_size"])
+    base = planner.camera.CameraBody((sx, sy, sz), float(c["lens_radius"]), float(c["lens_length"]))
     return base.with_attachments(tool_attachments(robot, camera2gripper))
 
 

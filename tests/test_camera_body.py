@@ -337,3 +337,50 @@ def test_service_figure9_robot_views_are_collision_free(fig9: tuple) -> None:
     prog_old = robot_program("crr", [v.to_dict() for v in old], "mm", None, None, part_mesh=part.mesh)
     bad = [v for v in prog_old["views"] if not v["reachable"]]
     assert bad and all(v["error"]["kind"] == "collision" for v in bad)
+
+
+def test_tool_attachments_agree_with_the_robot_side(fig9: tuple) -> None:
+    """The gripper solids the planner carries in the camera frame are where the robot's own
+    collision model has them: at views solved by the robot's IK, the planner's distance of
+    camera, lens and tool equals the robot checker's for the camera and is at most the
+    robot's for the tool (the planner sweeps the jaw over the whole stroke)."""
+    from types import SimpleNamespace
+
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+    from robot_adapter.collision import CollisionChecker
+    from robot_adapter.description import load_robot
+    from robot_adapter.kinematics import Kinematics
+    from robot_adapter.solids import camera_body_on
+    from robot_adapter.transforms import scale_translation
+    from service.robotics import defaults
+
+    part, target, plan = fig9
+    robot = load_robot("crr")
+    kin = Kinematics(robot)
+    o2w = np.asarray(defaults()["object2world"], float)
+    body = camera_body_on(robot, DEFAULT_CAMERA2GRIPPER)
+    names = {a.name.split("/")[1] for a in body.attachments}
+    assert names == {"roll_link", "flange_disc", "housing", "guide_rail", "fixed_jaw", "moving_jaw"}
+    only_cam = BodyCheck(SimpleNamespace(part=part, occluders=[]), CameraBody(  # type: ignore[arg-type]
+        body.body_size, body.lens_radius, body.lens_length), 1e-3)
+    tool_links = [robot.arm[5].child, robot.flange_link, robot.gripper_body_link, robot.gripper.child]
+    c = target.centroid
+    checked = 0
+    for eye in ([70.0, -20.0, 200.0], [50.0, 40.0, 110.0], [95.0, 60.0, 90.0], [20.0, 20.0, 130.0]):
+        T_mm = look_at(np.array(eye), c)
+        sol = kin.solve_view(scale_translation(T_mm, 1e-3), o2w, DEFAULT_CAMERA2GRIPPER, seed=robot.home)
+        # the camera pose the robot's joints give (forward kinematics), in the part frame, mm
+        c2w = kin.forward_chain(sol.joints)[robot.tcp_link] @ DEFAULT_CAMERA2GRIPPER
+        T = scale_translation(np.linalg.inv(o2w) @ c2w, 1e3)
+        cam_chk = CollisionChecker.for_part(kin, part.mesh, o2w, 1e-3, DEFAULT_CAMERA2GRIPPER, links=["camera"])
+        tool_chk = CollisionChecker.for_part(kin, part.mesh, o2w, 1e-3, DEFAULT_CAMERA2GRIPPER, links=tool_links)
+        d_cam = float(cam_chk.distances(sol.joints).min())
+        d_tool = float(tool_chk.distances(sol.joints).min())
+        # fcl's GJK stops about 1e-6 of its model's units short: the robot side works in metres
+        assert only_cam.distance(T)[0] * 1e-3 == pytest.approx(max(d_cam, 0.0), abs=2e-6)
+        planner_all = BodyCheck(SimpleNamespace(part=part, occluders=[]), body, 1e-3).distance(T)[0] * 1e-3  # type: ignore[arg-type]
+        assert planner_all <= min(max(d_cam, 0.0), max(d_tool, 0.0)) + 2e-6
+        # the jaw is swept over at most its 80 mm stroke: the planner is at most that much more cautious
+        assert planner_all >= min(max(d_cam, 0.0), max(d_tool, 0.0)) - 0.081
+        checked += 1
+    assert checked == 4
