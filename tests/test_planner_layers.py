@@ -35,6 +35,7 @@ LAYERS: list[list[str]] = [
     ["camera"],
     ["viewpoints", "render"],
     ["io.gltf"],
+    ["coverage"],
     ["exchange"],
     [""],  # the package itself: planner/__init__.py re-exports the public API
 ]
