@@ -44,6 +44,7 @@ from robot_adapter.kinematics import Kinematics
 from robot_adapter.transforms import check_transform, make_transform
 
 __all__ = ["TrajectoryPoint", "JointTrajectory", "time_parameterize", "ViewTarget", "view_program",
+           "move_time", "approach_joints",
            "duration_msg", "PROGRAM_FORMAT", "TRAJECTORY_MSG_TYPE", "FOLLOW_ACTION_TYPE"]
 
 PROGRAM_FORMAT = "visplan-robot-program/2"
@@ -489,6 +490,34 @@ class ViewTarget:
     joints: np.ndarray
 
 
+def move_time(robot: RobotDescription, qa: Sequence[float] | np.ndarray, qb: Sequence[float] | np.ndarray,
+              speed_scale: float = 1.0) -> float:
+    """Duration (s) of the synchronised move from joints ``qa`` to ``qb`` (``robot.joint_names``
+    order, m and rad) that :func:`time_parameterize` makes: the trapezoid of the slowest joint
+    under the velocity and acceleration limits (times ``speed_scale``); 0 for no move."""
+    delta = np.asarray(qb, dtype=np.float64) - np.asarray(qa, dtype=np.float64)
+    T, _, _ = _segment_profile(delta, robot.max_velocity * speed_scale, robot.max_acceleration * speed_scale)
+    return max(T, _MIN_SEGMENT) if T > 0 else 0.0
+
+
+def approach_joints(kin: Kinematics, view_joints: np.ndarray, camera2gripper: np.ndarray,
+                    approach_distance: float = 0.05) -> np.ndarray | None:
+    """Joints (n_joints,) of a view's approach (and retreat) pose: the view's gripper pose
+    moved back ``approach_distance`` (m) along the camera's optical axis, same orientation,
+    same gripper opening; the distance is halved while out of reach (down to 1 mm), then
+    None (no approach)."""
+    qv = np.asarray(view_joints, dtype=np.float64)
+    g2w = kin.forward(qv)
+    axis = (g2w @ camera2gripper)[:3, 2]
+    d = float(approach_distance)
+    while d >= 1e-3:
+        try:
+            return kin.inverse(make_transform(None, -d * axis) @ g2w, seed=qv, gripper=float(qv[-1]))
+        except Unreachable:
+            d /= 2.0
+    return None
+
+
 def view_program(
     kin: Kinematics,
     start: Sequence[float] | np.ndarray,
@@ -547,16 +576,7 @@ def view_program(
             raise Unreachable(f"view {v.name!r}: joint {bad[0]!r} = {qv[robot.joint_names.index(bad[0])]:.6g} is outside its limits",
                               joint=bad[0], value=float(qv[robot.joint_names.index(bad[0])]), lower=j.lower, upper=j.upper)
         qv[-1] = grip
-        g2w = kin.forward(qv)
-        axis = (g2w @ c2g)[:3, 2]
-        qa = None
-        d = float(approach_distance)
-        while d >= 1e-3:
-            try:
-                qa = kin.inverse(make_transform(None, -d * axis) @ g2w, seed=qv, gripper=grip)
-                break
-            except Unreachable:
-                d /= 2.0
+        qa = approach_joints(kin, qv, c2g, approach_distance)
         if qa is not None:
             W.append(qa)
             labels.append(f"approach:{v.name}")
