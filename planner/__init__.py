@@ -11,10 +11,14 @@ Pure geometry (no HTTP, no database). The public API::
     from planner.viewpoints import plan_viewpoints
     plan_viewpoints(plan)      # comfortable and critical viewpoints with camera poses
 
+    cov = planner.plan_coverage(part, [face_a, face_b, polygon], workspace=ws)
+    cov.views, cov.status, cov.unseen   # fewest views seeing every target (exact set cover)
+
 The modules form a one-way stack (``docs/architecture.md``): each imports only modules
 below it, which ``tests/test_planner_layers.py`` checks.
 """
 
+from planner.coverage import Coverage, CoverageView, UnseenTarget, plan_coverage
 from planner.errors import PartError, PlanError, TargetError, VisplanError, WorkspaceError
 from planner.part import DEFAULT_MAX_TRIANGLES, Face, Part, load_part
 from planner.plan import Component, Plan
@@ -25,6 +29,8 @@ from planner.workspace import Workspace
 __all__ = [
     "DEFAULT_MAX_TRIANGLES",
     "Component",
+    "Coverage",
+    "CoverageView",
     "Face",
     "Part",
     "PartError",
@@ -32,9 +38,11 @@ __all__ = [
     "PlanError",
     "Target",
     "TargetError",
+    "UnseenTarget",
     "VisplanError",
     "Workspace",
     "WorkspaceError",
     "load_part",
+    "plan_coverage",
     "plan_visibility",
 ]

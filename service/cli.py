@@ -8,6 +8,10 @@ Subcommands:
 - ``visplan example figure9 ...``: plan the seed's Figure-9 scene.
 - ``plan``/``example`` with ``--camera cam.json [--constraints cons.json] [--roll R]``: also
   choose comfortable and critical viewpoints (``--json`` output gains ``viewpoints``).
+- ``visplan cover PART --target-face N ... [--target-polygon "x,y,z ..." ...] [--workspace ...]
+  [--camera cam.json] [--constraints cons.json] --json out.json --out cover.glb``: the fewest
+  viewpoints that together see every target (``planner.coverage``), and the robot tour that
+  visits them (``robot_adapter.tour``; ``--program prog.json`` writes its joint program).
 - ``visplan view PLAN.json VIEWPOINT_ID --out view.png``: render the camera image from a
   viewpoint of a plan written with ``--camera ... --json``.
 - ``visplan serve``: run the HTTP API with its workers.
@@ -265,6 +269,134 @@ def _cmd_example(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cover_tour(cov, args: argparse.Namespace) -> tuple[dict, object | None]:  # noqa: ANN001
+    """The robot tour of a coverage's views: each view solved for the robot (free roll), the
+    reachable ones ordered for the least travel time, and their program."""
+    import numpy as np
+
+    from planner.units import metres_per_unit
+    from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot
+    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
+    from robot_adapter.tour import tour_program
+    from robot_adapter.transforms import scale_translation
+    from service.robotics import defaults
+
+    robot = load_robot(args.robot)
+    kin = Kinematics(robot)
+    o2w = np.asarray(defaults()["object2world"], dtype=np.float64)
+    c2g = np.asarray(DEFAULT_CAMERA2GRIPPER, dtype=np.float64)
+    scale, how = metres_per_unit(cov.part.units)
+    reach, unreachable, names = [], [], []
+    seed = robot.home.copy()
+    for k, v in enumerate(cov.views):
+        try:
+            sol = kin.solve_view(scale_translation(np.asarray(v.camera2object), scale), o2w, c2g, seed=seed)
+        except Unreachable as exc:
+            unreachable.append({"view": k, "message": str(exc), "joint": exc.joint})
+            continue
+        reach.append(ViewTarget(f"view_{k}", sol.joints))
+        names.append(k)
+        seed = sol.joints
+    out: dict = {"robot": robot.name, "object2world": o2w.tolist(), "camera2gripper": c2g.tolist(),
+                 "metres_per_part_unit": scale, "units_source": how, "unreachable": unreachable}
+    if not reach:
+        out.update(order=[], travel_time_s=0.0, given_order_travel_time_s=0.0, method=None,
+                   program_duration_s=0.0)
+        return out, None
+    tour = tour_program(kin, robot.home, reach, c2g, approach_distance=args.approach_distance,
+                        dwell=args.dwell)
+    out.update(tour.to_dict())
+    out["order"] = [names[i] for i in tour.order]  # indices into "views"
+    return out, tour.program
+
+
+def _cmd_cover(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    import planner
+    from planner import exchange
+    from planner.camera import Camera
+    from planner.coverage import coverage_to_glb, plan_coverage
+    from planner.errors import VisplanError
+    from planner.viewpoints import ViewConstraints
+
+    order = [a for a in (args.target_order or [])]
+    if not order:
+        raise VisplanError("give at least two targets (--target-face, --target-polygon)", kind="bad_targets")
+    part = planner.load_part(args.part, units=args.units)
+    targets = [int(v) if kind == "face" else np.asarray(v, dtype=np.float64) for kind, v in order]
+    ws = planner.Workspace(args.workspace[:3], args.workspace[3:]) if args.workspace else None
+    camera = Camera.from_dict(_read_json(args.camera)) if args.camera else None
+    cons = ViewConstraints.from_dict(_read_json(args.constraints)) if args.constraints else None
+    cov = plan_coverage(part, targets, workspace=ws, occluders=[planner.load_part(p) for p in args.occluder],
+                        camera=camera, constraints=cons, roll=args.roll, seed=args.seed,
+                        progress=_stderr_progress(args.quiet))
+    summary = cov.summary()
+    summary["target_inputs"] = [{"face": v} if kind == "face" else {"polygon": v} for kind, v in order]
+    program = None
+    if args.robot:
+        summary["tour"], program = _cover_tour(cov, args)
+    if args.out:
+        exchange.write_bytes_atomic(args.out, coverage_to_glb(cov))
+    if args.json:
+        exchange.write_bytes_atomic(args.json, json.dumps(summary, indent=2).encode())
+    if args.program and program is not None:
+        exchange.write_bytes_atomic(args.program, json.dumps(program.to_dict(), indent=2).encode())
+    print(f"{len(cov.views)} view(s) see {sum(1 for i in range(len(cov.targets)) if not any(u.target == i for u in cov.unseen))}"
+          f" of {len(cov.targets)} targets; set cover {cov.status}; {cov.stats['candidates']} candidates, "
+          f"{cov.stats['cells']} cells; {cov.stats['timings_s']['total']:.2f} s")
+    for k, v in enumerate(cov.views):
+        print(f"  view {k}: targets {v.targets}, position " + " ".join(f"{x:.4g}" for x in v.position)
+              + f", clearance {v.clearance:.4g}")
+    for u in cov.unseen:
+        print(f"  unseen: {u.message}", file=sys.stderr)
+    tour = summary.get("tour")
+    if tour and tour["order"]:
+        print(f"  tour: views {tour['order']}, travel {tour['travel_time_s']:.3f} s "
+              f"(given order {tour['given_order_travel_time_s']:.3f} s; {tour['method']}), "
+              f"program {tour['program_duration_s']:.3f} s")
+    for w in tour["unreachable"] if tour else []:
+        print(f"  view {w['view']} unreachable for {args.robot}: {w['message']}", file=sys.stderr)
+    return 0
+
+
+class _TargetOrder(argparse.Action):
+    """Collects --target-face and --target-polygon in the order given (dest ``target_order``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001, ANN204
+        items = list(getattr(namespace, "target_order", None) or [])
+        items.append(("face" if option_string == "--target-face" else "polygon", values))
+        namespace.target_order = items
+
+
+def _add_cover(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("cover", help="the fewest viewpoints that see a set of targets, and the robot tour")
+    p.add_argument("part", help="mesh file (STL, OBJ, PLY, OFF, GLB, glTF, 3MF, STEP)")
+    p.add_argument("--target-face", type=int, action=_TargetOrder, dest="target_order",
+                   help="id of a target face (see visplan faces); may repeat")
+    p.add_argument("--target-polygon", type=_polygon, action=_TargetOrder, dest="target_order",
+                   help='a target polygon, counter-clockwise from the front: "x,y,z x,y,z ..."; may repeat')
+    p.add_argument("--workspace", type=lambda s: _floats(s, 6),
+                   help="workspace box x0,y0,z0,x1,y1,z1 (default: 3x the part around it)")
+    p.add_argument("--occluder", action="append", default=[], help="extra occluder mesh file; may repeat")
+    p.add_argument("--units", help="units of the part's coordinates, e.g. mm")
+    p.add_argument("--camera", help="camera JSON (planner.camera.Camera.from_dict; default the Javelin)")
+    p.add_argument("--constraints", help="optical constraints JSON (planner.viewpoints.ViewConstraints); "
+                                         "every target of a view is always inside its image")
+    p.add_argument("--roll", type=float, default=0.0, help="camera roll about the optical axis (rad)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the viewpoint search")
+    p.add_argument("--robot", default="crr", help="robot for the tour (default crr; '' for no tour)")
+    p.add_argument("--program", help="write the tour's joint program (JSON) to this path")
+    p.add_argument("--approach-distance", type=float, default=0.05, help="approach stand-off (m)")
+    p.add_argument("--dwell", type=float, default=0.5, help="time at each view (s)")
+    p.add_argument("--out", help="write the part, targets, regions and views as GLB to this path")
+    p.add_argument("--json", help="write the coverage (views, status, unseen targets, tour) to this path")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=_cmd_cover)
+
+
 def _add_outputs(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="write the part, target and regions as GLB to this path")
     p.add_argument("--json", help="write the JSON summary to this path")
@@ -383,6 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="visplan", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _add_planner_commands(sub)
+    _add_cover(sub)
     _add_serve(sub)
     _add_experiment(sub)
     _add_robot(sub)
