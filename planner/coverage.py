@@ -85,6 +85,8 @@ __all__ = [
 MIN_TARGETS, MAX_TARGETS = 2, 30
 #: cells below this fraction of the workspace volume are slivers of the booleans
 CELL_VOLUME = 1e-9
+#: cells thinner than this fraction of the workspace diagonal (3 volume / area) are slivers
+CELL_THICKNESS = 1e-4
 #: most cells the arrangement may have before the plan is refused (``too_complex``)
 MAX_CELLS = 5000
 #: most target sets searched for a viewpoint
@@ -407,12 +409,20 @@ def _to_mesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, f, process=False)
 
 
-def arrangement(regions: Sequence[manifold3d.Manifold], min_volume: float,
+def _solid_enough(m: manifold3d.Manifold, min_volume: float, min_thickness: float) -> bool:
+    """More than ``min_volume`` and thicker (3 volume / area) than ``min_thickness``."""
+    v = m.volume()
+    return v > min_volume and 3.0 * v > min_thickness * m.surface_area()
+
+
+def arrangement(regions: Sequence[manifold3d.Manifold], min_volume: float, min_thickness: float = 0.0,
                 max_cells: int = MAX_CELLS) -> list[tuple[frozenset[int], manifold3d.Manifold]]:
     """The cells of the regions' arrangement: ``(label, solid)`` for every non-empty set of
-    points lying in exactly the regions ``label`` (indices into ``regions``), cells below
-    ``min_volume`` (cubic part units) dropped as slivers. Raises :class:`PlanError`
-    (``too_complex``) beyond ``max_cells`` cells."""
+    points lying in exactly the regions ``label`` (indices into ``regions``). Cells below
+    ``min_volume`` (cubic part units) or thinner than ``min_thickness`` (part units; 3 x
+    volume / surface area, the thickness of a slab) are dropped as slivers: where two regions'
+    boundaries coincide (a shared plane, a shared occluder edge) the booleans leave such
+    films. Raises :class:`PlanError` (``too_complex``) beyond ``max_cells`` cells."""
     cells: list[tuple[frozenset[int], manifold3d.Manifold]] = []
     seen_union = manifold3d.Manifold()
     for j, R in enumerate(regions):
@@ -421,13 +431,13 @@ def arrangement(regions: Sequence[manifold3d.Manifold], min_volume: float,
         new: list[tuple[frozenset[int], manifold3d.Manifold]] = []
         for label, C in cells:
             inter = C ^ R
-            if inter.volume() > min_volume:
+            if _solid_enough(inter, min_volume, min_thickness):
                 new.append((label | {j}, inter))
             rest = C - R
-            if rest.volume() > min_volume:
+            if _solid_enough(rest, min_volume, min_thickness):
                 new.append((label, rest))
         alone = R - seen_union
-        if alone.volume() > min_volume:
+        if _solid_enough(alone, min_volume, min_thickness):
             new.append((frozenset({j}), alone))
         seen_union = seen_union + R
         cells = new
@@ -462,6 +472,9 @@ class _Miss:
     region_samples: int = 0
     standoff_samples: int = 0
     sat: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (m, k) on region samples
+    #: proper subsets of the set seen together at some sample (regions), or whose constraints
+    #: held together at some sample of all the set's regions
+    subsets: set[frozenset[int]] = field(default_factory=set)
 
 
 class _Searcher:
@@ -477,13 +490,18 @@ class _Searcher:
         self.workspace = ws
         self.diag = ws.diagonal
 
-    def inside(self, S: Sequence[int], Q: np.ndarray) -> np.ndarray:
-        """(n,) bool: exactly in every region of ``S`` and within every target's standoff."""
-        ok = np.ones(len(Q), dtype=bool)
-        for j in S:
+    def standoff(self, S: Sequence[int], Q: np.ndarray) -> np.ndarray:
+        """(n, k) bool: point ``Q[i]`` within the standoff of target ``S[c]``."""
+        out = np.zeros((len(Q), len(S)), dtype=bool)
+        for c, j in enumerate(S):
             t = self.targets[j]
             d = np.linalg.norm(Q - t.centroid, axis=1)
-            ok &= (d >= t.size) & (d <= self.diag)
+            out[:, c] = (d >= t.size) & (d <= self.diag)
+        return out
+
+    def inside(self, S: Sequence[int], Q: np.ndarray) -> np.ndarray:
+        """(n,) bool: exactly in every region of ``S`` and within every target's standoff."""
+        ok = np.asarray(self.standoff(S, Q).all(axis=1))
         for j in S:
             idx = np.flatnonzero(ok)
             if len(idx) == 0:
@@ -522,20 +540,25 @@ class _Searcher:
             P = lo + g * (hi - lo)
             if len(comps) > 1:
                 P = P[winding_number(mesh, P) > 0.5]
-            region = np.ones(len(P), dtype=bool)
-            for j in S:
-                idx = np.flatnonzero(region)
-                region[idx] = self.plans[j].contains(P[idx])
-            within = region & self.inside(S, P)
-            miss.region_samples += int(region.sum())
-            miss.standoff_samples += int(within.sum())
-            Pw = P[within]
+            member = np.column_stack([self.plans[j].contains(P) for j in S])
+            miss.region_samples += int(member.all(axis=1).sum())
+            member &= self.standoff(S, P)
+            region = member.all(axis=1)
+            miss.standoff_samples += int(region.sum())
+            Pw = P[region]
             ev = set_constraints([self.targets[j] for j in S], self.camera, self.cons, Pw, aim,
                                  self.roll, self.unit_mm)
+            sat = np.ones((len(Pw), len(S)), dtype=bool)
             for name, e in ev.items():
                 prev = miss.sat.get(name)
-                sat = np.asarray(e["satisfied"])
-                miss.sat[name] = sat if prev is None else np.vstack([prev, sat])
+                miss.sat[name] = e["satisfied"] if prev is None else np.vstack([prev, e["satisfied"]])
+                sat &= e["satisfied"]
+            # the subsets of S seen (exactly) at the samples, and those whose constraints hold
+            # at the samples in all of S's regions: where to look when S itself has no view
+            for rows in (member, sat):
+                for row in np.unique(rows, axis=0) if len(rows) else []:
+                    if row.any() and not row.all():
+                        miss.subsets.add(frozenset(S[int(c)] for c in np.flatnonzero(row)))
             good = Pw[_all_satisfied(ev, len(Pw))]
             if len(good) == 0:
                 continue
@@ -694,7 +717,7 @@ def plan_coverage(
     t0 = time.perf_counter()
     min_volume = CELL_VOLUME * ws.volume
     solids = [_region_solid(p) for p in plans]
-    cells = arrangement(solids, min_volume)
+    cells = arrangement(solids, min_volume, CELL_THICKNESS * ws.diagonal)
     labels = maximal_labels([lb for lb, _ in cells])
     timings["arrangement"] = time.perf_counter() - t0
 
@@ -704,7 +727,8 @@ def plan_coverage(
     candidates: list[CoverageView] = []
     misses: dict[int, _Miss] = {}
     tried: set[frozenset[int]] = set()
-    queue: list[frozenset[int]] = list(labels)
+    # every target with a region is searched on its own unless a larger set's view sees it
+    queue: list[frozenset[int]] = list(labels) + [frozenset({j}) for j, r in enumerate(solids) if not r.is_empty()]
     searches = 0
     while queue:
         queue.sort(key=lambda s: (-len(s), sorted(s)))
@@ -725,7 +749,8 @@ def plan_coverage(
         else:
             if len(order) == 1:
                 misses[order[0]] = found
-            queue.extend(S - {j} for j in order if len(S) > 1)
+            sub = maximal_labels([u for u in found.subsets if u < S])
+            queue.extend(sub if sub else [S - {j} for j in order if len(S) > 1])
     timings["viewpoints"] = time.perf_counter() - t0
 
     report(0.9, "set cover")
