@@ -49,6 +49,7 @@ Seeing a set (documented decisions)
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -308,7 +309,7 @@ def set_constraints(
         out["max_angle"] = {"value": ang, "limit": lim, "slack": lim - ang, "satisfied": ang <= lim}
     if all(a == "max_angle" for a in act):
         return out
-    R = np.array([look_at(p, aim, roll) for p in P])[:, :3, :3]  # (n, 3, 3)
+    R = _look_at_rotations(P, aim, roll)  # (n, 3, 3)
     fov = np.zeros((n, k))
     res = np.zeros((n, k))
     dmin = np.zeros((n, k))
@@ -353,6 +354,21 @@ def set_constraints(
         out["depth_of_field"] = {"value": np.stack([dmin, dmax], axis=-1), "limit": [near, far],
                                  "slack": s, "satisfied": s >= 0}
     return {name: out[name] for name in act if name in out}
+
+
+def _look_at_rotations(P: np.ndarray, aim: np.ndarray, roll: float) -> np.ndarray:
+    """(n, 3, 3) the rotations of :func:`planner.camera.look_at` (default up hint) from the
+    camera centres ``P`` (n, 3) towards ``aim`` (3,), vectorised."""
+    z = aim[None] - P
+    z /= np.linalg.norm(z, axis=1)[:, None]
+    up = np.where((np.abs(z[:, 2]) > 0.999)[:, None], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+    up_perp = up - np.einsum("ij,ij->i", up, z)[:, None] * z
+    y0 = -up_perp / np.linalg.norm(up_perp, axis=1)[:, None]
+    x0 = np.cross(y0, z)
+    x0 /= np.linalg.norm(x0, axis=1)[:, None]
+    y0 = np.cross(z, x0)
+    c, s = math.cos(roll), math.sin(roll)
+    return np.stack([c * x0 + s * y0, -s * x0 + c * y0, z], axis=2)
 
 
 def _all_satisfied(ev: dict[str, dict[str, Any]], n: int) -> np.ndarray:
