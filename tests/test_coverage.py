@@ -283,3 +283,17 @@ def test_cli_cover_needs_targets(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 def test_glb_without_regions_is_smaller(figure9_cover) -> None:
     assert len(coverage_to_glb(figure9_cover, regions=False)) < len(coverage_to_glb(figure9_cover))
+
+
+def test_vectorised_poses_are_look_at() -> None:
+    from planner.camera import look_at
+    from planner.coverage import _look_at_rotations
+
+    rng = np.random.default_rng(1)
+    P = rng.uniform(-50, 50, (30, 3))
+    P[:3, :2] = 1e-3 * rng.random((3, 2))  # nearly straight above the aim: the other up hint
+    aim = np.array([0.0, 0.0, -80.0])
+    for roll in (0.0, 0.7):
+        R = _look_at_rotations(P, aim, roll)
+        for p, r in zip(P, R):
+            np.testing.assert_allclose(r, look_at(p, aim, roll)[:3, :3], atol=1e-14)
