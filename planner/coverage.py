@@ -445,10 +445,17 @@ def arrangement(regions: Sequence[manifold3d.Manifold], min_volume: float, min_t
         if R.is_empty():
             continue
         new: list[tuple[frozenset[int], manifold3d.Manifold]] = []
+        rb = np.array(R.bounding_box())
         for label, C in cells:
+            cb = np.array(C.bounding_box())
+            if np.any(cb[:3] > rb[3:]) or np.any(rb[:3] > cb[3:]):
+                new.append((label, C))  # boxes apart: the cell lies outside the region
+                continue
             inter = C ^ R
-            if _solid_enough(inter, min_volume, min_thickness):
-                new.append((label | {j}, inter))
+            if not _solid_enough(inter, min_volume, min_thickness):
+                new.append((label, C))  # at most a film of the region: the cell stays whole
+                continue
+            new.append((label | {j}, inter))
             rest = C - R
             if _solid_enough(rest, min_volume, min_thickness):
                 new.append((label, rest))

@@ -297,3 +297,22 @@ def test_vectorised_poses_are_look_at() -> None:
         R = _look_at_rotations(P, aim, roll)
         for p, r in zip(P, R):
             np.testing.assert_allclose(r, look_at(p, aim, roll)[:3, :3], atol=1e-14)
+
+
+def test_arrangement_of_boxes() -> None:
+    """Cells of three boxes, two overlapping by half: labels and volumes by hand."""
+    import manifold3d
+
+    from planner.coverage import arrangement, maximal_labels
+
+    def box(lo, hi):
+        return manifold3d.Manifold.cube(list(np.subtract(hi, lo))).translate(list(lo))
+
+    regions = [box((0, 0, 0), (2, 2, 2)), box((1, 0, 0), (3, 2, 2)), box((5, 5, 5), (6, 6, 6)),
+               manifold3d.Manifold()]
+    cells = arrangement(regions, 1e-9, 1e-6)
+    got = {tuple(sorted(lb)): c.volume() for lb, c in cells}
+    assert got.keys() == {(0,), (0, 1), (1,), (2,)}
+    for lb, vol in {(0,): 4.0, (0, 1): 4.0, (1,): 4.0, (2,): 1.0}.items():
+        assert got[lb] == pytest.approx(vol, rel=1e-12)
+    assert maximal_labels([lb for lb, _ in cells]) == [frozenset({0, 1}), frozenset({2})]
