@@ -316,3 +316,11 @@ def test_arrangement_of_boxes() -> None:
     for lb, vol in {(0,): 4.0, (0, 1): 4.0, (1,): 4.0, (2,): 1.0}.items():
         assert got[lb] == pytest.approx(vol, rel=1e-12)
     assert maximal_labels([lb for lb, _ in cells]) == [frozenset({0, 1}), frozenset({2})]
+
+
+def test_nothing_seeable_gives_no_views() -> None:
+    part, _, ws = scenes.figure9()
+    targets = [_face(part, (0, 0, 1), (50, 50.5, 5)), _face(part, (0, 0, -1), (50, 50, 0))]
+    cov = plan_coverage(part, targets, ws)
+    assert cov.views == [] and cov.status == "none"
+    assert [(u.target, u.reason) for u in cov.unseen] == [(0, "occluded"), (1, "not_in_front")]
