@@ -97,6 +97,14 @@ def _check_views(cov) -> None:
             assert _in_image(cov.camera, v.camera2object, np.vstack([t.polygon, *t.holes]))
             assert np.linalg.norm(v.position - t.centroid) >= t.size
             assert all(c["satisfied"] for c in v.constraints[str(j)].values())
+            cons = cov.constraints
+            if cons.max_angle_deg is not None:
+                d = (v.position - t.centroid) / np.linalg.norm(v.position - t.centroid)
+                assert np.degrees(np.arccos(np.clip(d @ t.normal, -1, 1))) <= cons.max_angle_deg
+            if cons.depth_of_field:
+                near, far = cov.camera.depth_of_field()
+                depth = (np.vstack([t.polygon, *t.holes]) - v.position) @ axis  # mm: the scenes are in mm
+                assert np.all(depth >= near) and np.all(depth <= far)
 
 
 def _brute_force_minimum(sets: list[list[int]], items: set[int]) -> int:
@@ -324,3 +332,13 @@ def test_nothing_seeable_gives_no_views() -> None:
     cov = plan_coverage(part, targets, ws)
     assert cov.views == [] and cov.status == "none"
     assert [(u.target, u.reason) for u in cov.unseen] == [(0, "occluded"), (1, "not_in_front")]
+
+
+def test_depth_of_field_and_angle_hold_for_every_target_of_a_view() -> None:
+    part, _, ws = scenes.figure9()
+    cons = {"depth_of_field": True, "max_angle_deg": 60.0}
+    cov = plan_coverage(part, _figure9_targets(part)[:5], ws, constraints=cons)
+    assert cov.constraints.depth_of_field and cov.constraints.fov_margin_px == 0.0
+    _check_views(cov)
+    items = {j for c in cov.candidates for j in c.targets}
+    assert len(cov.views) == _brute_force_minimum([c.targets for c in cov.candidates], items)
