@@ -410,8 +410,15 @@ def _merged(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 
 def _region_solid(plan: Plan) -> manifold3d.Manifold:
-    """The viewing region of a plan as one manifold3d solid (its components' union)."""
-    parts = [_mesh_manifold(c.mesh) for c in plan.components]
+    """The viewing region of a plan as one manifold3d solid (its components' union). A
+    component manifold3d refuses (a labelled cell touching itself at a vertex) enters as its
+    convex hull: the solids only say where to search, every viewpoint is tested exactly."""
+    parts = []
+    for c in plan.components:
+        m = _mesh_manifold(c.mesh)
+        if m.is_empty() and len(c.mesh.vertices) >= 4:
+            m = manifold3d.Manifold.hull_points(np.array(c.mesh.vertices, dtype=np.float64, order="C"))
+        parts.append(m)
     parts = [p for p in parts if not p.is_empty()]
     if not parts:
         return manifold3d.Manifold()
