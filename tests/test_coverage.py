@@ -356,3 +356,16 @@ def test_depth_of_field_and_angle_hold_for_every_target_of_a_view() -> None:
     for u in cov.unseen:
         assert u.reason == "constraints" and ["depth_of_field", "max_angle"] in u.conflicts
         assert u.satisfiable_alone == {"fov": True, "depth_of_field": True, "max_angle": True}
+
+
+def test_regions_manifold3d_refuses_enter_as_hulls(monkeypatch: pytest.MonkeyPatch) -> None:
+    """If no component converts, the hulls stand in: the views are still exact (oracle)."""
+    import manifold3d
+
+    import planner.coverage as coverage
+
+    monkeypatch.setattr(coverage, "_mesh_manifold", lambda mesh: manifold3d.Manifold())
+    part, _, ws = scenes.figure9()
+    cov = plan_coverage(part, _figure9_targets(part)[:3], ws)
+    _check_views(cov)
+    assert {j for v in cov.views for j in v.targets} == {0, 1, 2}
