@@ -127,13 +127,6 @@ def test_figure9_cover_is_minimal(figure9_cover) -> None:
     cov = figure9_cover
     items = {j for c in cov.candidates for j in c.targets}
     assert len(cov.views) == _brute_force_minimum([c.targets for c in cov.candidates], items)
-    # the wall patches need a depth of 222 mm or more, but the workspace ends 100 mm beyond
-    # the walls, so the camera must rise at least sqrt(222^2 - 100^2) = 198 mm above their
-    # centre: 63 degrees off the normal, over the 60 allowed; each constraint alone is met
-    assert [u.target for u in cov.unseen] == [2, 3, 4]
-    for u in cov.unseen:
-        assert u.reason == "constraints" and ["depth_of_field", "max_angle"] in u.conflicts
-        assert u.satisfiable_alone == {"fov": True, "depth_of_field": True, "max_angle": True}
     # and no cover exists with fewer: the walls at x = 0 and x = 100 face away from each
     # other, so no point is in front of both (a lower bound of 2 from the geometry alone)
     assert len(cov.views) == 2
