@@ -13,7 +13,13 @@ Scenes: Figure 9 with five seeable targets (the cube's top, a quadrant of it, th
 wall patches) and two that cannot be seen; a box with a target on each face (optimum 2);
 angle_block.STL with its 10 and 30 largest faces (workspace 12 x the part).
 
-    python benchmarks/bench_coverage.py [--grids 6,10,14] [--skip-30]
+    python benchmarks/bench_coverage.py [--grids 4,8,12] [--skip-30]
+
+Measured (2 shared cores under load 15): Figure 9, 2 views optimal in 1.5 s, the grids
+(4^3, 8^3, 12^3) see 2, 5, 5 of the 5 seeable targets with 1, 3, 3 views; the box, 2 views
+everywhere; angle_block 10 faces, 3 views in 30 s against 4 sampled; 30 faces, 4 views in
+180 s (regions 95 s, arrangement of 355 cells 52 s, viewpoints 33 s) against 4 views seeing
+26 of 30 (4^3), then 5 views (8^3, 12^3). The baseline missed an existing cover in 9 of 12 runs.
 """
 
 from __future__ import annotations
