@@ -29,6 +29,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
+from planner import subdivide
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
@@ -69,6 +70,8 @@ def plan_visibility(
     max_regions: int | None = None,
     decomposition: str = "trees",
     budget: Budget | None = None,
+    union: str = "clustered",
+    workers: int | None = None,
 ) -> Plan:
     """Compute the viewing region of ``target`` among the faces of ``part`` and of any extra
     ``occluders`` (fixtures), within ``workspace`` (default: :meth:`Workspace.around`).
@@ -82,6 +85,10 @@ def plan_visibility(
     per hole; and when a face with holes separates the target from the workspace, its
     windows, ``planner.windows``) or ``"pieces"`` (every occluding face split into convex
     pieces: the plain union; pruning needs the trees).
+    ``union`` is how the occluded regions are joined, once those inside another convex
+    region are dropped: ``"clustered"`` (k-means groups in this process) or
+    ``"subdivided"`` (a kd-tree of cells unioned apart, on ``workers`` processes, default
+    all cores: ``planner.subdivide``; slower on the parts measured so far).
     ``budget`` (``planner.budget.Budget``) limits the plan's wall time and memory; it is
     checked at every stage and between a stage's pieces. ``max_regions`` optionally caps the
     number of convex regions too (None: no cap).
@@ -96,14 +103,17 @@ def plan_visibility(
     Raises :class:`PlanError`: kind ``too_complex`` past the budget or ``max_regions``,
     ``bad_prune_depth`` for a depth below 1.
     """
+    if union not in ("subdivided", "clustered"):
+        raise PlanError(f"union must be 'subdivided' or 'clustered', got {union!r}", kind="bad_union")
     meter = (budget or Budget()).meter()
     args = (part, target, workspace, list(occluders), prune_depth, progress)
-    plan = _plan(*args, max_regions, decomposition, meter, silhouette=True)
+    joins = _Joins(union, workers)
+    plan = _plan(*args, max_regions, decomposition, meter, joins, silhouette=True)
     if plan.stats["cells_uncertain"] == 0:
         return plan
     try:
         again = _plan(*args, DEFAULT_MAX_REGIONS if max_regions is None else max_regions, decomposition, meter,
-                      silhouette=False)
+                      joins, silhouette=False)
     except PlanError as exc:
         if exc.kind != "too_complex":
             raise
@@ -125,6 +135,7 @@ def _plan(
     max_regions: int | None,
     decomposition: str,
     meter: Meter,
+    joins: _Joins,
     silhouette: bool,
 ) -> Plan:
     """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``."""
@@ -183,7 +194,8 @@ def _plan(
         assert front_node is not None  # a window plan has viewpoints in front of the target
         regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
     else:
-        occluded = _occluded_solid(by_piece, extra, front_box, target)
+        occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
+                                   lambda f, st: report(0.65 + 0.2 * f, st))
     occluded.volume()  # force evaluation for the timing
     timings["union"] = time.perf_counter() - t0
     meter.check("the union")
@@ -353,11 +365,27 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     return regions, by_piece, n_convex, bound
 
 
+@dataclass(frozen=True)
+class _Joins:
+    """How a plan joins its occluded regions: ``union`` ``"clustered"`` or ``"subdivided"``
+    (``planner.subdivide``) and the ``workers`` processes of the latter."""
+
+    union: str = "clustered"
+    workers: int | None = None
+
+
 def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Manifold],
-                    front_box: manifold3d.Manifold, target: Target) -> manifold3d.Manifold:
-    """The occluded region as one solid: the union of every target piece's regions (each
-    union built neighbours first) and of the ``extra`` solids, clipped to ``front_box``."""
-    per_piece = [union_nodes(nodes, target.centroid) for nodes in by_piece.values()]
+                    front_box: manifold3d.Manifold, target: Target, tol: float, joins: _Joins,
+                    report: ProgressFn) -> manifold3d.Manifold:
+    """The occluded region as one solid: the union of every target piece's regions and of
+    the ``extra`` solids, clipped to ``front_box``. Regions inside another convex region go
+    first (``planner.subdivide.without_contained``); the rest are joined neighbours first
+    (k-means clusters) or cell by cell (``joins``)."""
+    groups = subdivide.without_contained(list(by_piece.values()), tol)
+    if joins.union == "subdivided":
+        per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
+    else:
+        per_piece = [union_nodes(nodes, target.centroid) for nodes in groups if nodes]
     occluded = union(per_piece + extra) ^ front_box
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
     # lazy operand that nothing else holds into its parent's batch, which changes the

@@ -275,7 +275,7 @@ def _cmd_example(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cover_tour(cov, args: argparse.Namespace) -> tuple[dict, object | None]:  # noqa: ANN001
+def _cover_tour(cov: Any, args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
     """The robot tour of a coverage's views: each view solved for the robot (free roll), the
     reachable ones ordered for the least travel time, and their program."""
     import numpy as np
@@ -303,7 +303,7 @@ def _cover_tour(cov, args: argparse.Namespace) -> tuple[dict, object | None]:  #
         reach.append(ViewTarget(f"view_{k}", sol.joints))
         names.append(k)
         seed = sol.joints
-    out: dict = {"robot": robot.name, "object2world": o2w.tolist(), "camera2gripper": c2g.tolist(),
+    out: dict[str, Any] = {"robot": robot.name, "object2world": o2w.tolist(), "camera2gripper": c2g.tolist(),
                  "metres_per_part_unit": scale, "units_source": how, "unreachable": unreachable}
     if not reach:
         out.update(order=[], travel_time_s=0.0, given_order_travel_time_s=0.0, method=None,
@@ -371,7 +371,8 @@ def _cmd_cover(args: argparse.Namespace) -> int:
 class _TargetOrder(argparse.Action):
     """Collects --target-face and --target-polygon in the order given (dest ``target_order``)."""
 
-    def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001, ANN204
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
         items = list(getattr(namespace, "target_order", None) or [])
         items.append(("face" if option_string == "--target-face" else "polygon", values))
         namespace.target_order = items

@@ -25,7 +25,7 @@ LAYERS: list[list[str]] = [
     ["part"],
     ["target", "workspace", "trees", "silhouette", "windows"],
     ["scenes"],
-    ["booleans"],
+    ["booleans", "subdivide"],
     ["csg"],
     ["winding"],
     ["faces"],
