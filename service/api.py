@@ -35,6 +35,7 @@ from service.archives import ExpansionLimits
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.docs import install_docs
+from service.viewer import install_viewer
 from service.events import events_router
 from service.executor import Executor, LocalProcessExecutor
 from service.isolation import ChildFailure, Isolator
@@ -408,6 +409,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         docs_url=None, redoc_url=None,  # served from the package by install_docs (issue 18)
     )
     install_docs(app)
+    install_viewer(app)  # /viewer/ (issue 15)
     app.state.visplan = state
     install(app)
     app.add_middleware(_BodyLimit, upload_limit=settings.max_upload_bytes)

@@ -1,0 +1,365 @@
+// The 3-D view of the visplan viewer: the part (picked by planar face), the workspace box,
+// and a plan's regions and viewpoint frusta from regions.glb. Geometry arrives in glTF
+// frame (metres, Y up); the part's own frame (its units, Z up) is mapped with the
+// conversion matrix the server writes into the GLB's scene extras.
+import * as THREE from "three";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+
+// Okabe-Ito colours: told apart with every common colour-vision deficiency.
+export const COLOURS = {
+  part: 0xb8b8b8,
+  hover: 0x56b4e9,        // sky blue
+  target: 0xf0e442,       // yellow
+  visible: 0x0072b2,      // blue: where the camera may go
+  occluded: 0xe69f00,     // orange: where the target is hidden
+  occluder: 0x999999,
+  frustum: 0xcc79a7,      // reddish purple
+  selected: 0x000000,
+  workspace: 0x009e73,    // bluish green
+};
+
+const FACE_ATTRIBUTE = "_face_id";  // GLTFLoader lower-cases the GLB's _FACE_ID
+
+function parseGlb(buffer) {
+  return new Promise((resolve, reject) => {
+    new GLTFLoader().parse(buffer, "", resolve, (e) => reject(new Error(
+      `the server's GLB could not be read: ${e && e.message ? e.message : e}`)));
+  });
+}
+
+function disposeTree(obj) {
+  obj.traverse((o) => {
+    if (o.geometry) o.geometry.dispose();
+    if (o.material) [].concat(o.material).forEach((m) => m.dispose());
+  });
+}
+
+export class SceneView {
+  constructor(container) {
+    this.container = container;
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(window.devicePixelRatio || 1);
+    this.renderer.setClearColor(0xf4f4f2);
+    container.appendChild(this.renderer.domElement);
+    this.renderer.domElement.setAttribute("aria-label",
+      "3-D view of the part; drag to orbit, wheel to zoom, click a face to make it the target");
+    this.scene = new THREE.Scene();
+    this.camera = new THREE.PerspectiveCamera(40, 1, 0.0001, 100);
+    this.camera.position.set(0.3, 0.3, 0.3);
+    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
+    this.controls.addEventListener("change", () => this.render());
+    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x808080, 2.0));
+    const sun = new THREE.DirectionalLight(0xffffff, 1.5);
+    sun.position.set(1, 2, 1.5);
+    this.scene.add(sun);
+    this.raycaster = new THREE.Raycaster();
+    this.part = null;          // THREE.Mesh of the part (with the face id attribute)
+    this.faceTriangles = null; // Map face id -> [triangle indices]
+    this.partToGltf = new THREE.Matrix4();
+    this.overlays = {};        // hover / target highlight meshes
+    this.workspaceBox = null;
+    this.result = null;        // THREE.Group of regions.glb nodes
+    this.viewpoints = new Map(); // id -> Object3D
+    this.selectedViewpoint = null;
+    this.renderPending = false;
+    new ResizeObserver(() => this.resize()).observe(container);
+    this.resize();
+  }
+
+  resize() {
+    const w = Math.max(this.container.clientWidth, 1);
+    const h = Math.max(this.container.clientHeight, 1);
+    this.renderer.setSize(w, h, false);
+    this.renderer.domElement.style.width = "100%";
+    this.renderer.domElement.style.height = "100%";
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+    this.render();
+  }
+
+  render() {
+    if (this.renderPending) return;
+    this.renderPending = true;
+    requestAnimationFrame(() => {
+      this.renderPending = false;
+      this.renderer.render(this.scene, this.camera);
+    });
+  }
+
+  // ------------------------------------------------------------------------- the part
+  async loadPart(buffer) {
+    const gltf = await parseGlb(buffer);
+    let mesh = null;
+    gltf.scene.traverse((o) => { if (o.isMesh && !mesh) mesh = o; });
+    if (!mesh) throw new Error("the part's GLB has no mesh");
+    const attr = mesh.geometry.getAttribute(FACE_ATTRIBUTE);
+    if (!attr) throw new Error("the part's GLB has no _FACE_ID attribute");
+    this.clearPart();
+    this.clearResult();
+    const conv = gltf.scene.userData?.conversion?.part_to_gltf;
+    this.partToGltf = new THREE.Matrix4();
+    if (conv) this.partToGltf.set(...conv.flat());
+    this.metresPerUnit = gltf.scene.userData?.conversion?.metres_per_part_unit ?? 1;
+    mesh.updateWorldMatrix(true, false);
+    mesh.geometry.applyMatrix4(mesh.matrixWorld);
+    mesh.removeFromParent();
+    mesh.position.set(0, 0, 0); mesh.rotation.set(0, 0, 0); mesh.scale.set(1, 1, 1);
+    mesh.updateMatrix();
+    mesh.material = new THREE.MeshStandardMaterial({
+      color: COLOURS.part, metalness: 0.1, roughness: 0.8, side: THREE.DoubleSide,
+      polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1 });
+    mesh.name = "part";
+    const index = mesh.geometry.index;
+    const faces = new Map();
+    const triCount = index ? index.count / 3 : attr.count / 3;
+    for (let t = 0; t < triCount; t++) {
+      const v = index ? index.getX(3 * t) : 3 * t;
+      const id = Math.round(attr.getX(v));
+      if (!faces.has(id)) faces.set(id, []);
+      faces.get(id).push(t);
+    }
+    this.part = mesh;
+    this.faceTriangles = faces;
+    this.scene.add(mesh);
+    this.frame();
+    return { faceCount: faces.size, triangles: triCount };
+  }
+
+  clearPart() {
+    for (const key of Object.keys(this.overlays)) this.setOverlay(key, null);
+    if (this.part) { this.scene.remove(this.part); disposeTree(this.part); }
+    this.part = null;
+    this.faceTriangles = null;
+  }
+
+  // A box of the part in glTF frame.
+  partBox() {
+    const box = new THREE.Box3();
+    if (this.part) box.setFromObject(this.part);
+    return box;
+  }
+
+  frame(direction = new THREE.Vector3(1, 0.9, 1.3)) {
+    const box = this.partBox();
+    if (box.isEmpty()) return;
+    const centre = box.getCenter(new THREE.Vector3());
+    const radius = box.getSize(new THREE.Vector3()).length() / 2;
+    const dist = radius / Math.sin(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 1.1;
+    this.camera.near = dist / 1000;
+    this.camera.far = dist * 100;
+    this.camera.updateProjectionMatrix();
+    this.camera.position.copy(centre).addScaledVector(direction.clone().normalize(), dist);
+    // looking straight down, the default up (Y) is parallel to the view: use the part's -Y
+    if (Math.abs(direction.clone().normalize().y) > 0.999) this.camera.up.set(0, 0, -1);
+    else this.camera.up.set(0, 1, 0);
+    this.controls.target.copy(centre);
+    this.controls.update();
+    this.render();
+  }
+
+  // Look along a direction given in the part's frame (e.g. [0, 0, -1]: from above).
+  viewAlong(partDirection) {
+    const d = new THREE.Vector3(...partDirection).transformDirection(this.partToGltf);
+    this.frame(d.negate());
+  }
+
+  // The planar face under a pixel (client coordinates), or null.
+  faceAt(clientX, clientY) {
+    if (!this.part) return null;
+    const hit = this.intersect(clientX, clientY, [this.part])[0];
+    if (!hit) return null;
+    const attr = this.part.geometry.getAttribute(FACE_ATTRIBUTE);
+    return Math.round(attr.getX(hit.face.a));
+  }
+
+  intersect(clientX, clientY, objects) {
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    const ndc = new THREE.Vector2(((clientX - rect.left) / rect.width) * 2 - 1,
+      -((clientY - rect.top) / rect.height) * 2 + 1);
+    this.raycaster.setFromCamera(ndc, this.camera);
+    return this.raycaster.intersectObjects(objects.filter((o) => o && o.visible), true);
+  }
+
+  // Highlight a face (kind "hover" or "target"); null removes it.
+  setOverlay(kind, faceId) {
+    const old = this.overlays[kind];
+    if (old) { this.scene.remove(old); disposeTree(old); delete this.overlays[kind]; }
+    if (faceId === null || faceId === undefined || !this.part) { this.render(); return; }
+    const tris = this.faceTriangles.get(faceId);
+    if (!tris) { this.render(); return; }
+    const src = this.part.geometry;
+    const pos = src.getAttribute("position");
+    const index = src.index;
+    const out = new Float32Array(tris.length * 9);
+    let k = 0;
+    for (const t of tris) {
+      for (let j = 0; j < 3; j++) {
+        const v = index ? index.getX(3 * t + j) : 3 * t + j;
+        out[k++] = pos.getX(v); out[k++] = pos.getY(v); out[k++] = pos.getZ(v);
+      }
+    }
+    const geom = new THREE.BufferGeometry();
+    geom.setAttribute("position", new THREE.BufferAttribute(out, 3));
+    const mat = new THREE.MeshBasicMaterial({
+      color: kind === "target" ? COLOURS.target : COLOURS.hover, side: THREE.DoubleSide,
+      transparent: kind === "hover", opacity: kind === "hover" ? 0.8 : 1,
+      polygonOffset: true, polygonOffsetFactor: kind === "target" ? -2 : -3,
+      polygonOffsetUnits: kind === "target" ? -2 : -3, depthWrite: false });
+    const mesh = new THREE.Mesh(geom, mat);
+    mesh.name = kind === "target" ? "target-face" : "hover-face";
+    mesh.renderOrder = kind === "target" ? 2 : 3;
+    this.overlays[kind] = mesh;
+    this.scene.add(mesh);
+    this.render();
+  }
+
+  setPartSeeThrough(on) {
+    if (!this.part) return;
+    const m = this.part.material;
+    m.transparent = on;
+    m.opacity = on ? 0.25 : 1;
+    m.depthWrite = !on;
+    m.needsUpdate = true;
+    if (this.result) {
+      const regionPart = this.result.getObjectByName("occluders");
+      if (regionPart) regionPart.traverse((o) => {
+        if (o.material) { o.material.transparent = on; o.material.opacity = on ? 0.25 : 1; }
+      });
+    }
+    this.render();
+  }
+
+  // ---------------------------------------------------------------------- workspace
+  setWorkspace(min, max) {
+    if (this.workspaceBox) { this.scene.remove(this.workspaceBox); disposeTree(this.workspaceBox); }
+    this.workspaceBox = null;
+    if (!min || !max || min.some((v, i) => !(v < max[i]))) { this.render(); return; }
+    const box = new THREE.Box3(new THREE.Vector3(...min), new THREE.Vector3(...max))
+      .applyMatrix4(this.partToGltf);
+    this.workspaceBox = new THREE.Box3Helper(box, COLOURS.workspace);
+    this.workspaceBox.name = "workspace";
+    this.scene.add(this.workspaceBox);
+    this.render();
+  }
+
+  // ------------------------------------------------------------------------- results
+  async loadResult(buffer, viewpointIds) {
+    const gltf = await parseGlb(buffer);
+    this.clearResult();
+    const group = new THREE.Group();
+    group.name = "result";
+    const wanted = new Set(viewpointIds);
+    const occluders = new THREE.Group();
+    occluders.name = "occluders";
+    const nodes = [];
+    gltf.scene.traverse((o) => { if (o !== gltf.scene && o.parent === gltf.scene) nodes.push(o); });
+    for (const node of nodes) {
+      node.removeFromParent();
+      const name = node.name;
+      if (name === "part") { disposeTree(node); continue; }  // the picked part is shown
+      if (wanted.has(name)) {
+        this.styleFrustum(node, false);
+        this.viewpoints.set(name, node);
+        group.add(node);
+      } else if (name === "visible_region" || name === "occluded_region") {
+        const colour = name === "visible_region" ? COLOURS.visible : COLOURS.occluded;
+        node.traverse((o) => {
+          if (!o.isMesh) return;
+          o.material = new THREE.MeshStandardMaterial({
+            color: colour, transparent: true, opacity: name === "visible_region" ? 0.35 : 0.3,
+            depthWrite: false, side: THREE.DoubleSide, roughness: 0.9 });
+          o.renderOrder = 4;
+        });
+        group.add(node);
+      } else if (name === "target") {
+        node.traverse((o) => {
+          if (o.isMesh) o.material = new THREE.MeshBasicMaterial({
+            color: COLOURS.target, side: THREE.DoubleSide, polygonOffset: true,
+            polygonOffsetFactor: -2, polygonOffsetUnits: -2 });
+        });
+        group.add(node);
+      } else {
+        node.traverse((o) => {
+          if (o.isMesh) o.material = new THREE.MeshStandardMaterial({
+            color: COLOURS.occluder, side: THREE.DoubleSide, roughness: 0.8 });
+        });
+        occluders.add(node);
+      }
+    }
+    group.add(occluders);
+    this.result = group;
+    this.scene.add(group);
+    this.render();
+  }
+
+  styleFrustum(node, selected) {
+    node.traverse((o) => {
+      if (!o.isMesh) return;
+      if (o.material) o.material.dispose();
+      o.material = new THREE.MeshBasicMaterial({
+        color: selected ? COLOURS.selected : COLOURS.frustum, wireframe: !selected,
+        transparent: !selected, opacity: selected ? 0.9 : 1, side: THREE.DoubleSide });
+    });
+  }
+
+  clearResult() {
+    if (this.result) { this.scene.remove(this.result); disposeTree(this.result); }
+    this.result = null;
+    this.viewpoints = new Map();
+    this.selectedViewpoint = null;
+    this.render();
+  }
+
+  setShown(name, on) {
+    const obj = name === "viewpoints" ? [...this.viewpoints.values()]
+      : name === "workspace" ? [this.workspaceBox]
+      : [this.result?.getObjectByName(name)];
+    for (const o of obj) if (o) o.visible = on;
+    this.render();
+  }
+
+  viewpointAt(clientX, clientY) {
+    const hit = this.intersect(clientX, clientY, [...this.viewpoints.values()])[0];
+    if (!hit) return null;
+    let o = hit.object;
+    while (o && !this.viewpoints.has(o.name)) o = o.parent;
+    return o ? o.name : null;
+  }
+
+  selectViewpoint(id) {
+    if (this.selectedViewpoint) {
+      const old = this.viewpoints.get(this.selectedViewpoint);
+      if (old) this.styleFrustum(old, false);
+    }
+    this.selectedViewpoint = id;
+    const node = id ? this.viewpoints.get(id) : null;
+    if (node) this.styleFrustum(node, true);
+    this.render();
+  }
+
+  // -------------------------------------------------------------------- for tests/tools
+  sceneNames() {
+    const names = [];
+    this.scene.traverse((o) => { if (o.name) names.push(o.name); });
+    return names;
+  }
+
+  // Client pixel of a point given in the part's frame, or null when behind the camera.
+  project(partPoint) {
+    const p = new THREE.Vector3(...partPoint).applyMatrix4(this.partToGltf).project(this.camera);
+    if (p.z > 1 || p.z < -1) return null;
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    return { x: rect.left + (p.x + 1) / 2 * rect.width, y: rect.top + (1 - p.y) / 2 * rect.height };
+  }
+
+  // Client pixel of a viewpoint frustum's centre (its node origin lies at the camera).
+  viewpointPixel(id) {
+    const node = this.viewpoints.get(id);
+    if (!node) return null;
+    const box = new THREE.Box3().setFromObject(node);
+    const p = box.getCenter(new THREE.Vector3()).project(this.camera);
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    return { x: rect.left + (p.x + 1) / 2 * rect.width, y: rect.top + (1 - p.y) / 2 * rect.height };
+  }
+}

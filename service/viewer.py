@@ -1,0 +1,74 @@
+"""The web viewer (issue 15): ``/viewer/`` serves a page that uploads a part, picks the
+target face on it, edits the workspace, submits a plan and follows it over the event stream
+(``GET /v1/plans/{id}/events``), and shows the regions, viewpoints, images and robot
+reachability of the result; ``/viewer/plans/{id}`` opens a plan directly.
+
+The page is static files shipped in the package (``service/static/viewer/``: HTML, ES
+modules, CSS) and three.js vendored from its npm package by ``tools/vendor_viewer_assets.py``
+(``vendor/three/``, with its licence and ``SOURCES.txt``). Nothing is loaded from outside the
+server and nothing is built at install time. The HTML is the only file not served as it is:
+``__VISPLAN_ROOT__`` in it becomes the request's root path, so that the import map and the
+API calls work behind a proxy prefix and from the deep-link URL.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+#: The page's files (inside the installed package).
+VIEWER_DIR = Path(__file__).resolve().parent / "static" / "viewer"
+VIEWER_URL = "/viewer"
+#: Where the page's scripts, styles and the vendored three.js are served.
+ASSETS_URL = "/viewer/static"
+ROOT_PLACEHOLDER = "__VISPLAN_ROOT__"
+
+#: Files the page cannot work without (relative to :data:`VIEWER_DIR`).
+REQUIRED = ["index.html", "viewer.css", "main.js", "api.js", "scene.js",
+            "vendor/three/build/three.module.js", "vendor/three/build/three.core.js",
+            "vendor/three/examples/jsm/loaders/GLTFLoader.js",
+            "vendor/three/examples/jsm/controls/OrbitControls.js",
+            "vendor/three/LICENSE"]
+
+
+def _missing() -> list[str]:
+    return [name for name in REQUIRED if not (VIEWER_DIR / name).is_file()]
+
+
+def install_viewer(app: FastAPI) -> None:
+    """Add ``/viewer/``, ``/viewer/plans/{plan_id}`` (the same page, which opens that plan)
+    and the page's assets at ``/viewer/static/`` to ``app``.
+
+    Raises RuntimeError when a file of the page is missing from the package (a broken
+    install), rather than serving a page that cannot start.
+    """
+    missing = _missing()
+    if missing:
+        raise RuntimeError(f"the viewer files {', '.join(missing)} are missing from "
+                           f"{VIEWER_DIR}; reinstall visplan")
+    template = (VIEWER_DIR / "index.html").read_text(encoding="utf-8")
+    app.mount(ASSETS_URL, StaticFiles(directory=VIEWER_DIR), name="viewer-assets")
+
+    def page(request: Request) -> HTMLResponse:
+        root = str(request.scope.get("root_path", "")).rstrip("/")
+        return HTMLResponse(template.replace(ROOT_PLACEHOLDER, root),
+                            headers={"Cache-Control": "no-cache"})
+
+    @app.get(VIEWER_URL, include_in_schema=False)
+    def viewer_redirect(request: Request) -> RedirectResponse:
+        """``/viewer`` → ``/viewer/``."""
+        root = str(request.scope.get("root_path", "")).rstrip("/")
+        return RedirectResponse(f"{root}{VIEWER_URL}/", status_code=307)
+
+    @app.get(VIEWER_URL + "/", include_in_schema=False)
+    def viewer_page(request: Request) -> HTMLResponse:
+        """The viewer: upload a part, pick the target, plan, look at the result."""
+        return page(request)
+
+    @app.get(VIEWER_URL + "/plans/{plan_id}", include_in_schema=False)
+    def viewer_plan(plan_id: str, request: Request) -> HTMLResponse:
+        """The viewer opening plan ``plan_id`` (the page reads the id from its URL)."""
+        return page(request)
