@@ -183,7 +183,9 @@ def check_result(page: Page, server: ServerProcess, plan_id: str, prefix: str,
     # click a viewpoint's frustum in the 3-D view
     vid = vids[0]
     pixel = page.evaluate("(v) => window.visplanViewer.viewpointPixel(v)", vid)
-    assert pixel is not None
+    box = page.locator("#view canvas").bounding_box()
+    assert box and box["x"] < pixel["x"] < box["x"] + box["width"], (pixel, box)
+    assert box["y"] < pixel["y"] < box["y"] + box["height"], (pixel, box)
     page.mouse.click(pixel["x"], pixel["y"])
     assert viewer(page, "selectedViewpoint()") == vid
     wait_state(page)

@@ -140,8 +140,15 @@ export class SceneView {
     return box;
   }
 
-  frame(direction = new THREE.Vector3(1, 0.9, 1.3)) {
+  // The part and, with a result, its viewpoints: what the camera frames.
+  frameBox() {
     const box = this.partBox();
+    for (const node of this.viewpoints.values()) box.expandByObject(node);
+    return box;
+  }
+
+  frame(direction = new THREE.Vector3(1, 0.9, 1.3)) {
+    const box = this.frameBox();
     if (box.isEmpty()) return;
     const centre = box.getCenter(new THREE.Vector3());
     const radius = box.getSize(new THREE.Vector3()).length() / 2;
@@ -290,7 +297,7 @@ export class SceneView {
     group.add(occluders);
     this.result = group;
     this.scene.add(group);
-    this.render();
+    this.frame();
   }
 
   styleFrustum(node, selected) {
