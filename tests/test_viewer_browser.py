@@ -15,6 +15,7 @@ link ``/viewer/plans/{id}``. Screenshots of each state go to ``out/test-artifact
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -292,9 +293,7 @@ def test_deep_link_opens_a_finished_plan(server: ServerProcess, figure9: Any,
             if http.get(f"/v1/plans/{plan['id']}").json()["status"] in (
                     "succeeded", "failed", "canceled"):
                 break
-            page_wait = 0.1
-            import time
-            time.sleep(page_wait)
+            time.sleep(0.1)
     page, watch = watched
     page.goto(f"{server.url}/viewer/plans/{plan['id']}")
     wait_state(page)

@@ -305,8 +305,9 @@ export class SceneView {
       if (!o.isMesh) return;
       if (o.material) o.material.dispose();
       o.material = new THREE.MeshBasicMaterial({
-        color: selected ? COLOURS.selected : COLOURS.frustum, wireframe: !selected,
-        transparent: !selected, opacity: selected ? 0.9 : 1, side: THREE.DoubleSide });
+        color: selected ? COLOURS.selected : COLOURS.frustum, transparent: true,
+        opacity: selected ? 0.95 : 0.8, side: THREE.DoubleSide, depthTest: true });
+      o.renderOrder = 5;
     });
   }
 
@@ -360,13 +361,33 @@ export class SceneView {
     return { x: rect.left + (p.x + 1) / 2 * rect.width, y: rect.top + (1 - p.y) / 2 * rect.height };
   }
 
-  // Client pixel of a viewpoint frustum's centre (its node origin lies at the camera).
+  // A client pixel where a click selects this viewpoint's frustum (it is the nearest
+  // frustum there), or null when none is: tried at points inside each of its triangles.
   viewpointPixel(id) {
     const node = this.viewpoints.get(id);
     if (!node) return null;
-    const box = new THREE.Box3().setFromObject(node);
-    const p = box.getCenter(new THREE.Vector3()).project(this.camera);
     const rect = this.renderer.domElement.getBoundingClientRect();
-    return { x: rect.left + (p.x + 1) / 2 * rect.width, y: rect.top + (1 - p.y) / 2 * rect.height };
+    const candidates = [];
+    node.updateWorldMatrix(true, true);
+    node.traverse((o) => {
+      if (!o.isMesh) return;
+      const pos = o.geometry.getAttribute("position");
+      const index = o.geometry.index;
+      const n = index ? index.count : pos.count;
+      const v = [new THREE.Vector3(), new THREE.Vector3(), new THREE.Vector3()];
+      for (let t = 0; t < n; t += 3) {
+        for (let j = 0; j < 3; j++) {
+          v[j].fromBufferAttribute(pos, index ? index.getX(t + j) : t + j).applyMatrix4(o.matrixWorld);
+        }
+        for (const w of [[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) {
+          const p = new THREE.Vector3().addScaledVector(v[0], w[0]).addScaledVector(v[1], w[1])
+            .addScaledVector(v[2], w[2]).divideScalar(w[0] + w[1] + w[2]).project(this.camera);
+          candidates.push({ x: rect.left + (p.x + 1) / 2 * rect.width,
+            y: rect.top + (1 - p.y) / 2 * rect.height });
+        }
+      }
+    });
+    return candidates.find((c) => c.x > rect.left && c.x < rect.right && c.y > rect.top &&
+      c.y < rect.bottom && this.viewpointAt(c.x, c.y) === id) || null;
   }
 }
