@@ -176,9 +176,14 @@ def check_result(page: Page, server: ServerProcess, plan_id: str, prefix: str,
     rows = page.locator("#components tbody tr")
     assert rows.count() == len(result["visible_region"]["components"])
     assert "mm³" in page.locator("#volumes").inner_text()
-    # the occluded region starts hidden; the toggle shows it
+    # the occluded region starts hidden; the toggles show it and make the part see-through
+    assert page.evaluate("window.visplanViewer.isShown('visible_region')") is True
+    assert page.evaluate("window.visplanViewer.isShown('occluded_region')") is False
+    assert viewer(page, "partOpacity()") == 1
     page.locator("#show-occluded").check()
     page.locator("#see-through").check()
+    assert page.evaluate("window.visplanViewer.isShown('occluded_region')") is True
+    assert viewer(page, "partOpacity()") < 0.5
     screenshot(page, f"{prefix}-result.png")
 
     # click a viewpoint's frustum in the 3-D view
@@ -312,3 +317,56 @@ def test_unknown_plan_link_is_an_error(server: ServerProcess,
     screenshot(page, "viewer-error.png")
     watch.errors = [e for e in watch.errors if "404" not in e]
     assert_local_only(watch, server)
+
+
+@pytest.fixture(scope="module")
+def slow_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    """Every job waits 30 s (reporting progress) before planning: time to cancel it."""
+    with ServerProcess(tmp_path_factory.mktemp("viewer-slow") / "data", workers=1,
+                       env={"VISPLAN_DEBUG_JOB_DELAY": "30"}) as srv:
+        yield srv
+
+
+def test_keyboard_only_pick_and_cancel(slow_server: ServerProcess, figure9: Any,
+                                       watched: tuple[Page, PageWatch]) -> None:
+    """Without the mouse: Tab to the drop zone, Enter opens the file chooser, the face id is
+    typed; the plan is submitted with Enter on the focused button and canceled the same
+    way while the stream reports it running; the stream's last event is 'canceled'."""
+    path, face, _ = figure9
+    page, watch = watched
+    page.goto(slow_server.url + "/viewer/")
+    wait_state(page)
+    page.locator("#units").select_option("mm")
+    for _ in range(20):
+        page.keyboard.press("Tab")
+        if page.evaluate("document.activeElement.id") == "drop":
+            break
+    assert page.evaluate("document.activeElement.id") == "drop"
+    with page.expect_file_chooser() as chooser:
+        page.keyboard.press("Enter")
+    chooser.value.set_files(str(path))
+    wait_state(page)
+    page.locator("#face-id").focus()
+    page.keyboard.type(str(face))
+    page.keyboard.press("Tab")  # change event
+    assert viewer(page, "targetFace()") == face
+    assert "target-face" in viewer(page, "sceneNames()")
+    page.locator("#submit").focus()
+    page.keyboard.press("Enter")
+    page.wait_for_function("() => window.visplanViewer.plan()?.status === 'running'",
+                           timeout=TIMEOUT_MS)
+    assert page.locator("#cancel").is_enabled()
+    screenshot(page, "viewer-running.png")
+    page.locator("#cancel").focus()
+    page.keyboard.press("Enter")
+    page.wait_for_function("() => window.visplanViewer.plan()?.status === 'canceled'",
+                           timeout=TIMEOUT_MS)
+    wait_state(page)
+    events = viewer(page, "events()")
+    assert events[-1]["status"] == "canceled" and events[-1]["final"], events
+    assert "canceled" in page.locator("#status").inner_text()
+    assert page.locator("#result-section").is_hidden()
+    plan_id = viewer(page, "plan()")["id"]
+    status = httpx.get(f"{slow_server.url}/v1/plans/{plan_id}", timeout=30).json()
+    assert status["status"] == "canceled"
+    assert_local_only(watch, slow_server)

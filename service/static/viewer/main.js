@@ -471,6 +471,8 @@ async function start() {
 
 window.visplanViewer = Object.freeze({
   sceneNames: () => view.sceneNames(),
+  isShown: (name) => view.isShown(name),
+  partOpacity: () => view.partOpacity(),
   part: () => state.part && { ...state.part },
   targetFace: () => state.targetFace,
   hoverFace: () => state.hoverFace,

@@ -347,6 +347,16 @@ export class SceneView {
   }
 
   // -------------------------------------------------------------------- for tests/tools
+  // Is the named object drawn (it and its parents visible)? null when there is none.
+  isShown(name) {
+    let o = this.scene.getObjectByName(name);
+    if (!o) return null;
+    for (; o; o = o.parent) if (!o.visible) return false;
+    return true;
+  }
+
+  partOpacity() { return this.part ? (this.part.material.transparent ? this.part.material.opacity : 1) : null; }
+
   sceneNames() {
     const names = [];
     this.scene.traverse((o) => { if (o.name) names.push(o.name); });
