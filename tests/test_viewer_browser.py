@@ -185,6 +185,8 @@ def check_result(page: Page, server: ServerProcess, plan_id: str, prefix: str,
     assert page.evaluate("window.visplanViewer.isShown('occluded_region')") is True
     assert viewer(page, "partOpacity()") < 0.5
     screenshot(page, f"{prefix}-result.png")
+    page.locator("#show-occluded").uncheck()
+    assert page.evaluate("window.visplanViewer.isShown('occluded_region')") is False
 
     # click a viewpoint's frustum in the 3-D view
     vid = vids[0]
