@@ -282,8 +282,11 @@ def test_with_api_keys(keyed_server: ServerProcess, figure9: Any,
     assert events and all(a == f"Bearer {API_KEY}" for a in events), events
     after_key = sent[next(i for i, (u, a) in enumerate(sent) if a == f"Bearer {API_KEY}"):]
     assert all(a == f"Bearer {API_KEY}" for _, a in after_key), after_key
-    # the 401s of the probe without a key and of the wrong key are the console errors
-    # Chromium logs ("Failed to load resource"): answers of this server, nothing else
+    # the wrong key's 401 is the one console error Chromium logs ("Failed to load
+    # resource"): an answer of this server (the page learns that keys are on from
+    # /openapi.json, without a refused call)
+    refused = [e for e in watch.errors if "401" in e]
+    assert len(refused) == 1, watch.errors
     watch.errors = [e for e in watch.errors if "401" not in e]
     assert_local_only(watch, keyed_server)
 

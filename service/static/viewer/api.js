@@ -54,8 +54,16 @@ export class Api {
   async arrayBuffer(path) { return (await this.fetch(path)).arrayBuffer(); }
   async blob(path) { return (await this.fetch(path)).blob(); }
 
-  // Does the server want a key (and is ours good)? Any cheap /v1 call answers 401 if so.
+  // Does the server want a key, and is ours refused? Without a key the OpenAPI document
+  // says (operations declare Bearer security only when the server has keys on), so no call
+  // is made just to be refused; with one, a cheap /v1 call checks it.
   async needsKey() {
+    if (!this.key) {
+      const r = await fetch(this.url("/openapi.json"));
+      if (!r.ok) throw new ApiError(r.status, `GET /openapi.json: ${r.status} ${r.statusText}`);
+      const spec = await r.json();
+      return !!(spec.paths?.["/v1/robots"]?.get?.security || []).length;
+    }
     const r = await fetch(this.url("/v1/robots"), { headers: this.headers() });
     if (r.status === 401) return true;
     if (!r.ok) throw new ApiError(r.status, `GET /v1/robots: ${r.status} ${r.statusText}`);

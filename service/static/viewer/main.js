@@ -40,6 +40,7 @@ async function step(label, fn) {
   try {
     return await fn();
   } catch (e) {
+    if (e && e.name === "AbortError") return undefined;  // a newer step replaced this one
     if (e instanceof ApiError && e.status === 401) askKey("The key was refused (401).");
     failed = true;
     setStatus(e.message || String(e), true);
@@ -468,6 +469,9 @@ async function start() {
     else setStatus("Drop a mesh file (or choose one) to start.");
   });
 }
+
+// Back / forward between /viewer/ and /viewer/plans/{id}: open what the address names.
+window.addEventListener("popstate", () => location.reload());
 
 window.visplanViewer = Object.freeze({
   sceneNames: () => view.sceneNames(),
