@@ -22,6 +22,7 @@ from typing import Any, Iterator
 import httpx
 import numpy as np
 import pytest
+import trimesh
 from playwright.sync_api import Page, sync_playwright
 
 import planner
@@ -297,7 +298,12 @@ def test_deep_link_opens_a_finished_plan(server: ServerProcess, figure9: Any,
     with httpx.Client(base_url=server.url, timeout=60) as http:
         part = http.post("/v1/parts?filename=figure9.stl&units=mm",
                          content=path.read_bytes()).json()
+        plate = trimesh.creation.box(extents=(20.0, 20.0, 4.0))
+        plate.apply_translation((80.0, 80.0, 90.0))
+        occluder = http.post("/v1/parts?filename=plate.stl&units=mm",
+                             content=bytes(plate.export(file_type="stl"))).json()
         plan = http.post("/v1/plans", json={"part_id": part["id"], "target": {"face_id": face},
+                                            "occluder_part_ids": [occluder["id"]],
                                             "viewpoints": True}).json()
         for _ in range(1200):
             if http.get(f"/v1/plans/{plan['id']}").json()["status"] in (
@@ -309,6 +315,8 @@ def test_deep_link_opens_a_finished_plan(server: ServerProcess, figure9: Any,
     wait_state(page)
     assert viewer(page, "plan()")["status"] == "succeeded"
     assert viewer(page, "targetFace()") == face
+    assert viewer(page, "occluders()") == [occluder["id"]]
+    assert f"occluder-{occluder['id']}" in viewer(page, "sceneNames()")
     check_result(page, server, plan["id"], "viewer-deep-link", {})
     assert_local_only(watch, server)
 
@@ -356,6 +364,25 @@ def test_keyboard_only_pick_and_cancel(slow_server: ServerProcess, figure9: Any,
     page.keyboard.press("Tab")  # change event
     assert viewer(page, "targetFace()") == face
     assert "target-face" in viewer(page, "sceneNames()")
+    # two occluder parts (plates over the enclosure) added with the keyboard, one removed
+    occluder_ids = []
+    for k, corner in enumerate(((70.0, 70.0, 90.0), (-30.0, -30.0, 90.0))):
+        plate = trimesh.creation.box(extents=(20.0, 20.0, 4.0))
+        plate.apply_translation(corner)
+        file = path.parent / f"plate{k}.stl"
+        file.write_bytes(bytes(plate.export(file_type="stl")))
+        page.locator("#add-occluder").focus()
+        with page.expect_file_chooser() as chooser:
+            page.keyboard.press("Enter")
+        chooser.value.set_files(str(file))
+        wait_state(page)
+        occluder_ids = viewer(page, "occluders()")
+        assert len(occluder_ids) == k + 1
+        assert f"occluder-{occluder_ids[-1]}" in viewer(page, "sceneNames()")
+    page.locator(f"[data-occluder='{occluder_ids[0]}']").focus()
+    page.keyboard.press("Enter")
+    assert viewer(page, "occluders()") == occluder_ids[1:]
+    assert f"occluder-{occluder_ids[0]}" not in viewer(page, "sceneNames()")
     page.locator("#submit").focus()
     page.keyboard.press("Enter")
     page.wait_for_function("() => window.visplanViewer.plan()?.status === 'running'",
@@ -374,4 +401,6 @@ def test_keyboard_only_pick_and_cancel(slow_server: ServerProcess, figure9: Any,
     plan_id = viewer(page, "plan()")["id"]
     status = httpx.get(f"{slow_server.url}/v1/plans/{plan_id}", timeout=30).json()
     assert status["status"] == "canceled"
+    assert status["request"]["occluder_part_ids"] == occluder_ids[1:]
+    assert status["request"]["target"] == {"face_id": face}
     assert_local_only(watch, slow_server)

@@ -12,7 +12,7 @@ const api = new Api(root);
 const view = new SceneView($("#view"));
 
 const state = {
-  part: null, faces: new Map(), targetFace: null, hoverFace: null,
+  part: null, occluders: [], faces: new Map(), targetFace: null, hoverFace: null,
   plan: null, events: [], result: null, robot: null, robotError: null,
   selectedViewpoint: null, imageLoaded: null, abort: null,
 };
@@ -129,6 +129,9 @@ async function uploadFile(file) {
 async function showPart(part) {
   state.part = part;
   resetPlan();
+  state.occluders = [];
+  view.clearOccluders();
+  renderOccluders();
   const [glb, faces] = await Promise.all([api.arrayBuffer(`/v1/parts/${part.id}/mesh.glb`),
     api.allFaces(part.id)]);
   state.faces = new Map(faces.map((f) => [f.id, f]));
@@ -144,11 +147,52 @@ async function showPart(part) {
   document.querySelectorAll("[data-unit3]").forEach((e) => { e.textContent = `(${unitName()}³)`; });
   $("#face-id").disabled = false;
   $("#face-id").max = String(part.face_count - 1);
-  document.querySelectorAll("[data-view], #ws-fit, #workspace input").forEach((e) => {
+  document.querySelectorAll("[data-view], #ws-fit, #workspace input, #add-occluder").forEach((e) => {
     e.disabled = false;
   });
   setWorkspace(part.default_workspace);
   selectFace(null);
+}
+
+// ------------------------------------------------------------------------- occluders
+$("#add-occluder").addEventListener("click", () => $("#occluder-file").click());
+$("#occluder-file").addEventListener("change", () => {
+  const file = $("#occluder-file").files[0];
+  $("#occluder-file").value = "";
+  if (!file) return;
+  step(`Uploading the occluder ${file.name}…`, async () => {
+    const occ = await api.uploadPart(file, $("#units").value);
+    if (occ.id === state.part.id) throw new Error("That file is the part itself.");
+    await addOccluder(occ);
+    setStatus(`Occluder ${occ.id} added; it takes part in the next plan.`);
+  });
+});
+
+async function addOccluder(occ) {
+  await view.addOccluder(occ.id, await api.arrayBuffer(`/v1/parts/${occ.id}/mesh.glb`));
+  state.occluders = state.occluders.filter((o) => o.id !== occ.id).concat([occ]);
+  renderOccluders();
+}
+
+function renderOccluders() {
+  const list = $("#occluders");
+  list.replaceChildren();
+  for (const occ of state.occluders) {
+    const li = document.createElement("li");
+    li.textContent = `${occ.filename || occ.id} (${occ.triangle_count} triangles) `;
+    const b = document.createElement("button");
+    b.type = "button";
+    b.textContent = "Remove";
+    b.setAttribute("aria-label", `Remove occluder ${occ.filename || occ.id}`);
+    b.dataset.occluder = occ.id;
+    b.addEventListener("click", () => {
+      state.occluders = state.occluders.filter((o) => o.id !== occ.id);
+      view.removeOccluder(occ.id);
+      renderOccluders();
+    });
+    li.append(b);
+    list.append(li);
+  }
 }
 
 // ----------------------------------------------------------------------- target face
@@ -267,8 +311,10 @@ $("#submit").addEventListener("click", () => {
   const ws = readWorkspace();
   if (ws.error || state.targetFace === null) return;
   const body = { part_id: state.part.id, target: { face_id: state.targetFace },
-    workspace: { min: ws.min, max: ws.max }, viewpoints: $("#want-viewpoints").checked };
+    workspace: { min: ws.min, max: ws.max }, viewpoints: $("#want-viewpoints").checked,
+    occluder_part_ids: state.occluders.map((o) => o.id) };
   resetPlan();
+  state.planRequest = body;
   step("Submitting the plan…", async () => {
     const plan = await api.post("/v1/plans", body,
       { "Idempotency-Key": crypto.randomUUID ? crypto.randomUUID() : String(Math.random()) });
@@ -307,7 +353,9 @@ async function showResult(planId) {
     api.arrayBuffer(`/v1/plans/${planId}/regions.glb`)]);
   state.result = result;
   const vps = result.viewpoints || [];
-  await view.loadResult(glb, vps.map((v) => v.id));
+  const drawn = new Set((state.planRequest?.occluder_part_ids || []).map((id, k) =>
+    (state.occluders.some((o) => o.id === id) ? k : -1)).filter((k) => k >= 0));
+  await view.loadResult(glb, vps.map((v) => v.id), drawn);
   const u = result.units || unitName();
   const vis = result.visible_region, occ = result.occluded_region;
   fillDl($("#volumes"), [["viewing volume", `${fmt(vis.volume)} ${u}³`],
@@ -449,8 +497,16 @@ async function openPlan(planId) {
   });
   await showPart(part);
   const req = plan.request;
+  state.planRequest = req;
   if (req.target && req.target.face_id !== undefined && req.target.face_id !== null) selectFace(req.target.face_id);
   if (req.workspace) setWorkspace(req.workspace);
+  for (const id of req.occluder_part_ids || []) {
+    try {
+      await addOccluder(await api.json(`/v1/parts/${id}`));
+    } catch (e) {
+      if (!(e instanceof ApiError && e.status === 404)) throw e;  // deleted since: the result keeps it
+    }
+  }
   state.plan = { id: plan.id, status: plan.status, fraction: plan.progress.fraction,
     stage: plan.progress.stage };
   await followAndShow(planId);
@@ -478,6 +534,7 @@ window.visplanViewer = Object.freeze({
   isShown: (name) => view.isShown(name),
   partOpacity: () => view.partOpacity(),
   part: () => state.part && { ...state.part },
+  occluders: () => state.occluders.map((o) => o.id),
   targetFace: () => state.targetFace,
   hoverFace: () => state.hoverFace,
   plan: () => state.plan && { ...state.plan },

@@ -60,6 +60,9 @@ export class SceneView {
     this.overlays = {};        // hover / target highlight meshes
     this.workspaceBox = null;
     this.result = null;        // THREE.Group of regions.glb nodes
+    this.occluderParts = new THREE.Group();  // extra occluder parts, by "occluder-<id>"
+    this.occluderParts.name = "occluder-parts";
+    this.scene.add(this.occluderParts);
     this.viewpoints = new Map(); // id -> Object3D
     this.selectedViewpoint = null;
     this.renderPending = false;
@@ -110,6 +113,7 @@ export class SceneView {
       color: COLOURS.part, metalness: 0.1, roughness: 0.8, side: THREE.DoubleSide,
       polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1 });
     mesh.name = "part";
+    if (this.seeThrough) { mesh.material.transparent = true; mesh.material.opacity = 0.25; mesh.material.depthWrite = false; }
     const index = mesh.geometry.index;
     const faces = new Map();
     const triCount = index ? index.count / 3 : attr.count / 3;
@@ -131,6 +135,42 @@ export class SceneView {
     if (this.part) { this.scene.remove(this.part); disposeTree(this.part); }
     this.part = null;
     this.faceTriangles = null;
+  }
+
+  // An extra occluder part (its mesh.glb), drawn grey, not pickable.
+  async addOccluder(id, buffer) {
+    const gltf = await parseGlb(buffer);
+    const group = new THREE.Group();
+    group.name = `occluder-${id}`;
+    const meshes = [];
+    gltf.scene.updateMatrixWorld(true);
+    gltf.scene.traverse((o) => { if (o.isMesh) meshes.push(o); });
+    for (const m of meshes) {
+      m.geometry.applyMatrix4(m.matrixWorld);
+      m.removeFromParent();
+      m.position.set(0, 0, 0); m.rotation.set(0, 0, 0); m.scale.set(1, 1, 1);
+      m.material = new THREE.MeshStandardMaterial({ color: COLOURS.occluder,
+        side: THREE.DoubleSide, roughness: 0.8 });
+      group.add(m);
+    }
+    this.removeOccluder(id);
+    this.occluderParts.add(group);
+    this.applySeeThrough();
+    this.render();
+  }
+
+  removeOccluder(id) {
+    const old = this.occluderParts.getObjectByName(`occluder-${id}`);
+    if (old) { this.occluderParts.remove(old); disposeTree(old); }
+    this.render();
+  }
+
+  clearOccluders() {
+    for (const child of [...this.occluderParts.children]) {
+      this.occluderParts.remove(child);
+      disposeTree(child);
+    }
+    this.render();
   }
 
   // A box of the part in glTF frame.
@@ -222,19 +262,22 @@ export class SceneView {
   }
 
   setPartSeeThrough(on) {
-    if (!this.part) return;
-    const m = this.part.material;
-    m.transparent = on;
-    m.opacity = on ? 0.25 : 1;
-    m.depthWrite = !on;
-    m.needsUpdate = true;
-    if (this.result) {
-      const regionPart = this.result.getObjectByName("occluders");
-      if (regionPart) regionPart.traverse((o) => {
-        if (o.material) { o.material.transparent = on; o.material.opacity = on ? 0.25 : 1; }
-      });
-    }
+    this.seeThrough = on;
+    this.applySeeThrough();
     this.render();
+  }
+
+  // The part and the occluder parts opaque, or see-through.
+  applySeeThrough() {
+    const on = !!this.seeThrough;
+    const objects = [this.part, this.occluderParts].filter(Boolean);
+    for (const obj of objects) obj.traverse((o) => {
+      if (!o.isMesh) return;
+      o.material.transparent = on;
+      o.material.opacity = on ? 0.25 : 1;
+      o.material.depthWrite = !on;
+      o.material.needsUpdate = true;
+    });
   }
 
   // ---------------------------------------------------------------------- workspace
@@ -251,20 +294,22 @@ export class SceneView {
   }
 
   // ------------------------------------------------------------------------- results
-  async loadResult(buffer, viewpointIds) {
+  // regions.glb: the regions, the target and the viewpoint frusta; its occluder_<k> nodes
+  // are drawn only for k not in drawnOccluders (those are shown by addOccluder already).
+  async loadResult(buffer, viewpointIds, drawnOccluders = new Set()) {
     const gltf = await parseGlb(buffer);
     this.clearResult();
     const group = new THREE.Group();
     group.name = "result";
     const wanted = new Set(viewpointIds);
-    const occluders = new THREE.Group();
-    occluders.name = "occluders";
     const nodes = [];
     gltf.scene.traverse((o) => { if (o !== gltf.scene && o.parent === gltf.scene) nodes.push(o); });
     for (const node of nodes) {
       node.removeFromParent();
       const name = node.name;
-      if (name === "part") { disposeTree(node); continue; }  // the picked part is shown
+      // the picked part and the occluder parts (addOccluder) are already drawn
+      const k = name.startsWith("occluder_") ? Number(name.slice(9)) : null;
+      if (name === "part" || (k !== null && drawnOccluders.has(k))) { disposeTree(node); continue; }
       if (wanted.has(name)) {
         this.styleFrustum(node, false);
         this.viewpoints.set(name, node);
@@ -286,15 +331,17 @@ export class SceneView {
             polygonOffsetFactor: -2, polygonOffsetUnits: -2 });
         });
         group.add(node);
-      } else {
+      } else if (k !== null) {  // an occluder whose part is gone: the plan's copy
         node.traverse((o) => {
           if (o.isMesh) o.material = new THREE.MeshStandardMaterial({
             color: COLOURS.occluder, side: THREE.DoubleSide, roughness: 0.8 });
         });
-        occluders.add(node);
+        node.name = `occluder-plan-${k}`;
+        this.occluderParts.add(node);
+      } else {
+        disposeTree(node);  // nothing else is written today
       }
     }
-    group.add(occluders);
     this.result = group;
     this.scene.add(group);
     this.frame();
@@ -313,6 +360,9 @@ export class SceneView {
 
   clearResult() {
     if (this.result) { this.scene.remove(this.result); disposeTree(this.result); }
+    for (const c of [...this.occluderParts.children]) {
+      if (c.name.startsWith("occluder-plan-")) { this.occluderParts.remove(c); disposeTree(c); }
+    }
     this.result = null;
     this.viewpoints = new Map();
     this.selectedViewpoint = null;
