@@ -74,6 +74,11 @@ def browser() -> Iterator[Any]:
 def watched(browser: Any) -> Iterator[tuple[Page, PageWatch]]:
     page, watch = watched_page(browser, viewport={"width": 1400, "height": 900},
                                accept_downloads=True)
+    # Playwright turns file-chooser interception on, without waiting, when the first
+    # listener is added: a key press right after expect_file_chooser() could beat it and
+    # open a real (invisible) chooser. A listener from the start keeps it on.
+    page.on("filechooser", lambda chooser: None)
+    page.evaluate("1")  # a round trip: the interception request has been sent
     yield page, watch
     page.context.close()
 
@@ -92,6 +97,11 @@ def wait_state(page: Page, want: str = "ready", timeout: int = TIMEOUT_MS) -> No
     page.wait_for_function("() => document.body.dataset.state !== 'loading'", timeout=timeout)
     state = page.evaluate("document.body.dataset.state")
     assert state == want, f"page state {state}: {page.locator('#status').inner_text()}"
+
+
+def settle(page: Page) -> None:
+    """Let the page lay out and draw (two animation frames)."""
+    page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
 
 
 def viewer(page: Page, call: str) -> Any:
@@ -124,10 +134,12 @@ def upload_and_pick(page: Page, figure9: tuple[Path, int, np.ndarray], prefix: s
     screenshot(page, f"{prefix}-part.png")
 
     page.locator("[data-view=top]").click()
+    settle(page)
     pixel = page.evaluate("(p) => window.visplanViewer.project(p)", centroid.tolist())
     assert pixel is not None
     page.mouse.move(pixel["x"], pixel["y"])
-    assert viewer(page, "hoverFace()") == face  # set on pointermove
+    assert viewer(page, "hoverFace()") == face, (  # set on pointermove
+        pixel, page.locator("#view canvas").bounding_box(), page.locator("#status").inner_text())
     assert "hover-face" in viewer(page, "sceneNames()")
     page.mouse.click(pixel["x"], pixel["y"])
     assert viewer(page, "targetFace()") == face
@@ -265,6 +277,7 @@ def test_with_api_keys(keyed_server: ServerProcess, figure9: Any,
     wait_state(page)
     assert page.locator("#key-section").is_visible()
     assert page.evaluate("document.activeElement.id") == "key-input"  # focus is on the key
+    screenshot(page, "viewer-keys-ask.png")
     page.locator("#key-input").fill("wrong-key")
     page.locator("#key-input").press("Enter")
     wait_state(page, "error")
@@ -387,7 +400,8 @@ def test_keyboard_only_pick_and_cancel(slow_server: ServerProcess, figure9: Any,
     page.keyboard.press("Enter")
     page.wait_for_function("() => window.visplanViewer.plan()?.status === 'running'",
                            timeout=TIMEOUT_MS)
-    assert page.locator("#cancel").is_enabled()
+    assert page.locator("#cancel").is_enabled(), (viewer(page, "plan()"), viewer(page, "events()"),
+                                                  page.locator("#status").inner_text())
     screenshot(page, "viewer-running.png")
     page.locator("#cancel").focus()
     page.keyboard.press("Enter")
