@@ -15,6 +15,7 @@ from service.api.routes import events, operations, parts, plans, robots, viewpoi
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.docs import install_docs
+from service.viewer import install_viewer
 from service.executor import Executor, LocalProcessExecutor
 from service.isolation import ChildFailure, Isolator
 from service.metrics import Metrics
@@ -87,6 +88,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         docs_url=None, redoc_url=None,  # served from the package by install_docs (issue 18)
     )
     install_docs(app)
+    install_viewer(app)  # /viewer/ (issue 15)
     app.state.visplan = AppState(settings=settings, store=store,
                                  artifacts=ArtifactStore(settings.data_dir, store),
                                  executor=executor, metrics=metrics, isolator=isolator)
