@@ -707,9 +707,30 @@ class FixedFrame(BaseModel):
     """A fixed frame of the robot (flange, gripper centre point)."""
 
     model_config = ConfigDict(extra="allow")
+    joint: Optional[str] = Field(None, description="The fixed joint that places the frame "
+                                 "(as in the URDF).")
     parent: Optional[str] = None
     child: Optional[str] = None
     origin: Optional[Origin] = None
+    note: Optional[str] = None
+
+
+class ControllerInfo(BaseModel):
+    """A ros2_control controller of the robot and the joints it commands."""
+
+    model_config = ConfigDict(extra="allow")
+    name: str
+    joints: list[str]
+
+
+class RobotCameraInfo(BaseModel):
+    """The mounted camera's solids for collision checks: overrides of the planner's camera
+    body (m, OpenCV camera frame), or only a note that the planner's body is used."""
+
+    model_config = ConfigDict(extra="allow")
+    body_size: Optional[list[float]] = None
+    lens_radius: Optional[float] = None
+    lens_length: Optional[float] = None
     note: Optional[str] = None
 
 
@@ -728,6 +749,10 @@ class RobotInfo(BaseModel):
     flange: Optional[FixedFrame] = None
     gripper_frame: Optional[FixedFrame] = None
     gripper: Optional[JointInfo] = None
+    gripper_body_link: Optional[str] = Field(None, description="The URDF link of the gripper "
+                                             "housing.")
+    controllers: list[ControllerInfo] = Field(default_factory=list)
+    camera: Optional[RobotCameraInfo] = None
     home: dict[str, float] = Field(default_factory=dict, description="Joint values at home.")
 
 

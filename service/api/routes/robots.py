@@ -152,7 +152,10 @@ def get_robot_program(
 @router.get("/robots/{name}/urdf", tags=["robots"], summary="Robot as URDF",
             response_class=Response,
             responses={200: {"description": "URDF XML (metres, radians).",
-                        "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}}}},
+                        "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}},
+                                    # listed too so that client generators keep the download
+                                    "application/octet-stream": {"schema": {"type": "string",
+                                                                            "format": "binary"}}}},
                   **problem_responses(404)})
 def get_robot_urdf(
     name: str, owner: Owner,
@@ -188,7 +191,10 @@ def get_robot_urdf(
             response_class=Response,
             responses={200: {"description": "SRDF XML: groups arm and tool, end effector, "
                                        "group states, disabled collision pairs.",
-                        "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}}}},
+                        "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}},
+                                    # listed too so that client generators keep the download
+                                    "application/octet-stream": {"schema": {"type": "string",
+                                                                            "format": "binary"}}}},
                   **problem_responses(404)})
 def get_robot_srdf(
     name: str, owner: Owner,
