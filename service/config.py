@@ -43,7 +43,8 @@ class Settings(BaseSettings):
     - ``database_url`` [VISPLAN_DATABASE_URL]: SQLAlchemy URL of the job store; default
       ``sqlite:///<data_dir>/visplan.db``; ``postgresql+psycopg://...`` works as well.
     - ``database_schema`` [VISPLAN_DATABASE_SCHEMA]: PostgreSQL schema of the tables (optional).
-    - ``host``, ``port`` [VISPLAN_HOST, VISPLAN_PORT]: where ``visplan serve`` listens.
+    - ``host``, ``port`` [VISPLAN_HOST, VISPLAN_PORT]: where ``visplan serve`` listens (port 0:
+      any free port).
     - ``log_level`` [VISPLAN_LOG_LEVEL]: server log level (stderr).
     - ``workers`` [VISPLAN_WORKERS]: number of planning worker processes.
     - ``job_timeout`` [VISPLAN_JOB_TIMEOUT]: per-job time limit in seconds.
@@ -80,7 +81,7 @@ class Settings(BaseSettings):
     database_url: str = ""
     database_schema: str | None = None
     host: str = "127.0.0.1"
-    port: int = Field(8000, ge=1, le=65535)
+    port: int = Field(8000, ge=0, le=65535)  # 0: any free port
     log_level: str = "INFO"
     workers: int = Field(2, ge=1)
     job_timeout: float = Field(900.0, gt=0)
