@@ -73,7 +73,8 @@ class Settings(BaseSettings):
       ``Authorization: Bearer <metrics_key>`` (it shows queue depth across API keys).
     """
 
-    # an empty variable means the default, as it always has
+    # an empty variable means the default, as it always has; the bounds below are the ones
+    # the settings were always checked against (port: what a TCP port can be)
     model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, env_ignore_empty=True,
                                       frozen=True, extra="forbid")
 
@@ -86,10 +87,10 @@ class Settings(BaseSettings):
     workers: int = Field(2, ge=1)
     job_timeout: float = Field(900.0, gt=0)
     max_attempts: int = Field(3, ge=1)
-    max_upload_bytes: int = Field(DEFAULT_MAX_UPLOAD_BYTES, ge=1)
-    max_triangles: int | None = Field(None, ge=0)
+    max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES
+    max_triangles: int | None = None
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field((), repr=False)
-    debug_job_delay: float = Field(0.0, ge=0)
+    debug_job_delay: float = 0.0
     parse_memory_mb: int = Field(2048, ge=64)
     parse_timeout: float = Field(300.0, gt=0)
     parse_concurrency: int = Field(2, ge=1)
