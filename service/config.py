@@ -43,7 +43,8 @@ class Settings(BaseSettings):
     - ``database_url`` [VISPLAN_DATABASE_URL]: SQLAlchemy URL of the job store; default
       ``sqlite:///<data_dir>/visplan.db``; ``postgresql+psycopg://...`` works as well.
     - ``database_schema`` [VISPLAN_DATABASE_SCHEMA]: PostgreSQL schema of the tables (optional).
-    - ``host``, ``port`` [VISPLAN_HOST, VISPLAN_PORT]: where ``visplan serve`` listens.
+    - ``host``, ``port`` [VISPLAN_HOST, VISPLAN_PORT]: where ``visplan serve`` listens (port 0:
+      any free port).
     - ``log_level`` [VISPLAN_LOG_LEVEL]: server log level (stderr).
     - ``workers`` [VISPLAN_WORKERS]: number of planning worker processes.
     - ``job_timeout`` [VISPLAN_JOB_TIMEOUT]: per-job time limit in seconds.
@@ -72,7 +73,8 @@ class Settings(BaseSettings):
       ``Authorization: Bearer <metrics_key>`` (it shows queue depth across API keys).
     """
 
-    # an empty variable means the default, as it always has
+    # an empty variable means the default, as it always has; the bounds below are the ones
+    # the settings were always checked against (port: what a TCP port can be)
     model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, env_ignore_empty=True,
                                       frozen=True, extra="forbid")
 
@@ -80,15 +82,15 @@ class Settings(BaseSettings):
     database_url: str = ""
     database_schema: str | None = None
     host: str = "127.0.0.1"
-    port: int = Field(8000, ge=1, le=65535)
+    port: int = Field(8000, ge=0, le=65535)  # 0: any free port
     log_level: str = "INFO"
     workers: int = Field(2, ge=1)
     job_timeout: float = Field(900.0, gt=0)
     max_attempts: int = Field(3, ge=1)
-    max_upload_bytes: int = Field(DEFAULT_MAX_UPLOAD_BYTES, ge=1)
-    max_triangles: int | None = Field(None, ge=0)
+    max_upload_bytes: int = DEFAULT_MAX_UPLOAD_BYTES
+    max_triangles: int | None = None
     api_keys: Annotated[tuple[str, ...], NoDecode] = Field((), repr=False)
-    debug_job_delay: float = Field(0.0, ge=0)
+    debug_job_delay: float = 0.0
     parse_memory_mb: int = Field(2048, ge=64)
     parse_timeout: float = Field(300.0, gt=0)
     parse_concurrency: int = Field(2, ge=1)
