@@ -54,9 +54,9 @@ CLIP_HEIGHT = 1e-7
 SEAL = 1e-6
 #: components with less volume than this fraction of the workspace are slivers
 SLIVER_VOLUME = 1e-9
-#: limit on the number of convex occluded regions of the front/back-facing attempt made
-#: when a silhouette cell stays unsure (``plan_visibility``): the face sets it uses are many
-#: times the silhouette set, and past this the attempt is not worth its time
+#: limit on the number of convex occluded regions of a plan given neither a budget nor
+#: ``max_regions``, and of the front/back-facing attempt made when a silhouette cell stays
+#: unsure (``plan_visibility``): past it a plan can take many minutes
 DEFAULT_MAX_REGIONS = 4000
 
 
@@ -90,8 +90,9 @@ def plan_visibility(
     ``"subdivided"`` (a kd-tree of cells unioned apart, on ``workers`` processes, default
     all cores: ``planner.subdivide``; slower on the parts measured so far).
     ``budget`` (``planner.budget.Budget``) limits the plan's wall time and memory; it is
-    checked at every stage and between a stage's pieces. ``max_regions`` optionally caps the
-    number of convex regions too (None: no cap).
+    checked at every stage and between a stage's pieces. ``max_regions`` caps the number of
+    convex regions; left None it is no cap when a budget is given, and
+    :data:`DEFAULT_MAX_REGIONS` when neither is (the service always gives a budget).
 
     For a closed solid the silhouette face set (``planner.silhouette``) leaves cells to be
     labelled, and the cells whose probes disagree are refined (``planner.cells``); a cell
@@ -105,6 +106,10 @@ def plan_visibility(
     """
     if union not in ("subdivided", "clustered"):
         raise PlanError(f"union must be 'subdivided' or 'clustered', got {union!r}", kind="bad_union")
+    if max_regions is None and budget is None:
+        # no limit given at all: the old region cap stands in for one, so that a plan
+        # that would run for many minutes is refused at once
+        max_regions = DEFAULT_MAX_REGIONS
     meter = (budget or Budget()).meter()
     args = (part, target, workspace, list(occluders), prune_depth, progress)
     joins = _Joins(union, workers)

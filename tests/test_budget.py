@@ -42,19 +42,20 @@ def test_a_budget_must_be_positive(bad: dict) -> None:
     assert e.value.kind == "bad_budget"
 
 
-def test_no_region_count_refuses_a_plan_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The region cap is gone from the plan itself (only the front/back-facing retry of an
-    unsure silhouette cell keeps it): with the cap lowered to 5 the Figure-9 plan, which
-    needs more, is still made, while an explicit ``max_regions=5`` refuses it."""
+def test_a_budget_lifts_the_region_cap(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a budget no region count refuses a plan (only the front/back-facing retry of an
+    unsure silhouette cell keeps the cap); with neither a budget nor ``max_regions`` the
+    default cap stands in for a limit. The cap lowered to 5: the Figure-9 plan needs more."""
     from planner import region
 
     monkeypatch.setattr(region, "DEFAULT_MAX_REGIONS", 5)
     part, target, ws = scenes.figure9()
-    plan = planner.plan_visibility(part, target, ws, decomposition="pieces")
+    plan = planner.plan_visibility(part, target, ws, decomposition="pieces", budget=Budget(seconds=600))
     assert plan.stats["convex_regions"] > 5
-    with pytest.raises(planner.PlanError) as e:
-        planner.plan_visibility(part, target, ws, decomposition="pieces", max_regions=5)
-    assert e.value.kind == "too_complex" and "5 convex regions" in str(e.value)
+    for kwargs in ({}, {"max_regions": 5, "budget": Budget(seconds=600)}):
+        with pytest.raises(planner.PlanError) as e:
+            planner.plan_visibility(part, target, ws, decomposition="pieces", **kwargs)
+        assert e.value.kind == "too_complex" and "5 convex regions" in str(e.value)
 
 
 def test_cli_time_budget_exits_2_with_too_complex(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
