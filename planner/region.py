@@ -29,6 +29,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
+from planner import windows
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
@@ -37,11 +38,11 @@ from planner.csg import Node, convex_node, union_nodes
 from planner.errors import PlanError
 from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, jobs_cost, select_faces
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
-from planner.part import Part
+from planner.part import Face, Part
 from planner.plan import Component, Plan
 from planner.silhouette import face_classes
 from planner.target import Target
-from planner.window_regions import ProgressFn, WindowPlan, find_separator, window_plan
+from planner.window_regions import ProgressFn, WindowPlan, find_partial_separator, find_separator, window_plan
 from planner.workspace import Workspace
 
 #: relative size (× workspace diagonal) of the plane-side tolerance
@@ -97,13 +98,14 @@ def plan_visibility(
     ``bad_prune_depth`` for a depth below 1.
     """
     meter = (budget or Budget()).meter()
-    args = (part, target, workspace, list(occluders), prune_depth, progress)
-    plan = _plan(*args, max_regions, decomposition, meter, silhouette=True)
+    ws = workspace if workspace is not None else Workspace.around(part)
+    args = (part, target, ws, list(occluders), prune_depth, progress)
+    plan = _plan_any(*args, max_regions, decomposition, meter, silhouette=True)
     if plan.stats["cells_uncertain"] == 0:
         return plan
     try:
-        again = _plan(*args, DEFAULT_MAX_REGIONS if max_regions is None else max_regions, decomposition, meter,
-                      silhouette=False)
+        again = _plan_any(*args, DEFAULT_MAX_REGIONS if max_regions is None else max_regions, decomposition,
+                          meter, silhouette=False)
     except PlanError as exc:
         if exc.kind != "too_complex":
             raise
@@ -113,6 +115,125 @@ def plan_visibility(
         "with certainty; the plan was made again with the front- and back-facing face sets")
     again.stats["silhouette_fallback"] = plan.stats["cells_uncertain"]
     return again
+
+
+def _front_rows(ws: Workspace, target: Target) -> np.ndarray:
+    """Half-spaces (7, 4) of the workspace box in front of the target plane."""
+    return np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
+
+
+def _plan_any(
+    part: Part,
+    target: Target,
+    ws: Workspace,
+    occluders: list[Part],
+    prune_depth: int | None,
+    progress: ProgressFn | None,
+    max_regions: int | None,
+    decomposition: str,
+    meter: Meter,
+    silhouette: bool,
+) -> Plan:
+    """One attempt of :func:`plan_visibility`: split by a plate whose plane separates the
+    target from part of the workspace (:func:`_plan_split`), or whole."""
+    if decomposition == "trees":
+        diag = ws.diagonal
+        ctx = PlanContext.of(target, _front_rows(ws, target), PLANE_TOL * diag, CLIP_HEIGHT * diag, prune_depth)
+        parts = [part, *occluders]
+        if find_separator(ctx, parts) is None:
+            found = find_partial_separator(ctx, parts)
+            if found is not None:
+                return _plan_split(part, target, ws, occluders, prune_depth, progress, max_regions, decomposition,
+                                   meter, silhouette, found)
+    return _plan(part, target, ws, occluders, prune_depth, progress, max_regions, decomposition, meter,
+                 silhouette)
+
+
+def _plan_split(part: Part, target: Target, ws: Workspace, occluders: list[Part], prune_depth: int | None,
+                progress: ProgressFn | None, max_regions: int | None, decomposition: str, meter: Meter,
+                silhouette: bool, found: tuple[Face, windows.Separator]) -> Plan:
+    """The plan split by the plane ``P`` of a face with holes that has the whole target on
+    one side but only part of the workspace on the other (a plate over the target with the
+    workspace reaching beside and below it).
+
+    The viewing region is the disjoint union of its parts on either side of ``P``. Beyond
+    ``P`` every sight line crosses ``P`` once, so that side is planned window by window
+    (``planner.windows``); on the target's side no sight line reaches ``P`` (both its ends
+    lie on that side), so nothing beyond ``P`` can block there and the sight hull culls it.
+    Each side's regions are clipped to its side, so their union describes the whole
+    workspace exactly; the two viewing regions are joined across ``P``.
+    """
+    face, sep = found
+    report = progress or (lambda frac, stage: None)
+    height = float(sep.up @ sep.frame.origin)
+    far_row = np.concatenate([-sep.up, [-height]])  # the far side: up · x >= up · origin
+    near_row = np.concatenate([sep.up, [height]])
+    far = _plan(part, target, ws, occluders, prune_depth, lambda f, st: report(0.3 * f, f"far side: {st}"),
+                max_regions, decomposition, meter, silhouette, split_row=far_row)
+    near = _plan(part, target, ws, occluders, prune_depth,
+                 lambda f, st: report(0.3 + 0.7 * f, f"near side: {st}"), max_regions, decomposition, meter,
+                 silhouette, split_row=near_row)
+    return _joined(far, near, ws, face.id, sep)
+
+
+def _join_meshes(meshes: list[trimesh.Trimesh], sep: windows.Separator, tol: float) -> manifold3d.Manifold | None:
+    """The union of closed meshes on either side of the separator's plane as one solid, their
+    vertices within ``tol`` of the plane put on it first (so that the sides meet exactly and
+    fuse); None when manifold3d refuses one of them (the labelled cells of silhouette plans
+    may touch themselves at a vertex)."""
+    solids = []
+    for m in meshes:
+        if len(m.faces) == 0:
+            continue
+        v = np.array(m.vertices, dtype=np.float64)
+        h = sep.heights(v)
+        on = np.abs(h) <= tol
+        v[on] -= h[on, None] * sep.up
+        s = solid_manifold(trimesh.Trimesh(v, np.asarray(m.faces), process=False))
+        if s is None:
+            return None
+        solids.append(s)
+    return union(solids)
+
+
+def _joined(far: Plan, near: Plan, ws: Workspace, face_id: int, sep: windows.Separator) -> Plan:
+    """One plan from the plans of the two sides of a separating plane (:func:`_plan_split`)."""
+    min_vol = SLIVER_VOLUME * ws.volume
+    vis = _join_meshes([far.visible_region, near.visible_region], sep, 1e3 * near.tol)
+    occ = _join_meshes([far.occluded_region, near.occluded_region], sep, 1e3 * near.tol)
+    if vis is not None:
+        pieces = sorted((m for m in vis.decompose() if m.volume() > min_vol), key=lambda m: -m.volume())
+        meshes = [to_trimesh(m) for m in pieces]
+        components = [Component(index=i, volume=float(m.volume()), centroid=np.asarray(mesh.center_mass), mesh=mesh)
+                      for i, (m, mesh) in enumerate(zip(pieces, meshes))]
+        visible_mesh = to_trimesh(union(pieces))
+    else:  # components that meet across the plane stay apart
+        comps = sorted([*far.components, *near.components], key=lambda c: -c.volume)
+        components = [Component(index=i, volume=c.volume, centroid=c.centroid, mesh=c.mesh)
+                      for i, c in enumerate(comps)]
+        visible_mesh = concatenate([far.visible_region, near.visible_region])
+    occluded_mesh = to_trimesh(occ) if occ is not None else concatenate([far.occluded_region, near.occluded_region])
+    a, b = far.stats, near.stats
+    stats = dict(b)
+    for k in ("occluding_faces", "face_jobs", "faces_hidden", "tree_faces", "convex_regions", "solids_removed",
+              "slivers_dropped", "components_filled", "cells_uncertain", "silhouette_fallback"):
+        stats[k] = int(a[k]) + int(b[k])
+    stats["cells_refined"] = {k: a["cells_refined"][k] + b["cells_refined"][k] for k in b["cells_refined"]}
+    stats["volume_given_up_bound"] = a["volume_given_up_bound"] + b["volume_given_up_bound"]
+    stats["windows"] = a["windows"]
+    stats["face_selection"] = {**a["face_selection"], **b["face_selection"]}
+    stats["timings_s"] = {k: a["timings_s"].get(k, 0.0) + b["timings_s"].get(k, 0.0) for k in b["timings_s"]}
+    stats["split"] = {"separator_face": face_id, "normal": sep.up.tolist(),
+                      "far": {k: a[k] for k in ("convex_regions", "face_jobs", "windows")},
+                      "near": {k: b[k] for k in ("convex_regions", "face_jobs", "face_selection")}}
+    warnings = list(dict.fromkeys([*far.warnings, *near.warnings]))
+    solids = list(far.solids) + [s for s in near.solids if not any(s is t for t in far.solids)]
+    return Plan(part=near.part, target=near.target, workspace=ws, occluders=near.occluders,
+                visible_region=visible_mesh, occluded_region=occluded_mesh, components=components, stats=stats,
+                warnings=warnings, regions=far.regions + near.regions, solids=solids,
+                front=_front_rows(ws, near.target), tol=near.tol, trees=far.trees + near.trees,
+                prune_depth=near.prune_depth, volume_given_up_bound=stats["volume_given_up_bound"],
+                clip=near.clip)
 
 
 def _plan(
@@ -126,8 +247,11 @@ def _plan(
     decomposition: str,
     meter: Meter,
     silhouette: bool,
+    split_row: np.ndarray | None = None,
 ) -> Plan:
-    """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``."""
+    """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``;
+    with ``split_row`` (4,) only in the part of the workspace where ``n · x <= d`` (one side
+    of a plane, see :func:`_plan_split`)."""
     t_start = time.perf_counter()
     report = progress or (lambda frac, stage: None)
     ws = workspace if workspace is not None else Workspace.around(part)
@@ -141,7 +265,9 @@ def _plan(
     diag = ws.diagonal
     tol = PLANE_TOL * diag
     clip = CLIP_HEIGHT * diag
-    front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
+    front = _front_rows(ws, target)
+    if split_row is not None:
+        front = np.vstack([front, split_row])
     ctx = PlanContext.of(target, front, tol, clip, prune_depth)
     timings: dict[str, float] = {}
 
@@ -451,6 +577,7 @@ def _stats(part: Part, occluders: list[Part], target: Target, sel: _Selection, w
             "chimneys": wplan.chimneys,
             "occluders_reached": wplan.reached,
         },
+        "split": None,  # set by _plan_split: the plane that split the workspace
         "decomposition": decomposition,
         "tree_faces": len(trees),
         "target_pieces": len(target.pieces),

@@ -88,6 +88,31 @@ def find_separator(ctx: PlanContext, parts: list[Part]) -> tuple[int, Face, wind
     return None if best is None else best[1:]
 
 
+def find_partial_separator(ctx: PlanContext, parts: list[Part]) -> tuple[Face, windows.Separator] | None:
+    """A face with holes whose plane has the whole target strictly on one side and splits the
+    workspace in front of it (some of it more than ``tol`` on each side): the one nearest the
+    target, with its separator (``up`` from the target toward the far side); None when no
+    face does. The far side can then be planned window by window (``planner.region``)."""
+    tv = np.vstack(ctx.target.pieces)
+    fv = ctx.front_vertices
+    if fv is None:
+        return None
+    best = None
+    for p in parts:
+        for f in p.faces:
+            if len(f.loops) < 2:
+                continue
+            frame = plane_frame(f.normal, f.centroid)
+            for up in (frame.normal, -frame.normal):
+                sep = windows.Separator(frame=frame, up=np.asarray(up, dtype=np.float64))
+                h = sep.heights(fv)
+                if sep.heights(tv).max() < -ctx.tol and h.max() > ctx.tol and h.min() < -ctx.tol:
+                    key = (float(sep.heights(tv).max()), f.area)
+                    if best is None or key > best[0]:
+                        best = (key, f, sep)
+    return None if best is None else best[1:]
+
+
 def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
                  found: tuple[int, Face, windows.Separator], check: Callable[[int], None],
                  report: ProgressFn) -> WindowPlan | None:

@@ -245,3 +245,33 @@ def test_window_plan_reports_progress_and_refuses_too_many_regions() -> None:
     with pytest.raises(planner.PlanError) as e:
         planner.plan_visibility(part, target, ws, max_regions=5)
     assert e.value.kind == "too_complex"
+
+
+@pytest.mark.parametrize("ws_box", [([-8, -8, 0.5], [8, 8, 9]), ([-6, -6, 1.0], [9, 6, 2.5])],
+                         ids=["beside-and-below", "under-and-inside-the-plate"])
+def test_a_plate_over_part_of_the_workspace_splits_it_by_its_plane(ws_box) -> None:
+    """The workspace reaches beside and below the plate, so its bottom face separates the
+    target from only part of it: the far side is planned window by window, the near side
+    as usual, and the two join into the plain union's answer (volume, components, oracle)."""
+    part = planner.load_part(holed_plate())
+    target = _square_target(STRAIGHT[0] + 0.1, STRAIGHT[1] - 0.05, 0.25)
+    ws = planner.Workspace(*ws_box)
+    plan = _check_against_pieces_and_oracle(part, target, ws)
+    plain = planner.plan_visibility(part, target, ws, decomposition="pieces")
+    split = plan.stats["split"]
+    assert split is not None and part.faces[split["separator_face"]].normal[2] < -0.99
+    assert split["far"]["windows"] is not None
+    assert len(plan.components) == len(plain.components)
+    assert plan.visible_region.is_watertight
+
+
+def test_real_plate_over_part_of_the_workspace() -> None:
+    part = planner.load_part(MESHES / "plate_holes.STL")
+    target, above = scenes.held_over_target(part)
+    b = part.bounds
+    ext = float(np.ptp(b, axis=0).max())
+    lo, hi = b[0] - 0.3 * ext, b[1] + 0.3 * ext
+    lo[2], hi[2] = target.polygon[0][2] - 1.0, above.hi[2]
+    ws = planner.Workspace(lo, hi)
+    plan = _check_against_pieces_and_oracle(part, target, ws, n=1500)
+    assert plan.stats["split"] is not None and len(plan.components) == 1
