@@ -482,20 +482,7 @@ def _add_robot(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                    help="camera mount: 16 numbers row by row, metres (default: the simulated cell's)")
     u.add_argument("--no-camera", action="store_true", help="leave the camera link out")
 
-    def run(args: argparse.Namespace) -> int:
-        from service.robotics import robot_urdf  # late: the other commands need no robot stack
-
-        c2g = None if args.camera2gripper is None else [args.camera2gripper[i:i + 4] for i in range(0, 16, 4)]
-        text = robot_urdf(args.name, c2g, camera=not args.no_camera)
-        if args.out:
-            with open(args.out, "w", encoding="utf-8") as f:
-                f.write(text)
-            print(f"wrote {args.out}")
-        else:
-            sys.stdout.write(text)
-        return 0
-
-    u.set_defaults(func=run)
+    u.set_defaults(func=lambda args: _write_robot_file(args, "urdf"))
 
     sr = rsub.add_parser("srdf", help="write a robot's SRDF (MoveIt groups, end effector, "
                                       "disabled collision pairs), matching the URDF")
@@ -505,20 +492,23 @@ def _add_robot(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                     help="camera mount as for the URDF")
     sr.add_argument("--no-camera", action="store_true", help="the URDF has no camera link")
 
-    def run_srdf(args: argparse.Namespace) -> int:
-        from service.robotics import robot_srdf
+    sr.set_defaults(func=lambda args: _write_robot_file(args, "srdf"))
 
-        c2g = None if args.camera2gripper is None else [args.camera2gripper[i:i + 4] for i in range(0, 16, 4)]
-        text = robot_srdf(args.name, c2g, camera=not args.no_camera)
-        if args.out:
-            with open(args.out, "w", encoding="utf-8") as f:
-                f.write(text)
-            print(f"wrote {args.out}")
-        else:
-            sys.stdout.write(text)
-        return 0
 
-    sr.set_defaults(func=run_srdf)
+def _write_robot_file(args: argparse.Namespace, kind: str) -> int:
+    """``visplan robot urdf|srdf``: the robot's ``kind`` file to ``--out`` or standard output."""
+    from service import robotics  # late: the other commands need no robot stack
+
+    c2g = None if args.camera2gripper is None else [args.camera2gripper[i:i + 4] for i in range(0, 16, 4)]
+    write = robotics.robot_urdf if kind == "urdf" else robotics.robot_srdf
+    text = write(args.name, c2g, camera=not args.no_camera)
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(text)
+        print(f"wrote {args.out}")
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -21,6 +21,10 @@ from service.problems import ApiProblem, problem_responses
 router = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
 
 URDF_MEDIA_TYPE = "application/xml"
+#: the robot files' 200 content: XML, and octet-stream too so that client generators keep
+#: the download
+_XML_CONTENT = {URDF_MEDIA_TYPE: {"schema": {"type": "string"}},
+                "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}
 MATRIX_DOC = ("4 x 4 matrix as 16 comma-separated numbers, row by row (metres). "
               "Default: ")
 
@@ -152,10 +156,7 @@ def get_robot_program(
 @router.get("/robots/{name}/urdf", tags=["robots"], summary="Robot as URDF",
             response_class=Response,
             responses={200: {"description": "URDF XML (metres, radians).",
-                        "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}},
-                                    # listed too so that client generators keep the download
-                                    "application/octet-stream": {"schema": {"type": "string",
-                                                                            "format": "binary"}}}},
+                        "content": _XML_CONTENT},
                   **problem_responses(404)})
 def get_robot_urdf(
     name: str, owner: Owner,
@@ -171,30 +172,13 @@ def get_robot_urdf(
     every moving part with box/cylinder visual and collision geometry. Joint names are
     the program's (x, y, z, yaw, pitch, roll, gripper) plus fixed ``wrist_to_flange``,
     ``flange_to_tcp``, ``flange_to_gripper_body``, ``tcp_to_camera``."""
-    from planner.errors import VisplanError
-    from robot_adapter import available_robots
-    from service import robotics
-
-    if name not in available_robots():
-        raise ApiProblem(404, "not-found", f"No robot {name!r}. Known robots: "
-                         f"{', '.join(available_robots())} (GET /v1/robots).",
-                         kind="unknown_robot")
-    c2g = parse_transform(camera2gripper, "camera2gripper")
-    try:
-        text = robotics.robot_urdf(name, c2g, camera=camera)
-    except VisplanError as e:
-        raise ApiProblem(422, str(e.kind).replace("_", "-"), str(e), kind=e.kind) from None
-    return Response(text, media_type=URDF_MEDIA_TYPE,
-                    headers={"Content-Disposition": f'inline; filename="{name}.urdf"'})
+    return _robot_file(name, camera2gripper, camera, "urdf")
 
 @router.get("/robots/{name}/srdf", tags=["robots"], summary="Robot as SRDF (MoveIt)",
             response_class=Response,
             responses={200: {"description": "SRDF XML: groups arm and tool, end effector, "
                                        "group states, disabled collision pairs.",
-                        "content": {URDF_MEDIA_TYPE: {"schema": {"type": "string"}},
-                                    # listed too so that client generators keep the download
-                                    "application/octet-stream": {"schema": {"type": "string",
-                                                                            "format": "binary"}}}},
+                        "content": _XML_CONTENT},
                   **problem_responses(404)})
 def get_robot_srdf(
     name: str, owner: Owner,
@@ -206,6 +190,12 @@ def get_robot_srdf(
     group ``arm`` (chain world -> tcp), group ``tool`` (the gripper joint, gripper body,
     finger, camera), end effector ``gripper``, group states ``home``, ``open``,
     ``closed``, and the link pairs not to check (Adjacent, Always)."""
+    return _robot_file(name, camera2gripper, camera, "srdf")
+
+
+def _robot_file(name: str, camera2gripper: Optional[str], camera: bool, kind: str) -> Response:
+    """The robot's ``kind`` file (``urdf`` or ``srdf``) for the given camera mount: 404 for
+    an unknown robot, 422 for a bad mount."""
     from planner.errors import VisplanError
     from robot_adapter import available_robots
     from service import robotics
@@ -215,10 +205,11 @@ def get_robot_srdf(
                          f"{', '.join(available_robots())} (GET /v1/robots).",
                          kind="unknown_robot")
     c2g = parse_transform(camera2gripper, "camera2gripper")
+    write = robotics.robot_urdf if kind == "urdf" else robotics.robot_srdf
     try:
-        text = robotics.robot_srdf(name, c2g, camera=camera)
+        text = write(name, c2g, camera=camera)
     except VisplanError as e:
         raise ApiProblem(422, str(e.kind).replace("_", "-"), str(e), kind=e.kind) from None
     return Response(text, media_type=URDF_MEDIA_TYPE,
-                    headers={"Content-Disposition": f'inline; filename="{name}.srdf"'})
+                    headers={"Content-Disposition": f'inline; filename="{name}.{kind}"'})
 
