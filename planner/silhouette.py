@@ -99,8 +99,12 @@ def occluded_points(points: np.ndarray, triangles: np.ndarray, pieces: list[np.n
     tested against every triangle by the separating-axis theorem (faces of both, and the cross
     products of their edges). Points within ``2 clip`` of the target plane count as occluded.
     """
-    return np.array([bool(len(_blockers(p, triangles, pieces, normal, offset, clip, first=True)))
-                     for p in np.asarray(points, dtype=np.float64).reshape(-1, 3)], dtype=bool)
+    tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
+    bounds = tri.min(axis=1), tri.max(axis=1)  # once for all the points
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return np.array([float(p @ normal - offset) <= 2.0 * clip
+                     or bool(len(_blockers(p, tri, bounds, pieces, normal, offset, clip, first=True)))
+                     for p in pts], dtype=bool)
 
 
 def blocking_triangles(point: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray],
@@ -110,20 +114,20 @@ def blocking_triangles(point: np.ndarray, triangles: np.ndarray, pieces: list[np
     test of :func:`occluded_points`). Empty when ``point`` sees the whole target; a point
     within ``2 clip`` of the target plane is blocked by nothing here (it counts as occluded
     by its height alone)."""
-    return _blockers(np.asarray(point, dtype=np.float64).reshape(3), triangles, pieces, normal,
-                     offset, clip, first=False)
-
-
-def _blockers(p: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray], normal: np.ndarray,
-              offset: float, clip: float, first: bool) -> np.ndarray:
-    """Indices of the triangles meeting the pyramid of ``p``; with ``first`` only up to the
-    first chunk holding a hit (the answer to "is ``p`` occluded" only), and a point within
-    ``2 clip`` of the target plane gives ``[-1]``."""
+    p = np.asarray(point, dtype=np.float64).reshape(3)
+    if float(p @ normal - offset) <= 2.0 * clip:
+        return np.zeros(0, dtype=np.int64)
     tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
+    return _blockers(p, tri, (tri.min(axis=1), tri.max(axis=1)), pieces, normal, offset, clip, first=False)
+
+
+def _blockers(p: np.ndarray, tri: np.ndarray, bounds: tuple[np.ndarray, np.ndarray], pieces: list[np.ndarray],
+              normal: np.ndarray, offset: float, clip: float, first: bool) -> np.ndarray:
+    """Indices of the triangles (m, 3, 3), with their ``bounds`` (lo, hi) (m, 3), that meet
+    the pyramid of ``p`` (more than ``2 clip`` above the target plane); with ``first`` only
+    up to the first chunk holding a hit (the answer to "is ``p`` occluded" only)."""
     hp = float(p @ normal - offset)
-    if hp <= 2.0 * clip:
-        return np.array([-1]) if first else np.zeros(0, dtype=np.int64)
-    tri_lo, tri_hi = tri.min(axis=1), tri.max(axis=1)
+    tri_lo, tri_hi = bounds
     found: list[np.ndarray] = []
     for piece in pieces:
         base = piece + (clip / hp) * (p - piece)  # the pyramid's section at height clip
