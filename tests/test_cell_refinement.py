@@ -26,13 +26,9 @@ import oracle
 import planner
 from planner.polygon import plane_frame
 from planner.silhouette import blocking_triangles, occluded_points
+from test_silhouette import _mesh, _truth
 
 MESHES = Path(__file__).parent / "data" / "meshes"
-
-
-def _mesh(m: mf.Manifold) -> trimesh.Trimesh:
-    out = m.to_mesh()
-    return trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +42,6 @@ def studs():
     target = planner.Target.from_polygon([[-3, -3, 0], [-3, 3, 0], [3, 3, 0], [3, -3, 0]])
     ws = planner.Workspace([-60, -60, -40], [60, 60, 0])
     return part, target, ws
-
-
-def _truth(part, target, pts):
-    samples = oracle.target_samples(target.polygon, target.holes)
-    return oracle.sees_whole_target(pts, samples, np.asarray(part.mesh.triangles), target.normal,
-                                    target.polygon[0], target_loops=[target.polygon, *target.holes])
 
 
 def _viewpoints(part, target, ws, n, seed):
@@ -133,6 +123,20 @@ def _patch_users(monkeypatch, name, value):
             monkeypatch.setattr(mod, name, value)
 
 
+def _assert_labelled_and_exact(plan, part, target, ws, seed, label):
+    """No unsure cell, no oracle disagreement farther than 1e-3 x the diagonal from the
+    boundary, and no false-visible point above the documented clipped layer over the
+    target plane."""
+    assert plan.stats["cells_uncertain"] == 0, label
+    pts = _viewpoints(part, target, ws, 800, seed=seed)
+    truth = _truth(part, target, pts)
+    far_bad, _, got = _far_disagreements(plan, truth, pts, ws)
+    assert far_bad == 0, label
+    heights = (pts - target.polygon[0]) @ target.normal
+    layer = 2e-7 * ws.diagonal * (1.0 + ws.diagonal / (0.5 * target.size))
+    assert not np.any(got & ~truth & (heights > layer)), label
+
+
 # -- property sweep on real parts: random target face, random workspace around the part ----
 
 SWEEP_MESHES = ["angle_block.STL", "idler_riser.STL", "round.stl", "plate_holes.STL", "busted.STL",
@@ -182,15 +186,7 @@ def test_random_faces_and_workspaces_leave_no_cell_unlabelled(case):
     name, part, face_id, target, ws = case
     plan = planner.plan_visibility(part, target, ws)
     label = f"{name} face {face_id} target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()}"
-    assert plan.stats["cells_uncertain"] == 0, label
-    pts = _viewpoints(part, target, ws, 800, seed=face_id)
-    truth = _truth(part, target, pts)
-    far_bad, _, got = _far_disagreements(plan, truth, pts, ws)
-    assert far_bad == 0, label
-    heights = (pts - target.polygon[0]) @ target.normal
-    # no false-visible point above the documented clipped layer over the target plane
-    layer = 2e-7 * ws.diagonal * (1.0 + ws.diagonal / (0.5 * target.size))
-    assert not np.any(got & ~truth & (heights > layer)), label
+    _assert_labelled_and_exact(plan, part, target, ws, face_id, label)
 
 
 @st.composite
@@ -227,11 +223,4 @@ def test_random_stud_plates_leave_no_cell_unlabelled(case):
     plan = planner.plan_visibility(part, target, ws)
     label = f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()} stats {plan.stats['cells_refined']}"
     assert target.normal[2] < -0.99
-    assert plan.stats["cells_uncertain"] == 0, label
-    pts = _viewpoints(part, target, ws, 800, seed=7)
-    truth = _truth(part, target, pts)
-    far_bad, _, got = _far_disagreements(plan, truth, pts, ws)
-    assert far_bad == 0, label
-    heights = (pts - target.polygon[0]) @ target.normal
-    layer = 2e-7 * ws.diagonal * (1.0 + ws.diagonal / (0.5 * target.size))
-    assert not np.any(got & ~truth & (heights > layer)), label
+    _assert_labelled_and_exact(plan, part, target, ws, 7, label)
