@@ -37,7 +37,7 @@ import trimesh
 from robot_adapter.errors import RobotError
 from robot_adapter.kinematics import Kinematics
 from robot_adapter.solids import Solid, camera_solids, robot_solids
-from robot_adapter.trajectory import JointTrajectory, ViewTarget, time_parameterize
+from robot_adapter.trajectory import JointTrajectory, ViewTarget, append_visit, time_parameterize
 from robot_adapter.transforms import check_transform, make_transform
 
 __all__ = ["CollisionChecker", "MoveCheck", "ViewReachability", "collision_free_view_program"]
@@ -367,15 +367,7 @@ def collision_free_view_program(
         for q, lb in zip(legs, (f"retreat_up:{v.name}", f"travel:{v.name}")):
             W.append(q)
             labels.append(lb)
-        if qa is not None:
-            W.append(qa)
-            labels.append(f"approach:{v.name}")
-        W.append(qv)
-        labels.append(f"view:{v.name}")
-        dw[len(W) - 1] = dwell
-        if qa is not None:
-            W.append(qa)
-            labels.append(f"retreat:{v.name}")
+        append_visit(W, labels, dw, v.name, qa, qv, dwell)
         cur = entry.copy()
         reach.append(ViewReachability(v.name, True, None, path, dv))
     if return_home:

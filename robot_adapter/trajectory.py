@@ -518,6 +518,21 @@ def approach_joints(kin: Kinematics, view_joints: np.ndarray, camera2gripper: np
     return None
 
 
+def append_visit(waypoints: list[np.ndarray], labels: list[str], dwells: dict[int, float], name: str,
+                 approach: np.ndarray | None, view: np.ndarray, dwell: float) -> None:
+    """Append one view's waypoints (joint vectors): ``approach`` (when there is one), the
+    ``view`` itself with its ``dwell`` (s), and back out to ``approach`` as the retreat."""
+    if approach is not None:
+        waypoints.append(approach)
+        labels.append(f"approach:{name}")
+    waypoints.append(view)
+    labels.append(f"view:{name}")
+    dwells[len(waypoints) - 1] = dwell
+    if approach is not None:
+        waypoints.append(approach)
+        labels.append(f"retreat:{name}")
+
+
 def view_program(
     kin: Kinematics,
     start: Sequence[float] | np.ndarray,
@@ -577,15 +592,7 @@ def view_program(
                               joint=bad[0], value=float(qv[robot.joint_names.index(bad[0])]), lower=j.lower, upper=j.upper)
         qv[-1] = grip
         qa = approach_joints(kin, qv, c2g, approach_distance)
-        if qa is not None:
-            W.append(qa)
-            labels.append(f"approach:{v.name}")
-        W.append(qv)
-        labels.append(f"view:{v.name}")
-        dw[len(W) - 1] = dwell
-        if qa is not None:
-            W.append(qa)
-            labels.append(f"retreat:{v.name}")
+        append_visit(W, labels, dw, v.name, qa, qv, dwell)
     if return_home:
         h = robot.home.copy()
         h[-1] = grip
