@@ -22,6 +22,7 @@ silhouette plan labelled: ``planner.silhouette``), :func:`_stats`.
 from __future__ import annotations
 
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
 
@@ -72,6 +73,8 @@ def plan_visibility(
     budget: Budget | None = None,
     union: str = "clustered",
     workers: int | None = None,
+    union_executor: Executor | None = None,
+    fan_out_regions: int = 0,
 ) -> Plan:
     """Compute the viewing region of ``target`` among the faces of ``part`` and of any extra
     ``occluders`` (fixtures), within ``workspace`` (default: :meth:`Workspace.around`).
@@ -89,6 +92,10 @@ def plan_visibility(
     region are dropped: ``"clustered"`` (k-means groups in this process) or
     ``"subdivided"`` (a kd-tree of cells unioned apart, on ``workers`` processes, default
     all cores: ``planner.subdivide``; slower on the parts measured so far).
+    ``union_executor`` (any ``concurrent.futures.Executor``, e.g. one whose tasks run on
+    other machines) takes the subdivided union's cells of a plan with at least
+    ``fan_out_regions`` regions (once the contained ones are dropped), whatever ``union``
+    says; smaller plans join as ``union`` says, here.
     ``budget`` (``planner.budget.Budget``) limits the plan's wall time and memory; it is
     checked at every stage and between a stage's pieces. ``max_regions`` caps the number of
     convex regions; left None it is no cap when a budget is given, and
@@ -112,7 +119,7 @@ def plan_visibility(
         max_regions = DEFAULT_MAX_REGIONS
     meter = (budget or Budget()).meter()
     args = (part, target, workspace, list(occluders), prune_depth, progress)
-    joins = _Joins(union, workers)
+    joins = _Joins(union, workers, union_executor, fan_out_regions)
     plan = _plan(*args, max_regions, decomposition, meter, joins, silhouette=True)
     if plan.stats["cells_uncertain"] == 0:
         return plan
@@ -377,6 +384,10 @@ class _Joins:
 
     union: str = "clustered"
     workers: int | None = None
+    #: where the cells of a large union run (``planner.subdivide.subdivided_union``)
+    executor: Executor | None = None
+    #: fewest regions that go to ``executor``
+    fan_out: int = 0
 
 
 def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Manifold],
@@ -387,7 +398,9 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     first (``planner.subdivide.without_contained``); the rest are joined neighbours first
     (k-means clusters) or cell by cell (``joins``)."""
     groups = subdivide.without_contained(list(by_piece.values()), tol)
-    if joins.union == "subdivided":
+    if joins.executor is not None and sum(len(g) for g in groups) >= max(1, joins.fan_out):
+        per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
+    elif joins.union == "subdivided":
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
     else:
         per_piece = [union_nodes(nodes, target.centroid) for nodes in groups if nodes]

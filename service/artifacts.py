@@ -4,6 +4,12 @@ Files are written atomically by :func:`planner.io.files.write_bytes_atomic` (a t
 file in the destination folder, flushed and fsync'ed, then moved into place with
 :func:`os.replace`), so a crash never leaves a partial file under an artifact's name.
 Their metadata (path, size, digest, media type) goes into the :class:`~service.store.JobStore`.
+
+With ``in_database`` (hosts without a shared disk: ``VISPLAN_ARTIFACT_STORE=database``, the
+default of the Celery executor) the bytes go into the store's database too, before the
+record, and the data folder is only this host's cache: an artifact whose file is missing or
+differs from its record is fetched from the database and written to the folder (atomically)
+on first use, so a host with an empty data folder serves every artifact.
 """
 
 from __future__ import annotations
@@ -22,10 +28,11 @@ from service.store import ArtifactRecord, JobStore
 class ArtifactStore:
     """Artifact files under ``<data_dir>/artifacts/<subject>/<name>``, indexed in a store."""
 
-    def __init__(self, data_dir: Path, store: JobStore) -> None:
+    def __init__(self, data_dir: Path, store: JobStore, *, in_database: bool = False) -> None:
         self.root = Path(data_dir) / "artifacts"
         self.data_dir = Path(data_dir)
         self.store = store
+        self.in_database = in_database
         self.root.mkdir(parents=True, exist_ok=True)
 
     def path_for(self, subject: str, name: str) -> Path:
@@ -37,6 +44,8 @@ class ArtifactStore:
     def put(self, subject: str, name: str, data: bytes, media_type: str) -> ArtifactRecord:
         """Store ``data`` as artifact (subject, name) and record it."""
         path = self.path_for(subject, name)
+        if self.in_database:
+            self.store.put_blob(subject, name, data)
         write_bytes_atomic(path, data)
         rec = ArtifactRecord(subject=subject, name=name,
                              path=str(path.relative_to(self.data_dir)), media_type=media_type,
@@ -78,6 +87,8 @@ class ArtifactStore:
         """Move the complete file ``tmp`` (see :meth:`temporary_path`) into place as artifact
         (subject, name) and record it."""
         path = self.path_for(subject, name)
+        if self.in_database:
+            self.store.put_blob(subject, name, tmp.read_bytes())
         os.replace(tmp, path)
         rec = ArtifactRecord(subject=subject, name=name,
                              path=str(path.relative_to(self.data_dir)), media_type=media_type,
@@ -91,6 +102,19 @@ class ArtifactStore:
         if rec is None:
             return None
         path = self.data_dir / rec.path
+        if self.in_database:
+            try:
+                cached = path.stat().st_size == rec.size and path.stat().st_mtime >= rec.created_at - 1
+            except FileNotFoundError:
+                cached = False
+            if not cached:
+                # another host wrote it (or a newer version of it): fetch it into the cache
+                data = self.store.get_blob(subject, name)
+                if data is None or hashlib.sha256(data).hexdigest() != rec.sha256:
+                    return None
+                path = self.path_for(subject, name)
+                write_bytes_atomic(path, data)
+            return rec, path
         if not path.is_file():
             return None
         return rec, path

@@ -46,11 +46,39 @@ def _add_serve(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
                         "default ./data)")
     p.add_argument("--workers", type=int, default=None,
                    help="number of planning worker processes (env VISPLAN_WORKERS; default 2)")
+    p.add_argument("--executor", choices=("local", "celery"), default=None,
+                   help="local: this server's worker processes run the jobs (the default); "
+                        "celery: only the API, jobs go to VISPLAN_BROKER_URL for `visplan "
+                        "worker` processes (env VISPLAN_EXECUTOR)")
 
     def run(args: argparse.Namespace) -> int:
         from service.server import serve  # imported late: the planner commands need no web stack
 
-        return serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers)
+        return serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers,
+                     executor=args.executor)
+
+    p.set_defaults(func=run)
+
+
+def _add_worker(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("worker", help="run a Celery worker that plans the jobs of `visplan serve "
+                                      "--executor celery` servers")
+    p.add_argument("--concurrency", type=int, default=None,
+                   help="planning processes (env VISPLAN_WORKERS; default 2)")
+    p.add_argument("--data-dir", default=None,
+                   help="this host's artifact cache (env VISPLAN_DATA_DIR; default ./data)")
+    p.add_argument("--queues", default=None,
+                   help="comma-separated queues to take work from (default both: "
+                        "visplan.jobs,visplan.pieces)")
+    p.add_argument("--hostname", default=None,
+                   help="the worker's Celery node name (default visplan@<host>.<pid>)")
+
+    def run(args: argparse.Namespace) -> int:
+        from service.server import work
+
+        queues = [q.strip() for q in args.queues.split(",") if q.strip()] if args.queues else None
+        return work(concurrency=args.concurrency, data_dir=args.data_dir, queues=queues,
+                    hostname=args.hostname)
 
     p.set_defaults(func=run)
 
@@ -518,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_planner_commands(sub)
     _add_cover(sub)
     _add_serve(sub)
+    _add_worker(sub)
     _add_experiment(sub)
     _add_robot(sub)
     return parser

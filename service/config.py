@@ -71,6 +71,24 @@ class Settings(BaseSettings):
       files, and queued or running plans (0: no limit); past one the request gets 429.
     - ``metrics_key`` [VISPLAN_METRICS_KEY]: when set, ``/metrics`` needs
       ``Authorization: Bearer <metrics_key>`` (it shows queue depth across API keys).
+    - ``executor`` [VISPLAN_EXECUTOR]: ``local`` (worker processes of this server, the
+      embedded default) or ``celery`` (jobs go to a Celery broker; ``visplan worker``
+      processes on any host run them: :mod:`service.distributed`).
+    - ``broker_url`` [VISPLAN_BROKER_URL]: the Celery broker (``redis://...`` or
+      ``amqp://...``); needed with ``executor=celery``.
+    - ``result_backend`` [VISPLAN_RESULT_BACKEND]: Celery's result backend, which only the
+      fanned-out plans' pieces use; default the broker when it is Redis, else the job store's
+      PostgreSQL database (``db+postgresql+psycopg://...``).
+    - ``artifact_store`` [VISPLAN_ARTIFACT_STORE]: ``files`` (the data folder holds every
+      artifact) or ``database`` (the bytes live in the job store's database as well and the
+      folder is a cache: no shared disk needed); default ``database`` with
+      ``executor=celery``, else ``files``.
+    - ``heartbeat_seconds`` [VISPLAN_HEARTBEAT_SECONDS]: how often a Celery worker records
+      that its job is alive; a running job silent for ``lease_heartbeats`` of these
+      [VISPLAN_LEASE_HEARTBEATS] lost its worker and is re-queued (or failed).
+    - ``fan_out_regions`` [VISPLAN_FAN_OUT_REGIONS]: a Celery plan with at least this many
+      convex regions (after those inside others are dropped) is unioned as a group of
+      pieces spread over the workers (0: never).
     """
 
     # an empty variable means the default, as it always has; the bounds below are the ones
@@ -102,6 +120,13 @@ class Settings(BaseSettings):
     quota_bytes: int = Field(0, ge=0)
     quota_live_jobs: int = Field(0, ge=0)
     metrics_key: str = Field("", repr=False)
+    executor: str = "local"
+    broker_url: str = Field("", repr=False)
+    result_backend: str = Field("", repr=False)
+    artifact_store: str = ""
+    heartbeat_seconds: float = Field(2.0, gt=0)
+    lease_heartbeats: int = Field(10, ge=2)
+    fan_out_regions: int = Field(600, ge=0)
 
     @field_validator("api_keys", mode="before")
     @classmethod
@@ -120,6 +145,17 @@ class Settings(BaseSettings):
     def _schema(cls, value: Any) -> Any:
         if isinstance(value, str):
             return value.strip() or None
+        return value
+
+    @field_validator("executor", "artifact_store", mode="before")
+    @classmethod
+    def _choice(cls, value: Any, info: Any) -> Any:
+        if isinstance(value, str):
+            value = value.strip().lower()
+            allowed = {"executor": ("local", "celery"),
+                       "artifact_store": ("", "files", "database")}[info.field_name]
+            if value not in allowed:
+                raise ValueError(f"use one of {', '.join(a for a in allowed if a)}")
         return value
 
     @field_validator("max_triangles", mode="after")
@@ -154,7 +190,30 @@ class Settings(BaseSettings):
         url = self.database_url or f"sqlite:///{data_dir / 'visplan.db'}"
         if url.startswith("postgresql://"):
             url = "postgresql+psycopg://" + url[len("postgresql://"):]
-        return self.model_copy(update={"data_dir": data_dir, "database_url": url})
+        store = self.artifact_store or ("database" if self.executor == "celery" else "files")
+        backend = self.result_backend
+        if not backend and self.executor == "celery":
+            if self.broker_url.startswith(("redis://", "rediss://")):
+                backend = self.broker_url
+            elif url.startswith("postgresql"):
+                backend = "db+" + url
+        return self.model_copy(update={"data_dir": data_dir, "database_url": url,
+                                       "artifact_store": store, "result_backend": backend})
+
+    def check_distributed(self) -> None:
+        """Raise ValueError (one line naming the variables) if ``executor=celery`` lacks what
+        it needs: a broker, and a job store every host reaches (not SQLite)."""
+        if self.executor != "celery":
+            return
+        if not self.broker_url:
+            raise ValueError(f"{env_name('executor')}=celery needs {env_name('broker_url')} "
+                             f"(redis://host:6379/0 or amqp://user:password@host:5672//)")
+        if self.database_url.startswith("sqlite"):
+            raise ValueError(f"{env_name('executor')}=celery needs a job store every host "
+                             f"reaches: set {env_name('database_url')}=postgresql://...")
+        if not self.result_backend:
+            raise ValueError(f"{env_name('executor')}=celery with this broker needs "
+                             f"{env_name('result_backend')} (or a PostgreSQL job store)")
 
     @property
     def owners(self) -> dict[str, str]:

@@ -15,8 +15,8 @@ On start, jobs that a previous server left ``running`` are re-queued; on a clean
 running jobs go back to the queue without counting as lost. The job store stays the only
 truth: every transition is a compare-and-set on the job's attempt number.
 
-A distributed executor (e.g. Celery on Redis with a PostgreSQL store) implements the same
-:class:`Executor` methods; the API does not change.
+:class:`service.distributed.CeleryExecutor` (Celery on Redis or RabbitMQ, with a PostgreSQL
+store) implements the same :class:`Executor` methods; the API does not change.
 """
 
 from __future__ import annotations
@@ -74,6 +74,10 @@ class Executor(abc.ABC):
     def worker_counts(self) -> tuple[int, int]:
         """(alive, busy) worker processes, for metrics."""
         return (0, 0)
+
+    def gauges(self) -> list[tuple[str, str, dict[str, str], float]]:
+        """The executor's own metrics: (name, help, labels, value) each."""
+        return []
 
 
 def describe_exit(pid: int | None, exitcode: int | None) -> tuple[str, str]:

@@ -11,13 +11,18 @@ from prometheus_client.registry import Collector
 
 from service.store import STATUSES, JobStore
 
+#: an executor's own gauge: (name, help, labels, value)
+Gauge = tuple[str, str, dict[str, str], float]
+
 _DURATION_BUCKETS = (0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800, float("inf"))
 
 
 class _StoreCollector(Collector):
-    def __init__(self, store: JobStore, workers: Callable[[], tuple[int, int]]) -> None:
+    def __init__(self, store: JobStore, workers: Callable[[], tuple[int, int]],
+                 gauges: Callable[[], list[Gauge]] | None = None) -> None:
         self.store = store
         self.workers = workers
+        self.gauges = gauges
 
     def collect(self) -> Iterator[GaugeMetricFamily]:
         try:
@@ -35,6 +40,19 @@ class _StoreCollector(Collector):
         yield GaugeMetricFamily("visplan_workers_alive", "Live worker processes.", value=alive)
         yield GaugeMetricFamily("visplan_workers_busy", "Worker processes running a job.",
                                 value=busy)
+        if self.gauges is None:
+            return
+        try:
+            extra = self.gauges()
+        except Exception:  # the broker is down: /readyz says so
+            extra = []
+        families: dict[str, GaugeMetricFamily] = {}
+        for name, help_text, labels, value in extra:
+            fam = families.get(name)
+            if fam is None:
+                fam = families[name] = GaugeMetricFamily(name, help_text, labels=sorted(labels))
+            fam.add_metric([labels[k] for k in sorted(labels)], value)
+        yield from families.values()
 
 
 class Metrics:
@@ -52,12 +70,18 @@ class Metrics:
             "visplan_worker_losses_total",
             "Worker processes that ended while running a job, by reason.", ["reason"],
             registry=self.registry)
+        self.task_retries = Counter(
+            "visplan_task_retries_total",
+            "Jobs handed to the queue again (Celery executor): after a lost worker, or because "
+            "the broker lost the message.", ["reason"], registry=self.registry)
         self.http_latency = Histogram(
             "visplan_http_request_duration_seconds", "HTTP request latency by route and method.",
             ["method", "route", "status"],
             buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10),
             registry=self.registry)
 
-    def watch_store(self, store: JobStore, workers: Callable[[], tuple[int, int]]) -> None:
-        """Export job counts from ``store`` and worker counts from ``workers()`` (alive, busy)."""
-        self.registry.register(_StoreCollector(store, workers))
+    def watch_store(self, store: JobStore, workers: Callable[[], tuple[int, int]],
+                    gauges: Callable[[], list[Gauge]] | None = None) -> None:
+        """Export job counts from ``store``, worker counts from ``workers()`` (alive, busy)
+        and the executor's own ``gauges()`` (e.g. the broker's queue depth)."""
+        self.registry.register(_StoreCollector(store, workers, gauges))

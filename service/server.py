@@ -29,11 +29,14 @@ def _server_class() -> type:
 
 
 def serve(host: str | None = None, port: int | None = None,
-          data_dir: str | os.PathLike[str] | None = None, workers: int | None = None) -> int:
+          data_dir: str | os.PathLike[str] | None = None, workers: int | None = None,
+          executor: str | None = None) -> int:
     """Serve the API on ``host:port`` with ``workers`` planning processes, storing jobs and
     artifacts in ``data_dir``; each left None comes from the settings (VISPLAN_HOST,
     VISPLAN_PORT, VISPLAN_DATA_DIR, VISPLAN_WORKERS), as does everything else (see
-    :class:`service.config.Settings`). Blocks until SIGINT/SIGTERM; returns the exit code.
+    :class:`service.config.Settings`). ``executor`` ``celery`` (VISPLAN_EXECUTOR) runs only
+    the API: ``visplan worker`` processes run the jobs (:mod:`service.distributed`). Blocks
+    until SIGINT/SIGTERM; returns the exit code.
 
     The executor is started and stopped by the app's lifespan: on a clean stop, running jobs
     return to the queue; after a crash they are re-queued at the next start.
@@ -43,9 +46,11 @@ def serve(host: str | None = None, port: int | None = None,
     from service.api import create_app
 
     given: dict[str, object] = {"host": host, "port": port, "workers": workers,
+                                "executor": executor,
                                 "data_dir": None if data_dir is None else Path(data_dir)}
     try:
         settings = Settings.from_env(None, **{k: v for k, v in given.items() if v is not None})
+        settings.check_distributed()
     except ValueError as e:
         print(f"visplan serve: {e}", file=sys.stderr)
         return 2
@@ -59,8 +64,12 @@ def serve(host: str | None = None, port: int | None = None,
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
                             access_log=False, lifespan="on", timeout_graceful_shutdown=10)
     server = _server_class()(config)
-    log.info("visplan API on http://%s:%d, data in %s, %d worker(s)", settings.host,
-             settings.port, settings.data_dir, settings.workers)
+    if settings.executor == "celery":
+        log.info("visplan API on http://%s:%d, jobs to the Celery broker, cache in %s",
+                 settings.host, settings.port, settings.data_dir)
+    else:
+        log.info("visplan API on http://%s:%d, data in %s, %d worker(s)", settings.host,
+                 settings.port, settings.data_dir, settings.workers)
     try:
         server.run()
     except RuntimeError as e:  # e.g. another server owns the data folder
@@ -68,4 +77,31 @@ def serve(host: str | None = None, port: int | None = None,
         return 1
     if not server.started:
         return 1
+    return 0
+
+
+def work(concurrency: int | None = None, data_dir: str | os.PathLike[str] | None = None,
+         queues: list[str] | None = None, hostname: str | None = None) -> int:
+    """Run a Celery worker for visplan jobs (``visplan worker``): ``concurrency`` planning
+    processes (default VISPLAN_WORKERS), on the broker and job store of the settings
+    (VISPLAN_BROKER_URL, VISPLAN_DATABASE_URL); ``data_dir`` is this host's artifact cache.
+    Blocks until SIGTERM (warm shutdown) or SIGINT; returns the exit code."""
+    given: dict[str, object] = {"executor": "celery", "workers": concurrency,
+                                "data_dir": None if data_dir is None else Path(data_dir)}
+    try:
+        settings = Settings.from_env(None, **{k: v for k, v in given.items() if v is not None})
+        settings.check_distributed()
+    except ValueError as e:
+        print(f"visplan worker: {e}", file=sys.stderr)
+        return 2
+    settings.configure_logging()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    from service.distributed import run_worker
+
+    log.info("visplan worker: %d process(es), cache in %s", settings.workers, settings.data_dir)
+    try:
+        run_worker(settings, concurrency=settings.workers, queues=queues,
+                   loglevel=settings.log_level, hostname=hostname)
+    except SystemExit as e:
+        return int(e.code or 0)
     return 0

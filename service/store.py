@@ -80,6 +80,10 @@ class JobRecord:
     started_at: float | None
     finished_at: float | None
     updated_at: float
+    #: last sign of life of the attempt's worker (claim, progress, heartbeat), epoch seconds
+    heartbeat_at: float | None = None
+    #: when a queued job was last handed to a distributed queue (None: not yet)
+    dispatched_at: float | None = None
 
     @property
     def final(self) -> bool:
@@ -231,6 +235,53 @@ class JobStore(abc.ABC):
     def get_artifact(self, subject: str, name: str) -> ArtifactRecord | None:
         """The artifact (subject, name) or None."""
 
+    # -- distributed executors (service.distributed) -----------------------------------------
+    @abc.abstractmethod
+    def claim(self, job_id: str, worker: str, worker_pid: int | None) -> JobRecord | None:
+        """Start the next attempt of queued job ``job_id`` (compare-and-set queued -> running);
+        None if it is not queued (running elsewhere, final, canceled, deleted)."""
+
+    @abc.abstractmethod
+    def heartbeat(self, job_id: str, attempt: int) -> bool:
+        """Record that attempt ``attempt`` of ``job_id`` is alive; False if that attempt no
+        longer runs (canceled, timed out, taken over): its worker must stop."""
+
+    @abc.abstractmethod
+    def stale_running(self, cutoff: float, limit: int = 100) -> list[JobRecord]:
+        """Running jobs whose last heartbeat is older than ``cutoff`` (epoch seconds)."""
+
+    @abc.abstractmethod
+    def take_undispatched(self, limit: int = 100) -> list[str]:
+        """Mark queued jobs never handed to the queue as dispatched now; returns their ids
+        (each id to exactly one caller)."""
+
+    @abc.abstractmethod
+    def redispatch(self, before: float, limit: int) -> list[str]:
+        """Mark up to ``limit`` queued jobs last dispatched before ``before`` as dispatched
+        now (oldest first); returns their ids. For a queue that lost its messages."""
+
+    @abc.abstractmethod
+    def clear_dispatch(self, job_ids: Sequence[str]) -> None:
+        """Mark queued jobs as not dispatched (their message could not be sent)."""
+
+    @abc.abstractmethod
+    def put_blob(self, subject: str, name: str, data: bytes) -> None:
+        """Store the bytes of artifact (subject, name) in the database."""
+
+    @abc.abstractmethod
+    def get_blob(self, subject: str, name: str) -> bytes | None:
+        """The bytes of artifact (subject, name) from the database, or None."""
+
+    @abc.abstractmethod
+    def blob_names(self, subject: str, prefix: str = "") -> list[str]:
+        """The names of ``subject``'s stored bytes that start with ``prefix``."""
+
+    @abc.abstractmethod
+    def delete_blobs(self, subject: str, prefix: str = "") -> int:
+        """Delete the stored bytes (and records) of ``subject``'s artifacts whose name starts
+        with ``prefix``; returns how many."""
+
+
 
 #: PostgreSQL advisory lock held while the schema is migrated ("visplan" in ASCII).
 _MIGRATION_LOCK = 0x76697370_6C616E
@@ -285,6 +336,8 @@ def job_store_metadata(schema: str | None = None) -> sa.MetaData:
         sa.Column("started_at", sa.Double),
         sa.Column("finished_at", sa.Double),
         sa.Column("updated_at", sa.Double, nullable=False),
+        sa.Column("heartbeat_at", sa.Double),
+        sa.Column("dispatched_at", sa.Double),
         sa.UniqueConstraint("owner", "idempotency_key", name="uq_visplan_jobs_idem"),
         sa.Index("ix_visplan_jobs_status_seq", "status", "seq"),
         sa.Index("ix_visplan_jobs_owner_seq", "owner", "seq"),
@@ -298,6 +351,12 @@ def job_store_metadata(schema: str | None = None) -> sa.MetaData:
         sa.Column("size", sa.BigInteger, nullable=False),
         sa.Column("sha256", sa.String(64), nullable=False),
         sa.Column("created_at", sa.Double, nullable=False),
+    )
+    sa.Table(
+        "visplan_blobs", md,
+        sa.Column("subject", sa.String(64), primary_key=True),
+        sa.Column("name", sa.String(64), primary_key=True),
+        sa.Column("data", sa.LargeBinary, nullable=False),
     )
     return md
 
@@ -341,6 +400,7 @@ class SqlJobStore(JobStore):
         self.parts = md.tables[_qualified("visplan_parts", schema)]
         self.jobs = md.tables[_qualified("visplan_jobs", schema)]
         self.artifacts = md.tables[_qualified("visplan_artifacts", schema)]
+        self.blobs = md.tables[_qualified("visplan_blobs", schema)]
         self.metadata = md
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -418,7 +478,8 @@ class SqlJobStore(JobStore):
             error_kind=m["error_kind"], error=m["error"], notes=json.loads(m["notes"] or "[]"),
             stats=json.loads(m["stats"] or "{}"), created_at=float(m["created_at"]),
             started_at=m["started_at"], finished_at=m["finished_at"],
-            updated_at=float(m["updated_at"]))
+            updated_at=float(m["updated_at"]), heartbeat_at=m["heartbeat_at"],
+            dispatched_at=m["dispatched_at"])
 
     def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
         now = _now()
@@ -493,7 +554,7 @@ class SqlJobStore(JobStore):
             stmt = (sa.update(j).where(j.c.seq == oldest, j.c.status == QUEUED)
                     .values(status=RUNNING, attempts=j.c.attempts + 1, stage="starting",
                             fraction=0.0, worker=worker, worker_pid=worker_pid,
-                            started_at=now, updated_at=now)
+                            started_at=now, updated_at=now, heartbeat_at=now)
                     .returning(j.c.id))
             with self.engine.begin() as c:
                 row = c.execute(stmt).first()
@@ -518,7 +579,8 @@ class SqlJobStore(JobStore):
 
     def set_progress(self, job_id: str, attempt: int, fraction: float, stage: str) -> bool:
         fraction = min(max(float(fraction), 0.0), 1.0)
-        return self._cas(job_id, attempt, (RUNNING,), fraction=fraction, stage=stage[:64])
+        return self._cas(job_id, attempt, (RUNNING,), fraction=fraction, stage=stage[:64],
+                         heartbeat_at=_now())
 
     def finish(self, job_id: str, attempt: int, status: str, *, error_kind: str | None = None,
                error: str | None = None, stats: dict[str, Any] | None = None) -> bool:
@@ -540,7 +602,7 @@ class SqlJobStore(JobStore):
         if job is None or job.status != RUNNING or job.attempts != attempt:
             return False
         return self._cas(job_id, attempt, (RUNNING,), status=QUEUED, stage="queued",
-                         fraction=0.0, worker=None, worker_pid=None,
+                         fraction=0.0, worker=None, worker_pid=None, dispatched_at=None,
                          notes=self._append_note(job, note))
 
     def lose(self, job_id: str, attempt: int, reason: str, max_attempts: int) -> str | None:
@@ -558,6 +620,7 @@ class SqlJobStore(JobStore):
             return FAILED if ok else None
         ok = self._cas(job_id, attempt, (RUNNING,), status=QUEUED, stage="queued (retry)",
                        fraction=0.0, lost_attempts=lost, worker=None, worker_pid=None,
+                       dispatched_at=None,
                        notes=self._append_note(job, f"attempt {attempt}: {reason}; retrying"))
         return QUEUED if ok else None
 
@@ -616,6 +679,7 @@ class SqlJobStore(JobStore):
                 return "in_use", users
             c.execute(sa.delete(p).where(p.c.id == part_id))
             c.execute(sa.delete(a).where(a.c.subject == part_id))
+            c.execute(sa.delete(self.blobs).where(self.blobs.c.subject == part_id))
         return "deleted", []
 
     def delete_job(self, job_id: str, owner: str | None = None) -> tuple[str, str | None]:
@@ -626,6 +690,7 @@ class SqlJobStore(JobStore):
                 q = q.where(j.c.owner == owner)
             if c.execute(q).rowcount == 1:
                 c.execute(sa.delete(a).where(a.c.subject == job_id))
+                c.execute(sa.delete(self.blobs).where(self.blobs.c.subject == job_id))
                 return "deleted", None
         job = self.get_job(job_id, owner)
         if job is None:
@@ -688,3 +753,94 @@ class SqlJobStore(JobStore):
         return ArtifactRecord(subject=m["subject"], name=m["name"], path=m["path"],
                               media_type=m["media_type"], size=int(m["size"]),
                               sha256=m["sha256"], created_at=float(m["created_at"]))
+
+    # -- distributed executors -----------------------------------------------------------------
+    def claim(self, job_id: str, worker: str, worker_pid: int | None) -> JobRecord | None:
+        j = self.jobs
+        now = _now()
+        stmt = (sa.update(j).where(j.c.id == job_id, j.c.status == QUEUED)
+                .values(status=RUNNING, attempts=j.c.attempts + 1, stage="starting",
+                        fraction=0.0, worker=worker, worker_pid=worker_pid, started_at=now,
+                        updated_at=now, heartbeat_at=now))
+        with self.engine.begin() as c:
+            if c.execute(stmt).rowcount != 1:
+                return None
+        return self.get_job(job_id)
+
+    def heartbeat(self, job_id: str, attempt: int) -> bool:
+        j = self.jobs
+        q = (sa.update(j).where(j.c.id == job_id, j.c.status == RUNNING, j.c.attempts == attempt)
+             .values(heartbeat_at=_now()))
+        with self.engine.begin() as c:
+            return c.execute(q).rowcount == 1
+
+    def stale_running(self, cutoff: float, limit: int = 100) -> list[JobRecord]:
+        j = self.jobs
+        seen = sa.func.coalesce(j.c.heartbeat_at, j.c.started_at, j.c.updated_at)
+        q = (sa.select(j).where(j.c.status == RUNNING, seen < cutoff).order_by(j.c.seq)
+             .limit(limit))
+        with self.engine.connect() as c:
+            return [self._job(r) for r in c.execute(q)]
+
+    def _mark_dispatched(self, where: Any, limit: int) -> list[str]:
+        j = self.jobs
+        q = sa.select(j.c.id).where(j.c.status == QUEUED, where).order_by(j.c.seq).limit(limit)
+        out = []
+        with self.engine.connect() as c:
+            ids = [r.id for r in c.execute(q)]
+        for job_id in ids:
+            # one caller wins each job: the update is conditional on what was read
+            upd = sa.update(j).where(j.c.id == job_id, j.c.status == QUEUED, where).values(
+                dispatched_at=_now())
+            with self.engine.begin() as c:
+                if c.execute(upd).rowcount == 1:
+                    out.append(job_id)
+        return out
+
+    def take_undispatched(self, limit: int = 100) -> list[str]:
+        return self._mark_dispatched(self.jobs.c.dispatched_at.is_(None), limit)
+
+    def redispatch(self, before: float, limit: int) -> list[str]:
+        if limit <= 0:
+            return []
+        return self._mark_dispatched(self.jobs.c.dispatched_at < before, limit)
+
+    def clear_dispatch(self, job_ids: Sequence[str]) -> None:
+        if not job_ids:
+            return
+        j = self.jobs
+        with self.engine.begin() as c:
+            c.execute(sa.update(j).where(j.c.id.in_(list(job_ids)), j.c.status == QUEUED)
+                      .values(dispatched_at=None))
+
+    def put_blob(self, subject: str, name: str, data: bytes) -> None:
+        b = self.blobs
+        for _ in range(3):
+            try:
+                with self.engine.begin() as c:
+                    c.execute(sa.delete(b).where(b.c.subject == subject, b.c.name == name))
+                    c.execute(b.insert().values(subject=subject, name=name, data=bytes(data)))
+                return
+            except IntegrityError:  # a concurrent writer of the same blob won: retry
+                continue
+        raise RuntimeError(f"could not store the bytes of {subject}/{name}")
+
+    def get_blob(self, subject: str, name: str) -> bytes | None:
+        b = self.blobs
+        with self.engine.connect() as c:
+            row = c.execute(sa.select(b.c.data).where(b.c.subject == subject,
+                                                      b.c.name == name)).first()
+        return None if row is None else bytes(row.data)
+
+    def blob_names(self, subject: str, prefix: str = "") -> list[str]:
+        b = self.blobs
+        with self.engine.connect() as c:
+            return sorted(r.name for r in c.execute(sa.select(b.c.name).where(
+                b.c.subject == subject, b.c.name.startswith(prefix))))
+
+    def delete_blobs(self, subject: str, prefix: str = "") -> int:
+        a, b = self.artifacts, self.blobs
+        with self.engine.begin() as c:
+            c.execute(sa.delete(a).where(a.c.subject == subject, a.c.name.startswith(prefix)))
+            return int(c.execute(sa.delete(b).where(b.c.subject == subject,
+                                                    b.c.name.startswith(prefix))).rowcount)

@@ -115,6 +115,97 @@ class ServerProcess:
         self.stop()
 
 
+class WorkerProcess:
+    """``python -m service.cli worker`` (a Celery worker of visplan jobs) with its own data
+    folder; the broker and store come from ``env`` (VISPLAN_BROKER_URL, VISPLAN_DATABASE_URL).
+
+    :meth:`start` waits until the worker is connected and consuming ("ready" in its log);
+    :meth:`stop` is a warm shutdown (SIGTERM), :meth:`kill` a crash of the whole worker (its
+    process group: the Celery parent and its pool processes).
+    """
+
+    def __init__(self, data_dir: str | os.PathLike[str], *, concurrency: int = 1,
+                 env: Mapping[str, str] | None = None, name: str = "w",
+                 log_path: str | os.PathLike[str] | None = None) -> None:
+        self.data_dir = Path(data_dir)
+        self.concurrency = concurrency
+        self.env = dict(env or {})
+        self.name = name
+        self.log_path = Path(log_path) if log_path else self.data_dir.parent / (
+            self.data_dir.name + f"-worker-{name}.log")
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self, timeout: float = 60.0) -> "WorkerProcess":
+        """Start the worker and wait until it consumes from the broker."""
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        env.update(self.env)
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path.write_bytes(b"")
+        log = open(self.log_path, "ab")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "worker", "--data-dir", str(self.data_dir),
+             "--concurrency", str(self.concurrency),
+             "--hostname", f"visplan-{self.name}@{socket.gethostname()}"],
+            env=env, stdout=log, stderr=subprocess.STDOUT, cwd=root, start_new_session=True)
+        log.close()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"worker exited with {self.proc.returncode}:\n{self.log()}")
+            if " ready." in self.log():
+                return self
+            time.sleep(0.1)
+        self.kill()
+        raise RuntimeError(f"worker not ready after {timeout} s:\n{self.log()}")
+
+    def log(self) -> str:
+        """The worker's output so far."""
+        try:
+            return self.log_path.read_text(errors="replace")[-20000:]
+        except FileNotFoundError:
+            return ""
+
+    def pool_pids(self) -> list[int]:
+        """The pids of the worker's pool processes (its children)."""
+        if self.proc is None:
+            return []
+        try:
+            kids = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text()
+        except OSError:
+            return []
+        return [int(p) for p in kids.split()]
+
+    def stop(self, timeout: float = 30.0) -> int | None:
+        """SIGTERM (warm shutdown) and wait."""
+        if self.proc is None or self.proc.poll() is not None:
+            return None if self.proc is None else self.proc.returncode
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return self.kill()
+
+    def kill(self) -> int | None:
+        """SIGKILL of the worker's whole process group (a crash of its host) and wait."""
+        if self.proc is None:
+            return None
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        return self.proc.wait(30)
+
+    def __enter__(self) -> "WorkerProcess":
+        return self.start()
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self.stop() is None and self.proc is not None:
+            self.kill()
+
+
 _VALIDATE_JS = r"""
 const fs = require('fs');
 const validator = require(process.argv[1]);

@@ -89,16 +89,27 @@ class StoreProgress:
 
 
 class JobRunner:
-    """Runs jobs inside one worker process (also usable in-process, for tests)."""
+    """Runs jobs inside one worker process (also usable in-process, for tests).
 
-    def __init__(self, settings: Settings, store: JobStore | None = None) -> None:
+    ``union_executor`` (a ``concurrent.futures.Executor``) takes the union cells of plans
+    with at least ``settings.fan_out_regions`` regions (``planner.plan_visibility``); the
+    Celery worker passes one that spreads them over the cluster (:mod:`service.distributed`).
+    An exception of a type in ``timeouts`` fails the job as ``timeout`` (Celery's soft time
+    limit)."""
+
+    def __init__(self, settings: Settings, store: JobStore | None = None, *,
+                 union_executor: Any = None,
+                 timeouts: tuple[type[BaseException], ...] = ()) -> None:
         from service.artifacts import ArtifactStore
         from service import planning
 
         self.settings = settings
         self.store = store or SqlJobStore(settings.database_url, settings.database_schema,
                                           pool_size=1)
-        self.artifacts = ArtifactStore(settings.data_dir, self.store)
+        self.artifacts = ArtifactStore(settings.data_dir, self.store,
+                                       in_database=settings.artifact_store == "database")
+        self.union_executor = union_executor
+        self.timeouts = timeouts
         self.planning = planning
         self.parts = planning.PartCache(self._load_part, size=4)
 
@@ -124,10 +135,18 @@ class JobRunner:
         t0 = time.perf_counter()
         try:
             progress.report(0.01, "loading part", force=True)
-            stats = self._execute(job.id, job.request, progress)
+            stats = self._execute(job.id, job.request, progress, job.started_at)
         except VisplanError as e:
             kind = getattr(e, "kind", "invalid")
             self.store.finish(job_id, attempt, FAILED, error_kind=str(kind), error=str(e))
+            return FAILED
+        except self.timeouts:
+            limit = self.settings.job_timeout
+            self.store.finish(
+                job_id, attempt, FAILED, error_kind="timeout",
+                error=f"The job ran longer than the time limit of {limit:g} s and was "
+                      f"stopped. Use a smaller workspace, a prune_depth, or ask the "
+                      f"operator to raise VISPLAN_JOB_TIMEOUT.")
             return FAILED
         except Exception as e:
             traceback.print_exc(file=sys.stderr)
@@ -142,10 +161,13 @@ class JobRunner:
             return after.status if after is not None else "missing"
         return SUCCEEDED
 
-    def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress) -> dict[str, Any]:
+    def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress,
+                 started_at: float | None = None) -> dict[str, Any]:
         import planner
 
-        started = time.monotonic()
+        # the attempt's start, not this call's: a fanned-out plan's merge step runs its
+        # planner again, within the same time limit
+        started = time.monotonic() - max(0.0, time.time() - (started_at or time.time()))
         pl = self.planning
         part = self.parts.get(request["part_id"])
         progress.report(0.03, "building target", force=True)
@@ -162,9 +184,14 @@ class JobRunner:
         # the planner stops with a too_complex error at the job's time limit (a little
         # before the supervisor would kill the worker), so the job fails with the reason
         left = 0.95 * self.settings.job_timeout - (time.monotonic() - started)
+        fan_out: dict[str, Any] = {}
+        if self.union_executor is not None and self.settings.fan_out_regions > 0:
+            fan_out = dict(union_executor=self.union_executor,
+                           fan_out_regions=self.settings.fan_out_regions)
         plan = planner.plan_visibility(part, target, workspace=workspace, occluders=occluders,
                                        prune_depth=request.get("prune_depth"), progress=progress,
-                                       budget=planner.Budget(seconds=max(left, 1e-3)))
+                                       budget=planner.Budget(seconds=max(left, 1e-3)),
+                                       **fan_out)
         progress.report(0.96, "writing results", force=True)
         result = pl.plan_result(job_id, request["part_id"], part, plan)
         viewpoints = None

@@ -34,7 +34,10 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     # the data folder's lock first: a second server must not clean up a live one's files
     await run_in_threadpool(executor.acquire)
     await run_in_threadpool(store.create_schema)
-    removed = state.artifacts.sweep_temporary()
+    # the data folder is this server's alone with the local executor (it holds the lock); a
+    # Celery host's folder is a cache that a worker on the same host may be writing into
+    removed = state.artifacts.sweep_temporary(
+        0.0 if settings.executor == "local" else max(3600.0, 2 * settings.parse_timeout))
     if removed:
         log.warning("removed %d partial artifact file(s) left by a crash", removed)
     await run_in_threadpool(executor.start)
@@ -66,14 +69,19 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     store : JobStore, optional
         Default: :class:`SqlJobStore` on ``settings.database_url``.
     executor : Executor, optional
-        Default: :class:`LocalProcessExecutor` with ``settings.workers`` workers.
+        Default: :class:`LocalProcessExecutor` with ``settings.workers`` workers, or
+        :class:`service.distributed.CeleryExecutor` when ``settings.executor`` is celery.
     """
     settings = (settings or Settings.from_env()).resolved()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     store = store or SqlJobStore(settings.database_url, settings.database_schema)
     metrics = Metrics()
+    if executor is None and settings.executor == "celery":
+        from service.distributed import CeleryExecutor  # Celery is needed only then
+
+        executor = CeleryExecutor(store, settings, metrics)
     executor = executor or LocalProcessExecutor(store, settings, metrics)
-    metrics.watch_store(store, executor.worker_counts)
+    metrics.watch_store(store, executor.worker_counts, executor.gauges)
     # every mesh read on behalf of a request happens in a child process (service.isolation)
     isolator = Isolator(settings.parse_memory_mb * 1024 * 1024, settings.parse_timeout,
                         settings.parse_concurrency)
@@ -90,7 +98,9 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     install_docs(app)
     install_viewer(app)  # /viewer/ (issue 15)
     app.state.visplan = AppState(settings=settings, store=store,
-                                 artifacts=ArtifactStore(settings.data_dir, store),
+                                 artifacts=ArtifactStore(
+                                     settings.data_dir, store,
+                                     in_database=settings.artifact_store == "database"),
                                  executor=executor, metrics=metrics, isolator=isolator)
     install(app)
     app.add_middleware(BodyLimit, upload_limit=settings.max_upload_bytes)
