@@ -15,3 +15,10 @@ if ! redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1; then
     for _ in $(seq 1 30); do redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1 && break; sleep 1; done
 fi
 redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null || { echo "Redis is not running on 127.0.0.1:6379" >&2; exit 1; }
+
+# RabbitMQ: the Celery executor's tests run against it as well as Redis (issue 14)
+if ! rabbitmqctl -q status >/dev/null 2>&1; then
+    rabbitmq-server -detached || true
+    for _ in $(seq 1 60); do rabbitmqctl -q await_startup >/dev/null 2>&1 && break; sleep 1; done
+fi
+rabbitmqctl -q await_startup >/dev/null 2>&1 || { echo "RabbitMQ is not running on 127.0.0.1:5672" >&2; exit 1; }
