@@ -316,12 +316,15 @@ def run_worker(settings: Settings, *, concurrency: int, queues: list[str] | None
     store = SqlJobStore(settings.database_url, settings.database_schema, pool_size=1)
     store.create_schema()
     store.dispose()
+    from celery.utils.nodenames import default_nodename, host_format
+
     app = celery_app(settings)
+    # %h, %n, %d as on celery's own command line (compose.yaml names workers visplan@%h)
+    name = host_format(default_nodename(hostname or f"visplan@{socket.gethostname()}.{os.getpid()}"))
     worker = app.Worker(
         concurrency=concurrency, pool="prefork", loglevel=loglevel,
         queues=queues or [JOB_QUEUE, PIECE_QUEUE], prefetch_multiplier=1,
-        hostname=hostname or f"visplan@{socket.gethostname()}.{os.getpid()}",
-        optimization="fair", without_gossip=True, without_mingle=True,
+        hostname=name, optimization="fair", without_gossip=True, without_mingle=True,
     )
     worker.start()
     code = getattr(worker, "exitcode", 0) or 0
