@@ -97,12 +97,25 @@ def _renamed(value: Any, old: str, new: str) -> Any:
     return value
 
 
-def _old_create_all(store: SqlJobStore) -> None:
-    """The schema as visplan made it before migrations: create_all of the models."""
+def _create_all(store: SqlJobStore) -> None:
+    """create_all of today's models (what the migrations must add up to)."""
     with store.engine.begin() as c:
         if store.schema:
             c.execute(sa.text(f'CREATE SCHEMA IF NOT EXISTS "{store.schema}"'))
     store.metadata.create_all(store.engine)
+
+
+def _old_create_all(store: SqlJobStore) -> None:
+    """The schema as visplan made it before migrations (create_all of the models of then,
+    which revision 0001 writes out), without a version table."""
+    from alembic import command
+
+    with store.engine.begin() as c:
+        if store.schema:
+            c.execute(sa.text(f'CREATE SCHEMA IF NOT EXISTS "{store.schema}"'))
+        command.upgrade(alembic_config(c, store.schema), INITIAL_REVISION)
+        sa.Table(VERSION_TABLE, sa.MetaData(schema=store.schema)).drop(c)
+    assert not sa.inspect(store.engine).has_table("visplan_blobs", schema=store.schema)
 
 
 def _part(owner: str) -> PartRecord:
@@ -120,17 +133,17 @@ def test_migrated_schema_agrees_with_the_models(fresh: SqlJobStore) -> None:
     assert _revision(fresh) == [_head()] and _diff(fresh) == []
 
 
-def test_the_initial_revision_is_exactly_the_old_create_all_schema(fresh: SqlJobStore,
-                                                                  tmp_path: Path) -> None:
+def test_the_migrations_make_exactly_the_create_all_schema(fresh: SqlJobStore,
+                                                           tmp_path: Path) -> None:
     """Column types, nullability, keys, unique constraints and index names (PostgreSQL and
-    SQLite name some of them after the table and schema) as create_all made them."""
+    SQLite name some of them after the table and schema) as create_all makes them."""
     fresh.create_schema()
     if fresh.is_sqlite:
         old = SqlJobStore(f"sqlite:///{tmp_path / 'old.db'}")
     else:
         old = SqlJobStore(PG_URL, schema="visplan_old_" + uuid.uuid4().hex[:10])
     try:
-        _old_create_all(old)
+        _create_all(old)
         migrated, made = _shape(fresh), _shape(old)
         if not fresh.is_sqlite:  # the schema name is part of some index names
             made = _renamed(made, str(old.schema), str(fresh.schema))
@@ -144,14 +157,24 @@ def test_a_create_all_database_is_adopted_without_data_loss(fresh: SqlJobStore) 
     _old_create_all(fresh)
     part = _part("alice")
     fresh.add_part(part)
-    job, _ = fresh.create_job(NewJob(owner="alice", part_id=part.id, request={"part_id": part.id},
-                                     request_hash="h", idempotency_key="k1"))
+    # the job row as the old visplan wrote it (today's store reads columns it lacks)
+    jobs = sa.Table("visplan_jobs", sa.MetaData(schema=fresh.schema), autoload_with=fresh.engine)
+    assert "heartbeat_at" not in jobs.c
+    now = time.time()
+    with fresh.engine.begin() as c:
+        c.execute(jobs.insert().values(
+            id="pln_old1", owner="alice", part_id=part.id, request='{"part_id": "%s"}' % part.id,
+            request_hash="h", idempotency_key="k1", status="queued", stage="queued", fraction=0.0,
+            attempts=0, lost_attempts=0, notes="[]", stats="{}", created_at=now, updated_at=now))
     assert not sa.inspect(fresh.engine).has_table(VERSION_TABLE, schema=fresh.schema)
 
     fresh.create_schema()  # what a server start does
+    job = fresh.get_job("pln_old1")
+    assert job is not None
 
     assert _revision(fresh) == [_head()]
-    assert _head() == INITIAL_REVISION  # (a later revision would have run on top of it)
+    assert _head() != INITIAL_REVISION  # the later revisions ran on top of it
+    assert sa.inspect(fresh.engine).has_table("visplan_blobs", schema=fresh.schema)
     assert fresh.get_part(part.id, "alice") == part
     kept = fresh.get_job(job.id, "alice")
     assert kept is not None and kept.request == {"part_id": part.id} and kept.status == "queued"

@@ -8,6 +8,7 @@ import os
 import threading
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator
 
@@ -300,3 +301,72 @@ def test_expired_and_usage(store: SqlJobStore) -> None:
     assert jobs == [done] and set(parts) == {stale.id, fresh.id, reused.id, busy.id}
     assert store.known_subjects([stale.id, done, live, "prt_gone", "pln_gone"]) == {
         stale.id, done, live}
+
+
+# ------------------------------------------------------------------ the Celery executor's calls
+def test_claim_by_id_runs_a_job_once(store: SqlJobStore) -> None:
+    job, _ = store.create_job(new_job())
+    with ThreadPoolExecutor(8) as pool:
+        got = list(pool.map(lambda k: store.claim(job.id, f"host:{k}", k), range(16)))
+    winners = [g for g in got if g is not None]
+    assert len(winners) == 1 and winners[0].attempts == 1 and winners[0].status == RUNNING
+    assert store.claim(job.id, "late", 1) is None  # a re-delivered message is dropped
+    assert store.heartbeat(job.id, 1) and not store.heartbeat(job.id, 2)
+    assert store.finish(job.id, 1, SUCCEEDED)
+    assert store.claim(job.id, "again", 1) is None and not store.heartbeat(job.id, 1)
+    assert store.get_job(job.id).attempts == 1  # type: ignore[union-attr]
+
+
+def test_stale_running_jobs_are_found_by_their_heartbeat(store: SqlJobStore) -> None:
+    a, _ = store.create_job(new_job(digest="a"))
+    b, _ = store.create_job(new_job(digest="b"))
+    store.claim(a.id, "w", 1)
+    store.claim(b.id, "w", 2)
+    time.sleep(0.05)
+    cutoff = time.time()
+    assert {j.id for j in store.stale_running(cutoff)} == {a.id, b.id}
+    assert store.heartbeat(b.id, 1)
+    assert [j.id for j in store.stale_running(cutoff)] == [a.id]
+    # a lost job is re-queued undispatched, so that a dispatcher sends it again
+    assert store.lose(a.id, 1, "silent", max_attempts=3) == QUEUED
+    assert store.get_job(a.id).dispatched_at is None  # type: ignore[union-attr]
+
+
+def test_each_job_is_dispatched_by_one_caller(store: SqlJobStore) -> None:
+    ids = [store.create_job(new_job(digest=str(k)))[0].id for k in range(12)]
+    with ThreadPoolExecutor(4) as pool:
+        taken = list(pool.map(lambda _: store.take_undispatched(), range(4)))
+    flat = [i for t in taken for i in t]
+    assert sorted(flat) == sorted(ids)  # every job once, none twice
+    assert store.take_undispatched() == []
+    store.clear_dispatch(ids[:2])
+    assert sorted(store.take_undispatched()) == sorted(ids[:2])
+    # sent again after the broker lost them: the oldest first, at most as many as asked
+    assert store.redispatch(time.time() - 60, 5) == []  # all were sent just now
+    assert store.redispatch(time.time() + 1, 3) == ids[:3]
+    assert store.redispatch(time.time() + 1, 0) == []
+
+
+def test_blobs_go_with_their_subject(store: SqlJobStore, tmp_path: Path) -> None:
+    """Artifact bytes in the database: a host with an empty folder reads what another wrote,
+    a stale cached copy is replaced, and deleting the job deletes them."""
+    job, _ = store.create_job(new_job())
+    one = ArtifactStore(tmp_path / "host1", store, in_database=True)
+    two = ArtifactStore(tmp_path / "host2", store, in_database=True)
+    one.put(job.id, "result.json", b'{"v": 1}', "application/json")
+    assert two.read(job.id, "result.json") == b'{"v": 1}'
+    assert (tmp_path / "host2" / "artifacts" / job.id / "result.json").read_bytes() == b'{"v": 1}'
+    time.sleep(0.01)
+    one.put(job.id, "result.json", b'{"v": 2}', "application/json")  # same size, newer
+    os.utime(tmp_path / "host2" / "artifacts" / job.id / "result.json", (1.0, 1.0))
+    assert two.read(job.id, "result.json") == b'{"v": 2}'
+    files_only = ArtifactStore(tmp_path / "host3", store)
+    assert files_only.read(job.id, "result.json") is None  # without the database: not here
+    store.put_blob(job.id, "a1.x.in", b"piece")
+    assert store.blob_names(job.id, "a1.") == ["a1.x.in"]
+    assert store.delete_blobs(job.id, "a1.") == 1 and store.blob_names(job.id, "a1.") == []
+    store.claim(job.id, "w", 1)
+    store.finish(job.id, 1, SUCCEEDED)
+    assert store.delete_job(job.id)[0] == "deleted"
+    assert store.get_blob(job.id, "result.json") is None
+    assert two.read(job.id, "result.json") is None
