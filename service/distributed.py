@@ -52,6 +52,7 @@ import os
 import pickle
 import signal
 import socket
+import sys
 import threading
 import time
 from concurrent.futures import Executor as FuturesExecutor
@@ -62,7 +63,7 @@ from typing import Any, Callable
 from celery import Celery, chord
 from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init
-from kombu import Queue  # type: ignore[attr-defined]
+from kombu import Exchange, Queue  # type: ignore[attr-defined]
 
 from service.config import Settings
 from service.executor import Executor
@@ -139,7 +140,10 @@ def celery_app(settings: Settings) -> Celery:
         task_reject_on_worker_lost=True,
         worker_prefetch_multiplier=1,
         task_default_queue=JOB_QUEUE,
-        task_queues=(Queue(JOB_QUEUE), Queue(PIECE_QUEUE)),
+        # an exchange and routing key each: two queues bound alike would each get every message
+        task_queues=tuple(Queue(q, Exchange(q, type="direct"), routing_key=q)
+                          for q in (JOB_QUEUE, PIECE_QUEUE)),
+        task_default_exchange=JOB_QUEUE, task_default_routing_key=JOB_QUEUE,
         task_routes={PIECE_TASK: {"queue": PIECE_QUEUE}, MERGE_TASK: {"queue": PIECE_QUEUE}},
         task_soft_time_limit=limit,
         task_time_limit=limit + HARD_LIMIT_GRACE,
@@ -326,6 +330,14 @@ def run_worker(settings: Settings, *, concurrency: int, queues: list[str] | None
         queues=queues or [JOB_QUEUE, PIECE_QUEUE], prefetch_multiplier=1,
         hostname=name, optimization="fair", without_gossip=True, without_mingle=True,
     )
+    from celery.signals import worker_ready
+
+    def announce(**_: Any) -> None:
+        # whatever the log level: scripts and tests wait for this line
+        taken = ", ".join(queues or [JOB_QUEUE, PIECE_QUEUE])
+        print(f"visplan worker {name}: ready, taking {taken}", file=sys.stderr, flush=True)
+
+    worker_ready.connect(announce, weak=False)
     worker.start()
     code = getattr(worker, "exitcode", 0) or 0
     if code:

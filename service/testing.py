@@ -115,6 +115,51 @@ class ServerProcess:
         self.stop()
 
 
+class RedisServer:
+    """A ``redis-server`` of its own on a free loopback port, without persistence (a restart
+    loses every message, as the machine's Redis does): a broker that tests and benchmarks can
+    stop and restart without disturbing anything else."""
+
+    def __init__(self, folder: str | os.PathLike[str]) -> None:
+        self.port = free_port()
+        self.folder = Path(folder)
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.url = f"redis://127.0.0.1:{self.port}/0"
+
+    def start(self, timeout: float = 20.0) -> "RedisServer":
+        """Start it and wait until it answers PING."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.proc = subprocess.Popen(
+            ["redis-server", "--port", str(self.port), "--bind", "127.0.0.1", "--save", "",
+             "--appendonly", "no", "--dir", str(self.folder)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5) as s:
+                    s.sendall(b"PING\r\n")
+                    if s.recv(16).startswith(b"+PONG"):
+                        return self
+            except OSError:
+                time.sleep(0.05)
+        raise RuntimeError(f"redis-server did not answer on port {self.port}")
+
+    def stop(self) -> None:
+        """Kill it (what it held is gone)."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+
+    def restart(self) -> None:
+        """Kill it and start it again on the same port, empty."""
+        self.stop()
+        self.start()
+
+    def close(self) -> None:
+        """Stop it for good."""
+        self.stop()
+
+
 class WorkerProcess:
     """``python -m service.cli worker`` (a Celery worker of visplan jobs) with its own data
     folder; the broker and store come from ``env`` (VISPLAN_BROKER_URL, VISPLAN_DATABASE_URL).
@@ -154,7 +199,7 @@ class WorkerProcess:
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"worker exited with {self.proc.returncode}:\n{self.log()}")
-            if " ready." in self.log():
+            if ": ready, taking " in self.log():
                 return self
             time.sleep(0.1)
         self.kill()

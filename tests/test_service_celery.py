@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import socket
 import subprocess
 import time
 import uuid
@@ -25,13 +24,13 @@ import numpy as np
 import pytest
 import sqlalchemy as sa
 import trimesh
+from test_planner_vs_oracle import check_plan_against_oracle
+from test_service_store import PG_URL
 
 import planner
 import planner.scenes
 from service.config import Settings
-from service.testing import ServerProcess, WorkerProcess, free_port
-from test_planner_vs_oracle import check_plan_against_oracle
-from test_service_store import PG_URL
+from service.testing import RedisServer, ServerProcess, WorkerProcess
 
 pytestmark = [pytest.mark.service, pytest.mark.postgres, pytest.mark.slow]
 
@@ -39,46 +38,6 @@ FINAL = ("succeeded", "failed", "canceled")
 
 
 # ------------------------------------------------------------------ brokers
-class RedisBroker:
-    """A redis-server of the test's own on a free loopback port, without persistence (as the
-    machine's: a restart loses every message)."""
-
-    def __init__(self, folder: Path) -> None:
-        self.port = free_port()
-        self.folder = folder
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.url = f"redis://127.0.0.1:{self.port}/0"
-
-    def start(self) -> None:
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.proc = subprocess.Popen(
-            ["redis-server", "--port", str(self.port), "--bind", "127.0.0.1", "--save", "",
-             "--appendonly", "no", "--dir", str(self.folder)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5) as s:
-                    s.sendall(b"PING\r\n")
-                    if s.recv(16).startswith(b"+PONG"):
-                        return
-            except OSError:
-                time.sleep(0.05)
-        raise RuntimeError("redis-server did not start")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-
-    def restart(self) -> None:
-        self.stop()
-        self.start()
-
-    def close(self) -> None:
-        self.stop()
-
-
 class RabbitBroker:
     """The machine's RabbitMQ (127.0.0.1:5672), in a virtual host made for the test.
     A restart stops and starts the RabbitMQ application (durable queues and persistent
@@ -114,7 +73,7 @@ class RabbitBroker:
 class Cluster:
     """Two API servers and two workers on one store and one broker (see the module doc)."""
 
-    def __init__(self, root: Path, broker: RedisBroker | RabbitBroker, env: dict[str, str]) -> None:
+    def __init__(self, root: Path, broker: RedisServer | RabbitBroker, env: dict[str, str]) -> None:
         self.root = root
         self.broker = broker
         self.schema = "visplan_cel_" + uuid.uuid4().hex[:10]
@@ -174,8 +133,8 @@ class Cluster:
         return "\n".join(f"--- {p.log_path.name}\n{p.log()[-4000:]}" for p in [*self.apis, *self.workers])
 
 
-def _broker(kind: str, root: Path) -> RedisBroker | RabbitBroker:
-    return RedisBroker(root / "redis") if kind == "redis" else RabbitBroker()
+def _broker(kind: str, root: Path) -> RedisServer | RabbitBroker:
+    return RedisServer(root / "redis") if kind == "redis" else RabbitBroker()
 
 
 @pytest.fixture(scope="module", params=["redis", "rabbitmq"])
@@ -261,6 +220,24 @@ def test_celery_settings_need_a_broker_and_a_shared_store() -> None:
     assert Settings.from_env({}).artifact_store == "files"
 
 
+def test_jobs_and_pieces_go_to_one_queue_each() -> None:
+    """Each message reaches exactly one queue: the two queues are bound by their own exchange
+    and routing key (bound alike, both would get every message, and a piece would run twice)."""
+    from service.distributed import JOB_QUEUE, MERGE_TASK, PIECE_QUEUE, PIECE_TASK, RUN_TASK, celery_app
+
+    app = celery_app(Settings.from_env({"VISPLAN_EXECUTOR": "celery", "VISPLAN_DATABASE_URL": PG_URL,
+                                        "VISPLAN_BROKER_URL": "redis://127.0.0.1:6379/0"}))
+    queues = app.amqp.queues
+    assert set(queues) == {JOB_QUEUE, PIECE_QUEUE}
+    keys = {(q.exchange.name, q.routing_key) for q in queues.values()}
+    assert len(keys) == 2
+    routes = {task: app.amqp.router.route({}, task)["queue"].name
+              for task in (RUN_TASK, PIECE_TASK, MERGE_TASK)}
+    assert routes == {RUN_TASK: JOB_QUEUE, PIECE_TASK: PIECE_QUEUE, MERGE_TASK: PIECE_QUEUE}
+    assert app.conf.task_acks_late and app.conf.task_reject_on_worker_lost
+    assert app.conf.worker_prefetch_multiplier == 1
+
+
 def test_worker_refuses_to_start_without_a_broker(tmp_path: Path) -> None:
     r = subprocess.run(["visplan", "worker", "--data-dir", str(tmp_path)], capture_output=True,
                        text=True, timeout=60, env={"PATH": os.environ["PATH"],
@@ -287,6 +264,8 @@ def test_twenty_jobs_across_two_servers_each_succeed_once(cluster: Cluster) -> N
         assert st["status"] == "succeeded", (st, cluster.log())
     rows = cluster.rows()
     assert all(rows[i].attempts == 1 and rows[i].lost_attempts == 0 for i in ids), rows
+    # and each message was delivered once: no worker dropped a duplicate
+    assert sum(w.log().count("'not queued'") for w in cluster.workers) == 0
     # both workers took jobs (the pool pids differ per worker host)
     hosts = {rows[i].worker.rsplit(":", 1)[1] for i in ids}
     assert len(hosts) >= 2, hosts
