@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Callable, Optional
 
 from fastapi import Depends, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service import parsing
@@ -139,8 +140,14 @@ def owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
     return job
 
 
+async def _owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
+    # async, with the store read in the threadpool: a sync dependency and a sync endpoint
+    # would cost a status poll (the API's most frequent call) two threadpool round trips
+    return await run_in_threadpool(owned_plan, plan_id, owner, store)
+
+
 OwnedPart = Annotated[PartRecord, Depends(owned_part)]
-OwnedPlan = Annotated[JobRecord, Depends(owned_plan)]
+OwnedPlan = Annotated[JobRecord, Depends(_owned_plan)]
 
 
 def finished_plan(job: OwnedPlan) -> JobRecord:
@@ -156,7 +163,11 @@ def finished_plan(job: OwnedPlan) -> JobRecord:
                      f"until it succeeded.", kind="not_ready", headers={"Retry-After": "1"})
 
 
-FinishedPlan = Annotated[JobRecord, Depends(finished_plan)]
+async def _finished_plan(job: OwnedPlan) -> JobRecord:
+    return finished_plan(job)  # no I/O: async, so no threadpool round trip
+
+
+FinishedPlan = Annotated[JobRecord, Depends(_finished_plan)]
 
 
 class PartFiles:

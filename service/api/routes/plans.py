@@ -134,11 +134,13 @@ def list_plans(owner: Owner,
 
 @router.get("/plans/{plan_id}", response_model=PlanStatus, tags=["plans"],
             summary="Status of a plan", responses=problem_responses(404))
-def get_plan(job: OwnedPlan, response: Response) -> PlanStatus:
+async def get_plan(job: OwnedPlan) -> Response:
     """State, progress (fraction and stage), timings, error and links."""
-    if not job.final:
-        response.headers["Retry-After"] = "1"
-    return plan_status(job)
+    # async and serialised here: the most frequent call, so no threadpool round trip and no
+    # second validation of the model against response_model (which still documents it)
+    headers = {} if job.final else {"Retry-After": "1"}
+    return Response(plan_status(job).model_dump_json(), media_type="application/json",
+                    headers=headers)
 
 
 @router.post("/plans/{plan_id}/cancel", status_code=202, response_model=PlanStatus,
