@@ -86,3 +86,20 @@ def watched_page(browser: Any, **context_args: Any) -> tuple[Any, PageWatch]:
     page.on("requestfailed", lambda r: watch.failed.append(f"{r.url} ({r.failure})")
             if is_loopback(r.url) else None)
     return page, watch
+
+
+def screenshot(page: Any, name: str) -> Path:
+    """Save a screenshot of ``page`` as :data:`ARTIFACTS`/``name``; fail if it is blank-small."""
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    path = ARTIFACTS / name
+    page.screenshot(path=str(path))
+    assert path.stat().st_size > 10_000, f"{path} is suspiciously small"
+    return path
+
+
+def assert_local_only(watch: PageWatch, server: Any, *also: str) -> None:
+    """Nothing went wrong on the page (:meth:`PageWatch.problems`), and every request it made
+    went to ``server`` (anything with a ``url``) or starts with one of ``also`` ("blob:")."""
+    assert not watch.problems(), "\n".join(watch.problems())
+    assert watch.requests and all(u.startswith((server.url, *also)) for u in watch.requests), \
+        watch.requests

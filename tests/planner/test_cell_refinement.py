@@ -1,0 +1,223 @@
+"""Cells that the silhouette faces leave open, when their probes disagree (issue 12).
+
+A cell whose exact probes disagree holds an occluded pocket joined to visible space. The
+planner then removes the occluded regions of the faces that block the probes found occluded
+(``planner.silhouette.blocking_triangles``) and labels the cells again. These tests check
+the blocker test against the plain point test, force cells that must be refined (the
+silhouette face set emptied, so only the solid bounds the cells), and sweep random target
+faces and workspaces on real parts, each against the independent oracle
+(``tests/oracle.py``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import manifold3d as mf
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Polygon
+
+import planner
+from planner.polygon import plane_frame
+from planner.silhouette import blocking_triangles, occluded_points
+from tests import MESH_DIR, oracle
+from tests.planner.test_silhouette import _mesh, _truth
+
+
+@pytest.fixture(scope="module")
+def studs():
+    """A plate with two boxes hanging below it, the target on the plate's underside (facing
+    down) between them, the workspace below: each box casts a large shadow."""
+    plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
+    a = mf.Manifold.cube([10, 30, 12]).translate([8, -15, -12])
+    b = mf.Manifold.cube([6, 6, 20]).translate([-20, 5, -20])
+    part = planner.load_part(_mesh(plate + a + b))
+    target = planner.Target.from_polygon([[-3, -3, 0], [-3, 3, 0], [3, 3, 0], [3, -3, 0]])
+    ws = planner.Workspace([-60, -60, -40], [60, 60, 0])
+    return part, target, ws
+
+
+def _viewpoints(part, target, ws, n, seed):
+    """Uniform viewpoints in the workspace in front of the target, outside the part."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(ws.lo, ws.hi, size=(4 * n, 3))
+    pts = pts[(pts - target.polygon[0]) @ target.normal > 1e-3 * ws.diagonal]
+    pts = pts[~oracle.inside_mesh(part.mesh, pts, closed=True)]
+    return pts[:n]
+
+
+def _far_disagreements(plan, truth, pts, ws):
+    got = plan.contains(pts)
+    d = np.minimum(np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts))
+                   if len(plan.visible_region.faces) else np.inf,
+                   np.abs(trimesh.proximity.signed_distance(plan.occluded_region, pts))
+                   if len(plan.occluded_region.faces) else np.inf)
+    far = d > 1e-3 * ws.diagonal
+    return int(np.count_nonzero((got != truth) & far)), int(np.count_nonzero(got & ~truth)), got
+
+
+def test_blocking_triangles_are_exactly_the_triangles_that_block(studs):
+    part, target, ws = studs
+    tris = np.asarray(part.mesh.triangles, dtype=np.float64)
+    clip = 1e-7 * ws.diagonal
+    pts = _viewpoints(part, target, ws, 60, seed=1)
+    occluded = occluded_points(pts, tris, target.pieces, target.normal, target.offset, clip)
+    assert 5 < occluded.sum() < len(pts) - 5  # both kinds in the sample
+    rng = np.random.default_rng(2)
+    for p, occ in zip(pts, occluded):
+        hit = blocking_triangles(p, tris, target.pieces, target.normal, target.offset, clip)
+        assert bool(len(hit)) == bool(occ)
+        if not len(hit):
+            continue
+        # each one blocks on its own; without all of them the point sees the target
+        for i in rng.choice(hit, size=min(4, len(hit)), replace=False):
+            assert occluded_points(p[None], tris[[i]], target.pieces, target.normal, target.offset, clip)[0]
+        rest = np.delete(tris, hit, axis=0)
+        assert not occluded_points(p[None], rest, target.pieces, target.normal, target.offset, clip)[0]
+
+
+def test_cells_without_silhouette_faces_are_refined_to_the_exact_answer(studs, monkeypatch):
+    """With no silhouette face at all, the solid alone bounds the cells: the one cell around
+    the studs holds their shadows, its probes disagree, and refinement must carve the shadows
+    out until every cell is labelled, giving the exact answer."""
+    part, target, ws = studs
+    exact = planner.plan_visibility(part, target, ws, decomposition="pieces")
+    assert exact.stats["face_selection"][part.name] != "silhouette" or exact.stats["cells_uncertain"] == 0
+
+    _patch_users(monkeypatch, "silhouette_faces", lambda *a, **k: [])
+    plan = planner.plan_visibility(part, target, ws)
+    assert plan.stats["face_selection"][part.name] == "silhouette"
+    assert plan.stats["occluding_faces"] == 0
+    assert plan.stats["cells_refined"]["rounds"] >= 1
+    assert plan.stats["cells_refined"]["faces_added"] >= 1
+    assert plan.stats["cells_uncertain"] == 0
+    assert plan.stats["silhouette_fallback"] == 0
+    # the silhouette plans count the thin layer over the target plane, where clipped
+    # occluders could be seen past, as occluded (planner.region's low layer): at most its
+    # volume, the workspace's cross-section times the layer's greatest height, is given up
+    clip = 1e-7 * ws.diagonal
+    layer = 2.0 * clip * (1.0 + (ws.diagonal + target.size) / 6.0) * 120.0 * 120.0
+    assert exact.visible_volume - layer <= plan.visible_volume <= exact.visible_volume * (1 + 1e-9)
+
+    pts = _viewpoints(part, target, ws, 1500, seed=4)
+    truth = _truth(part, target, pts)
+    assert 0.05 < truth.mean() < 0.95
+    far_bad, false_visible, _ = _far_disagreements(plan, truth, pts, ws)
+    assert far_bad == 0
+    assert false_visible == 0
+
+
+def _patch_users(monkeypatch, name, value):
+    """Replace ``name`` in every loaded planner module that imported it by name."""
+    import sys
+
+    for mod_name, mod in list(sys.modules.items()):
+        if mod_name.startswith("planner") and hasattr(mod, name):
+            monkeypatch.setattr(mod, name, value)
+
+
+def _assert_labelled_and_exact(plan, part, target, ws, seed, label):
+    """No unsure cell, no oracle disagreement farther than 1e-3 x the diagonal from the
+    boundary, and no false-visible point above the documented clipped layer over the
+    target plane."""
+    assert plan.stats["cells_uncertain"] == 0, label
+    pts = _viewpoints(part, target, ws, 800, seed=seed)
+    truth = _truth(part, target, pts)
+    far_bad, _, got = _far_disagreements(plan, truth, pts, ws)
+    assert far_bad == 0, label
+    heights = (pts - target.polygon[0]) @ target.normal
+    layer = 2e-7 * ws.diagonal * (1.0 + ws.diagonal / (0.5 * target.size))
+    assert not np.any(got & ~truth & (heights > layer)), label
+
+
+# -- property sweep on real parts: random target face, random workspace around the part ----
+
+SWEEP_MESHES = ["angle_block.STL", "idler_riser.STL", "round.stl", "plate_holes.STL", "busted.STL",
+                "fandisk.obj", "octagonal_pocket.stl", "featuretype.STL"]
+_PARTS: dict[str, planner.Part] = {}
+
+
+def _part(name: str) -> planner.Part:
+    if name not in _PARTS:
+        _PARTS[name] = planner.load_part(MESH_DIR / name)
+    return _PARTS[name]
+
+
+@st.composite
+def arrangements(draw):
+    """A mesh, a small triangle target inside one of its planar faces (the face drawn among
+    those that some of the part stands in front of) and a workspace box around the part,
+    each side drawn between 0.2 and 1.5 extents away."""
+    name = draw(st.sampled_from(SWEEP_MESHES))
+    part = _part(name)
+    v = np.asarray(part.mesh.vertices)
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    faces = [f for f in sorted(part.faces, key=lambda f: -f.area)[:40]
+             if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
+    face = draw(st.sampled_from(faces))
+    fr = plane_frame(face.normal, face.centroid)
+    poly = Polygon(fr.to_2d(face.loops[0]), [fr.to_2d(h) for h in face.loops[1:]])
+    c = np.array(poly.representative_point().coords[0])
+    r = min(0.05 * ext, 0.5 * float(np.sqrt(poly.area)))
+    angle = draw(st.floats(0, 2 * np.pi))
+    tri2 = c + r * np.array([[np.cos(angle + a), np.sin(angle + a)] for a in (0, 2.1, 4.2)])
+    while not poly.contains(Polygon(tri2)):  # shrink toward the point inside the face
+        r *= 0.6
+        tri2 = c + r * np.array([[np.cos(angle + a), np.sin(angle + a)] for a in (0, 2.1, 4.2)])
+    margins = np.array(draw(st.lists(st.floats(0.2, 1.5), min_size=6, max_size=6))) * ext
+    b = part.bounds
+    ws = planner.Workspace(b[0] - margins[:3], b[1] + margins[3:])
+    return name, part, face.id, planner.Target.from_polygon(fr.to_3d(tri2)), ws
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "8")), derandomize=True, deadline=None,
+          database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(case=arrangements())
+def test_random_faces_and_workspaces_leave_no_cell_unlabelled(case):
+    name, part, face_id, target, ws = case
+    plan = planner.plan_visibility(part, target, ws)
+    label = f"{name} face {face_id} target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()}"
+    _assert_labelled_and_exact(plan, part, target, ws, face_id, label)
+
+
+@st.composite
+def stud_plates(draw):
+    """A plate with 1-4 finely tessellated studs (cylinders or frustums, 48-96 sides) hanging
+    below it at random places, a small triangle target on the underside and a random
+    workspace below: the silhouette face set wins on such parts, so their cells get labelled."""
+    plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
+    solid = plate
+    for _ in range(draw(st.integers(1, 4))):
+        x, y = draw(st.floats(-30, 30)), draw(st.floats(-30, 30))
+        if np.hypot(x, y) < 8:
+            x += 12.0
+        r0, r1 = draw(st.floats(1.5, 5.0)), draw(st.floats(1.0, 5.0))
+        h = draw(st.floats(3.0, 25.0))
+        n = draw(st.sampled_from([48, 64, 96]))
+        solid = solid + mf.Manifold.cylinder(h, r1, r0, n).translate([x, y, -h])
+    part = planner.load_part(_mesh(solid))
+    a = draw(st.floats(0, 2 * np.pi))
+    r = draw(st.floats(1.0, 4.0))
+    tri = np.array([[r * np.cos(a + k), r * np.sin(a + k), 0.0] for k in (0.0, -2.1, -4.2)])
+    target = planner.Target.from_polygon(tri)  # clockwise seen from above: facing down
+    lo = [-draw(st.floats(30, 70)), -draw(st.floats(30, 70)), -draw(st.floats(15, 50))]
+    hi = [draw(st.floats(30, 70)), draw(st.floats(30, 70)), 0.0]
+    return part, target, planner.Workspace(lo, hi)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "6")), derandomize=True, deadline=None,
+          database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=stud_plates())
+def test_random_stud_plates_leave_no_cell_unlabelled(case):
+    part, target, ws = case
+    plan = planner.plan_visibility(part, target, ws)
+    label = f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()} stats {plan.stats['cells_refined']}"
+    assert target.normal[2] < -0.99
+    _assert_labelled_and_exact(plan, part, target, ws, 7, label)

@@ -1,0 +1,283 @@
+"""Unit tests of the planner core: intake formats, planar faces, targets, convex regions.
+
+The convex regions are checked against a linear-programming test of the definition
+(``conv({p} ∪ T) ∩ B ≠ ∅``), which shares no code with ``planner.convex``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import struct
+from pathlib import Path
+
+import manifold3d
+import numpy as np
+import pytest
+import trimesh
+from scipy.optimize import linprog
+
+import planner
+from planner import exchange, scenes
+from planner.convex import occluded_halfspaces, viewing_halfspaces
+from planner.errors import PartError, TargetError, WorkspaceError
+from tests import MESH_DIR, assert_valid_gltf_file
+
+
+def _plate_with_hole() -> trimesh.Trimesh:
+    plate = manifold3d.Manifold.cube([10.0, 10.0, 1.0])
+    hole = manifold3d.Manifold.cube([2.0, 2.0, 3.0]).translate([4.0, 4.0, -1.0])
+    m = (plate - hole).to_mesh64()
+    return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64))
+
+
+# --- intake ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fmt", ["stl", "obj", "ply", "off", "glb", "3mf"])
+def test_every_format_loads_the_same_faces(fmt: str) -> None:
+    mesh = scenes.figure9_mesh()
+    data = trimesh.Trimesh(mesh.vertices, mesh.faces).export(file_type=fmt)
+    if isinstance(data, str):
+        data = data.encode()
+    part = planner.load_part(data, file_type=fmt)
+    ref = planner.load_part(mesh)
+    assert len(part.mesh.faces) == len(ref.mesh.faces)
+    assert len(part.faces) == len(ref.faces)
+    assert part.watertight
+    # STL stores float32 coordinates: areas agree to float32 precision
+    assert np.allclose(sorted(f.area for f in part.faces), sorted(f.area for f in ref.faces), rtol=1e-6)
+
+
+def test_step_loads_through_cascadio_with_units() -> None:
+    part = planner.load_part(MESH_DIR / "featuretype.STEP")
+    assert len(part.mesh.faces) > 1000
+    assert part.units in ("m", "meters", "meter")
+    assert len(part.faces) > 10
+
+
+def test_duplicate_vertices_are_merged() -> None:
+    box = trimesh.creation.box()
+    soup = trimesh.Trimesh(box.triangles.reshape(-1, 3), np.arange(36).reshape(-1, 3), process=False)
+    assert not soup.is_watertight
+    part = planner.load_part(soup)
+    assert len(part.mesh.vertices) == 8
+    assert part.watertight
+
+
+def test_unknown_format_and_missing_file_are_typed_errors(tmp_path: Path) -> None:
+    with pytest.raises(PartError) as e:
+        planner.load_part(b"solid x\nendsolid x\n", file_type="dwg")
+    assert e.value.kind == "unsupported_format"
+    with pytest.raises(PartError) as e:
+        planner.load_part(tmp_path / "nope.stl")
+    assert e.value.kind == "unreadable"
+    with pytest.raises(PartError) as e:
+        planner.load_part(b"\x00\x01garbage", file_type=None)
+    assert e.value.kind == "unsupported_format"
+
+
+# --- faces ----------------------------------------------------------------------------
+
+def test_cube_has_six_square_faces() -> None:
+    part = planner.load_part(trimesh.creation.box(extents=(2.0, 2.0, 2.0)))
+    assert len(part.faces) == 6
+    for f in part.faces:
+        assert f.area == pytest.approx(4.0)
+        assert len(f.loops) == 1 and len(f.loops[0]) == 4
+        assert np.isclose(np.abs(f.normal).max(), 1.0)
+        # outer loop counter-clockwise seen from the front: Newell normal along the face normal
+        assert planner.polygon.newell_normal(f.loops[0]) @ f.normal > 0
+
+
+def test_face_with_hole_has_two_loops_and_stable_ids() -> None:
+    mesh = _plate_with_hole()
+    part = planner.load_part(mesh)
+    top = [f for f in part.faces if f.normal[2] > 0.99]
+    assert len(top) == 1
+    f = top[0]
+    assert len(f.loops) == 2
+    assert f.area == pytest.approx(100.0 - 4.0)
+    assert planner.polygon.newell_normal(f.loops[1]) @ f.normal < 0  # hole runs clockwise
+    again = planner.load_part(mesh.copy())
+    assert [g.id for g in again.faces] == [g.id for g in part.faces]
+    assert all(np.allclose(a.centroid, b.centroid) for a, b in zip(part.faces, again.faces))
+
+
+# --- targets --------------------------------------------------------------------------
+
+def test_polygon_validation_errors() -> None:
+    cases = {
+        "too_few_vertices": [[0, 0, 0], [1, 0, 0]],
+        "zero_area": [[0, 0, 0], [1, 0, 0], [2, 0, 0]],
+        "non_planar": [[0, 0, 0], [1, 0, 0], [1, 1, 0.2], [0, 1, 0]],
+        "self_intersecting": [[0, 0, 0], [1, 1, 0], [1, 0, 0], [0, 1, 0]],
+        "bad_shape": [[0, 0], [1, 0], [1, 1]],
+    }
+    for kind, pts in cases.items():
+        with pytest.raises(TargetError) as e:
+            planner.Target.from_polygon(pts)
+        assert e.value.kind == kind, (kind, str(e.value))
+    with pytest.raises(TargetError) as e:
+        planner.Target.from_polygon([[0, 0, 0], [4, 0, 0], [4, 4, 0], [0, 4, 0]],
+                                    holes=[[[3, 3, 0], [5, 3, 0], [5, 5, 0]]])
+    assert e.value.kind == "bad_hole"
+
+
+def test_nonconvex_target_with_hole_is_split_into_convex_pieces() -> None:
+    outer = [[0, 0, 0], [4, 0, 0], [4, 4, 0], [2, 4, 0], [2, 2, 0], [0, 2, 0]]  # an L
+    hole = [[0.5, 0.5, 0], [1.5, 0.5, 0], [1.5, 1.5, 0], [0.5, 1.5, 0]]
+    t = planner.Target.from_polygon(outer, holes=[hole])
+    assert t.area == pytest.approx(12.0 - 1.0)
+    assert np.allclose(t.normal, [0, 0, 1])
+    total = 0.0
+    for p in t.pieces:
+        n = planner.polygon.newell_normal(p)
+        assert n @ t.normal > 0
+        frame = planner.polygon.plane_frame(t.normal, p[0])
+        assert planner.polygon.is_convex_2d(frame.to_2d(p))
+        total += 0.5 * np.linalg.norm(n)
+    assert total == pytest.approx(11.0)
+
+
+def test_unknown_face_is_refused() -> None:
+    part = planner.load_part(trimesh.creation.box())
+    with pytest.raises(TargetError) as e:
+        planner.Target.from_face(part, 6)
+    assert e.value.kind == "unknown_face"
+
+
+def test_workspace_validation() -> None:
+    with pytest.raises(WorkspaceError):
+        planner.Workspace([0, 0, 0], [1, -1, 1])
+    with pytest.raises(WorkspaceError):
+        planner.Workspace([0, 0, float("nan")], [1, 1, 1])
+
+
+# --- convex regions against the definition -------------------------------------------
+
+def _hulls_intersect(a: np.ndarray, b: np.ndarray) -> bool:
+    """Do conv(a) and conv(b) meet? LP: find λ, μ ≥ 0, Σλ = Σμ = 1, aᵀλ = bᵀμ."""
+    na, nb = len(a), len(b)
+    a_eq = np.zeros((5, na + nb))
+    a_eq[:3, :na] = a.T
+    a_eq[:3, na:] = -b.T
+    a_eq[3, :na] = 1
+    a_eq[4, na:] = 1
+    res = linprog(np.zeros(na + nb), A_eq=a_eq, b_eq=[0, 0, 0, 1, 1], bounds=(0, None), method="highs")
+    return res.status == 0
+
+
+def _inside(rows: np.ndarray, p: np.ndarray, margin: float) -> np.ndarray:
+    return (p @ rows[:, :3].T - rows[:, 3] <= -margin).all(axis=1)
+
+
+def _outside(rows: np.ndarray, p: np.ndarray, margin: float) -> np.ndarray:
+    return (p @ rows[:, :3].T - rows[:, 3] >= margin).any(axis=1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_occluded_halfspaces_match_the_definition(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    # convex target in z = 0, convex occluder tilted above it (sometimes dipping below)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, 5))
+    target = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(5)]) * rng.uniform(0.5, 1.5)
+    ang_b = np.sort(rng.uniform(0, 2 * np.pi, 4))
+    centre = rng.uniform([-1, -1, 0.3], [1, 1, 2.0])
+    local = np.column_stack([np.cos(ang_b), np.sin(ang_b), np.zeros(4)]) * rng.uniform(0.3, 1.2)
+    rot = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+    tilt = rot if seed % 2 else np.eye(3)
+    occluder = centre + local @ tilt.T
+    rows = occluded_halfspaces(occluder, target, np.array([0.0, 0.0, 1.0]), tol=1e-12, clip=1e-9)
+    if rows is None:
+        assert occluder[:, 2].max() <= 1e-9
+        return
+    pts = rng.uniform([-4, -4, 1e-3], [4, 4, 5], size=(400, 3))
+    # and points between the target and the occluder, where a missing plane of B leaks
+    pts = np.vstack([pts, rng.uniform([-1, -1, 1e-3], [1, 1, 0.3], size=(200, 3))])
+    in_o = _inside(rows, pts, 1e-6)
+    out_o = _outside(rows, pts, 1e-6)
+    above = occluder[occluder[:, 2] > 0]
+    for p, i, o in zip(pts, in_o, out_o):
+        if not (i or o):
+            continue
+        # the occluder part in front of the target plane, as a convex set
+        clipped = planner.convex.clip_polygon(occluder, np.array([0, 0, 1.0]), 1e-9)
+        blocked = _hulls_intersect(np.vstack([p[None], target]), clipped) if len(clipped) >= 3 else False
+        assert blocked == bool(i), (seed, p.tolist(), bool(i))
+    assert len(above) > 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_viewing_halfspaces_match_the_definition(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, 4))
+    target = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(4)]) * 0.8
+    ang_h = np.sort(rng.uniform(0, 2 * np.pi, 6))
+    hole = np.column_stack([np.cos(ang_h) * 1.2, np.sin(ang_h) * 1.2, np.full(6, 1.0)]) + [
+        *rng.uniform(-0.5, 0.5, 2), 0.0]
+    rows = viewing_halfspaces(hole, target, tol=1e-12)
+    assert rows is not None
+    pts = rng.uniform([-4, -4, 1.001], [4, 4, 6], size=(2000, 3))
+    inside = _inside(rows, pts, 1e-6)
+    outside = _outside(rows, pts, 1e-6)
+    # definition: every sight line from p to a target vertex crosses z = 1 inside the hole
+    hole_poly = trimesh.path.polygons.Polygon(hole[:, :2])
+    from shapely.geometry import Point
+
+    for p, i, o in zip(pts, inside, outside):
+        if not (i or o):
+            continue
+        s = (1.0 - target[:, 2]) / (p[2] - target[:, 2])
+        cross = target[:, :2] + s[:, None] * (p[:2] - target[:, :2])
+        through = all(hole_poly.buffer(1e-9).contains(Point(c)) for c in cross)
+        assert through == bool(i), (seed, p.tolist())
+    assert inside.sum() > 0
+
+
+# --- whole plans ----------------------------------------------------------------------
+
+def test_figure9_has_one_component_per_hole() -> None:
+    part, target, ws = scenes.figure9()
+    plan = planner.plan_visibility(part, target, ws)
+    assert len(plan.components) == 2
+    assert plan.visible_region.is_watertight and plan.occluded_region.is_watertight
+    # each component lies over its own hole: the small one over SH, the large one over LH
+    (sx, sy), side = scenes.SMALL_HOLE
+    lh = np.array(scenes.LARGE_HOLE)
+    small = [c for c in plan.components if c.mesh.bounds[0][0] <= sx <= c.mesh.bounds[1][0]
+             and c.mesh.bounds[0][1] <= sy <= c.mesh.bounds[1][1]]
+    assert len(small) == 1
+    big = [c for c in plan.components if c is not small[0]][0]
+    assert big.mesh.bounds[0][0] <= lh[:, 0].mean() <= big.mesh.bounds[1][0]
+    # volumes add up: visible + occluded = workspace box in front of the target
+    box = np.prod(ws.hi - ws.lo)
+    assert plan.visible_volume + plan.occluded_volume == pytest.approx(box, rel=1e-6)
+
+
+def test_open_mesh_plans_with_a_warning() -> None:
+    square = trimesh.Trimesh([[-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], [[0, 1, 2], [0, 2, 3]])
+    part = planner.load_part(square)
+    assert not part.watertight
+    target = planner.Target.from_polygon([[-0.2, -0.2, 0], [0.2, -0.2, 0], [0.2, 0.2, 0], [-0.2, 0.2, 0]])
+    plan = planner.plan_visibility(part, target, planner.Workspace([-5, -5, -1], [5, 5, 5]))
+    assert any("not watertight" in w for w in plan.warnings)
+    above = plan.contains(np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 0.5], [4.0, 0.0, 0.3]]))
+    assert above.tolist() == [False, True, True]
+
+
+def test_glb_export_is_valid_gltf_with_named_nodes(tmp_path: Path) -> None:
+    part, target, ws = scenes.figure9()
+    plan = planner.plan_visibility(part, target, ws)
+    glb = exchange.plan_to_glb(plan)
+    path = tmp_path / "plan.glb"
+    path.write_bytes(glb)
+    n = struct.unpack("<I", glb[12:16])[0]
+    doc = json.loads(glb[20 : 20 + n])
+    assert {x["name"] for x in doc["nodes"]} == {"part", "target", "visible_region", "occluded_region"}
+    extras = doc["scenes"][0]["extras"]
+    assert extras["conversion"]["metres_per_part_unit"] == pytest.approx(1e-3)
+    assert len(extras["visplan"]["regions"]["visible"]["components"]) == 2
+    # metres and Y-up: z from the part's base (0 mm) to the workspace top (260 mm) becomes y
+    loaded = trimesh.load(io.BytesIO(glb), file_type="glb")
+    assert np.ptp(loaded.bounds[:, 1]) == pytest.approx(0.26, rel=1e-6)
+    assert_valid_gltf_file(path)

@@ -1,0 +1,193 @@
+"""Silhouette faces of closed solids (``planner.silhouette``) and the plans built on them.
+
+The planner keeps only the silhouette faces of a closed solid and labels the cells they
+leave open with an exact point test; these tests check the face rule, the point test and
+the cells against the independent oracle (``tests/oracle.py``), on a synthetic toothed stud
+and on a threaded stud cut from the real ``counter.unitsmm.STL``.
+"""
+
+from __future__ import annotations
+
+import manifold3d as mf
+import numpy as np
+import pytest
+import trimesh
+
+import planner
+from planner import region as region_mod
+from planner.faces import select_faces
+from planner.region import CLIP_HEIGHT, PLANE_TOL
+from planner.silhouette import occluded_points, silhouette_faces, split_cells
+from tests import MESH_DIR, oracle
+
+
+def _mesh(m: mf.Manifold) -> trimesh.Trimesh:
+    out = m.to_mesh()
+    return trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+
+
+@pytest.fixture(scope="module")
+def ribbed():
+    """A plate with a stud of sawtooth profile (ten frustums) hanging below it, the target
+    on the plate's underside (facing down), the workspace below: the teeth cast shadows with
+    umbra pockets."""
+    plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
+    stud = mf.Manifold()
+    for k in range(5):
+        stud = (stud + mf.Manifold.cylinder(1.0, 3.0, 3.8, 64).translate([25, 0, -2.0 * k - 1.0])
+                + mf.Manifold.cylinder(1.0, 3.8, 3.0, 64).translate([25, 0, -2.0 * k - 2.0]))
+    part = planner.load_part(_mesh(plate + stud))
+    target = planner.Target.from_polygon([[-3, -3, 0], [-3, 3, 0], [3, 3, 0], [3, -3, 0]])
+    ws = planner.Workspace([-60, -60, -40], [60, 60, 0])
+    return part, target, ws
+
+
+def _truth(part, target, pts):
+    samples = oracle.target_samples(target.polygon, target.holes)
+    return oracle.sees_whole_target(pts, samples, np.asarray(part.mesh.triangles), target.normal,
+                                    target.polygon[0], target_loops=[target.polygon, *target.holes])
+
+
+def _shadow_points(part, target, ws, n, seed):
+    """Points aimed past the part's vertices below the target plane, plus uniform ones."""
+    rng = np.random.default_rng(seed)
+    v = np.asarray(part.mesh.vertices)
+    v = v[(v - target.polygon[0]) @ target.normal > 1e-6]
+    tc = target.centroid
+    pick = v[rng.integers(0, len(v), n)]
+    pts = tc + (pick - tc) * rng.uniform(1.0, 3.0, n)[:, None] + rng.normal(0, 0.5, (n, 3))
+    pts = np.vstack([pts, rng.uniform(ws.lo, ws.hi, size=(n // 2, 3))])
+    inside = ((pts > ws.lo) & (pts < ws.hi)).all(axis=1) & ((pts - tc) @ target.normal > 1e-3)
+    return pts[inside]
+
+
+def _assert_agrees(plan, part, target, ws, pts, margin):
+    """No false-visible point at all, no disagreement farther than 1e-3 x the diagonal from
+    the region's boundary, and a sample that straddles shadow and light (its visible
+    fraction between ``margin`` and 1 - ``margin``)."""
+    truth = _truth(part, target, pts)
+    got = plan.contains(pts)
+    assert margin < truth.mean() < 1 - margin
+    assert not np.any(got & ~truth), "false-visible points"
+    far = np.abs(trimesh.proximity.signed_distance(plan.visible_region, pts)) > 1e-3 * ws.diagonal
+    assert np.count_nonzero((got != truth) & far) == 0
+
+
+def test_silhouette_faces_are_few_and_among_the_faces_in_front(ribbed):
+    part, target, ws = ribbed
+    tol, clip = PLANE_TOL * ws.diagonal, CLIP_HEIGHT * ws.diagonal
+    options = select_faces(part, target, tol, clip)
+    sil = {f.id for f in options["silhouette"]}
+    front = {f.id for f in options["front-facing"]} | {f.id for f in options["back-facing"]}
+    assert sil <= front
+    # the stud's faces seen face-on or from behind from the whole target drop out
+    assert len(sil) < 0.4 * len(options["front-facing"])
+    direct = silhouette_faces(part, np.vstack(target.pieces), target.normal, target.offset, tol, clip)
+    assert {f.id for f in direct} == sil
+
+
+def test_silhouette_plan_agrees_with_the_oracle(ribbed):
+    part, target, ws = ribbed
+    plan = planner.plan_visibility(part, target, ws)
+    assert plan.stats["face_selection"][part.name] == "silhouette"
+    assert plan.stats["components_filled"] >= 1  # the umbra pockets behind the teeth
+    assert plan.stats["cells_uncertain"] == 0
+    _assert_agrees(plan, part, target, ws, _shadow_points(part, target, ws, 1500, seed=3), 0.05)
+    assert plan.visible_region.is_watertight
+
+
+def test_occluded_points_matches_the_oracle(ribbed):
+    part, target, ws = ribbed
+    pts = _shadow_points(part, target, ws, 600, seed=5)
+    clip = CLIP_HEIGHT * ws.diagonal
+    got = occluded_points(pts, np.asarray(part.mesh.triangles), target.pieces, target.normal,
+                          target.offset, clip)
+    assert np.array_equal(got, ~_truth(part, target, pts))
+
+
+def test_split_cells_separates_solids_touching_along_an_edge():
+    a = mf.Manifold.cube([1, 1, 1])
+    b = mf.Manifold.cube([1, 1, 1]).translate([1, 1, 0])  # shares the edge x=y=1
+    mesh = trimesh.util.concatenate([_mesh(a), _mesh(b)])
+    cells = split_cells(mesh)
+    assert len(cells) == 2
+    assert sorted(round(c.volume, 9) for c in cells) == [1.0, 1.0]
+    assert all(c.is_watertight for c in cells)
+
+
+@pytest.fixture(scope="module")
+def counter_stud():
+    """One threaded stud of the real counter (with 1 mm of its plate), the 10 mm target on
+    the underside floor that the benchmark uses, the default workspace of the whole part."""
+    from shapely.geometry import Polygon
+
+    from planner.polygon import plane_frame
+
+    part = planner.load_part(MESH_DIR / "counter.unitsmm.STL")
+    floor = max((f for f in part.faces if f.normal[2] < -0.999), key=lambda f: f.area)
+    fr = plane_frame(floor.normal, floor.centroid)
+    poly = Polygon(fr.to_2d(floor.loops[0]), [fr.to_2d(h) for h in floor.loops[1:]])
+    c = np.array(poly.centroid.coords[0])
+    target = planner.Target.from_polygon(fr.to_3d(np.array([[-5, -5], [5, -5], [5, 5], [-5, 5]], float) + c))
+    m = part.mesh
+    solid = mf.Manifold(mf.Mesh64(vert_properties=np.array(m.vertices, dtype=np.float64),
+                                  tri_verts=np.array(m.faces, dtype=np.uint64)))
+    z0 = float(floor.centroid[2])
+    box = mf.Manifold.cube([40, 40, 20]).translate([40.9 - 20, 297.6 - 20, z0 - 17.0])
+    stud = planner.load_part(_mesh(solid ^ box))
+    return stud, target, planner.Workspace.around(part)
+
+
+def _stud_points(stud, target, ws):
+    pts = _shadow_points(stud, target, ws, 900, seed=11)
+    return pts[np.linalg.norm(pts - target.centroid, axis=1) < 400]
+
+
+def test_counter_stud_plan_has_no_false_visible_point(counter_stud):
+    stud, target, ws = counter_stud
+    plan = planner.plan_visibility(stud, target, ws)
+    assert plan.stats["face_selection"][stud.name] == "silhouette"
+    assert plan.stats["occluding_faces"] < 0.5 * len(stud.faces)
+    assert plan.stats["cells_uncertain"] == 0
+    _assert_agrees(plan, stud, target, ws, _stud_points(stud, target, ws), 0.02)
+
+
+def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, monkeypatch):
+    """Without the slabs around silhouette faces this stud's umbra pocket is joined to the
+    visible cell by rounding; the probes just inside the cell's boundary find occluded
+    points, so the cell counts as occluded (conservative) and a warning says so."""
+    stud, target, ws = counter_stud
+    monkeypatch.setattr(region_mod, "SEAL", 0.0)
+    plan = planner.plan_visibility(stud, target, ws)
+    pts = _stud_points(stud, target, ws)
+    got = plan.contains(pts)
+    assert not np.any(got & ~_truth(stud, target, pts))
+    assert any("could not be labelled" in w for w in plan.warnings)
+    assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
+
+
+def test_a_cell_joined_to_a_pocket_is_refined_not_replanned() -> None:
+    """A lone box over a wider target (a case the random scenes found): its silhouette
+    faces leave the umbra pocket joined to the visible cell, the probes catch it, and the
+    regions of the faces blocking them split the pocket off (``planner.cells``): no
+    re-planning with the front/back-facing faces, no unsure cell, and the oracle agrees."""
+    xy = np.array([[0.01330604439758689, -0.15989208862618362], [-0.15334316995143724, -0.047205964157069666],
+                   [0.15334316995143724, 0.047205964157069666], [-0.01330604439758689, 0.15989208862618362]])
+    verts = np.array([[x, y, z] for x, y in xy for z in (0.3994140625, 0.6005859375)])
+    box = trimesh.Trimesh(verts, trimesh.creation.box().faces, process=False)
+    assert box.is_watertight and box.volume > 0
+    hexagon = [[0.7505403420752221, 0, 0], [0.3241716359186455, 0.5614817437838139, 0],
+               [-0.19491155013722342, 0.3375967078196797, 0], [-0.6297657783299941, 7.712406446443689e-17, 0],
+               [-0.19491155013722367, -0.3375967078196796, 0], [0.31625701648734283, -0.5477732208062258, 0]]
+    target = planner.Target.from_polygon(hexagon)
+    ws = planner.Workspace([-1.6297657783299941, -1.5477732208062258, -1.0], [1.7505403420752221, 1.5614817437838138, 1.6005859375])
+    part = planner.load_part(box)
+    plan = planner.plan_visibility(part, target, ws)
+    assert plan.stats["face_selection"][part.name] == "silhouette"
+    assert plan.stats["cells_refined"]["rounds"] >= 1 and plan.stats["cells_refined"]["faces_added"] >= 1
+    assert plan.stats["silhouette_fallback"] == 0 and plan.stats["cells_uncertain"] == 0
+    assert not any("made again" in w or "could not be labelled" in w for w in plan.warnings)
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(ws.lo, ws.hi, size=(3000, 3))
+    pts = pts[(pts[:, 2] > 1e-3) & (oracle.winding_number(verts, np.asarray(box.faces), pts) < 0.5)]
+    _assert_agrees(plan, part, target, ws, pts, 1e-3)
