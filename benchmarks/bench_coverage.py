@@ -33,12 +33,12 @@ import numpy as np
 import trimesh
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT))  # tests/ is a package: from tests import oracle
 
-import oracle  # noqa: E402
 import planner  # noqa: E402
 from planner import scenes  # noqa: E402
 from planner.coverage import set_constraints, set_cover  # noqa: E402
+from tests import oracle  # noqa: E402
 
 
 def _face(part: planner.Part, normal: tuple[float, float, float], centroid: tuple[float, float, float]) -> int:

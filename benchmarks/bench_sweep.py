@@ -35,8 +35,8 @@ import json, resource, sys, time
 import numpy as np
 import trimesh
 from shapely.geometry import Polygon
-sys.path.insert(0, "tests")
-import oracle
+sys.path.insert(0, ".")
+from tests import oracle
 import planner
 from planner.polygon import plane_frame
 

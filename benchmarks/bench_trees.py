@@ -33,13 +33,13 @@ import trimesh
 from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT))  # tests/ is a package: from tests import oracle
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import oracle  # noqa: E402
 import planner  # noqa: E402
 from bench_planner import baseline  # noqa: E402
 from planner import scenes  # noqa: E402
+from tests import oracle  # noqa: E402
 
 MESHES = ROOT / "tests" / "data" / "meshes"
 
@@ -69,8 +69,8 @@ out["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 if "refused" not in out:
     # the oracle on viewpoints aimed past the part's vertices below the target plane (where
     # the shadows are) and uniform ones: false-visible points, at any distance
-    sys.path.insert(0, "tests")
-    import oracle
+    sys.path.insert(0, ".")
+    from tests import oracle
     rng = np.random.default_rng(0)
     v = part.mesh.vertices[(part.mesh.vertices - target.polygon[0]) @ target.normal > 1e-6]
     tc = target.centroid

@@ -7,21 +7,19 @@ one patch listed in :data:`PATCHES`, and writes ``service/static/docs/SOURCES.tx
 package's version, its npm integrity and every file's SHA-256.
 
 Run from the repository root: ``python tools/vendor_docs_assets.py``. To upgrade, change the
-versions below, run it, and run ``python -m pytest -q tests/test_docs_browser.py``.
+versions below, run it, and run ``python -m pytest -q tests/service/test_docs_browser.py``.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
-import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from npm_vendor import ROOT, find_npm, npm_pack, sha256, write_sources
+
 DEST = ROOT / "service" / "static" / "docs"
 
 #: npm package, version, destination folder, files copied (paths inside the package).
@@ -46,35 +44,24 @@ PATCHES: list[tuple[str, str, str, str]] = [
 ]
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def main() -> int:
     """Re-create ``service/static/docs`` from the pinned npm packages."""
-    npm = shutil.which("npm")
+    npm = find_npm()
     if npm is None:
-        print("npm is needed (Node.js)", file=sys.stderr)
         return 1
-    lines = ["Vendored by tools/vendor_docs_assets.py from the npm registry; do not edit by "
-             "hand.", ""]
+    packages = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, version, folder, files in PACKAGES:
-            out = subprocess.run([npm, "pack", "--json", f"{name}@{version}"], cwd=tmp,
-                                 check=True, capture_output=True, text=True).stdout
-            info = json.loads(out)[0]
-            unpacked = Path(tmp) / folder
-            with tarfile.open(Path(tmp) / info["filename"]) as tar:
-                tar.extractall(unpacked, filter="data")
+            unpacked, integrity = npm_pack(npm, name, version, Path(tmp), folder)
             target = DEST / folder
             shutil.rmtree(target, ignore_errors=True)
             target.mkdir(parents=True)
             for f in files:
-                shutil.copyfile(unpacked / "package" / f, target / Path(f).name)
-            lines.append(f"{folder}/: npm {name}@{version} ({info['integrity']}), "
-                         f"licence {json.loads((target / 'package.json').read_text())['license']}"
-                         f" (see {folder}/LICENSE)")
-    lines.append("")
+                shutil.copyfile(unpacked / f, target / Path(f).name)
+            packages.append(f"{folder}/: npm {name}@{version} ({integrity}), "
+                            f"licence {json.loads((target / 'package.json').read_text())['license']}"
+                            f" (see {folder}/LICENSE)")
+    patched = []
     for rel, old, new, why in PATCHES:
         path = DEST / rel
         text = path.read_text(encoding="utf-8")
@@ -82,14 +69,10 @@ def main() -> int:
             print(f"patch for {rel} matches {text.count(old)} times, not once: review it for "
                   f"the new version", file=sys.stderr)
             return 1
-        before = _sha256(path)
+        before = sha256(path)
         path.write_text(text.replace(old, new), encoding="utf-8")
-        lines.append(f"patched {rel} (upstream sha256 {before}): {why}")
-    lines.append("")
-    for path in sorted(p for p in DEST.rglob("*") if p.is_file() and p.name != "SOURCES.txt"):
-        lines.append(f"{_sha256(path)}  {path.relative_to(DEST)}")
-    (DEST / "SOURCES.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print((DEST / "SOURCES.txt").read_text())
+        patched.append(f"patched {rel} (upstream sha256 {before}): {why}")
+    write_sources(DEST, "tools/vendor_docs_assets.py", [packages, patched])
     return 0
 
 

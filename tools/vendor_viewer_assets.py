@@ -9,21 +9,19 @@ the npm integrity and every file's SHA-256. The page maps the bare specifier ``t
 ``build/three.module.js`` with an import map; nothing is built or bundled.
 
 Run from the repository root: ``python tools/vendor_viewer_assets.py``. To upgrade, change
-the version below, run it, and run ``python -m pytest -q tests/test_viewer_browser.py``.
+the version below, run it, and run ``python -m pytest -q tests/service/test_viewer_browser.py``.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
-import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from npm_vendor import ROOT, find_npm, npm_pack, write_sources
+
 DEST = ROOT / "service" / "static" / "viewer" / "vendor" / "three"
 
 NAME, VERSION = "three", "0.187.0"
@@ -38,35 +36,21 @@ FILES = [
 ]
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def main() -> int:
     """Re-create ``service/static/viewer/vendor/three`` from the pinned npm package."""
-    npm = shutil.which("npm")
+    npm = find_npm()
     if npm is None:
-        print("npm is needed (Node.js)", file=sys.stderr)
         return 1
     with tempfile.TemporaryDirectory() as tmp:
-        out = subprocess.run([npm, "pack", "--json", f"{NAME}@{VERSION}"], cwd=tmp,
-                             check=True, capture_output=True, text=True).stdout
-        info = json.loads(out)[0]
-        with tarfile.open(Path(tmp) / info["filename"]) as tar:
-            tar.extractall(Path(tmp) / "x", filter="data")
+        unpacked, integrity = npm_pack(npm, NAME, VERSION, Path(tmp), "x")
         shutil.rmtree(DEST, ignore_errors=True)
         for rel in FILES:
             target = DEST / rel
             target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(Path(tmp) / "x" / "package" / rel, target)
+            shutil.copyfile(unpacked / rel, target)
     licence = json.loads((DEST / "package.json").read_text())["license"]
-    lines = ["Vendored by tools/vendor_viewer_assets.py from the npm registry; do not edit by "
-             "hand.", "",
-             f"npm {NAME}@{VERSION} ({info['integrity']}), licence {licence} (see LICENSE)", ""]
-    for path in sorted(p for p in DEST.rglob("*") if p.is_file() and p.name != "SOURCES.txt"):
-        lines.append(f"{_sha256(path)}  {path.relative_to(DEST)}")
-    (DEST / "SOURCES.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print((DEST / "SOURCES.txt").read_text())
+    write_sources(DEST, "tools/vendor_viewer_assets.py",
+                  [[f"npm {NAME}@{VERSION} ({integrity}), licence {licence} (see LICENSE)"]])
     return 0
 
 
