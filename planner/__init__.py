@@ -16,7 +16,7 @@ Pure geometry (no HTTP, no database). The public API::
     cov.views, cov.status, cov.unseen   # fewest views seeing every target (exact set cover)
 
 The modules form a one-way stack (``docs/architecture.md``): each imports only modules
-below it, which ``tests/test_planner_layers.py`` checks.
+below it, which ``tests/planner/test_planner_layers.py`` checks.
 """
 
 from planner.budget import Budget

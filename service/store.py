@@ -242,7 +242,7 @@ def _now() -> float:
 
 def job_store_metadata(schema: str | None = None) -> sa.MetaData:
     """The tables of the job store (in ``schema``, when given). The database is built from
-    the migrations in :mod:`service.migrations`; ``tests/test_service_migrations.py`` checks
+    the migrations in :mod:`service.migrations`; ``tests/service/test_service_migrations.py`` checks
     that they and these tables agree."""
     md = sa.MetaData(schema=schema)
     sa.Table(

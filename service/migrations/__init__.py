@@ -9,7 +9,7 @@ touched.
 
 A new revision: change :func:`service.store.job_store_metadata`, then write the revision in
 ``versions/`` (``alembic -c <a config with script_location = service/migrations> revision
---autogenerate`` drafts one); ``tests/test_service_migrations.py`` fails until the two agree.
+--autogenerate`` drafts one); ``tests/service/test_service_migrations.py`` fails until the two agree.
 """
 
 from __future__ import annotations

@@ -63,6 +63,7 @@ def test_idle_server_keeps_its_workers(tmp_path: Path, fig9_stl: bytes) -> None:
     import anyio._backends._asyncio as backend
 
     idle = backend.WorkerThread.MAX_IDLE_TIME + 2.0
+    # a server of its own: its workers are watched while it idles
     with ServerProcess(tmp_path / "data", workers=2,
                        env={"VISPLAN_MAX_ATTEMPTS": "1"}) as srv:
         before = worker_pids(srv)
@@ -95,6 +96,7 @@ def test_idle_server_keeps_its_workers(tmp_path: Path, fig9_stl: bytes) -> None:
 # ------------------------------------------------------------------ one server per folder
 def test_second_server_on_live_folder_is_refused_cleanly(tmp_path: Path) -> None:
     data = tmp_path / "data"
+    # a server of its own: a second one is started on its data folder
     with ServerProcess(data, workers=1) as srv:
         # an in-flight temporary artifact of the live server must survive the second one
         tmp = data / "artifacts" / "prt_live" / ".tmp-source.inflight"
@@ -256,6 +258,7 @@ def test_parse_limits_give_a_clean_413(tmp_path: Path, fig9_stl: bytes, env: dic
     import trimesh
 
     stl = trimesh.creation.icosphere(subdivisions=6, radius=50.0).export(file_type="stl")
+    # a server of its own: small parsing limits (VISPLAN_PARSE_*)
     with ServerProcess(tmp_path / "data", workers=1, env=env) as srv, \
             httpx.Client(base_url=srv.url, timeout=120) as c:
         r = c.post("/v1/parts", params={"filename": "ico6.stl"}, content=stl)
@@ -320,6 +323,7 @@ def artifact_dir(srv: ServerProcess, subject: str) -> Path:
 def test_delete_parts_and_plans(tmp_path: Path, fig9_stl: bytes,
                                 store_env: dict[str, str]) -> None:
     env = dict(store_env, VISPLAN_DEBUG_JOB_DELAY="3")
+    # a server of its own: the store under test, and slowed jobs
     with ServerProcess(tmp_path / "data", workers=1, env=env) as srv, \
             httpx.Client(base_url=srv.url, timeout=60) as c:
         part = c.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"},
@@ -363,6 +367,7 @@ def test_quotas_answer_429_with_retry_after(tmp_path: Path, fig9_stl: bytes) -> 
     box = trimesh.creation.box().export(file_type="stl")  # 684 bytes
     box2 = trimesh.creation.box(extents=(1, 2, 3)).export(file_type="stl")
     cone = trimesh.creation.cone(1.0, 2.0, sections=32).export(file_type="stl")
+    # a server of its own: API keys and quotas
     with ServerProcess(tmp_path / "data", workers=1, env=env) as srv:
         k1 = httpx.Client(base_url=srv.url, timeout=60, headers={"Authorization": "Bearer k1"})
         k2 = httpx.Client(base_url=srv.url, timeout=60, headers={"Authorization": "Bearer k2"})
@@ -407,6 +412,7 @@ def test_retention_sweeps_old_plans_and_parts(tmp_path: Path, fig9_stl: bytes,
     keep = 4.0  # seconds
     env = dict(store_env, VISPLAN_RETENTION_DAYS=str(keep / 86400),
                VISPLAN_RETENTION_SWEEP_SECONDS="0.5")
+    # a server of its own: a retention of seconds
     with ServerProcess(tmp_path / "data", workers=1, env=env) as srv, \
             httpx.Client(base_url=srv.url, timeout=60) as c:
         part = c.post("/v1/parts", params={"filename": "f9.stl", "units": "mm"},
@@ -451,6 +457,7 @@ def test_large_polygon_is_validated_in_a_child(http: httpx.Client, fig9_stl: byt
 
 def test_metrics_key_guards_metrics(tmp_path: Path) -> None:
     env = {"VISPLAN_METRICS_KEY": "scrape-me", "VISPLAN_API_KEYS": "user-key"}
+    # a server of its own: API keys and a metrics key
     with ServerProcess(tmp_path / "data", workers=1, env=env) as srv:
         r = httpx.get(srv.url + "/metrics", timeout=10)
         assert r.status_code == 401 and r.json()["kind"] == "missing_api_key", r.text

@@ -172,6 +172,7 @@ def test_input_broken_in_worker_fails_job_not_worker(slow: ServerProcess, http: 
 
 
 def test_server_crash_restart_and_clean_stop(tmp_path: Path, fig9_stl: bytes) -> None:
+    # servers of its own: crashed, restarted and stopped on one data folder
     data = tmp_path / "data"
     srv = ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": "3"}).start()
     try:
