@@ -25,7 +25,8 @@ import planner
 from planner.polygon import plane_frame
 from planner.silhouette import blocking_triangles, occluded_points
 from tests import MESH_DIR, oracle
-from tests.planner.test_silhouette import _mesh, _truth
+from tests.planner.helpers import oracle_sees
+from tests.planner.test_silhouette import _mesh
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +105,7 @@ def test_cells_without_silhouette_faces_are_refined_to_the_exact_answer(studs, m
     assert exact.visible_volume - layer <= plan.visible_volume <= exact.visible_volume * (1 + 1e-9)
 
     pts = _viewpoints(part, target, ws, 1500, seed=4)
-    truth = _truth(part, target, pts)
+    truth = oracle_sees(part, target, pts)
     assert 0.05 < truth.mean() < 0.95
     far_bad, false_visible, _ = _far_disagreements(plan, truth, pts, ws)
     assert far_bad == 0
@@ -126,7 +127,7 @@ def _assert_labelled_and_exact(plan, part, target, ws, seed, label):
     target plane."""
     assert plan.stats["cells_uncertain"] == 0, label
     pts = _viewpoints(part, target, ws, 800, seed=seed)
-    truth = _truth(part, target, pts)
+    truth = oracle_sees(part, target, pts)
     far_bad, _, got = _far_disagreements(plan, truth, pts, ws)
     assert far_bad == 0, label
     heights = (pts - target.polygon[0]) @ target.normal

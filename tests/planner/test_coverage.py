@@ -26,6 +26,7 @@ from planner.errors import PlanError
 from planner.viewpoints import ViewConstraints, evaluate_constraints
 from service.cli import main
 from tests import MESH_DIR, assert_valid_gltf_file, oracle
+from tests.planner.helpers import oracle_sees
 
 #: a 10 x 10 mm patch on the cube's top (one quadrant) and on the enclosure's outer walls
 QUADRANT = [[40, 30, 24.999], [50, 30, 24.999], [50, 40, 24.999], [40, 40, 24.999]]
@@ -58,11 +59,7 @@ def figure9_cover():
 
 
 def _oracle_sees(cov, view, j: int) -> bool:
-    t = cov.targets[j]
-    tris = np.vstack([np.asarray(p.mesh.triangles) for p in [cov.part, *cov.plans[j].occluders]])
-    samples = oracle.target_samples(t.polygon, t.holes, density=24)
-    return bool(oracle.sees_whole_target(view.position[None], samples, tris, t.normal, t.polygon[0],
-                                         target_loops=[t.polygon, *t.holes])[0])
+    return bool(oracle_sees([cov.part, *cov.plans[j].occluders], cov.targets[j], view.position[None])[0])
 
 
 def _in_image(camera: Camera, camera2object: np.ndarray, points: np.ndarray) -> bool:

@@ -19,6 +19,7 @@ from planner.faces import select_faces
 from planner.region import CLIP_HEIGHT, PLANE_TOL
 from planner.silhouette import occluded_points, silhouette_faces, split_cells
 from tests import MESH_DIR, oracle
+from tests.planner.helpers import oracle_sees
 
 
 def _mesh(m: mf.Manifold) -> trimesh.Trimesh:
@@ -42,12 +43,6 @@ def ribbed():
     return part, target, ws
 
 
-def _truth(part, target, pts):
-    samples = oracle.target_samples(target.polygon, target.holes)
-    return oracle.sees_whole_target(pts, samples, np.asarray(part.mesh.triangles), target.normal,
-                                    target.polygon[0], target_loops=[target.polygon, *target.holes])
-
-
 def _shadow_points(part, target, ws, n, seed):
     """Points aimed past the part's vertices below the target plane, plus uniform ones."""
     rng = np.random.default_rng(seed)
@@ -65,7 +60,7 @@ def _assert_agrees(plan, part, target, ws, pts, margin):
     """No false-visible point at all, no disagreement farther than 1e-3 x the diagonal from
     the region's boundary, and a sample that straddles shadow and light (its visible
     fraction between ``margin`` and 1 - ``margin``)."""
-    truth = _truth(part, target, pts)
+    truth = oracle_sees(part, target, pts)
     got = plan.contains(pts)
     assert margin < truth.mean() < 1 - margin
     assert not np.any(got & ~truth), "false-visible points"
@@ -102,7 +97,7 @@ def test_occluded_points_matches_the_oracle(ribbed):
     clip = CLIP_HEIGHT * ws.diagonal
     got = occluded_points(pts, np.asarray(part.mesh.triangles), target.pieces, target.normal,
                           target.offset, clip)
-    assert np.array_equal(got, ~_truth(part, target, pts))
+    assert np.array_equal(got, ~oracle_sees(part, target, pts))
 
 
 def test_split_cells_separates_solids_touching_along_an_edge():
@@ -161,7 +156,7 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     plan = planner.plan_visibility(stud, target, ws)
     pts = _stud_points(stud, target, ws)
     got = plan.contains(pts)
-    assert not np.any(got & ~_truth(stud, target, pts))
+    assert not np.any(got & ~oracle_sees(stud, target, pts))
     assert any("could not be labelled" in w for w in plan.warnings)
     assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
 

@@ -16,11 +16,7 @@ import planner
 from planner import scenes
 from planner.trees import part_loop_trees
 from tests import oracle
-
-
-def _mesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
-    g = m.to_mesh64()
-    return trimesh.Trimesh(np.asarray(g.vert_properties)[:, :3], np.asarray(g.tri_verts, dtype=np.int64))
+from tests.planner.helpers import manifold_mesh, oracle_sees
 
 
 def _prism(xy: list[tuple[float, float]], z0: float, z1: float) -> manifold3d.Manifold:
@@ -47,7 +43,7 @@ def plate_with_island() -> trimesh.Trimesh:
     (z 4.5..5, not touching the plate): the top plane has three nested loops."""
     plate = _prism(_square(0, 0, 10), 4.0, 5.0) - _prism(_square(0, 0, 5), 3.0, 6.0)
     pin = _prism(_square(0, 0, 2), 4.5, 5.0)
-    return _mesh(plate + pin)
+    return manifold_mesh(plate + pin)
 
 
 def plate_with_holes(n: int) -> trimesh.Trimesh:
@@ -57,13 +53,7 @@ def plate_with_holes(n: int) -> trimesh.Trimesh:
 
 def l_plate() -> trimesh.Trimesh:
     """An L-shaped plate (a non-convex material polygon with one gulf) at z 1..1.1."""
-    return _mesh(_prism([(-2, -2), (2, -2), (2, 0), (0, 0), (0, 2), (-2, 2)], 1.0, 1.1))
-
-
-def _oracle_visible(part: planner.Part, target: planner.Target, pts: np.ndarray) -> np.ndarray:
-    samples = oracle.target_samples(target.polygon, target.holes)
-    return oracle.sees_whole_target(pts, samples, np.asarray(part.mesh.triangles), target.normal,
-                                    target.polygon[0], target_loops=[target.polygon, *target.holes])
+    return manifold_mesh(_prism([(-2, -2), (2, -2), (2, 0), (0, 0), (0, 2), (-2, 2)], 1.0, 1.1))
 
 
 def _outside_solid(part: planner.Part, pts: np.ndarray) -> np.ndarray:
@@ -125,7 +115,7 @@ def test_trees_equal_the_union_of_convex_pieces_and_the_oracle(scene: str) -> No
     pts = rng.uniform(ws.lo, ws.hi, size=(2500, 3))
     pts = pts[((pts - target.polygon[0]) @ target.normal > 1e-6 * ws.diagonal) & _outside_solid(part, pts)]
     a, b = tree_plan.contains(pts), piece_plan.contains(pts)
-    truth = _oracle_visible(part, target, pts)
+    truth = oracle_sees(part, target, pts)
     # disagreements only within 1e-3 x diagonal of the region boundary
     for got in (a, b):
         bad = got != truth
@@ -156,7 +146,7 @@ def test_pruning_is_conservative(scene: str, depth: int) -> None:
         pts = np.vstack([pts, surf + rng.normal(scale=1e-4 * ws.diagonal, size=surf.shape)])
     pts = pts[((pts - target.polygon[0]) @ target.normal > 1e-6 * ws.diagonal) & _outside_solid(part, pts)]
     inside = pruned.contains(pts)
-    truth = _oracle_visible(part, target, pts[inside])
+    truth = oracle_sees(part, target, pts[inside])
     assert truth.all(), ("false-visible point in the pruned region", pts[inside][~truth][:3].tolist())
     # pruning must have given something up in these scenes (holes / the gulf filled)
     if (scene, depth) != ("island", 2):
@@ -180,15 +170,15 @@ def test_faces_hidden_behind_solid_material_are_dropped_exactly() -> None:
     cube = _prism(_square(0.5, 0.5, 0.5), 3.0, 4.0)
     target = _target(0.0, 0.0, 0.5)
     ws = planner.Workspace([-8, -8, -1], [8, 8, 9])
-    with_cube = planner.plan_visibility(planner.load_part(_mesh(plate + cube)), target, ws)
-    without = planner.plan_visibility(planner.load_part(_mesh(plate)), target, ws)
+    with_cube = planner.plan_visibility(planner.load_part(manifold_mesh(plate + cube)), target, ws)
+    without = planner.plan_visibility(planner.load_part(manifold_mesh(plate)), target, ws)
     assert with_cube.stats["faces_hidden"] >= 1
     assert with_cube.visible_volume == pytest.approx(without.visible_volume, rel=1e-9)
     rng = np.random.default_rng(5)
     pts = rng.uniform(ws.lo, ws.hi, size=(1500, 3))
-    part = planner.load_part(_mesh(plate + cube))
+    part = planner.load_part(manifold_mesh(plate + cube))
     pts = pts[((pts - target.polygon[0]) @ target.normal > 1e-6 * ws.diagonal) & _outside_solid(part, pts)]
-    truth = _oracle_visible(part, target, pts)
+    truth = oracle_sees(part, target, pts)
     got = with_cube.contains(pts)
     bad = got != truth
     if bad.any():

@@ -13,7 +13,7 @@ from planner import scenes
 from planner.camera import Camera, look_at, optical_axis_error
 from planner.render import seen_fraction
 from planner.viewpoints import ViewConstraints, ViewpointError, plan_viewpoints
-from tests import oracle
+from tests.planner.helpers import oracle_sees
 
 #: step beyond a critical viewpoint, mm (the workspace diagonal is about 390 mm)
 BEYOND_MM = 1.0
@@ -43,12 +43,6 @@ def _hole_of(position: np.ndarray, centroid: np.ndarray) -> str:
     if Polygon(scenes.LARGE_HOLE).contains(Point(*xy)):
         return "large"
     return "none"
-
-
-def _oracle_sees(part, target, points: np.ndarray) -> np.ndarray:
-    samples = oracle.target_samples(target.polygon, target.holes, density=24)
-    return oracle.sees_whole_target(points, samples, np.asarray(part.mesh.triangles), target.normal,
-                                    target.polygon[0], target_loops=[target.polygon, *target.holes])
 
 
 def test_a_comfortable_and_a_critical_viewpoint_through_each_hole(scene, vps):
@@ -82,7 +76,7 @@ def test_comfortable_views_see_the_whole_target(scene, vps):
     comf = [v for v in vps if v.kind == "comfortable"]
     for v in comf:
         assert seen_fraction(cam, v.camera2object, part.mesh, target.polygon, target.holes) == 1.0
-    assert _oracle_sees(part, target, np.array([v.position for v in comf])).all()
+    assert oracle_sees(part, target, np.array([v.position for v in comf])).all()
 
 
 def test_a_step_beyond_each_critical_view_hides_part_of_the_target(scene, vps):
@@ -98,9 +92,9 @@ def test_a_step_beyond_each_critical_view_hides_part_of_the_target(scene, vps):
         assert not plan.contains(p[None])[0]
         f = seen_fraction(cam, look_at(p, target.centroid), part.mesh, target.polygon, target.holes)
         assert f < 1.0, (v.id, f)
-    assert not _oracle_sees(part, target, np.array(beyond)).any()
+    assert not oracle_sees(part, target, np.array(beyond)).any()
     # and the critical points themselves are (just) inside: the oracle sees the target
-    assert _oracle_sees(part, target, np.array([v.position for v in crit])).all()
+    assert oracle_sees(part, target, np.array([v.position for v in crit])).all()
 
 
 def test_poses_look_through_the_target_centre(scene):
@@ -277,6 +271,6 @@ def test_other_seeds_agree_with_the_oracle(scene, seed):
     part, target, plan = scene
     vps = plan_viewpoints(plan, seed=seed)
     assert [v.id for v in vps] == ["c0-comfortable", "c0-critical", "c1-comfortable", "c1-critical"]
-    assert _oracle_sees(part, target, np.array([v.position for v in vps])).all()
+    assert oracle_sees(part, target, np.array([v.position for v in vps])).all()
     beyond = np.array([v.position + BEYOND_MM * v.exit_direction for v in vps if v.kind == "critical"])
-    assert not _oracle_sees(part, target, beyond).any()
+    assert not oracle_sees(part, target, beyond).any()

@@ -15,12 +15,8 @@ import planner
 from planner import scenes, windows
 from planner.convex import box_halfspaces, polytope_vertices
 from planner.polygon import plane_frame
-from tests import MESH_DIR, oracle
-
-
-def _mesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
-    g = m.to_mesh64()
-    return trimesh.Trimesh(np.asarray(g.vert_properties)[:, :3], np.asarray(g.tri_verts, dtype=np.int64))
+from tests import MESH_DIR
+from tests.planner.helpers import manifold_mesh, oracle_sees
 
 
 def _ngon(cx: float, cy: float, r: float, sides: int) -> np.ndarray:
@@ -47,7 +43,7 @@ def holed_plate() -> trimesh.Trimesh:
     cut = [_prism(_ngon(*STRAIGHT, 0.6, 8), 1.0, 4.0), _prism(_ngon(*CHAMFERED, 0.6, 8), 1.0, 4.0),
            _prism(_ngon(*CHAMFERED, 0.6, 8), 2.8, 3.0, scale_top=0.8 / 0.6, centre=CHAMFERED),
            _prism(_ngon(*COUNTERBORED, 0.6, 8), 1.0, 4.0), _prism(_ngon(*COUNTERBORED, 1.0, 8), 2.6, 4.0)]
-    return _mesh(plate - manifold3d.Manifold.batch_boolean(cut, manifold3d.OpType.Add))
+    return manifold_mesh(plate - manifold3d.Manifold.batch_boolean(cut, manifold3d.OpType.Add))
 
 
 def _square_target(cx: float, cy: float, h: float, z: float = 0.0) -> planner.Target:
@@ -130,13 +126,6 @@ def test_reaches_by_projection_cavity_and_side() -> None:
     assert windows.reaches(sep, tv, occ, window, [], 1e-9).tolist() == [False, True]
 
 
-def _oracle_visible(parts: list[planner.Part], target: planner.Target, pts: np.ndarray) -> np.ndarray:
-    tris = np.vstack([np.asarray(p.mesh.triangles) for p in parts])
-    samples = oracle.target_samples(target.polygon, target.holes)
-    return oracle.sees_whole_target(pts, samples, tris, target.normal, target.polygon[0],
-                                    target_loops=[target.polygon, *target.holes])
-
-
 def _check_against_pieces_and_oracle(part: planner.Part, target: planner.Target, ws: planner.Workspace,
                                      occluders: tuple[planner.Part, ...] = (), n: int = 2500) -> planner.Plan:
     plan = planner.plan_visibility(part, target, ws, occluders=occluders)
@@ -150,7 +139,7 @@ def _check_against_pieces_and_oracle(part: planner.Part, target: planner.Target,
         surf, _ = trimesh.sample.sample_surface(plan.visible_region, n // 2, seed=2)
         pts = np.vstack([pts, surf + rng.normal(scale=3e-3 * ws.diagonal, size=surf.shape)])
         pts = pts[((pts >= ws.lo) & (pts <= ws.hi)).all(axis=1)]
-    truth = _oracle_visible([part, *occluders], target, pts)
+    truth = oracle_sees([part, *occluders], target, pts)
     got = plan.contains(pts)
     bad = got != truth
     if bad.any():
@@ -214,7 +203,7 @@ def test_pruned_window_plan_is_conservative() -> None:
         pts = np.vstack([pts, surf + rng.normal(scale=1e-4 * ws.diagonal, size=surf.shape)])
     inside = pruned.contains(pts)
     assert inside.any()
-    truth = _oracle_visible([part], target, pts[inside])
+    truth = oracle_sees([part], target, pts[inside])
     assert truth.all(), pts[inside][~truth][:3].tolist()
 
 

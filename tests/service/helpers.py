@@ -138,3 +138,13 @@ def drop_pg_schema(schema: str) -> None:
             c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
     finally:
         engine.dispose()
+
+
+def console_script(name: str, what: str) -> list[str]:
+    """The command ``name`` of this interpreter's environment (or of PATH), as an argv
+    prefix; fails naming ``what`` when the test extra is not installed."""
+    here = Path(sys.executable).parent / name
+    exe = str(here) if here.is_file() else shutil.which(name)
+    if exe is None:
+        raise RuntimeError(f"{what} ({name}) is missing: pip install -e '.[test]'")
+    return [exe]

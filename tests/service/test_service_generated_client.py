@@ -7,7 +7,6 @@ On the shared server."""
 from __future__ import annotations
 
 import importlib
-import shutil
 import subprocess
 import sys
 import time
@@ -19,14 +18,11 @@ import numpy as np
 
 import planner.scenes
 from service.testing import ServerProcess
+from tests.service.helpers import console_script
 
 
 def _generator() -> list[str]:
-    here = Path(sys.executable).parent / "openapi-python-client"
-    exe = str(here) if here.is_file() else shutil.which("openapi-python-client")
-    if exe is None:
-        raise RuntimeError("openapi-python-client is missing: pip install -e '.[test]'")
-    return [exe]
+    return console_script("openapi-python-client", "the client generator")
 
 
 def test_generated_client_runs_the_figure9_flow(tmp_path: Path, server: ServerProcess,

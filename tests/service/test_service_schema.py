@@ -5,9 +5,7 @@ number of generated examples per operation is bounded."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 from typing import Iterator
 
@@ -16,7 +14,7 @@ import pytest
 
 import planner.scenes
 from service.testing import ServerProcess
-from tests.service.helpers import wait_final
+from tests.service.helpers import console_script, wait_final
 
 MAX_EXAMPLES = 25
 CHECKS = ",".join([
@@ -37,11 +35,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
 
 def _st_command() -> list[str]:
     """The schemathesis CLI of this interpreter's environment (or of PATH)."""
-    here = Path(sys.executable).parent / "st"
-    exe = str(here) if here.is_file() else shutil.which("st")
-    if exe is None:
-        raise RuntimeError("the schemathesis CLI 'st' is missing: pip install -e '.[test]'")
-    return [exe]
+    return console_script("st", "the schemathesis CLI")
 
 
 def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
