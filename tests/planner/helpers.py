@@ -24,7 +24,33 @@ def oracle_sees(parts: planner.Part | Sequence[planner.Part], target: planner.Ta
                                     target_loops=[target.polygon, *target.holes])
 
 
-def manifold_mesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
-    """A manifold3d solid as a trimesh mesh (double precision)."""
+def manifold_mesh(m: manifold3d.Manifold, single: bool = False) -> trimesh.Trimesh:
+    """A manifold3d solid as a trimesh mesh: double precision, or with ``single`` the
+    float32 vertices of ``to_mesh`` (which the silhouette and cell tests were tuned on)."""
+    if single:
+        out = m.to_mesh()
+        return trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
     g = m.to_mesh64()
     return trimesh.Trimesh(np.asarray(g.vert_properties)[:, :3], np.asarray(g.tri_verts, dtype=np.int64))
+
+
+def prism(xy: Sequence[tuple[float, float]] | np.ndarray, z0: float, z1: float,
+          scale_top: float = 1.0, centre: tuple[float, float] = (0.0, 0.0)) -> manifold3d.Manifold:
+    """The polygon ``xy`` extruded from z0 to z1, its top scaled by ``scale_top`` about
+    ``centre``."""
+    cs = manifold3d.CrossSection([np.asarray(xy, dtype=np.float64) - centre])
+    m = manifold3d.Manifold.extrude(cs, z1 - z0, scale_top=(scale_top, scale_top))
+    return m.translate([centre[0], centre[1], z0])
+
+
+def square(cx: float, cy: float, h: float) -> list[tuple[float, float]]:
+    """The square of half-side ``h`` centred on (cx, cy), counter-clockwise."""
+    return [(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)]
+
+
+def plate_with_island() -> trimesh.Trimesh:
+    """A 20 x 20 plate (z 4..5) with a 10 x 10 hole holding a 4 x 4 pin flush with its top
+    (z 4.5..5, not touching the plate): the top plane has three nested loops."""
+    plate = prism(square(0, 0, 10), 4.0, 5.0) - prism(square(0, 0, 5), 3.0, 6.0)
+    pin = prism(square(0, 0, 2), 4.5, 5.0)
+    return manifold_mesh(plate + pin)

@@ -25,8 +25,7 @@ import planner
 from planner.polygon import plane_frame
 from planner.silhouette import blocking_triangles, occluded_points
 from tests import MESH_DIR, oracle
-from tests.planner.helpers import oracle_sees
-from tests.planner.test_silhouette import _mesh
+from tests.planner.helpers import manifold_mesh, oracle_sees
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +35,7 @@ def studs():
     plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
     a = mf.Manifold.cube([10, 30, 12]).translate([8, -15, -12])
     b = mf.Manifold.cube([6, 6, 20]).translate([-20, 5, -20])
-    part = planner.load_part(_mesh(plate + a + b))
+    part = planner.load_part(manifold_mesh(plate + a + b, single=True))
     target = planner.Target.from_polygon([[-3, -3, 0], [-3, 3, 0], [3, 3, 0], [3, -3, 0]])
     ws = planner.Workspace([-60, -60, -40], [60, 60, 0])
     return part, target, ws
@@ -202,7 +201,7 @@ def stud_plates(draw):
         h = draw(st.floats(3.0, 25.0))
         n = draw(st.sampled_from([48, 64, 96]))
         solid = solid + mf.Manifold.cylinder(h, r1, r0, n).translate([x, y, -h])
-    part = planner.load_part(_mesh(solid))
+    part = planner.load_part(manifold_mesh(solid, single=True))
     a = draw(st.floats(0, 2 * np.pi))
     r = draw(st.floats(1.0, 4.0))
     tri = np.array([[r * np.cos(a + k), r * np.sin(a + k), 0.0] for k in (0.0, -2.1, -4.2)])

@@ -19,12 +19,7 @@ from planner.faces import select_faces
 from planner.region import CLIP_HEIGHT, PLANE_TOL
 from planner.silhouette import occluded_points, silhouette_faces, split_cells
 from tests import MESH_DIR, oracle
-from tests.planner.helpers import oracle_sees
-
-
-def _mesh(m: mf.Manifold) -> trimesh.Trimesh:
-    out = m.to_mesh()
-    return trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts))
+from tests.planner.helpers import manifold_mesh, oracle_sees
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +32,7 @@ def ribbed():
     for k in range(5):
         stud = (stud + mf.Manifold.cylinder(1.0, 3.0, 3.8, 64).translate([25, 0, -2.0 * k - 1.0])
                 + mf.Manifold.cylinder(1.0, 3.8, 3.0, 64).translate([25, 0, -2.0 * k - 2.0]))
-    part = planner.load_part(_mesh(plate + stud))
+    part = planner.load_part(manifold_mesh(plate + stud, single=True))
     target = planner.Target.from_polygon([[-3, -3, 0], [-3, 3, 0], [3, 3, 0], [3, -3, 0]])
     ws = planner.Workspace([-60, -60, -40], [60, 60, 0])
     return part, target, ws
@@ -103,7 +98,7 @@ def test_occluded_points_matches_the_oracle(ribbed):
 def test_split_cells_separates_solids_touching_along_an_edge():
     a = mf.Manifold.cube([1, 1, 1])
     b = mf.Manifold.cube([1, 1, 1]).translate([1, 1, 0])  # shares the edge x=y=1
-    mesh = trimesh.util.concatenate([_mesh(a), _mesh(b)])
+    mesh = trimesh.util.concatenate([manifold_mesh(a, single=True), manifold_mesh(b, single=True)])
     cells = split_cells(mesh)
     assert len(cells) == 2
     assert sorted(round(c.volume, 9) for c in cells) == [1.0, 1.0]
@@ -129,7 +124,7 @@ def counter_stud():
                                   tri_verts=np.array(m.faces, dtype=np.uint64)))
     z0 = float(floor.centroid[2])
     box = mf.Manifold.cube([40, 40, 20]).translate([40.9 - 20, 297.6 - 20, z0 - 17.0])
-    stud = planner.load_part(_mesh(solid ^ box))
+    stud = planner.load_part(manifold_mesh(solid ^ box, single=True))
     return stud, target, planner.Workspace.around(part)
 
 

@@ -7,7 +7,6 @@ combination of the same convex regions) and against the independent oracle
 
 from __future__ import annotations
 
-import manifold3d
 import numpy as np
 import pytest
 import trimesh
@@ -16,34 +15,17 @@ import planner
 from planner import scenes
 from planner.trees import part_loop_trees
 from tests import oracle
-from tests.planner.helpers import manifold_mesh, oracle_sees
-
-
-def _prism(xy: list[tuple[float, float]], z0: float, z1: float) -> manifold3d.Manifold:
-    cs = manifold3d.CrossSection([np.asarray(xy, dtype=np.float64)])
-    return manifold3d.Manifold.extrude(cs, z1 - z0).translate([0.0, 0.0, z0])
-
-
-def _square(cx: float, cy: float, h: float) -> list[tuple[float, float]]:
-    return [(cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h)]
+from tests.planner.helpers import manifold_mesh, oracle_sees, plate_with_island, prism, square
 
 
 def _target(cx: float, cy: float, h: float, z: float = 0.0, down: bool = False) -> planner.Target:
-    pts = [[x, y, z] for x, y in _square(cx, cy, h)]
+    pts = [[x, y, z] for x, y in square(cx, cy, h)]
     return planner.Target.from_polygon(pts[::-1] if down else pts)
 
 
 def _scene_target(scene: str) -> planner.Target:
     # the island scene is seen from above, so the plate's top (with the pin) is what blocks
     return _target(0.2, 0.1, 1.5, z=10.0, down=True) if scene == "island" else _target(0.3, -0.2, 0.6)
-
-
-def plate_with_island() -> trimesh.Trimesh:
-    """A 20 x 20 plate (z 4..5) with a 10 x 10 hole holding a 4 x 4 pin flush with its top
-    (z 4.5..5, not touching the plate): the top plane has three nested loops."""
-    plate = _prism(_square(0, 0, 10), 4.0, 5.0) - _prism(_square(0, 0, 5), 3.0, 6.0)
-    pin = _prism(_square(0, 0, 2), 4.5, 5.0)
-    return manifold_mesh(plate + pin)
 
 
 def plate_with_holes(n: int) -> trimesh.Trimesh:
@@ -53,7 +35,7 @@ def plate_with_holes(n: int) -> trimesh.Trimesh:
 
 def l_plate() -> trimesh.Trimesh:
     """An L-shaped plate (a non-convex material polygon with one gulf) at z 1..1.1."""
-    return manifold_mesh(_prism([(-2, -2), (2, -2), (2, 0), (0, 0), (0, 2), (-2, 2)], 1.0, 1.1))
+    return manifold_mesh(prism([(-2, -2), (2, -2), (2, 0), (0, 0), (0, 2), (-2, 2)], 1.0, 1.1))
 
 
 def _outside_solid(part: planner.Part, pts: np.ndarray) -> np.ndarray:
@@ -166,8 +148,8 @@ def test_bad_prune_depth_and_decomposition_are_refused() -> None:
 def test_faces_hidden_behind_solid_material_are_dropped_exactly() -> None:
     """A cube above a wide solid plate cannot block anything the plate does not: it is
     dropped (stats) and the region is the same as without it."""
-    plate = _prism(_square(0, 0, 3), 2.0, 2.2)
-    cube = _prism(_square(0.5, 0.5, 0.5), 3.0, 4.0)
+    plate = prism(square(0, 0, 3), 2.0, 2.2)
+    cube = prism(square(0.5, 0.5, 0.5), 3.0, 4.0)
     target = _target(0.0, 0.0, 0.5)
     ws = planner.Workspace([-8, -8, -1], [8, 8, 9])
     with_cube = planner.plan_visibility(planner.load_part(manifold_mesh(plate + cube)), target, ws)

@@ -16,19 +16,12 @@ from planner import scenes, windows
 from planner.convex import box_halfspaces, polytope_vertices
 from planner.polygon import plane_frame
 from tests import MESH_DIR
-from tests.planner.helpers import manifold_mesh, oracle_sees
+from tests.planner.helpers import manifold_mesh, oracle_sees, prism
 
 
 def _ngon(cx: float, cy: float, r: float, sides: int) -> np.ndarray:
     a = np.arange(sides) * 2 * np.pi / sides + np.pi / sides
     return np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)])
-
-
-def _prism(xy: np.ndarray, z0: float, z1: float, scale_top: float = 1.0,
-           centre: tuple[float, float] = (0.0, 0.0)) -> manifold3d.Manifold:
-    cs = manifold3d.CrossSection([np.asarray(xy, dtype=np.float64) - centre])
-    m = manifold3d.Manifold.extrude(cs, z1 - z0, scale_top=(scale_top, scale_top))
-    return m.translate([centre[0], centre[1], z0])
 
 
 #: hole centres of :func:`holed_plate`: straight, chamfered on top, counterbored from the top
@@ -39,10 +32,10 @@ def holed_plate() -> trimesh.Trimesh:
     """A plate (x, y in -6..6, z 2..3) with three 8-gon holes of circumradius 0.6: a
     straight one, one chamfered (0.2 deep, to radius 0.8 at the top), one counterbored
     (radius 1.0, 0.4 deep from the top)."""
-    plate = _prism(np.array([(-6, -6), (6, -6), (6, 6), (-6, 6)], float), 2.0, 3.0)
-    cut = [_prism(_ngon(*STRAIGHT, 0.6, 8), 1.0, 4.0), _prism(_ngon(*CHAMFERED, 0.6, 8), 1.0, 4.0),
-           _prism(_ngon(*CHAMFERED, 0.6, 8), 2.8, 3.0, scale_top=0.8 / 0.6, centre=CHAMFERED),
-           _prism(_ngon(*COUNTERBORED, 0.6, 8), 1.0, 4.0), _prism(_ngon(*COUNTERBORED, 1.0, 8), 2.6, 4.0)]
+    plate = prism(np.array([(-6, -6), (6, -6), (6, 6), (-6, 6)], float), 2.0, 3.0)
+    cut = [prism(_ngon(*STRAIGHT, 0.6, 8), 1.0, 4.0), prism(_ngon(*CHAMFERED, 0.6, 8), 1.0, 4.0),
+           prism(_ngon(*CHAMFERED, 0.6, 8), 2.8, 3.0, scale_top=0.8 / 0.6, centre=CHAMFERED),
+           prism(_ngon(*COUNTERBORED, 0.6, 8), 1.0, 4.0), prism(_ngon(*COUNTERBORED, 1.0, 8), 2.6, 4.0)]
     return manifold_mesh(plate - manifold3d.Manifold.batch_boolean(cut, manifold3d.OpType.Add))
 
 

@@ -14,14 +14,11 @@ import trimesh
 from robot_adapter.backend import SimulatedCRR
 from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER as X
 from robot_adapter.collision import CollisionChecker, collision_free_view_program
-from robot_adapter.description import load_robot
 from robot_adapter.errors import RobotError
-from robot_adapter.kinematics import Kinematics
 from robot_adapter.trajectory import JointTrajectory, ViewTarget
 from robot_adapter.transforms import make_transform
+from tests.robot_adapter.helpers import KIN, ROBOT
 
-ROBOT = load_robot("crr")
-KIN = Kinematics(ROBOT)
 # the CRR with the wrist at zero: TCP = (0.1 + x, 0.1 + y, z - 0.01) m, the tool pointing down
 
 

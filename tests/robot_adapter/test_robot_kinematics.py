@@ -24,9 +24,7 @@ from robot_adapter.transforms import (
     transform_distance,
     transform_from_rpy,
 )
-
-ROBOT = load_robot("crr")
-KIN = Kinematics(ROBOT)
+from tests.robot_adapter.helpers import KIN, ROBOT
 
 
 def test_description_is_a_file_with_documented_sources():

@@ -11,14 +11,9 @@ import pytest
 import trimesh
 
 from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER as X
-from robot_adapter.description import load_robot
-from robot_adapter.kinematics import Kinematics
 from robot_adapter.moveit import collision_object, pose_msg, self_collision_pairs, srdf
 from robot_adapter.transforms import make_transform, rotation_from_rpy
-from tests.robot_adapter.test_robot_ros import TS, from_message, to_message
-
-ROBOT = load_robot("crr")
-KIN = Kinematics(ROBOT)
+from tests.robot_adapter.helpers import KIN, ROBOT, TS, from_message, to_message
 
 # moveit_msgs/msg/CollisionObject in ROS 2 Humble (moveit_msgs 2.2), field names
 COLLISION_OBJECT_FIELDS = {"header", "pose", "id", "type", "primitives", "primitive_poses", "meshes",

@@ -11,16 +11,10 @@ import pytest
 from planner.camera import look_at
 from robot_adapter.backend import Backend, SimulatedCRR
 from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER as X
-from robot_adapter.description import load_robot
 from robot_adapter.errors import ProgramRejected, Unreachable
-from robot_adapter.kinematics import Kinematics
 from robot_adapter.trajectory import JointTrajectory, ViewTarget, time_parameterize, view_program
-from robot_adapter.transforms import invert, make_transform, rot_z
-
-ROBOT = load_robot("crr")
-KIN = Kinematics(ROBOT)
-OBJECT2WORLD = make_transform(rot_z(0.3), [0.5, 0.4, 0.05])
-TARGET = np.array([0.05, 0.04, 0.025])
+from robot_adapter.transforms import invert
+from tests.robot_adapter.helpers import KIN, OBJECT2WORLD, ROBOT, TARGET
 
 
 def _views() -> list[ViewTarget]:

@@ -5,25 +5,20 @@ interpolation between the samples follows the trapezoidal profile."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, Writer
-from rosbags.typesys import Stores, get_typestore
 from scipy.interpolate import BPoly, CubicHermiteSpline
 
 from planner.camera import look_at
 from robot_adapter.backend import SimulatedCRR
 from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER as X
-from robot_adapter.description import load_robot
 from robot_adapter.errors import RobotError
-from robot_adapter.kinematics import Kinematics
 from robot_adapter.trajectory import (
     PROGRAM_FORMAT,
     TRAJECTORY_MSG_TYPE,
@@ -32,13 +27,7 @@ from robot_adapter.trajectory import (
     time_parameterize,
     view_program,
 )
-from robot_adapter.transforms import make_transform, rot_z
-
-TS = get_typestore(Stores.ROS2_HUMBLE)
-ROBOT = load_robot("crr")
-KIN = Kinematics(ROBOT)
-OBJECT2WORLD = make_transform(rot_z(0.3), [0.5, 0.4, 0.05])
-TARGET = np.array([0.05, 0.04, 0.025])
+from tests.robot_adapter.helpers import KIN, OBJECT2WORLD, ROBOT, TARGET, TS, from_message, to_message
 
 
 def _program(**kw: Any) -> JointTrajectory:
@@ -47,66 +36,6 @@ def _program(**kw: Any) -> JointTrajectory:
         sol = KIN.solve_view(look_at(np.array(eye), TARGET), OBJECT2WORLD, X, roll_samples=120)
         views.append(ViewTarget(name, sol.joints))
     return view_program(KIN, ROBOT.home, views, X, return_home=True, **kw)
-
-
-# ---------------------------------------------------------------- strict dict -> message
-def _msgtype(annotation: str) -> str | None:
-    m = re.fullmatch(r"(\w+?)__(msg)__(\w+)", annotation)
-    return f"{m.group(1)}/{m.group(2)}/{m.group(3)}" if m else None
-
-
-def to_message(msgtype: str, d: Any) -> Any:
-    """Build the rosbags message of ``msgtype`` from a dict, refusing any missing or extra key
-    and any value of the wrong type (what ROS 2 ``set_message_fields`` refuses too)."""
-    cls = TS.types[msgtype]
-    fields = [f for f in dataclasses.fields(cls) if f.name != "__msgtype__"]
-    assert isinstance(d, dict), (msgtype, d)
-    assert set(d) == {f.name for f in fields}, (msgtype, sorted(d), [f.name for f in fields])
-    kw = {}
-    for f in fields:
-        v, ann = d[f.name], str(f.type)
-        if (sub := _msgtype(ann)) is not None:
-            kw[f.name] = to_message(sub, v)
-        elif (m := re.fullmatch(r"list\[(.+)\]", ann)) is not None:
-            assert isinstance(v, list), (f.name, v)
-            inner = m.group(1)
-            if (sub := _msgtype(inner)) is not None:
-                kw[f.name] = [to_message(sub, x) for x in v]
-            else:
-                assert inner == "str" and all(isinstance(x, str) for x in v), (f.name, v)
-                kw[f.name] = list(v)
-        elif ann.startswith("np.ndarray"):
-            assert isinstance(v, list), (f.name, ann)
-            if "float64" in ann:
-                assert all(isinstance(x, float) for x in v), (f.name, v)
-                kw[f.name] = np.array(v, dtype=np.float64)
-            else:
-                assert "uint32" in ann and all(isinstance(x, int) and 0 <= x < 2**32 for x in v), (f.name, v)
-                kw[f.name] = np.array(v, dtype=np.uint32)
-        elif ann == "float":
-            assert isinstance(v, float), (f.name, v)
-            kw[f.name] = v
-        elif ann == "int":
-            assert isinstance(v, int) and not isinstance(v, bool), (f.name, v)
-            kw[f.name] = v
-        elif ann == "str":
-            assert isinstance(v, str), (f.name, v)
-            kw[f.name] = v
-        else:  # pragma: no cover - a field type these messages do not have
-            raise AssertionError(f"unexpected field type {ann} in {msgtype}")
-    return cls(**kw)
-
-
-def from_message(msg: Any) -> Any:
-    """The message as plain JSON values (the inverse of :func:`to_message`)."""
-    if isinstance(msg, np.ndarray):
-        return [float(x) if msg.dtype.kind == "f" else int(x) for x in msg]
-    if isinstance(msg, list):
-        return [from_message(x) for x in msg]
-    if dataclasses.is_dataclass(msg):
-        return {f.name: from_message(getattr(msg, f.name)) for f in dataclasses.fields(msg)
-                if f.name != "__msgtype__"}
-    return msg
 
 
 # ---------------------------------------------------------------- tests

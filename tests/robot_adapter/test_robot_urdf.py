@@ -16,12 +16,8 @@ import pytest
 import yourdfpy
 
 from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER as X
-from robot_adapter.description import load_robot
-from robot_adapter.kinematics import Kinematics
 from robot_adapter.solids import camera_solids, robot_solids
-
-ROBOT = load_robot("crr")
-KIN = Kinematics(ROBOT)
+from tests.robot_adapter.helpers import KIN, ROBOT
 
 
 def _check_urdf(path: Path) -> str:

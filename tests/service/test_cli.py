@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from service.cli import main
-from tests.planner.test_trees import plate_with_island
+from tests.planner.helpers import plate_with_island
 
 
 def test_example_figure9_writes_glb_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
