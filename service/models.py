@@ -889,13 +889,21 @@ class ControllerTrajectory(BaseModel):
 
 class ProgramWaypoint(BaseModel):
     """A point where the robot is at rest: ``start``, ``approach:<view>``, ``view:<view>``,
-    ``retreat:<view>``, ``home``; with per controller the index of its point (null where
-    that controller holds still without one)."""
+    ``retreat:<view>``, ``home`` (and ``retreat_up:<view>``, ``travel:<view>`` on a detour);
+    with per controller the index of its point (null where that controller holds still
+    without one), and where the camera is there and on the way there."""
 
     model_config = ConfigDict(extra="forbid")
     label: str
     time_from_start: RosDuration
     indices: dict[str, Optional[int]]
+    camera2object: Optional[list[list[float]]] = Field(
+        None, description="The camera's pose (OpenCV axes) at this point in the part's frame, "
+        "4 x 4, translation in part units: the frame of the plan's viewpoints.")
+    camera_track: Optional[list[list[float]]] = Field(
+        None, description="The camera's positions (part frame and units) at the program's "
+        "samples on the move that ends here, from the previous waypoint's position (empty for "
+        "the first); the moves are in joint space, so the track need not be straight.")
 
 
 class ReachError(BaseModel):

@@ -119,6 +119,33 @@ def localize(body: Mapping[str, Any]) -> dict[str, Any]:
     return to_jsonable(out)
 
 
+def _add_camera_path(waypoints: list[dict[str, Any]], program: Any, kin: Any, object2world: np.ndarray,
+                     camera2gripper: np.ndarray, metres_per_unit: float) -> None:
+    """Add to each of ``program.to_dict()``'s ``waypoints`` where the camera is, in the part's
+    frame and units (the frame of the plan's viewpoints): ``camera2object`` at the rest point
+    and ``camera_track``, the camera's positions at the program's samples on the move that
+    ends there (from the previous waypoint's position; empty for the first). The joints are
+    the program's; the poses are the robot's forward kinematics with the program's frames."""
+    from robot_adapter.transforms import invert, scale_translation
+
+    world2object = invert(object2world)
+
+    def camera2object(k: int) -> np.ndarray:
+        c2o = world2object @ kin.forward(program.points[k].positions) @ camera2gripper
+        return scale_translation(c2o, 1.0 / metres_per_unit)
+
+    prev: int | None = None
+    for entry, (k, _label) in zip(waypoints, program.waypoints):
+        entry["camera2object"] = camera2object(k).tolist()
+        track: list[list[float]] = []
+        for j in range(k + 1 if prev is None else prev, k + 1):
+            p = camera2object(j)[:3, 3].tolist()
+            if not track or max(abs(a - b) for a, b in zip(p, track[-1])) > 1e-9:
+                track.append(p)  # the samples of a dwell repeat the position
+        entry["camera_track"] = track
+        prev = k
+
+
 def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], units: str | None,
                   object2world: Any | None, camera2gripper: Any | None,
                   approach_distance: float = 0.05, dwell: float = 0.5,
@@ -194,6 +221,7 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
                      "bodies": [f"{b.link}/{b.name}" for b in checker.solids],
                      "method": "python-fcl distances, moves certified by conservative advancement"}
     out = program.to_dict()
+    _add_camera_path(out["waypoints"], program, kin, o2w, c2g, scale)
     out.update(robot=robot.name, views=views, object2world=o2w.tolist(),
                camera2gripper=c2g.tolist(), metres_per_part_unit=scale, units_source=how,
                duration=float(program.duration), collision=collision)

@@ -8,12 +8,16 @@ modules, CSS) and three.js vendored from its npm package by ``tools/vendor_viewe
 (``vendor/three/``, with its licence and ``SOURCES.txt``). Nothing is loaded from outside the
 server and nothing is built at install time. The HTML is the only file not served as it is:
 ``__VISPLAN_ROOT__`` in it becomes the request's root path, so that the import map and the
-API calls work behind a proxy prefix and from the deep-link URL.
+API calls work behind a proxy prefix and from the deep-link URL. ``/viewer/defaults.json``
+gives the page the defaults a plan request without ``camera``, ``constraints`` and ``roll``
+gets, so that its settings start from what the server would use.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
@@ -32,6 +36,22 @@ REQUIRED = ["index.html", "viewer.css", "main.js", "api.js", "scene.js",
             "vendor/three/examples/jsm/loaders/GLTFLoader.js",
             "vendor/three/examples/jsm/controls/OrbitControls.js",
             "vendor/three/LICENSE"]
+
+
+@lru_cache(maxsize=1)
+def plan_defaults() -> dict[str, Any]:
+    """What a plan request that leaves out ``camera``, ``constraints`` and ``roll`` gets:
+    ``camera`` as a request's ``camera`` would give it (sensor form: image size, focal
+    length and pixel size, lens settings; the body of the default cell's camera and gripper,
+    m; principal point at the image centre), ``constraints`` (every one off) and ``roll``
+    (rad)."""
+    from planner.viewpoints import ViewConstraints
+    from service.planning import default_viewpoint_camera
+
+    cam = default_viewpoint_camera().to_dict()
+    camera = {k: cam[k] for k in ("name", "width", "height", "focal_length_mm", "pixel_size_mm",
+                                  "f_number", "focus_distance_mm", "coc_mm", "body")}
+    return {"camera": camera, "constraints": ViewConstraints().to_dict(), "roll": 0.0}
 
 
 def _missing() -> list[str]:
@@ -67,6 +87,11 @@ def install_viewer(app: FastAPI) -> None:
     def viewer_page(request: Request) -> HTMLResponse:
         """The viewer: upload a part, pick the target, plan, look at the result."""
         return page(request)
+
+    @app.get(VIEWER_URL + "/defaults.json", include_in_schema=False)
+    def viewer_defaults() -> dict[str, Any]:
+        """The plan request's defaults the page's settings start from (:func:`plan_defaults`)."""
+        return plan_defaults()
 
     @app.get(VIEWER_URL + "/plans/{plan_id}", include_in_schema=False)
     def viewer_plan(plan_id: str, request: Request) -> HTMLResponse:
