@@ -32,6 +32,7 @@ ROOT_PLACEHOLDER = "__VISPLAN_ROOT__"
 
 #: Files the page cannot work without (relative to :data:`VIEWER_DIR`).
 REQUIRED = ["index.html", "viewer.css", "main.js", "api.js", "scene.js",
+            "settings.js",
             "vendor/three/build/three.module.js", "vendor/three/build/three.core.js",
             "vendor/three/examples/jsm/loaders/GLTFLoader.js",
             "vendor/three/examples/jsm/controls/OrbitControls.js",

@@ -5,11 +5,13 @@
 // exposes read-only state for tests and users' own tools.
 import { Api, ApiError } from "./api.js";
 import { SceneView } from "./scene.js";
+import { PlanSettings } from "./settings.js";
 
 const $ = (sel) => document.querySelector(sel);
 const root = document.body.dataset.root || "";
 const api = new Api(root);
 const view = new SceneView($("#view"));
+const settings = new PlanSettings(() => updateButtons());
 
 const state = {
   part: null, occluders: [], faces: new Map(), targetFace: null, hoverFace: null,
@@ -145,6 +147,7 @@ async function showPart(part) {
     ["watertight", part.watertight ? "yes" : "no"]]);
   document.querySelectorAll("[data-unit]").forEach((e) => { e.textContent = `(${unitName()})`; });
   document.querySelectorAll("[data-unit3]").forEach((e) => { e.textContent = `(${unitName()}³)`; });
+  document.querySelectorAll("[data-unit-name]").forEach((e) => { e.textContent = unitName(); });
   $("#face-id").disabled = false;
   $("#face-id").max = String(part.face_count - 1);
   document.querySelectorAll("[data-view], #ws-fit, #workspace input, #add-occluder").forEach((e) => {
@@ -279,7 +282,11 @@ function planActive() { return state.plan && ACTIVE.has(state.plan.status); }
 
 function updateButtons() {
   const ws = readWorkspace();
-  $("#submit").disabled = !state.part || state.targetFace === null || !!ws.error || planActive();
+  const errors = $("#want-viewpoints").checked ? settings.read().errors : [];
+  $("#settings-error").textContent = errors.length
+    ? `Fix ${errors.length === 1 ? "this setting" : `these ${errors.length} settings`} to plan: ${errors.join(" ")}` : "";
+  $("#submit").disabled = !state.part || state.targetFace === null || !!ws.error || planActive() ||
+    errors.length > 0;
   $("#cancel").disabled = !planActive();
 }
 
@@ -313,6 +320,11 @@ $("#submit").addEventListener("click", () => {
   const body = { part_id: state.part.id, target: { face_id: state.targetFace },
     workspace: { min: ws.min, max: ws.max }, viewpoints: $("#want-viewpoints").checked,
     occluder_part_ids: state.occluders.map((o) => o.id) };
+  if (body.viewpoints) {
+    const s = settings.read();
+    if (s.errors.length) return;
+    for (const key of ["camera", "constraints", "roll"]) if (s[key] !== null) body[key] = s[key];
+  }
   resetPlan();
   state.planRequest = body;
   step("Submitting the plan…", async () => {
@@ -361,6 +373,8 @@ async function showResult(planId) {
   fillDl($("#volumes"), [["viewing volume", `${fmt(vis.volume)} ${u}³`],
     ["occluded volume", `${fmt(occ.volume)} ${u}³`],
     ["components", String(vis.components.length)],
+    ...(result.camera ? [["camera", `${result.camera.name || "custom"}, ${result.camera.width} × ${result.camera.height} px` +
+      (result.camera.focal_length_mm ? `, ${fmt(result.camera.focal_length_mm)} mm lens` : "")]] : []),
     ...(result.warnings.length ? [["warnings", result.warnings.join("; ")]] : [])]);
   const tbody = $("#components tbody");
   tbody.replaceChildren();
@@ -412,8 +426,10 @@ async function showResult(planId) {
   setStatus(`Plan ${planId} succeeded: ${vis.components.length} viewing component(s).`);
 }
 
+$("#want-viewpoints").addEventListener("change", () => settings.setDisabled(!$("#want-viewpoints").checked));
+
 for (const [box, name] of [["#show-visible", "visible_region"], ["#show-occluded", "occluded_region"],
-  ["#show-viewpoints", "viewpoints"], ["#show-workspace", "workspace"]]) {
+  ["#show-viewpoints", "viewpoints"], ["#show-workspace", "workspace"], ["#show-path", "camera-path"]]) {
   $(box).addEventListener("change", () => view.setShown(name, $(box).checked));
 }
 $("#see-through").addEventListener("change", () => view.setPartSeeThrough($("#see-through").checked));
@@ -473,9 +489,16 @@ function selectViewpoint(id) {
   for (const w of state.robot?.waypoints || []) {
     if (!w.label.endsWith(`:${id}`)) continue;
     const li = document.createElement("li");
-    li.textContent = `${w.label.split(":")[0]} at ${(w.time_from_start.sec + w.time_from_start.nanosec / 1e9).toFixed(2)} s`;
+    li.textContent = `${w.label.split(":")[0]} at ${(w.time_from_start.sec + w.time_from_start.nanosec / 1e9).toFixed(2)} s` +
+      (w.camera2object ? `, camera at ${fmtVec(w.camera2object.slice(0, 3).map((r) => r[3]))} ${u}` : "");
     path.append(li);
   }
+  const segments = cameraPathOf(vp);
+  view.setCameraPath(segments);
+  $("#path-legend").hidden = !segments;
+  $("#vp-path-note").textContent = segments
+    ? "Drawn in the 3-D view (toggle: “camera path” under Show)."
+    : state.robotError ? "" : "No camera path: the robot program does not visit this viewpoint.";
   const img = $("#vp-image");
   img.alt = `Synthetic camera image from viewpoint ${id}`;
   step(`Rendering the image of ${id}…`, async () => {
@@ -489,6 +512,34 @@ function selectViewpoint(id) {
   });
 }
 
+// The camera's path for a viewpoint from the robot program's waypoints (their camera poses
+// and tracks, part frame and units): the moves from the previous stop to the approach pose
+// (a detour's legs included), the approach into the view, the line of sight at the view,
+// the retreat. null when the program does not visit the viewpoint.
+function cameraPathOf(vp) {
+  const wps = state.robot?.waypoints || [];
+  const iv = wps.findIndex((w) => w.label === `view:${vp.id}`);
+  if (iv < 0 || !wps[iv].camera2object) return null;
+  let first = iv;  // the view's own waypoints before it: retreat_up, travel, approach
+  while (first > 0 && wps[first - 1].label.endsWith(`:${vp.id}`)) first--;
+  const join = (tracks) => tracks.reduce((all, t) => all.concat(all.length ? t.slice(1) : t), []);
+  const segments = [];
+  const transit = join(wps.slice(first, iv).map((w) => w.camera_track || []));
+  if (transit.length > 1) segments.push({ kind: "transit", points: transit });
+  segments.push({ kind: "approach", points: wps[iv].camera_track || [] });
+  const c2o = wps[iv].camera2object;
+  const eye = c2o.slice(0, 3).map((r) => r[3]);
+  const axis = c2o.slice(0, 3).map((r) => r[2]);
+  const face = state.faces.get(state.targetFace);
+  const approach = wps[iv].camera_track || [];
+  const reach = vp.distance ?? (face ? Math.hypot(...face.centroid.map((x, i) => x - eye[i]))
+    : 2 * Math.hypot(...(approach[0] || eye).map((x, i) => x - eye[i])));
+  segments.push({ kind: "view", points: [eye, eye.map((x, i) => x + reach * axis[i])] });
+  const after = wps[iv + 1];
+  if (after && after.label === `retreat:${vp.id}`) segments.push({ kind: "retreat", points: after.camera_track || [] });
+  return segments;
+}
+
 // ------------------------------------------------------------------------ deep links
 async function openPlan(planId) {
   const plan = await api.json(`/v1/plans/${planId}`);
@@ -498,6 +549,9 @@ async function openPlan(planId) {
   await showPart(part);
   const req = plan.request;
   state.planRequest = req;
+  settings.fill(req.camera, req.constraints, req.roll);
+  $("#want-viewpoints").checked = req.viewpoints ?? ["camera", "constraints", "roll"].some((k) => req[k] != null);
+  settings.setDisabled(!$("#want-viewpoints").checked);
   if (req.target && req.target.face_id !== undefined && req.target.face_id !== null) selectFace(req.target.face_id);
   if (req.workspace) setWorkspace(req.workspace);
   for (const id of req.occluder_part_ids || []) {
@@ -514,6 +568,7 @@ async function openPlan(planId) {
 
 async function start() {
   await step("Connecting…", async () => {
+    if (!settings.defaults) await settings.load(api);
     if (await api.needsKey()) {
       askKey();
       setStatus("This server needs an API key.");
@@ -546,6 +601,9 @@ window.visplanViewer = Object.freeze({
   project: (partPoint) => view.project(partPoint),
   viewpointPixel: (id) => view.viewpointPixel(id),
   workspace: () => readWorkspace(),
+  settings: () => JSON.parse(JSON.stringify(settings.read())),
+  planRequest: () => state.planRequest && JSON.parse(JSON.stringify(state.planRequest)),
+  cameraPath: () => view.cameraPathPoints(),
 });
 
 start();

@@ -19,6 +19,15 @@ export const COLOURS = {
   workspace: 0x009e73,    // bluish green
 };
 
+// The camera path of a viewpoint in the robot program: told apart by line style and
+// arrowheads first, colour second (dash lengths are fractions of the part's size).
+export const PATH_STYLES = {
+  transit: { colour: 0x666666, dash: 0.006, gap: 0.006 },            // dotted grey
+  approach: { colour: 0xd55e00, arrow: true },                       // solid vermillion, arrow in
+  view: { colour: 0xd55e00, dash: 0.03, gap: 0.012, ball: true },     // long dashes, camera ball
+  retreat: { colour: 0x000000, dash: 0.012, gap: 0.008, arrow: true }, // dashed black, arrow out
+};
+
 const FACE_ATTRIBUTE = "_face_id";  // GLTFLoader lower-cases the GLB's _FACE_ID
 
 function parseGlb(buffer) {
@@ -65,6 +74,8 @@ export class SceneView {
     this.scene.add(this.occluderParts);
     this.viewpoints = new Map(); // id -> Object3D
     this.selectedViewpoint = null;
+    this.cameraPath = null;    // THREE.Group "camera-path" of the selected viewpoint
+    this.pathShown = true;
     this.renderPending = false;
     new ResizeObserver(() => this.resize()).observe(container);
     this.resize();
@@ -358,7 +369,71 @@ export class SceneView {
     });
   }
 
+  // The robot's camera path for one viewpoint: segments [{kind, points}] with points in
+  // the part's frame and units, kind one of PATH_STYLES; null or [] removes it. Each segment
+  // is a line "camera-path-<kind>" (with its arrowhead or ball as children).
+  setCameraPath(segments) {
+    if (this.cameraPath) { this.scene.remove(this.cameraPath); disposeTree(this.cameraPath); }
+    this.cameraPath = null;
+    if (!segments || !segments.length) { this.render(); return; }
+    const group = new THREE.Group();
+    group.name = "camera-path";
+    const size = this.frameBox().getSize(new THREE.Vector3()).length() || 1;
+    for (const seg of segments) {
+      const style = PATH_STYLES[seg.kind];
+      const pts = seg.points.map((p) => new THREE.Vector3(...p).applyMatrix4(this.partToGltf));
+      if (!style || pts.length < 2) continue;
+      const mat = style.dash
+        ? new THREE.LineDashedMaterial({ color: style.colour, dashSize: style.dash * size,
+          gapSize: style.gap * size })
+        : new THREE.LineBasicMaterial({ color: style.colour });
+      const line = new THREE.Line(new THREE.BufferGeometry().setFromPoints(pts), mat);
+      if (style.dash) line.computeLineDistances();
+      line.name = `camera-path-${seg.kind}`;
+      line.renderOrder = 6;
+      if (style.arrow) {
+        const end = pts[pts.length - 1];
+        const dir = end.clone().sub(pts[pts.length - 2]).normalize();
+        const cone = new THREE.Mesh(new THREE.ConeGeometry(0.008 * size, 0.03 * size, 16),
+          new THREE.MeshBasicMaterial({ color: style.colour }));
+        cone.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), dir);
+        cone.position.copy(end).addScaledVector(dir, -0.015 * size);  // its tip on the end
+        cone.name = `camera-path-${seg.kind}-arrow`;
+        line.add(cone);
+      }
+      if (style.ball) {
+        const ball = new THREE.Mesh(new THREE.SphereGeometry(0.008 * size, 16, 12),
+          new THREE.MeshBasicMaterial({ color: style.colour }));
+        ball.position.copy(pts[0]);
+        ball.name = `camera-path-${seg.kind}-camera`;
+        line.add(ball);
+      }
+      group.add(line);
+    }
+    group.visible = this.pathShown;
+    this.cameraPath = group;
+    this.scene.add(group);
+    this.render();
+  }
+
+  // The drawn camera path read back from the scene: kind -> points in the part's frame.
+  cameraPathPoints() {
+    if (!this.cameraPath) return null;
+    const toPart = this.partToGltf.clone().invert();
+    const out = {};
+    for (const line of this.cameraPath.children) {
+      const pos = line.geometry.getAttribute("position");
+      const pts = [];
+      for (let i = 0; i < pos.count; i++) {
+        pts.push(new THREE.Vector3().fromBufferAttribute(pos, i).applyMatrix4(toPart).toArray());
+      }
+      out[line.name.replace("camera-path-", "")] = pts;
+    }
+    return out;
+  }
+
   clearResult() {
+    this.setCameraPath(null);
     if (this.result) { this.scene.remove(this.result); disposeTree(this.result); }
     for (const c of [...this.occluderParts.children]) {
       if (c.name.startsWith("occluder-plan-")) { this.occluderParts.remove(c); disposeTree(c); }
@@ -370,7 +445,9 @@ export class SceneView {
   }
 
   setShown(name, on) {
-    const obj = name === "viewpoints" ? [...this.viewpoints.values()]
+    if (name === "camera-path") this.pathShown = on;
+    const obj = name === "camera-path" ? [this.cameraPath]
+      : name === "viewpoints" ? [...this.viewpoints.values()]
       : name === "workspace" ? [this.workspaceBox]
       : [this.result?.getObjectByName(name)];
     for (const o of obj) if (o) o.visible = on;
