@@ -536,11 +536,11 @@ def evaluate_constraints(
     if not need_cam:
         return out
     # camera frames per position (look_at is per point; vectorise its maths for speed)
-    poses = np.array([look_at(p, c, roll) for p in P])  # (n, 4, 4)
+    poses = np.array([look_at(p, c, roll) for p in P]).reshape(-1, 4, 4)  # (n, 4, 4), n may be 0
     R = poses[:, :3, :3]
     pc = np.einsum("nji,nkj->nki", R, verts[None] - P[:, None, :])  # (n, v, 3) camera coords
     if "fov" in act:
-        uv = camera.project(pc.reshape(-1, 3)).reshape(len(P), -1, 2)
+        uv = camera.project(pc.reshape(-1, 3)).reshape(len(P), len(verts), 2)
         assert constraints.fov_margin_px is not None  # active
         m = float(constraints.fov_margin_px)
         with np.errstate(invalid="ignore"):

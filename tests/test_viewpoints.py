@@ -225,6 +225,22 @@ def test_conflicting_constraints_are_reported(scene):
     assert "depth_of_field" in str(ei.value) and "resolution" in str(ei.value)
 
 
+def test_constraints_of_no_positions_are_empty(scene):
+    """A component with no sample in the stand-off range hands evaluate_constraints no
+    positions: every active constraint answers with no rows (it raised IndexError once,
+    failing the plan instead of reporting the component infeasible)."""
+    from planner.viewpoints import evaluate_constraints
+
+    cons = ViewConstraints(fov_margin_px=5.0, min_px_per_unit=1.0, depth_of_field=True,
+                           max_angle_deg=70.0, unit_mm=1.0)
+    none = evaluate_constraints(scene[2], Camera.javelin(), cons, np.zeros((0, 3)), 0.0)
+    one = evaluate_constraints(scene[2], Camera.javelin(), cons, np.array([[0.0, 0.0, 300.0]]), 0.0)
+    assert set(none) == set(one) == {"fov", "resolution", "depth_of_field", "max_angle"}
+    for k, e in none.items():
+        assert len(e["satisfied"]) == len(e["slack"]) == len(e["value"]) == 0, k
+        assert np.shape(e["value"])[1:] == np.shape(one[k]["value"])[1:], k
+
+
 def test_bad_constraints_are_typed_errors():
     with pytest.raises(ViewpointError):
         ViewConstraints(max_angle_deg=120)
