@@ -604,6 +604,8 @@ window.visplanViewer = Object.freeze({
   settings: () => JSON.parse(JSON.stringify(settings.read())),
   planRequest: () => state.planRequest && JSON.parse(JSON.stringify(state.planRequest)),
   cameraPath: () => view.cameraPathPoints(),
+  cameraPathStyle: () => view.cameraPathStyle(),
+  viewCamera: () => view.camera.position.toArray(),
 });
 
 start();

@@ -52,12 +52,24 @@ export class SceneView {
     this.renderer.setClearColor(0xf4f4f2);
     container.appendChild(this.renderer.domElement);
     this.renderer.domElement.setAttribute("aria-label",
-      "3-D view of the part; drag to orbit, wheel to zoom, click a face to make it the target");
+      "3-D view of the part; drag to orbit, wheel to zoom, click a face to make it the target; " +
+      "with the keyboard: arrows pan, Shift+arrows orbit, + and - zoom");
+    this.renderer.domElement.tabIndex = 0;  // focusable: the keys below work on it
     this.scene = new THREE.Scene();
     this.camera = new THREE.PerspectiveCamera(40, 1, 0.0001, 100);
     this.camera.position.set(0.3, 0.3, 0.3);
     this.controls = new OrbitControls(this.camera, this.renderer.domElement);
     this.controls.addEventListener("change", () => this.render());
+    this.controls.listenToKeyEvents(this.renderer.domElement);
+    this.renderer.domElement.addEventListener("keydown", (ev) => {
+      const f = { "+": 0.8, "=": 0.8, "-": 1.25, "_": 1.25 }[ev.key];
+      if (!f) return;
+      ev.preventDefault();
+      const t = this.controls.target;
+      this.camera.position.sub(t).multiplyScalar(f).add(t);
+      this.controls.update();
+      this.render();
+    });
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x808080, 2.0));
     const sun = new THREE.DirectionalLight(0xffffff, 1.5);
     sun.position.set(1, 2, 1.5);
@@ -428,6 +440,19 @@ export class SceneView {
         pts.push(new THREE.Vector3().fromBufferAttribute(pos, i).applyMatrix4(toPart).toArray());
       }
       out[line.name.replace("camera-path-", "")] = pts;
+    }
+    return out;
+  }
+
+  // How each drawn segment looks: kind -> { dashed, colour (hex), arrow, ball }.
+  cameraPathStyle() {
+    if (!this.cameraPath) return null;
+    const out = {};
+    for (const line of this.cameraPath.children) {
+      out[line.name.replace("camera-path-", "")] = {
+        dashed: !!line.material.isLineDashedMaterial, colour: line.material.color.getHex(),
+        arrow: line.children.some((c) => c.name.endsWith("-arrow")),
+        ball: line.children.some((c) => c.name.endsWith("-camera")) };
     }
     return out;
   }
