@@ -121,6 +121,14 @@ def test_camera_path_of_a_clicked_viewpoint(server: ServerProcess, figure9: Any,
     listed = page.locator("#vp-path").inner_text()
     assert "approach at" in listed and "mm" in listed, listed
     assert page.evaluate("window.visplanViewer.isShown('camera-path')") is True
+    # the whole path brought into the view: every end point projects inside the canvas
+    page.locator("#frame-path").click()
+    settle(page)
+    box = page.locator("#view canvas").bounding_box()
+    for p in (approach_at, retreat_at, path["transit"][0]):
+        px = page.evaluate("(p) => window.visplanViewer.project(p)", list(map(float, p)))
+        assert px and box["x"] <= px["x"] <= box["x"] + box["width"], (p, px, box)
+        assert box["y"] <= px["y"] <= box["y"] + box["height"], (p, px, box)
     page.locator("#show-path").scroll_into_view_if_needed()
     screenshot(page, "viewer-camera-path.png")
     page.locator("#show-path").uncheck()

@@ -432,6 +432,7 @@ for (const [box, name] of [["#show-visible", "visible_region"], ["#show-occluded
   ["#show-viewpoints", "viewpoints"], ["#show-workspace", "workspace"], ["#show-path", "camera-path"]]) {
   $(box).addEventListener("change", () => view.setShown(name, $(box).checked));
 }
+$("#frame-path").addEventListener("click", () => view.framePath());
 $("#see-through").addEventListener("change", () => view.setPartSeeThrough($("#see-through").checked));
 
 // Downloads go through fetch so that the API key is sent (a plain link cannot send it).
@@ -496,6 +497,7 @@ function selectViewpoint(id) {
   const segments = cameraPathOf(vp);
   view.setCameraPath(segments);
   $("#path-legend").hidden = !segments;
+  $("#frame-path").hidden = !segments;
   $("#vp-path-note").textContent = segments
     ? "Drawn in the 3-D view (toggle: “camera path” under Show)."
     : state.robotError ? "" : "No camera path: the robot program does not visit this viewpoint.";

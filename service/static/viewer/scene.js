@@ -30,6 +30,41 @@ export const PATH_STYLES = {
 
 const FACE_ATTRIBUTE = "_face_id";  // GLTFLoader lower-cases the GLB's _FACE_ID
 
+// A polyline drawn thick: cylinders along it, only where a dash pattern (lengths in scene
+// units, none: solid) is on; WebGL draws THREE.Line one pixel wide, too thin to see.
+function tubeAlong(points, radius, colour, dash, gap) {
+  const group = new THREE.Group();
+  const geom = new THREE.CylinderGeometry(radius, radius, 1, 10, 1);
+  const mat = new THREE.MeshBasicMaterial({ color: colour });
+  const up = new THREE.Vector3(0, 1, 0);
+  let phase = 0;
+  for (let i = 0; i + 1 < points.length; i++) {
+    const a = points[i];
+    const len = a.distanceTo(points[i + 1]);
+    if (!(len > 0)) continue;
+    const dir = points[i + 1].clone().sub(a).divideScalar(len);
+    for (let s = 0; s < len;) {
+      let on = true, left = len - s;
+      if (dash) {
+        const p = phase % (dash + gap);
+        on = p < dash;
+        left = on ? dash - p : dash + gap - p;
+      }
+      const step = Math.max(Math.min(left, len - s), 1e-9);
+      if (on) {
+        const piece = new THREE.Mesh(geom, mat);
+        piece.scale.set(1, step, 1);
+        piece.quaternion.setFromUnitVectors(up, dir);
+        piece.position.copy(a).addScaledVector(dir, s + step / 2);
+        group.add(piece);
+      }
+      s += step;
+      phase += step;
+    }
+  }
+  return group;
+}
+
 function parseGlb(buffer) {
   return new Promise((resolve, reject) => {
     new GLTFLoader().parse(buffer, "", resolve, (e) => reject(new Error(
@@ -210,8 +245,7 @@ export class SceneView {
     return box;
   }
 
-  frame(direction = new THREE.Vector3(1, 0.9, 1.3)) {
-    const box = this.frameBox();
+  frame(direction = new THREE.Vector3(1, 0.9, 1.3), box = this.frameBox()) {
     if (box.isEmpty()) return;
     const centre = box.getCenter(new THREE.Vector3());
     const radius = box.getSize(new THREE.Vector3()).length() / 2;
@@ -390,7 +424,9 @@ export class SceneView {
     if (!segments || !segments.length) { this.render(); return; }
     const group = new THREE.Group();
     group.name = "camera-path";
-    const size = this.frameBox().getSize(new THREE.Vector3()).length() || 1;
+    const all = this.frameBox();
+    for (const seg of segments) for (const p of seg.points) all.expandByPoint(new THREE.Vector3(...p).applyMatrix4(this.partToGltf));
+    const size = all.getSize(new THREE.Vector3()).length() || 1;
     for (const seg of segments) {
       const style = PATH_STYLES[seg.kind];
       const pts = seg.points.map((p) => new THREE.Vector3(...p).applyMatrix4(this.partToGltf));
@@ -403,6 +439,10 @@ export class SceneView {
       if (style.dash) line.computeLineDistances();
       line.name = `camera-path-${seg.kind}`;
       line.renderOrder = 6;
+      const tube = tubeAlong(pts, (seg.kind === "retreat" ? 0.0034 : 0.0024) * size, style.colour,
+        style.dash && style.dash * size, style.dash && style.gap * size);
+      tube.name = `camera-path-${seg.kind}-tube`;
+      line.add(tube);
       if (style.arrow) {
         const end = pts[pts.length - 1];
         const dir = end.clone().sub(pts[pts.length - 2]).normalize();
@@ -426,6 +466,13 @@ export class SceneView {
     this.cameraPath = group;
     this.scene.add(group);
     this.render();
+  }
+
+  // Frame the part and the whole camera path, looking from where the camera is now.
+  framePath() {
+    if (!this.cameraPath) return;
+    const box = this.partBox().union(new THREE.Box3().setFromObject(this.cameraPath));
+    this.frame(this.camera.position.clone().sub(this.controls.target), box);
   }
 
   // The drawn camera path read back from the scene: kind -> points in the part's frame.
