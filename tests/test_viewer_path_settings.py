@@ -261,3 +261,58 @@ def test_camera_and_constraint_settings(server: ServerProcess, figure9: Any,
     page.locator("#want-viewpoints").check()
     assert page.locator("#cam-width").is_enabled()
     assert_local_only(watch, server)
+
+
+def test_drop_a_file_edit_and_fit_the_workspace(server: ServerProcess, figure9: Any,
+                                                watched: tuple[Page, PageWatch]) -> None:
+    """A file dropped on the drop zone is uploaded; a workspace with min above max is refused
+    with a message (and no plan), "Fit to part" puts the part's default box back; a plan with
+    constraints that some components cannot meet lists why, per component."""
+    path, face, _ = figure9
+    page, watch = watched
+    page.goto(server.url + "/viewer/")
+    wait_state(page)
+    page.locator("#units").select_option("mm")
+    page.evaluate("""(bytes) => {
+        const dt = new DataTransfer();
+        dt.items.add(new File([new Uint8Array(bytes)], "dropped-figure9.stl"));
+        const drop = document.querySelector("#drop");
+        drop.dispatchEvent(new DragEvent("dragover", {dataTransfer: dt, bubbles: true, cancelable: true}));
+        window.__overDuringDrag = drop.classList.contains("over");
+        drop.dispatchEvent(new DragEvent("drop", {dataTransfer: dt, bubbles: true, cancelable: true}));
+    }""", list(path.read_bytes()))
+    assert page.evaluate("window.__overDuringDrag") is True
+    wait_state(page)
+    part = viewer(page, "part()")
+    assert part["filename"] == "dropped-figure9.stl" and part["units"] == "mm"
+    assert "part" in viewer(page, "sceneNames()")
+    assert "(mm)" in page.locator("#ws-title").inner_text()
+    page.locator("#face-id").fill(str(face))
+    page.locator("#face-id").press("Tab")
+    assert viewer(page, "targetFace()") == face and page.locator("#submit").is_enabled()
+    # min above max along z: refused, with the axis named; no box in the scene
+    page.locator("#ws-min-2").fill("1000")
+    assert "(z)" in page.locator("#ws-error").inner_text()
+    assert page.locator("#submit").is_disabled()
+    assert "workspace" not in viewer(page, "sceneNames()")
+    page.locator("#ws-fit").click()
+    ws = viewer(page, "workspace()")
+    assert np.allclose(ws["min"], part["default_workspace"]["min"], rtol=1e-5)
+    assert np.allclose(ws["max"], part["default_workspace"]["max"], rtol=1e-5)
+    assert page.locator("#ws-error").inner_text() == "" and page.locator("#submit").is_enabled()
+    assert "workspace" in viewer(page, "sceneNames()")
+    # constraints no sampled viewpoint of the small component meets: said per component
+    page.locator("#con-dof").check()
+    page.locator("#con-res").check()
+    page.locator("#con-res-min").fill("8")
+    plan_id = submit_and_wait(page)
+    result = httpx.get(f"{server.url}/v1/plans/{plan_id}/result", timeout=30).json()
+    infeasible = result["viewpoints_infeasible"]
+    assert infeasible, result["viewpoints"]
+    listed = page.locator("#infeasible li")
+    assert listed.count() == len(infeasible)
+    text = page.locator("#infeasible").inner_text()
+    for i in infeasible:
+        assert i["message"] in text, (i, text)
+    assert f"{len(infeasible)} infeasible" in page.locator("#viewpoint-note").inner_text()
+    assert_local_only(watch, server)

@@ -402,6 +402,13 @@ async function showResult(planId) {
     ? "This plan was submitted without viewpoints."
     : `${vps.length} viewpoint(s); click one in the list or its frustum in the view.` +
       (result.viewpoints_infeasible.length ? ` ${result.viewpoints_infeasible.length} infeasible.` : "");
+  const infeasible = $("#infeasible");
+  infeasible.replaceChildren();
+  for (const i of result.viewpoints_infeasible || []) {
+    const li = document.createElement("li");
+    li.textContent = `No ${i.kind} viewpoint in component ${i.component}: ${i.message}`;
+    infeasible.append(li);
+  }
   const base = `${root}/v1/plans/${planId}`;
   $("#dl-glb").href = `${base}/regions.glb`;
   $("#dl-glb").download = `${planId}-regions.glb`;
