@@ -284,7 +284,9 @@ def test_drop_a_file_edit_and_fit_the_workspace(server: ServerProcess, figure9: 
     assert page.evaluate("window.__overDuringDrag") is True
     wait_state(page)
     part = viewer(page, "part()")
-    assert part["filename"] == "dropped-figure9.stl" and part["units"] == "mm"
+    # the dropped file went up (a server that has these bytes already answers with that part)
+    assert any("/v1/parts?filename=dropped-figure9.stl" in u for u in watch.requests), watch.requests
+    assert part["units"] == "mm" and part["face_count"] > 10
     assert "part" in viewer(page, "sceneNames()")
     assert "(mm)" in page.locator("#ws-title").inner_text()
     page.locator("#face-id").fill(str(face))
