@@ -190,6 +190,23 @@ def test_robot_program_for_plan_viewpoints(http: httpx.Client, vplan: dict) -> N
         idx = next(w["indices"]["arm_controller"] for w in prog["waypoints"]
                    if w["label"] == f"view:{v['id']}")
         assert np.allclose(arm["points"][idx]["positions"], v["joints"][:6], atol=1e-9)
+    # where the camera is at each waypoint and on the way there, in the part's frame and
+    # units: at a view, the plan's viewpoint (the roll about the axis aside)
+    by_id = {v["id"]: v for v in vplan["result"]["viewpoints"]}
+    for k, w in enumerate(prog["waypoints"]):
+        c2o = np.array(w["camera2object"])
+        assert c2o.shape == (4, 4) and np.allclose(c2o[:3, :3] @ c2o[:3, :3].T, np.eye(3))
+        track = np.array(w["camera_track"])
+        if k == 0:
+            assert len(track) == 0
+            continue
+        assert np.allclose(track[0], np.array(prog["waypoints"][k - 1]["camera2object"])[:3, 3])
+        assert np.allclose(track[-1], c2o[:3, 3])
+        kind, _, vid = w["label"].partition(":")
+        if kind == "view":
+            vp = np.array(by_id[vid]["camera2object"])
+            assert np.allclose(c2o[:3, 3], vp[:3, 3], atol=1e-6)
+            assert np.allclose(c2o[:3, 2], vp[:3, 2], atol=1e-9)
     # the planning scene: the part as a MoveIt collision object at object2world, metres
     scene = prog["planning_scene"]
     assert scene["message_type"] == "moveit_msgs/msg/CollisionObject"
