@@ -121,6 +121,8 @@ def test_camera_path_of_a_clicked_viewpoint(server: ServerProcess, figure9: Any,
     listed = page.locator("#vp-path").inner_text()
     assert "approach at" in listed and "mm" in listed, listed
     assert page.evaluate("window.visplanViewer.isShown('camera-path')") is True
+    page.locator("#show-path").scroll_into_view_if_needed()
+    screenshot(page, "viewer-camera-path.png")
     # the whole path brought into the view: every end point projects inside the canvas
     page.locator("#frame-path").click()
     settle(page)
@@ -129,8 +131,8 @@ def test_camera_path_of_a_clicked_viewpoint(server: ServerProcess, figure9: Any,
         px = page.evaluate("(p) => window.visplanViewer.project(p)", list(map(float, p)))
         assert px and box["x"] <= px["x"] <= box["x"] + box["width"], (p, px, box)
         assert box["y"] <= px["y"] <= box["y"] + box["height"], (p, px, box)
-    page.locator("#show-path").scroll_into_view_if_needed()
-    screenshot(page, "viewer-camera-path.png")
+    page.locator("#path-legend").scroll_into_view_if_needed()
+    screenshot(page, "viewer-camera-path-whole.png")
     page.locator("#show-path").uncheck()
     assert page.evaluate("window.visplanViewer.isShown('camera-path')") is False
     page.locator("#show-path").check()
@@ -255,6 +257,19 @@ def test_camera_and_constraint_settings(server: ServerProcess, figure9: Any,
     assert page.locator("#cam-width").input_value() == "480"
     s = viewer(page, "settings()")
     assert s["camera"] is None and s["constraints"] is None and s["roll"] is None and not s["errors"]
+    # a plan whose camera came through the API as a matrix: said so, the fields show the
+    # default camera, nothing is wrong with them
+    part_id = viewer(page, "part()")["id"]
+    matrix = {"width": 480, "height": 384,
+              "camera_matrix": [[1200.0, 0.0, 239.5], [0.0, 1280.0, 191.5], [0.0, 0.0, 1.0]]}
+    with httpx.Client(base_url=server.url, timeout=60) as http:
+        other = http.post("/v1/plans", json={"part_id": part_id, "target": {"face_id": figure9[1]},
+                                             "camera": matrix, "viewpoints": True}).json()
+    page.goto(f"{server.url}/viewer/plans/{other['id']}")
+    wait_state(page)
+    assert "camera matrix" in page.locator("#camera-note").inner_text()
+    assert page.locator("#cam-focal").input_value() == "16"
+    assert viewer(page, "settings()")["errors"] == [] and page.locator("#submit").is_enabled()
     # without viewpoints the settings do not apply (disabled, not checked)
     page.locator("#want-viewpoints").uncheck()
     assert page.locator("#cam-width").is_disabled()

@@ -81,22 +81,28 @@ export class PlanSettings {
 
   reset() {
     if (!this.defaults) return;
+    this.baseCamera = this.defaults.camera;
     this.fill(this.defaults.camera, this.defaults.constraints, this.defaults.roll);
   }
 
   // Show a stored request's settings (a deep link): its camera (else the default one), its
   // constraints and roll.
   fill(camera, constraints, roll) {
-    const cam = camera || this.defaults.camera;
+    // a camera given as a matrix (through the API) has no sensor fields to edit
+    const sensor = !camera || (camera.focal_length_mm && camera.pixel_size_mm);
+    const cam = camera && sensor ? camera : this.defaults.camera;
+    $("#camera-note").textContent = sensor ? "" : "This plan's camera was given as a camera " +
+      "matrix, which these fields cannot show: they show the default camera.";
     this.shown = {};
     for (const f of CAMERA_FIELDS) {
       const input = $(`#${f.id}`);
-      const v = fieldValue(f, cam);
+      let v = fieldValue(f, cam);
+      if (!Number.isFinite(v)) v = fieldValue(f, this.defaults.camera);  // not in the request
       input.value = Number.isFinite(v) ? fmt(v) : "";
       this.shown[f.id] = input.value;
     }
     this.baseCamera = cam;
-    $("#cam-body").checked = !camera || !!camera.body;
+    $("#cam-body").checked = !camera || !sensor || !!camera.body;
     const c = constraints || {};
     for (const k of CONSTRAINTS) {
       const on = k.id ? c[k.key] !== null && c[k.key] !== undefined : !!c[k.key];
