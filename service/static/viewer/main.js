@@ -406,7 +406,7 @@ async function showResult(planId) {
   infeasible.replaceChildren();
   for (const i of result.viewpoints_infeasible || []) {
     const li = document.createElement("li");
-    li.textContent = `No ${i.kind} viewpoint in component ${i.component}: ${i.message}`;
+    li.textContent = `No ${i.kind} viewpoint: ${i.message}`;
     infeasible.append(li);
   }
   const base = `${root}/v1/plans/${planId}`;

@@ -424,9 +424,8 @@ export class SceneView {
     if (!segments || !segments.length) { this.render(); return; }
     const group = new THREE.Group();
     group.name = "camera-path";
-    const all = this.frameBox();
-    for (const seg of segments) for (const p of seg.points) all.expandByPoint(new THREE.Vector3(...p).applyMatrix4(this.partToGltf));
-    const size = all.getSize(new THREE.Vector3()).length() || 1;
+    // sizes from the part and its viewpoints (a far start of the program would thicken all)
+    const size = this.frameBox().getSize(new THREE.Vector3()).length() || 1;
     for (const seg of segments) {
       const style = PATH_STYLES[seg.kind];
       const pts = seg.points.map((p) => new THREE.Vector3(...p).applyMatrix4(this.partToGltf));
@@ -439,7 +438,7 @@ export class SceneView {
       if (style.dash) line.computeLineDistances();
       line.name = `camera-path-${seg.kind}`;
       line.renderOrder = 6;
-      const tube = tubeAlong(pts, (seg.kind === "retreat" ? 0.0034 : 0.0024) * size, style.colour,
+      const tube = tubeAlong(pts, (seg.kind === "retreat" ? 0.004 : 0.0028) * size, style.colour,
         style.dash && style.dash * size, style.dash && style.gap * size);
       tube.name = `camera-path-${seg.kind}-tube`;
       line.add(tube);
