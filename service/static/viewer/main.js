@@ -531,18 +531,20 @@ function cameraPathOf(vp) {
   if (iv < 0 || !wps[iv].camera2object) return null;
   let first = iv;  // the view's own waypoints before it: retreat_up, travel, approach
   while (first > 0 && wps[first - 1].label.endsWith(`:${vp.id}`)) first--;
+  // no approach pose (out of reach even at 1 mm): the move into the view is a transit
+  const hasApproach = iv > 0 && wps[iv - 1].label === `approach:${vp.id}`;
   const join = (tracks) => tracks.reduce((all, t) => all.concat(all.length ? t.slice(1) : t), []);
   const segments = [];
-  const transit = join(wps.slice(first, iv).map((w) => w.camera_track || []));
+  const transit = join(wps.slice(first, hasApproach ? iv : iv + 1).map((w) => w.camera_track || []));
   if (transit.length > 1) segments.push({ kind: "transit", points: transit });
-  segments.push({ kind: "approach", points: wps[iv].camera_track || [] });
+  const approach = hasApproach ? wps[iv].camera_track || [] : [];
+  if (approach.length > 1) segments.push({ kind: "approach", points: approach });
   const c2o = wps[iv].camera2object;
   const eye = c2o.slice(0, 3).map((r) => r[3]);
   const axis = c2o.slice(0, 3).map((r) => r[2]);
   const face = state.faces.get(state.targetFace);
-  const approach = wps[iv].camera_track || [];
   const reach = vp.distance ?? (face ? Math.hypot(...face.centroid.map((x, i) => x - eye[i]))
-    : 2 * Math.hypot(...(approach[0] || eye).map((x, i) => x - eye[i])));
+    : approach.length ? 2 * Math.hypot(...approach[0].map((x, i) => x - eye[i])) : 0.1 * Math.hypot(...eye));
   segments.push({ kind: "view", points: [eye, eye.map((x, i) => x + reach * axis[i])] });
   const after = wps[iv + 1];
   if (after && after.label === `retreat:${vp.id}`) segments.push({ kind: "retreat", points: after.camera_track || [] });
