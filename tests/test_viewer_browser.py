@@ -221,6 +221,9 @@ def check_result(page: Page, server: ServerProcess, plan_id: str, prefix: str,
                       f"&planning_scene=false", headers=headers, timeout=120).json()
     reach = next(v for v in robot["views"] if v["id"] == vid)
     assert ("reachable\nyes" in detail) == reach["reachable"], detail
+    # its camera path is drawn (with a key too: the program came through fetch)
+    path = viewer(page, "cameraPath()")
+    assert ({"approach", "view", "retreat"} <= set(path or {})) == reach["reachable"], path
     assert f"{clearance:.4g}"[:4] in detail, (clearance, detail)
     page.locator("#vp-image").scroll_into_view_if_needed()
     screenshot(page, f"{prefix}-viewpoint.png")
