@@ -307,6 +307,12 @@ def test_drop_a_file_edit_and_fit_the_workspace(server: ServerProcess, figure9: 
     page.locator("#face-id").fill(str(face))
     page.locator("#face-id").press("Tab")
     assert viewer(page, "targetFace()") == face and page.locator("#submit").is_enabled()
+    # with the keyboard, the arrows step through the faces, each highlighted as the target
+    page.locator("#face-id").press("ArrowUp")
+    assert viewer(page, "targetFace()") == face + 1
+    assert f"face\n{face + 1}" in page.locator("#face-info").inner_text().replace("\t", "\n")
+    page.locator("#face-id").press("ArrowDown")
+    assert viewer(page, "targetFace()") == face
     # min above max along z: refused, with the axis named; no box in the scene
     page.locator("#ws-min-2").fill("1000")
     assert "(z)" in page.locator("#ws-error").inner_text()
