@@ -229,6 +229,7 @@ def test_camera_and_constraint_settings(server: ServerProcess, figure9: Any,
     assert req["camera"]["pixel_size_mm"] == cam["pixel_size_mm"]
     assert req["camera"]["f_number"] == cam["f_number"] and req["camera"]["coc_mm"] == cam["coc_mm"]
     assert req["camera"]["body"] == cam["body"]
+    assert req["camera"]["name"] == "javelin-480x384 (edited)"  # not the Javelin any more
     assert req["constraints"]["max_angle_deg"] == 70 and req["constraints"]["depth_of_field"] is True
     assert req["constraints"]["fov_margin_px"] is None and req["constraints"]["min_px_per_unit"] is None
     assert req["roll"] == pytest.approx(math.radians(30))

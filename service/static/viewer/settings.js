@@ -152,6 +152,8 @@ export class PlanSettings {
         cam[f.key] = pair;
       }
     }
+    const changed = CAMERA_FIELDS.some((f) => $(`#${f.id}`).value !== this.shown[f.id]);
+    if (changed && cam.name && !cam.name.endsWith(" (edited)")) cam.name = `${cam.name} (edited)`.slice(-128);
     if (!$("#cam-body").checked) { edited = true; delete cam.body; }
     else if (!cam.body) cam.body = this.defaults.camera.body;
     let derived = "";
