@@ -26,6 +26,8 @@ from playwright.sync_api import Page
 from browser import PageWatch
 from robot_adapter import Kinematics, load_robot
 from robot_adapter.trajectory import JointTrajectory
+from planner.viewpoints import ViewConstraints
+from service.planning import build_camera, default_viewpoint_camera
 from service.testing import ServerProcess
 from test_viewer_browser import (TIMEOUT_MS, assert_local_only, browser, figure9,  # noqa: F401
                                  screenshot, server, settle, upload_and_pick, viewer, wait_state,
@@ -170,6 +172,9 @@ def test_camera_and_constraint_settings(server: ServerProcess, figure9: Any,
     defaults = httpx.get(f"{server.url}/viewer/defaults.json", timeout=30).json()
     cam = defaults["camera"]
     assert cam["width"] == 480 and cam["body"]["attachments"]  # the Javelin on the gripper
+    # what the page starts from is the camera the server uses when none is sent
+    assert build_camera(cam) == default_viewpoint_camera()
+    assert defaults["constraints"] == ViewConstraints().to_dict() and defaults["roll"] == 0
     # the fields show the defaults, with their units; constraints off
     assert page.locator("#cam-width").input_value() == "480"
     assert page.locator("#cam-height").input_value() == "384"
