@@ -32,11 +32,10 @@ ROOT_PLACEHOLDER = "__VISPLAN_ROOT__"
 
 #: Files the page cannot work without (relative to :data:`VIEWER_DIR`).
 REQUIRED = ["index.html", "viewer.css", "main.js", "api.js", "scene.js",
-            "settings.js",
             "vendor/three/build/three.module.js", "vendor/three/build/three.core.js",
             "vendor/three/examples/jsm/loaders/GLTFLoader.js",
             "vendor/three/examples/jsm/controls/OrbitControls.js",
-            "vendor/three/LICENSE"]
+            "vendor/three/LICENSE", "settings.js"]
 
 
 @lru_cache(maxsize=1)
@@ -89,12 +88,12 @@ def install_viewer(app: FastAPI) -> None:
         """The viewer: upload a part, pick the target, plan, look at the result."""
         return page(request)
 
-    @app.get(VIEWER_URL + "/defaults.json", include_in_schema=False)
-    def viewer_defaults() -> dict[str, Any]:
-        """The plan request's defaults the page's settings start from (:func:`plan_defaults`)."""
-        return plan_defaults()
-
     @app.get(VIEWER_URL + "/plans/{plan_id}", include_in_schema=False)
     def viewer_plan(plan_id: str, request: Request) -> HTMLResponse:
         """The viewer opening plan ``plan_id`` (the page reads the id from its URL)."""
         return page(request)
+
+    @app.get(VIEWER_URL + "/defaults.json", include_in_schema=False)
+    def viewer_defaults() -> dict[str, Any]:
+        """The plan request's defaults the page's settings start from (:func:`plan_defaults`)."""
+        return plan_defaults()
