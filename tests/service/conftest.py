@@ -13,9 +13,11 @@ scope, and says why in the fixture's docstring.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Iterator
 
 import httpx
+import numpy as np
 import pytest
 
 from service.client import Client
@@ -73,3 +75,36 @@ def browser() -> Iterator[Any]:
         b = launch(p)
         yield b
         b.close()
+
+
+@pytest.fixture(scope="module")
+def figure9(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, np.ndarray]:
+    """The Figure-9 part as an STL file, its target face id and that face's centroid (the
+    viewer's browser tests)."""
+    import planner
+    import planner.scenes
+
+    path = tmp_path_factory.mktemp("f9") / "figure9.stl"
+    mesh = planner.scenes.figure9_mesh()
+    path.write_bytes(bytes(mesh.export(file_type="stl")))
+    part = planner.load_part(path.read_bytes(), file_type="stl", units="mm")
+    face = int(planner.scenes.figure9_target_face(part))
+    centroid = next(f.centroid for f in part.faces if f.id == face)
+    return path, face, np.asarray(centroid, float)
+
+
+@pytest.fixture
+def watched(browser: Any) -> Iterator[tuple[Any, Any]]:
+    """A new page of ``browser`` whose requests and console are watched
+    (``tests.browser.watched_page``), with downloads accepted; closed afterwards."""
+    from tests.browser import watched_page
+
+    page, watch = watched_page(browser, viewport={"width": 1400, "height": 900},
+                               accept_downloads=True)
+    # Playwright turns file-chooser interception on, without waiting, when the first
+    # listener is added: a key press right after expect_file_chooser() could beat it and
+    # open a real (invisible) chooser. A listener from the start keeps it on.
+    page.on("filechooser", lambda chooser: None)
+    page.evaluate("1")  # a round trip: the interception request has been sent
+    yield page, watch
+    page.context.close()

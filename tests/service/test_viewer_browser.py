@@ -28,7 +28,7 @@ from playwright.sync_api import Page
 import planner
 import planner.scenes
 from service.testing import ServerProcess
-from tests.browser import PageWatch, assert_local_only, screenshot, watched_page
+from tests.browser import PageWatch, assert_local_only, screenshot
 
 pytestmark = pytest.mark.browser
 
@@ -38,37 +38,12 @@ TIMEOUT_MS = 120_000
 
 # ----------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def figure9(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, np.ndarray]:
-    """The Figure-9 part as an STL file, its target face id and that face's centroid."""
-    path = tmp_path_factory.mktemp("f9") / "figure9.stl"
-    mesh = planner.scenes.figure9_mesh()
-    path.write_bytes(bytes(mesh.export(file_type="stl")))
-    part = planner.load_part(path.read_bytes(), file_type="stl", units="mm")
-    face = int(planner.scenes.figure9_target_face(part))
-    centroid = next(f.centroid for f in part.faces if f.id == face)
-    return path, face, np.asarray(centroid, float)
-
-
-@pytest.fixture(scope="module")
 def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     """A server of its own with API keys on (the page must ask for one); the other tests
     use the shared ``server``."""
     with ServerProcess(tmp_path_factory.mktemp("viewer-keys") / "data", workers=1,
                        env={"VISPLAN_API_KEYS": API_KEY}) as srv:
         yield srv
-
-
-@pytest.fixture
-def watched(browser: Any) -> Iterator[tuple[Page, PageWatch]]:
-    page, watch = watched_page(browser, viewport={"width": 1400, "height": 900},
-                               accept_downloads=True)
-    # Playwright turns file-chooser interception on, without waiting, when the first
-    # listener is added: a key press right after expect_file_chooser() could beat it and
-    # open a real (invisible) chooser. A listener from the start keeps it on.
-    page.on("filechooser", lambda chooser: None)
-    page.evaluate("1")  # a round trip: the interception request has been sent
-    yield page, watch
-    page.context.close()
 
 
 # ------------------------------------------------------------------------------ helpers

@@ -23,15 +23,15 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page
 
-from browser import PageWatch
+from planner.viewpoints import ViewConstraints
 from robot_adapter import Kinematics, load_robot
 from robot_adapter.trajectory import JointTrajectory
-from planner.viewpoints import ViewConstraints
 from service.planning import build_camera, default_viewpoint_camera
 from service.testing import ServerProcess
-from test_viewer_browser import (TIMEOUT_MS, assert_local_only, browser, figure9,  # noqa: F401
-                                 screenshot, server, settle, upload_and_pick, viewer, wait_state,
-                                 watched)
+from tests.browser import PageWatch, assert_local_only, screenshot
+
+# the fixtures (server, browser, figure9, watched) come from tests/service/conftest.py
+from tests.service.test_viewer_browser import TIMEOUT_MS, settle, upload_and_pick, viewer, wait_state
 
 pytestmark = pytest.mark.browser
 
