@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json as _json
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -39,13 +41,71 @@ def pct(values: list[float], q: float) -> float:
     return s[k]
 
 
+class RawResponse:
+    """What the load's checks read of a response."""
+
+    def __init__(self, status_code: int, body: bytes) -> None:
+        self.status_code = status_code
+        self.content = body
+
+    @property
+    def text(self) -> str:
+        return self.content.decode(errors="replace")
+
+
+class RawConnection:
+    """A minimal HTTP/1.1 keep-alive client on one connection (asyncio streams): the load
+    generator costs far less than httpx, so the figures measure the server, not the client.
+    Only what the benchmark sends: GET, and POST with a JSON body; Content-Length bodies."""
+
+    def __init__(self, url: str) -> None:
+        host_port = url.split("://", 1)[1].rstrip("/")
+        self.host, port = host_port.rsplit(":", 1)
+        self.port = int(port)
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def __aenter__(self) -> "RawConnection":
+        self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+    async def _request(self, method: str, path: str, body: bytes = b"",
+                       headers: dict[str, str] | None = None) -> RawResponse:
+        assert self.reader is not None and self.writer is not None
+        lines = [f"{method} {path} HTTP/1.1", f"Host: {self.host}:{self.port}"]
+        if body or method == "POST":
+            lines += ["Content-Type: application/json", f"Content-Length: {len(body)}"]
+        lines += [f"{k}: {v}" for k, v in (headers or {}).items()]
+        self.writer.write(("\r\n".join(lines) + "\r\n\r\n").encode() + body)
+        head = await self.reader.readuntil(b"\r\n\r\n")
+        status = int(head.split(b" ", 2)[1])
+        length = 0
+        for line in head.split(b"\r\n")[1:]:
+            name, _, value = line.partition(b":")
+            if name.strip().lower() == b"content-length":
+                length = int(value)
+        return RawResponse(status, await self.reader.readexactly(length) if length else b"")
+
+    async def get(self, path: str) -> RawResponse:
+        return await self._request("GET", path)
+
+    async def post(self, path: str, json: Any = None, headers: dict[str, str] | None = None
+                   ) -> RawResponse:
+        return await self._request("POST", path, _json.dumps(json).encode(), headers)
+
+
 async def load(url: str, clients: int, per_client: int, make_request) -> tuple[list[float], float]:  # type: ignore[no-untyped-def]
     """Run ``clients`` concurrent clients, each sending ``per_client`` requests in a row
-    (one connection each); returns the latencies (s) and the wall time."""
+    (one keep-alive connection each, :class:`RawConnection`); returns the latencies (s) and
+    the wall time."""
     latencies: list[float] = []
 
     async def one(i: int) -> None:
-        async with httpx.AsyncClient(base_url=url, timeout=60) as c:
+        async with RawConnection(url) as c:
             for j in range(per_client):
                 t0 = time.perf_counter()
                 r = await make_request(c, i, j)
@@ -82,10 +142,10 @@ def bare_app_load(kind: str, clients: int, submits: int, statuses: int,
                     raise
                 time.sleep(0.1)
 
-        async def submit(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+        async def submit(c: RawConnection, i: int, j: int) -> RawResponse:
             return await c.post("/v1/plans", json=body)
 
-        async def status(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+        async def status(c: RawConnection, i: int, j: int) -> RawResponse:
             return await c.get(f"/v1/plans/pln_{i}_{j}")
 
         return (asyncio.run(load(url, clients, submits, submit)),
@@ -133,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
             bare_planner.append(time.perf_counter() - t0)
 
         # -- latency under concurrency
-        async def submit(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+        async def submit(c: RawConnection, i: int, j: int) -> RawResponse:
             return await c.post("/v1/plans", json=body, headers={"Idempotency-Key": f"b-{i}-{j}"})
 
         sub_lat, sub_wall = asyncio.run(load(srv.url, args.clients, args.requests, submit))
@@ -146,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
                 http.post(f"/v1/plans/{p['id']}/cancel")
             queued = http.get("/v1/plans", params={"status": "queued", "limit": 200}).json()["items"]
         time.sleep(1.0)
-        async def status(c: httpx.AsyncClient, i: int, j: int) -> httpx.Response:
+        async def status(c: RawConnection, i: int, j: int) -> RawResponse:
             return await c.get(f"/v1/plans/{plan_ids[(i + j) % len(plan_ids)]}")
 
         st_lat, st_wall = asyncio.run(load(srv.url, args.clients, args.status_requests, status))
@@ -155,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     bare = {kind: bare_app_load(kind, args.clients, args.requests, args.status_requests, body)
             for kind in ("async", "sync")}
 
-    print(f"\nlatency under {args.clients} concurrent clients (loopback, one connection each):")
+    print(f"\nlatency under {args.clients} concurrent clients (loopback, one keep-alive "
+          f"connection each, a raw HTTP/1.1 client):")
     report("submit", sub_lat, sub_wall)
     report("status", st_lat, st_wall)
     for kind, ((b_sub, b_sub_wall), (b_st, b_st_wall)) in bare.items():

@@ -402,6 +402,9 @@ class SqlJobStore(JobStore):
         self.artifacts = md.tables[_qualified("visplan_artifacts", schema)]
         self.blobs = md.tables[_qualified("visplan_blobs", schema)]
         self.metadata = md
+        j = self.jobs
+        self._job_by_id = sa.select(j).where(j.c.id == sa.bindparam("id"))
+        self._job_by_id_owner = self._job_by_id.where(j.c.owner == sa.bindparam("owner"))
 
     # -- lifecycle -------------------------------------------------------------------------
     def create_schema(self) -> None:
@@ -516,11 +519,12 @@ class SqlJobStore(JobStore):
         return None if row is None else self._job(row)
 
     def get_job(self, job_id: str, owner: str | None = None) -> JobRecord | None:
-        q = sa.select(self.jobs).where(self.jobs.c.id == job_id)
-        if owner is not None:
-            q = q.where(self.jobs.c.owner == owner)
+        # the statements are built once: a status poll is the API's most frequent call, and
+        # building the expression (and its cache key) cost more than running it
+        q, params = (self._job_by_id, {"id": job_id}) if owner is None else (
+            self._job_by_id_owner, {"id": job_id, "owner": owner})
         with self.engine.connect() as c:
-            row = c.execute(q).first()
+            row = c.execute(q, params).first()
         return None if row is None else self._job(row)
 
     def get_statuses(self, job_ids: Iterable[str]) -> dict[str, tuple[str, int]]:

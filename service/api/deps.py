@@ -141,8 +141,12 @@ def owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
 
 
 async def _owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
-    # async, with the store read in the threadpool: a sync dependency and a sync endpoint
-    # would cost a status poll (the API's most frequent call) two threadpool round trips
+    # A status poll is the API's most frequent call. A read from a local SQLite file takes a
+    # fraction of a millisecond of CPU under the GIL, which a thread would not overlap with
+    # anything: it runs here, without the threadpool round trip (measured: the round trip
+    # cost more than the read). A database across the network is read in the threadpool.
+    if getattr(store, "is_sqlite", False):
+        return owned_plan(plan_id, owner, store)
     return await run_in_threadpool(owned_plan, plan_id, owner, store)
 
 
