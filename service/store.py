@@ -11,11 +11,13 @@ crash — can never overwrite the job's newer state.
 from __future__ import annotations
 
 import abc
+import contextlib
 import json
 import secrets
+import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
@@ -402,9 +404,22 @@ class SqlJobStore(JobStore):
         self.artifacts = md.tables[_qualified("visplan_artifacts", schema)]
         self.blobs = md.tables[_qualified("visplan_blobs", schema)]
         self.metadata = md
+        # SQLite has one writer at a time and makes the others sleep and retry (up to 100 ms
+        # a time): this process's writers queue on a lock instead
+        self._write_lock = threading.Lock() if self.is_sqlite else None
         j = self.jobs
         self._job_by_id = sa.select(j).where(j.c.id == sa.bindparam("id"))
         self._job_by_id_owner = self._job_by_id.where(j.c.owner == sa.bindparam("owner"))
+
+    @contextlib.contextmanager
+    def _begin(self) -> Iterator[sa.Connection]:
+        """A write transaction (``engine.begin()``), one at a time in this process on SQLite."""
+        if self._write_lock is None:
+            with self.engine.begin() as c:
+                yield c
+            return
+        with self._write_lock, self.engine.begin() as c:
+            yield c
 
     # -- lifecycle -------------------------------------------------------------------------
     def create_schema(self) -> None:
@@ -412,7 +427,7 @@ class SqlJobStore(JobStore):
         up to the newest (a database made by ``create_all`` before them is adopted)."""
         from service.migrations import upgrade
 
-        with self.engine.begin() as c:
+        with self._begin() as c:
             if not self.is_sqlite:
                 # one server at a time migrates; the others wait, then find nothing to do
                 c.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _MIGRATION_LOCK})
@@ -425,7 +440,7 @@ class SqlJobStore(JobStore):
         from service.migrations import VERSION_TABLE
 
         self.metadata.drop_all(self.engine)
-        with self.engine.begin() as c:
+        with self._begin() as c:
             if self.schema and not self.is_sqlite:
                 c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{self.schema}" CASCADE'))
             else:
@@ -452,7 +467,7 @@ class SqlJobStore(JobStore):
         values = dict(part.__dict__)
         values["bounds"] = json.dumps(part.bounds)
         try:
-            with self.engine.begin() as c:
+            with self._begin() as c:
                 c.execute(self.parts.insert().values(**values))
             return part, True
         except IntegrityError:
@@ -492,7 +507,7 @@ class SqlJobStore(JobStore):
                       status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
                       notes="[]", stats="{}", created_at=now, updated_at=now)
         try:
-            with self.engine.begin() as c:
+            with self._begin() as c:
                 c.execute(self.jobs.insert().values(**values))
         except IntegrityError:
             if job.idempotency_key is None:
@@ -560,7 +575,7 @@ class SqlJobStore(JobStore):
                             fraction=0.0, worker=worker, worker_pid=worker_pid,
                             started_at=now, updated_at=now, heartbeat_at=now)
                     .returning(j.c.id))
-            with self.engine.begin() as c:
+            with self._begin() as c:
                 row = c.execute(stmt).first()
                 if row is None:
                     any_queued = c.execute(
@@ -578,7 +593,7 @@ class SqlJobStore(JobStore):
         q = sa.update(j).where(j.c.id == job_id, j.c.status.in_(list(from_status)))
         if attempt is not None:
             q = q.where(j.c.attempts == attempt)
-        with self.engine.begin() as c:
+        with self._begin() as c:
             return c.execute(q.values(**values)).rowcount == 1
 
     def set_progress(self, job_id: str, attempt: int, fraction: float, stage: str) -> bool:
@@ -671,7 +686,7 @@ class SqlJobStore(JobStore):
 
     def delete_part(self, part_id: str, owner: str | None = None) -> tuple[str, list[str]]:
         p, a = self.parts, self.artifacts
-        with self.engine.begin() as c:
+        with self._begin() as c:
             q = sa.select(p.c.owner).where(p.c.id == part_id)
             if owner is not None:
                 q = q.where(p.c.owner == owner)
@@ -688,7 +703,7 @@ class SqlJobStore(JobStore):
 
     def delete_job(self, job_id: str, owner: str | None = None) -> tuple[str, str | None]:
         j, a = self.jobs, self.artifacts
-        with self.engine.begin() as c:
+        with self._begin() as c:
             q = sa.delete(j).where(j.c.id == job_id, j.c.status.in_(list(FINAL_STATUSES)))
             if owner is not None:
                 q = q.where(j.c.owner == owner)
@@ -738,7 +753,7 @@ class SqlJobStore(JobStore):
         a = self.artifacts
         for _ in range(3):
             try:
-                with self.engine.begin() as c:
+                with self._begin() as c:
                     c.execute(sa.delete(a).where(a.c.subject == artifact.subject,
                                                  a.c.name == artifact.name))
                     c.execute(a.insert().values(**artifact.__dict__))
@@ -766,7 +781,7 @@ class SqlJobStore(JobStore):
                 .values(status=RUNNING, attempts=j.c.attempts + 1, stage="starting",
                         fraction=0.0, worker=worker, worker_pid=worker_pid, started_at=now,
                         updated_at=now, heartbeat_at=now))
-        with self.engine.begin() as c:
+        with self._begin() as c:
             if c.execute(stmt).rowcount != 1:
                 return None
         return self.get_job(job_id)
@@ -775,7 +790,7 @@ class SqlJobStore(JobStore):
         j = self.jobs
         q = (sa.update(j).where(j.c.id == job_id, j.c.status == RUNNING, j.c.attempts == attempt)
              .values(heartbeat_at=_now()))
-        with self.engine.begin() as c:
+        with self._begin() as c:
             return c.execute(q).rowcount == 1
 
     def stale_running(self, cutoff: float, limit: int = 100) -> list[JobRecord]:
@@ -796,7 +811,7 @@ class SqlJobStore(JobStore):
             # one caller wins each job: the update is conditional on what was read
             upd = sa.update(j).where(j.c.id == job_id, j.c.status == QUEUED, where).values(
                 dispatched_at=_now())
-            with self.engine.begin() as c:
+            with self._begin() as c:
                 if c.execute(upd).rowcount == 1:
                     out.append(job_id)
         return out
@@ -813,7 +828,7 @@ class SqlJobStore(JobStore):
         if not job_ids:
             return
         j = self.jobs
-        with self.engine.begin() as c:
+        with self._begin() as c:
             c.execute(sa.update(j).where(j.c.id.in_(list(job_ids)), j.c.status == QUEUED)
                       .values(dispatched_at=None))
 
@@ -821,7 +836,7 @@ class SqlJobStore(JobStore):
         b = self.blobs
         for _ in range(3):
             try:
-                with self.engine.begin() as c:
+                with self._begin() as c:
                     c.execute(sa.delete(b).where(b.c.subject == subject, b.c.name == name))
                     c.execute(b.insert().values(subject=subject, name=name, data=bytes(data)))
                 return
@@ -844,7 +859,7 @@ class SqlJobStore(JobStore):
 
     def delete_blobs(self, subject: str, prefix: str = "") -> int:
         a, b = self.artifacts, self.blobs
-        with self.engine.begin() as c:
+        with self._begin() as c:
             c.execute(sa.delete(a).where(a.c.subject == subject, a.c.name.startswith(prefix)))
             return int(c.execute(sa.delete(b).where(b.c.subject == subject,
                                                     b.c.name.startswith(prefix))).rowcount)

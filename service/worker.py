@@ -25,6 +25,9 @@ from service.store import FAILED, RUNNING, SUCCEEDED, JobStore, SqlJobStore
 
 log = logging.getLogger("visplan.worker")
 
+#: how much lower than the server's a worker process's CPU priority is (``os.nice``)
+WORKER_NICENESS = 5
+
 
 def _die_with_parent() -> None:
     """Make the kernel kill this process when its parent dies (Linux), else poll the parent."""
@@ -216,6 +219,12 @@ def worker_main(conn: Connection, settings: Settings) -> None:
     # takes the worker down with its server.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # planning is batch work, the API is interactive: on a busy machine the scheduler serves
+    # the API's requests first
+    try:
+        os.nice(WORKER_NICENESS)
+    except OSError:  # pragma: no cover - not allowed here: run at the server's priority
+        pass
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(process)d %(message)s")
     try:
         import planner  # noqa: F401  (pay the import once, before the first job)
