@@ -508,7 +508,7 @@ class SqlJobStore(JobStore):
                       notes="[]", stats="{}", created_at=now, updated_at=now)
         try:
             with self._begin() as c:
-                c.execute(self.jobs.insert().values(**values))
+                c.execute(self.jobs.insert(), values)
         except IntegrityError:
             if job.idempotency_key is None:
                 raise
