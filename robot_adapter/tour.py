@@ -31,7 +31,7 @@ from robot_adapter.kinematics import Kinematics
 from robot_adapter.trajectory import JointTrajectory, ViewTarget, approach_joints, move_time, view_program
 from robot_adapter.transforms import check_transform
 
-__all__ = ["Tour", "order_path", "path_time", "travel_matrix", "tour_program", "EXACT_MAX"]
+__all__ = ["Tour", "order_path", "order_views", "path_time", "travel_matrix", "tour_program", "EXACT_MAX"]
 
 #: most views ordered exactly (Held-Karp); beyond, nearest neighbour + 2-opt
 EXACT_MAX = 8
@@ -155,6 +155,36 @@ class Tour:
                 "program_duration_s": float(self.program.duration)}
 
 
+def order_views(
+    kin: Kinematics,
+    start: Sequence[float] | np.ndarray,
+    views: Sequence[ViewTarget],
+    camera2gripper: np.ndarray,
+    approach_distance: float = 0.05,
+    exact_max: int = EXACT_MAX,
+    speed_scale: float = 1.0,
+) -> tuple[list[int], float, float, str]:
+    """The visiting order of ``views`` (joints from :meth:`Kinematics.solve_view`) from the
+    joints ``start`` that minimises the travel time between their approach poses
+    (``approach_distance`` m back along the line of sight; the gripper held as at
+    ``start``). Returns ``(order, travel_time, given_order_time, method)``: indices into
+    ``views`` in visiting order, the travel time (s) of that order and of the order given,
+    and how the order was found."""
+    c2g = check_transform(camera2gripper, "camera2gripper")
+    q0 = np.asarray(start, dtype=np.float64).reshape(-1)
+    grip = float(q0[-1])
+    approaches = []
+    for v in views:
+        qv = np.asarray(v.joints, dtype=np.float64).reshape(-1).copy()
+        qv[-1] = grip
+        qa = approach_joints(kin, qv, c2g, approach_distance)
+        approaches.append(qv if qa is None else qa)
+    C = travel_matrix(kin, q0, approaches, speed_scale)
+    nodes, method = order_path(C, exact_max)
+    return ([k - 1 for k in nodes], path_time(C, nodes),
+            path_time(C, list(range(1, len(views) + 1))), method)
+
+
 def tour_program(
     kin: Kinematics,
     start: Sequence[float] | np.ndarray,
@@ -167,7 +197,8 @@ def tour_program(
     sample_period: float = 0.1,
     speed_scale: float = 1.0,
 ) -> Tour:
-    """Order ``views`` for the least travel time and build the program visiting them.
+    """Order ``views`` for the least travel time (:func:`order_views`) and build the program
+    visiting them.
 
     Parameters are those of :func:`robot_adapter.trajectory.view_program` (``views`` with
     joints from :meth:`Kinematics.solve_view`), and ``exact_max``: the most views ordered
@@ -177,19 +208,10 @@ def tour_program(
     """
     c2g = check_transform(camera2gripper, "camera2gripper")
     q0 = np.asarray(start, dtype=np.float64).reshape(-1)
-    grip = float(q0[-1])
-    approaches = []
-    for v in views:
-        qv = np.asarray(v.joints, dtype=np.float64).reshape(-1).copy()
-        qv[-1] = grip
-        qa = approach_joints(kin, qv, c2g, approach_distance)
-        approaches.append(qv if qa is None else qa)
-    C = travel_matrix(kin, q0, approaches, speed_scale)
-    nodes, method = order_path(C, exact_max)
-    order = [k - 1 for k in nodes]
+    order, travel, given, method = order_views(kin, q0, views, c2g, approach_distance,
+                                               exact_max, speed_scale)
     program = view_program(kin, q0, [views[k] for k in order], c2g, approach_distance=approach_distance,
                            dwell=dwell, return_home=return_home, sample_period=sample_period,
                            speed_scale=speed_scale)
-    return Tour(order=order, travel_time=path_time(C, nodes),
-                given_order_time=path_time(C, list(range(1, len(views) + 1))), method=method,
+    return Tour(order=order, travel_time=travel, given_order_time=given, method=method,
                 program=program)

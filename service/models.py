@@ -970,6 +970,7 @@ class RobotProgram(BaseModel):
     format: str = Field(..., description="visplan-robot-program/2")
     robot: str
     plan_id: Optional[str] = None
+    coverage_id: Optional[str] = Field(None, description="A coverage's program: its id.")
     frame_id: str = Field(..., description="The robot's fixed frame (header.frame_id).")
     controllers: list[ControllerTrajectory]
     waypoints: list[ProgramWaypoint] = Field(default_factory=list)
@@ -987,3 +988,192 @@ class RobotProgram(BaseModel):
         None, description="message_type (moveit_msgs/msg/CollisionObject) and collision_objects: "
         "the part (id part) and occluders (occluder_<i>) as meshes in metres at object2world, "
         "operation ADD.")
+    tour: Optional["TourInfo"] = Field(
+        None, description="A coverage's program (issue 17): the order the reachable views are "
+        "visited in, chosen for the least travel time; null for a plan's program (the "
+        "viewpoints' order).")
+
+
+class TourInfo(BaseModel):
+    """The visiting order of a coverage's views (``robot_adapter.tour.order_views``): the
+    open travelling-salesman path from the robot's home through the views' approach poses,
+    with the synchronised trapezoid move times the program uses."""
+
+    model_config = ConfigDict(extra="forbid")
+    order: list[str] = Field(..., description="View ids (view_<k>) in visiting order.")
+    travel_time_s: float = Field(..., description="Moves between the views in this order, s "
+                                 "(approach, dwell and retreat are the same in any order).")
+    given_order_travel_time_s: float = Field(..., description="The same for the views' order, s.")
+    method: str = Field(..., description="Exact (Held-Karp) up to 8 views, else nearest "
+                        "neighbour + 2-opt.")
+
+
+# ----------------------------------------------------------------------------- coverages
+_COVERAGE_EXAMPLE: dict[str, Any] = {
+    "part_id": "prt_5b0c2f7e1e8a4c1d9f3a2b10",
+    "targets": [{"face_id": 3},
+                {"polygon": [[100, 40, 20], [100, 60, 20], [100, 60, 40], [100, 40, 40]]}],
+    "workspace": {"min": [-100.0, -100.0, -100.0], "max": [200.0, 200.0, 260.0]},
+    "occluder_part_ids": [],
+}
+
+
+class CoverageRequest(BaseModel):
+    """An inspection coverage (issue 17): the fewest viewpoints that together see every
+    target (2-30 faces or polygons), each target wholly seen under the optical constraints;
+    the robot tour is ``.../robot-program``."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [_COVERAGE_EXAMPLE]})
+
+    part_id: str = Field(..., min_length=1, max_length=64)
+    targets: list[TargetSpec] = Field(
+        ..., min_length=2, max_length=30, description="2 to 30 targets; every index in the "
+        "result (a view's targets, an unseen target) is into this list.")
+    workspace: Optional[WorkspaceBox] = Field(
+        None, description="Default: a box around the part several times its size.")
+    occluder_part_ids: list[Annotated[str, Field(min_length=1, max_length=64)]] = Field(
+        default_factory=list, max_length=32,
+        description="Extra occluders (fixtures), as ids of parts you uploaded.")
+    camera: Optional[CameraSpec] = Field(
+        None, description="Camera of the views (default: the Javelin 480 x 384 CCD). Its body "
+        "is not checked at the views; the robot program checks the robot's and camera's bodies.")
+    constraints: Optional[ConstraintsSpec] = Field(
+        None, description="Optical constraints, for every target of a view; every target of a "
+        "view is always inside its image (fov_margin_px 0 unless given).")
+    roll: Optional[Annotated[float, Field(ge=-7.0, le=7.0, allow_inf_nan=False)]] = Field(
+        None, description="Roll (rad) of every view's camera about its optical axis (default 0).")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of the viewpoint search "
+                      "(the same request gives the same views).")
+
+
+class CoverageLinks(BaseModel):
+    """Related resources of a coverage."""
+
+    self: str
+    part: str
+    cancel: str
+    result: str
+    coverage_glb: str
+    robot_program: str
+    events: str
+
+
+class CoverageStatus(BaseModel):
+    """A coverage job: state, progress, timings, error and links (as a plan's)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        **_STATUS_EXAMPLE, "id": "cov_0123456789abcdef0123",
+        "progress": {"fraction": 0.5, "stage": "region 2/2"}, "request": _COVERAGE_EXAMPLE,
+        "links": {"self": "/v1/coverages/cov_0123456789abcdef0123",
+                  "part": "/v1/parts/prt_5b0c2f7e1e8a4c1d9f3a2b10",
+                  "cancel": "/v1/coverages/cov_0123456789abcdef0123/cancel",
+                  "result": "/v1/coverages/cov_0123456789abcdef0123/result",
+                  "coverage_glb": "/v1/coverages/cov_0123456789abcdef0123/coverage.glb",
+                  "robot_program": "/v1/coverages/cov_0123456789abcdef0123/robot-program",
+                  "events": "/v1/coverages/cov_0123456789abcdef0123/events"}}]})
+
+    id: str
+    status: PlanState
+    part_id: str
+    progress: Progress
+    attempts: int = Field(..., description="How many times a worker started the job.")
+    timings: Timings
+    error: Optional[PlanError] = None
+    notes: list[str] = Field(default_factory=list,
+                             description="History of lost attempts and retries.")
+    request: CoverageRequest
+    links: CoverageLinks
+
+
+class CoveragePage(BaseModel):
+    """One page of coverages, newest first."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "items": [], "next_cursor": "eyJzIjogNDJ9"}]})
+
+    items: list[CoverageStatus]
+    next_cursor: Optional[str] = Field(None, description="Pass as ?cursor= for the next page.")
+
+
+class CoverageView(BaseModel):
+    """A chosen view (``planner.coverage.CoverageView``): OpenCV camera frame (z forward
+    through ``aim``, x right, y down), part units."""
+
+    model_config = ConfigDict(extra="allow")
+    id: str = Field(..., description="'view_<k>', k its index in views; the program's view id.")
+    index: int = Field(..., description="Index among the candidates.")
+    position: Vector3
+    aim: Vector3 = Field(..., description="The point the optical axis passes through.")
+    camera2object: list[list[float]] = Field(..., description="4 x 4 pose, camera to part.")
+    targets: list[int] = Field(..., description="Indices of every target this view sees whole.")
+    searched: list[int] = Field(default_factory=list,
+                                description="The target set the view was searched for.")
+    clearance: float = Field(..., description="Distance to the boundary of the searched set's "
+                             "region intersection (workspace faces excluded), part units.")
+    constraints: dict[str, Any] = Field(
+        default_factory=dict, description="Per seen target (index as a string), per active "
+        "constraint: value, limit, slack, satisfied.")
+
+
+class UnseenTargetInfo(BaseModel):
+    """A target no view sees, and why: not_in_front, occluded, standoff or constraints."""
+
+    model_config = ConfigDict(extra="allow")
+    target: int
+    reason: str
+    message: str
+    conflicts: list[list[str]] = Field(default_factory=list)
+    satisfiable_alone: dict[str, bool] = Field(default_factory=dict)
+
+
+class SetCoverSolver(BaseModel):
+    """The exact set cover's solver report (scipy.optimize.milp, HiGHS)."""
+
+    model_config = ConfigDict(extra="allow")
+    name: str
+    status: str = Field(..., description="optimal, feasible or none.")
+    message: str = ""
+
+
+class CoverageResult(BaseModel):
+    """The result of a succeeded coverage (``planner.coverage.Coverage.summary``): the chosen
+    views with the targets each sees, the set cover's optimality status, the unseen targets
+    with their reasons, and the candidates and arrangement behind them."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "coverage_id": "cov_0123456789abcdef0123", "part_id": _COVERAGE_EXAMPLE["part_id"],
+        "units": "mm", "status": "optimal",
+        "solver": {"name": "scipy.optimize.milp (HiGHS)", "status": "optimal", "message": ""},
+        "views": [{"id": "view_0", "index": 0, "position": [50.0, 50.0, 180.0],
+                   "aim": [50.0, 50.0, 25.0],
+                   "camera2object": [[1, 0, 0, 50], [0, -1, 0, 50], [0, 0, -1, 180], [0, 0, 0, 1]],
+                   "targets": [0], "searched": [0], "clearance": 12.5, "constraints": {}}],
+        "unseen": [{"target": 1, "reason": "occluded", "message": "target 1: occluded "
+                    "everywhere: its viewing region within the workspace is empty"}],
+        "targets": [], "candidates": [], "labels": [[0]], "regions": [], "stats": {}}]})
+
+    coverage_id: str
+    part_id: str
+    units: Optional[str] = None
+    status: str = Field(..., description="The set cover's: optimal (proved fewest), feasible "
+                        "(a cover, not proved fewest) or none (no target can be seen).")
+    solver: SetCoverSolver
+    views: list[CoverageView]
+    unseen: list[UnseenTargetInfo] = Field(default_factory=list)
+    targets: list[dict[str, Any]] = Field(default_factory=list,
+                                          description="The targets as planned (polygon, holes, "
+                                          "normal, centroid, area).")
+    candidates: list[dict[str, Any]] = Field(
+        default_factory=list, description="Every candidate view (one per maximal set of "
+        "targets seen together), as views.")
+    labels: list[list[int]] = Field(default_factory=list,
+                                    description="The arrangement's cell labels (target sets).")
+    regions: list[dict[str, Any]] = Field(default_factory=list,
+                                          description="Per target: viewing-region volume and "
+                                          "components.")
+    workspace: Optional[Bounds] = None
+    camera: Optional[CameraInfo] = None
+    constraints: dict[str, Any] = Field(default_factory=dict,
+                                        description="The constraints as applied.")
+    roll: float = 0.0
+    stats: dict[str, Any] = Field(default_factory=dict, description="Counts and timings_s.")

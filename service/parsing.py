@@ -105,9 +105,11 @@ def child_pid() -> int:
 
 def robot_program(src: Source, occluders: list[Source], robot: str, viewpoints: list[Any],
                   units: str | None, object2world: Any, camera2gripper: Any,
-                  approach_distance: float, planning_scene: bool) -> dict[str, Any]:
-    """The robot program of a plan's viewpoints (``service.robotics.robot_program``), its
-    moves checked against the part and occluders read from ``src`` and ``occluders``.
+                  approach_distance: float, planning_scene: bool,
+                  tour: bool = False) -> dict[str, Any]:
+    """The robot program of a plan's viewpoints or a coverage's views (``tour``: in the
+    order of least travel time; ``service.robotics.robot_program``), its moves checked
+    against the part and occluders read from ``src`` and ``occluders``.
     Returns ``{"program": ...}``, or ``{"error": {kind, message, reason, joint}}`` when the
     robot adapter refuses (a bad transform or robot: the caller's 422, not a parse failure)."""
     from planner.errors import VisplanError
@@ -119,7 +121,7 @@ def robot_program(src: Source, occluders: list[Source], robot: str, viewpoints: 
         return {"program": robotics.robot_program(
             robot, viewpoints, units, object2world, camera2gripper,
             approach_distance=approach_distance, part_mesh=part.mesh,
-            occluder_meshes=[o.mesh for o in occ], planning_scene=planning_scene)}
+            occluder_meshes=[o.mesh for o in occ], planning_scene=planning_scene, tour=tour)}
     except VisplanError as e:
         return {"error": {"kind": getattr(e, "kind", None), "message": str(e),
                           "reason": getattr(e, "reason", None), "joint": getattr(e, "joint", None)}}

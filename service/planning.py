@@ -280,3 +280,54 @@ def viewpoints_result(camera: Any, viewpoints: Any) -> dict[str, Any]:
     return to_jsonable({"camera": camera.to_dict(),
                         "viewpoints": [v.to_dict() for v in viewpoints],
                         "viewpoints_infeasible": [i.to_dict() for i in viewpoints.infeasible]})
+
+
+# ----------------------------------------------------------------------------- coverages
+def compute_coverage(part: Any, request: Mapping[str, Any], occluders: Any,
+                     progress: Callable[[float, str], None] | None = None,
+                     time_limit: float = 60.0) -> Any:
+    """``planner.plan_coverage`` of a coverage request (``service.models.CoverageRequest``)
+    on the loaded ``part`` and ``occluders``: targets in the order given, the request's
+    workspace (default around the part), camera (default the Javelin), constraints, roll and
+    seed; ``time_limit`` (s) for the set cover. Raises the planner's errors (``TargetError``,
+    ``WorkspaceError``, ``PlanError``...)."""
+    from planner.coverage import plan_coverage
+
+    targets = [build_target(part, spec) for spec in request["targets"]]
+    workspace = build_workspace(request.get("workspace"), part)
+    return plan_coverage(part, targets, workspace=workspace, occluders=tuple(occluders),
+                         camera=build_camera(request.get("camera")),
+                         constraints=build_constraints(request.get("constraints")),
+                         roll=float(request.get("roll") or 0.0), seed=int(request.get("seed") or 0),
+                         time_limit=time_limit, progress=progress)
+
+
+def coverage_view_id(k: int) -> str:
+    """The id of a coverage's ``k``-th chosen view (its GLB node starts with it too)."""
+    return f"view_{k}"
+
+
+def coverage_result(coverage_id: str, part_id: str, part: Any, cov: Any) -> dict[str, Any]:
+    """The result document of a succeeded coverage (see ``service.models.CoverageResult``):
+    ``Coverage.summary()`` with the ids, the part's units and an ``id`` per view."""
+    summary = cov.summary()
+    summary.pop("part", None)
+    for k, view in enumerate(summary["views"]):
+        view["id"] = coverage_view_id(k)
+    return to_jsonable({"coverage_id": coverage_id, "part_id": part_id, "units": part.units,
+                        **summary})
+
+
+def coverage_glb(cov: Any) -> bytes:
+    """The coverage as GLB (``planner.coverage.coverage_to_glb``): part, targets, viewing
+    regions and a frustum node per view named by the targets it sees."""
+    from planner.coverage import coverage_to_glb
+
+    return bytes(coverage_to_glb(cov))
+
+
+def coverage_viewpoints(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """A coverage result's views as the viewpoints ``service.robotics.robot_program`` visits
+    (id, kind ``coverage``, pose in part units)."""
+    return [{"id": v["id"], "kind": "coverage", "component": None,
+             "camera2object": v["camera2object"]} for v in doc.get("views") or ()]

@@ -123,7 +123,8 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
                   object2world: Any | None, camera2gripper: Any | None,
                   approach_distance: float = 0.05, dwell: float = 0.5,
                   part_mesh: Any | None = None, occluder_meshes: Sequence[Any] = (),
-                  collision_margin: float = 0.003, planning_scene: bool = False) -> dict[str, Any]:
+                  collision_margin: float = 0.003, planning_scene: bool = False,
+                  tour: bool = False) -> dict[str, Any]:
     """A joint program visiting every reachable viewpoint (free roll searched), and per
     viewpoint whether it is reachable (else the failing joint): the envelope of
     ``robot_adapter.trajectory.JointTrajectory.to_dict`` (one ROS 2 JointTrajectory per
@@ -135,7 +136,13 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
     view whose bodies meet the part, or that no checked path reaches, is reported with
     ``error.kind`` ``"collision"`` and the reason; ``collision`` in the answer says what was
     checked. With ``planning_scene`` (and ``part_mesh``) the answer has ``planning_scene``:
-    the part and occluders as ``moveit_msgs/msg/CollisionObject`` at ``object2world``."""
+    the part and occluders as ``moveit_msgs/msg/CollisionObject`` at ``object2world``.
+
+    With ``tour`` (a coverage's views, issue 17) the reachable views are visited in the
+    order of least travel time (``robot_adapter.tour.order_views``: exact up to 8 views,
+    nearest neighbour + 2-opt beyond) instead of the order given, and ``tour`` in the answer
+    says which order (view ids), its travel time and the given order's (s), and how it was
+    found; without, ``tour`` is None."""
     import planner.exchange
     from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot, view_program
     from robot_adapter.transforms import check_transform, scale_translation
@@ -168,6 +175,15 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
         views.append(entry)
         targets.append(ViewTarget(vp["id"], sol.joints))
         seed = sol.joints
+    tour_info = None
+    if tour:
+        from robot_adapter.tour import order_views
+
+        order, travel, given, method = _guard(order_views, kin, robot.home, targets, c2g,
+                                              approach_distance)
+        targets = [targets[k] for k in order]
+        tour_info = {"order": [t.name for t in targets], "travel_time_s": travel,
+                     "given_order_travel_time_s": given, "method": method}
     collision = None
     if part_mesh is None:
         program = _guard(view_program, kin, robot.home, targets, c2g,
@@ -196,7 +212,7 @@ def robot_program(robot_name: str, viewpoints: Sequence[Mapping[str, Any]], unit
     out = program.to_dict()
     out.update(robot=robot.name, views=views, object2world=o2w.tolist(),
                camera2gripper=c2g.tolist(), metres_per_part_unit=scale, units_source=how,
-               duration=float(program.duration), collision=collision)
+               duration=float(program.duration), collision=collision, tour=tour_info)
     if planning_scene and part_mesh is not None:
         from robot_adapter.moveit import COLLISION_OBJECT_TYPE, collision_objects
 

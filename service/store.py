@@ -26,6 +26,23 @@ QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED = "queued", "running", "succeeded",
 STATUSES: tuple[str, ...] = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELED)
 FINAL_STATUSES: frozenset[str] = frozenset({SUCCEEDED, FAILED, CANCELED})
 
+#: Job kinds: a plan (one target's viewing region) or a coverage (issue 17: the fewest views
+#: of a set of targets). The stored request says which (``request["kind"]``, absent for a
+#: plan), which is what the workers dispatch on; the id starts with the kind's prefix, so
+#: that listings filter by kind in SQL.
+PLAN, COVERAGE = "plan", "coverage"
+JOB_ID_PREFIXES: dict[str, str] = {PLAN: "pln_", COVERAGE: "cov_"}
+
+
+def job_kind(request: dict[str, Any]) -> str:
+    """The kind of a stored job request (:data:`PLAN` when it names none)."""
+    return str(request.get("kind") or PLAN)
+
+
+def new_job_id(kind: str = PLAN) -> str:
+    """A fresh job id of ``kind`` (its prefix and 20 random hex digits)."""
+    return JOB_ID_PREFIXES[kind] + secrets.token_hex(10)
+
 
 class IdempotencyConflict(Exception):
     """An ``Idempotency-Key`` that was already used by the same owner with another body."""
@@ -86,6 +103,11 @@ class JobRecord:
         """Whether the job reached a final state (succeeded, failed or canceled)."""
         return self.status in FINAL_STATUSES
 
+    @property
+    def kind(self) -> str:
+        """:data:`PLAN` or :data:`COVERAGE` (from the stored request)."""
+        return job_kind(self.request)
+
 
 @dataclass(frozen=True)
 class ArtifactRecord:
@@ -109,7 +131,7 @@ class NewJob:
     request: dict[str, Any]
     request_hash: str
     idempotency_key: str | None = None
-    id: str = field(default_factory=lambda: "pln_" + secrets.token_hex(10))
+    id: str = field(default_factory=new_job_id)
 
 
 class JobStore(abc.ABC):
@@ -158,8 +180,11 @@ class JobStore(abc.ABC):
 
     @abc.abstractmethod
     def list_jobs(self, owner: str | None, statuses: Sequence[str] = (),
-                  before_seq: int | None = None, limit: int = 50) -> list[JobRecord]:
-        """Jobs newest first, optionally filtered by status, starting below ``before_seq``."""
+                  before_seq: int | None = None, limit: int = 50,
+                  kind: str | None = None) -> list[JobRecord]:
+        """Jobs newest first, optionally filtered by status and kind (:data:`PLAN`,
+        :data:`COVERAGE`; by id prefix, ids of no known prefix count as plans), starting
+        below ``before_seq``."""
 
     @abc.abstractmethod
     def claim_next(self, worker: str, worker_pid: int | None) -> JobRecord | None:
@@ -472,8 +497,16 @@ class SqlJobStore(JobStore):
             return {r.id: (r.status, int(r.attempts)) for r in c.execute(q)}
 
     def list_jobs(self, owner: str | None, statuses: Sequence[str] = (),
-                  before_seq: int | None = None, limit: int = 50) -> list[JobRecord]:
+                  before_seq: int | None = None, limit: int = 50,
+                  kind: str | None = None) -> list[JobRecord]:
         q = sa.select(self.jobs)
+        if kind is not None:
+            others = [self.jobs.c.id.startswith(p, autoescape=True)
+                      for k, p in JOB_ID_PREFIXES.items() if k != PLAN]
+            if kind == PLAN:
+                q = q.where(~sa.or_(*others))
+            else:
+                q = q.where(self.jobs.c.id.startswith(JOB_ID_PREFIXES[kind], autoescape=True))
         if owner is not None:
             q = q.where(self.jobs.c.owner == owner)
         if statuses:

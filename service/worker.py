@@ -21,7 +21,8 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from service.config import Settings
-from service.store import FAILED, RUNNING, SUCCEEDED, JobStore, SqlJobStore
+from service.store import (COVERAGE, FAILED, PLAN, RUNNING, SUCCEEDED, JobStore, SqlJobStore,
+                           job_kind)
 
 log = logging.getLogger("visplan.worker")
 
@@ -143,6 +144,53 @@ class JobRunner:
         return SUCCEEDED
 
     def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress) -> dict[str, Any]:
+        """Run the job's request, by its kind (``service.store.job_kind``): write its
+        artifacts, return its stats."""
+        kind = job_kind(request)
+        if kind == COVERAGE:
+            return self._execute_coverage(job_id, request, progress)
+        if kind != PLAN:
+            from planner.errors import VisplanError
+
+            raise VisplanError(f"this worker does not know jobs of kind {kind!r}",
+                               kind="unknown_job_kind")
+        return self._execute_plan(job_id, request, progress)
+
+    def _debug_delay(self, progress: StoreProgress) -> None:
+        """Fault injection (``VISPLAN_DEBUG_JOB_DELAY``): a job slow enough to be killed or
+        canceled mid-way."""
+        delay = self.settings.debug_job_delay
+        if delay > 0:
+            end = time.monotonic() + delay
+            while (left := end - time.monotonic()) > 0:
+                progress.report(0.05 * (1 - left / delay), "debug delay")
+                time.sleep(min(0.1, left))
+
+    def _execute_coverage(self, job_id: str, request: dict[str, Any],
+                          progress: StoreProgress) -> dict[str, Any]:
+        """A coverage job (issue 17): ``planning.compute_coverage``, then result.json and
+        coverage.glb."""
+        started = time.monotonic()
+        pl = self.planning
+        part = self.parts.get(request["part_id"])
+        occluders = tuple(self.parts.get(pid) for pid in request.get("occluder_part_ids") or ())
+        self._debug_delay(progress)
+        progress.report(0.05, "planning", force=True)
+        # the set cover's time limit inside the job's (the regions come first)
+        left = 0.5 * self.settings.job_timeout - (time.monotonic() - started)
+        cov = pl.compute_coverage(part, request, occluders, progress=progress,
+                                  time_limit=max(min(left, 60.0), 1.0))
+        progress.report(0.96, "writing results", force=True)
+        result = pl.coverage_result(job_id, request["part_id"], part, cov)
+        self.artifacts.put(job_id, "result.json", pl.dumps(result), "application/json")
+        self.artifacts.put(job_id, "coverage.glb", pl.coverage_glb(cov), "model/gltf-binary")
+        raw = (cov.stats or {}).get("timings_s", {})
+        return {"planner": {str(k): float(v) for k, v in raw.items()
+                            if isinstance(v, (int, float)) and not isinstance(v, bool)}}
+
+    def _execute_plan(self, job_id: str, request: dict[str, Any],
+                      progress: StoreProgress) -> dict[str, Any]:
+        """A plan job: the viewing region (and viewpoints), then result.json and regions.glb."""
         import planner
 
         started = time.monotonic()
@@ -152,12 +200,7 @@ class JobRunner:
         target = pl.build_target(part, request["target"])
         workspace = pl.build_workspace(request.get("workspace"), part)
         occluders = tuple(self.parts.get(pid) for pid in request.get("occluder_part_ids") or ())
-        delay = self.settings.debug_job_delay
-        if delay > 0:  # fault injection: a job slow enough to be killed or canceled mid-way
-            end = time.monotonic() + delay
-            while (left := end - time.monotonic()) > 0:
-                progress.report(0.05 * (1 - left / delay), "debug delay")
-                time.sleep(min(0.1, left))
+        self._debug_delay(progress)
         progress.report(0.05, "planning", force=True)
         # the planner stops with a too_complex error at the job's time limit (a little
         # before the supervisor would kill the worker), so the job fails with the reason

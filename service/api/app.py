@@ -11,7 +11,8 @@ from service.api.common import API_VERSION
 from service.api.deps import AppState
 from service.api.middleware import BodyLimit, HttpMetrics
 from service.api.openapi import install_openapi
-from service.api.routes import events, operations, parts, plans, robots, viewpoints
+from service.api.routes import (coverages, events, operations, parts, plans, robots,
+                                viewpoints)
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.docs import install_docs
@@ -82,7 +83,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
         version=API_VERSION,
         description="Exact occlusion-free camera viewing regions of CAD parts. Upload a part, "
                     "submit a plan job for a target face or polygon, poll it, download the "
-                    "regions as JSON or glTF. Every error is application/problem+json.",
+                    "regions as JSON or glTF; or submit a coverage job for a set of targets "
+                    "(the fewest views that see them all, and the robot tour). Every error is application/problem+json.",
         lifespan=lifespan,
         generate_unique_id_function=lambda route: route.name,
         docs_url=None, redoc_url=None,  # served from the package by install_docs (issue 18)
@@ -95,7 +97,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
     install(app)
     app.add_middleware(BodyLimit, upload_limit=settings.max_upload_bytes)
     app.add_middleware(HttpMetrics, metrics=metrics)
-    for module in (parts, plans, viewpoints, robots, events, operations):
+    for module in (parts, plans, coverages, viewpoints, robots, events, operations):
         app.include_router(module.router)
     install_openapi(app, settings)
     return app

@@ -11,8 +11,9 @@ from planner.io.mesh import MEDIA_TYPES as MESH_MEDIA_TYPES
 from service import planning
 from service.artifacts import ArtifactStore
 from service.config import Settings
-from service.models import (Bounds, PartInfo, PartLinks, PlanError, PlanLinks, PlanRequest, PlanState,
-                            PlanStatus, Progress, Timings)
+from service.models import (Bounds, CoverageLinks, CoverageRequest, CoverageStatus, PartInfo,
+                            PartLinks, PlanError, PlanLinks, PlanRequest, PlanState, PlanStatus,
+                            Progress, Timings)
 from service.problems import ApiProblem
 from service.store import JobRecord, PartRecord
 
@@ -67,10 +68,9 @@ def part_info(rec: PartRecord) -> PartInfo:
                                     mesh_glb=f"{base}/mesh.glb"))
 
 
-def plan_status(job: JobRecord) -> PlanStatus:
-    """The API view of a job."""
+def job_timings(job: JobRecord) -> Timings:
+    """The timings of a job (plan or coverage)."""
     now = time.time()
-    base = f"/v1/plans/{job.id}"
     started = job.started_at
     if job.status == "queued" or started is None:
         queued_s = (job.finished_at or now) - job.created_at
@@ -79,21 +79,46 @@ def plan_status(job: JobRecord) -> PlanStatus:
         queued_s = started - job.created_at
         run_s = ((job.finished_at or now) if job.status != "queued" else now) - started
     planner_t = job.stats.get("planner", {}) if isinstance(job.stats, dict) else {}
-    error = None
-    if job.error:
-        error = PlanError(kind=job.error_kind or "error", message=job.error)
+    return Timings(created_at=utc(job.created_at), started_at=iso(job.started_at),
+                   finished_at=iso(job.finished_at), queued_seconds=max(queued_s, 0.0),
+                   run_seconds=None if run_s is None else max(run_s, 0.0),
+                   planner={k: float(v) for k, v in planner_t.items()
+                            if isinstance(v, (int, float))})
+
+
+def job_error(job: JobRecord) -> PlanError | None:
+    """Why a job failed (None unless it did)."""
+    return PlanError(kind=job.error_kind or "error", message=job.error) if job.error else None
+
+
+def job_request(job: JobRecord) -> dict[str, Any]:
+    """The request a job was submitted with (the stored kind left out)."""
+    return {k: v for k, v in job.request.items() if k != "kind"}
+
+
+def plan_status(job: JobRecord) -> PlanStatus:
+    """The API view of a plan job."""
+    base = f"/v1/plans/{job.id}"
     return PlanStatus(
         id=job.id, status=PlanState(job.status), part_id=job.part_id,
         progress=Progress(fraction=min(max(job.fraction, 0.0), 1.0), stage=job.stage),
-        attempts=job.attempts,
-        timings=Timings(created_at=utc(job.created_at), started_at=iso(job.started_at),
-                        finished_at=iso(job.finished_at), queued_seconds=max(queued_s, 0.0),
-                        run_seconds=None if run_s is None else max(run_s, 0.0),
-                        planner={k: float(v) for k, v in planner_t.items()
-                                 if isinstance(v, (int, float))}),
-        error=error, notes=list(job.notes), request=PlanRequest.model_validate(job.request),
+        attempts=job.attempts, timings=job_timings(job), error=job_error(job),
+        notes=list(job.notes), request=PlanRequest.model_validate(job_request(job)),
         links=PlanLinks(self=base, part=f"/v1/parts/{job.part_id}", cancel=f"{base}/cancel",
                         result=f"{base}/result", regions_glb=f"{base}/regions.glb"))
+
+
+def coverage_status(job: JobRecord) -> CoverageStatus:
+    """The API view of a coverage job."""
+    base = f"/v1/coverages/{job.id}"
+    return CoverageStatus(
+        id=job.id, status=PlanState(job.status), part_id=job.part_id,
+        progress=Progress(fraction=min(max(job.fraction, 0.0), 1.0), stage=job.stage),
+        attempts=job.attempts, timings=job_timings(job), error=job_error(job),
+        notes=list(job.notes), request=CoverageRequest.model_validate(job_request(job)),
+        links=CoverageLinks(self=base, part=f"/v1/parts/{job.part_id}", cancel=f"{base}/cancel",
+                            result=f"{base}/result", coverage_glb=f"{base}/coverage.glb",
+                            robot_program=f"{base}/robot-program", events=f"{base}/events"))
 
 
 def encode_cursor(doc: dict[str, int]) -> str:
@@ -128,15 +153,22 @@ def over_quota(settings: Settings, what: str, used: int, limit: int, hint: str,
                       headers={"Retry-After": str(max(1, retry_after))})
 
 
+def job_result_doc(job: JobRecord, artifacts: ArtifactStore) -> dict[str, Any]:
+    """The result document of a succeeded job (404 if its file is missing)."""
+    raw = artifacts.read(job.id, "result.json")
+    if raw is None:
+        noun = "coverage" if job.kind == "coverage" else "plan"
+        raise ApiProblem(404, "not-found", f"The result file of {noun} {job.id} is missing "
+                         f"from the data folder; submit the {noun} again.",
+                         kind="missing_artifact")
+    doc: dict[str, Any] = json.loads(raw)
+    return doc
+
+
 def plan_viewpoints_doc(job: JobRecord, artifacts: ArtifactStore) -> dict[str, Any]:
     """The result document of a succeeded job, which must have viewpoints (409 if the
     request asked for none)."""
-    raw = artifacts.read(job.id, "result.json")
-    if raw is None:
-        raise ApiProblem(404, "not-found", f"The result file of plan {job.id} is missing "
-                         f"from the data folder; submit the plan again.",
-                         kind="missing_artifact")
-    doc: dict[str, Any] = json.loads(raw)
+    doc = job_result_doc(job, artifacts)
     if doc.get("viewpoints") is None:
         raise ApiProblem(409, "no-viewpoints", f"Plan {job.id} was submitted without "
                          f"viewpoints; submit it again with a 'camera' (or "

@@ -22,9 +22,14 @@ from service.executor import Executor
 from service.isolation import ChildFailure, Isolator
 from service.metrics import Metrics
 from service.problems import ApiProblem
-from service.store import FINAL_STATUSES, SUCCEEDED, JobRecord, JobStore, PartRecord
+from service.store import (COVERAGE, FINAL_STATUSES, PLAN, SUCCEEDED, JobRecord, JobStore,
+                           PartRecord)
 
 log = logging.getLogger("visplan.api")
+
+#: Per job kind: the noun of its messages and its collection's path under /v1.
+JOB_NOUNS: dict[str, tuple[str, str]] = {PLAN: ("plan", "plans"),
+                                         COVERAGE: ("coverage", "coverages")}
 
 # No ``from __future__ import annotations``: FastAPI reads the Annotated[..., Depends(...)]
 # parameters of these functions as objects.
@@ -131,32 +136,56 @@ def owned_part(part_id: str, owner: Owner, store: StoreDep) -> PartRecord:
     return rec
 
 
+def owned_job(job_id: str, owner: str, store: JobStore, kind: str = PLAN) -> JobRecord:
+    """The caller's job ``job_id`` of ``kind`` (404 otherwise: a coverage's id is no plan's)."""
+    job = store.get_job(job_id, owner)
+    if job is None or job.kind != kind:
+        noun, path = JOB_NOUNS[kind]
+        raise not_found(noun, job_id, f"List your {noun}s with GET /v1/{path}.")
+    return job
+
+
 def owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
     """The caller's plan job ``plan_id`` (404 otherwise)."""
-    job = store.get_job(plan_id, owner)
-    if job is None:
-        raise not_found("plan", plan_id, "List your plans with GET /v1/plans.")
-    return job
+    return owned_job(plan_id, owner, store, PLAN)
+
+
+def owned_coverage(coverage_id: str, owner: Owner, store: StoreDep) -> JobRecord:
+    """The caller's coverage job ``coverage_id`` (404 otherwise)."""
+    return owned_job(coverage_id, owner, store, COVERAGE)
 
 
 OwnedPart = Annotated[PartRecord, Depends(owned_part)]
 OwnedPlan = Annotated[JobRecord, Depends(owned_plan)]
+OwnedCoverage = Annotated[JobRecord, Depends(owned_coverage)]
 
 
-def finished_plan(job: OwnedPlan) -> JobRecord:
-    """The caller's plan, which must have succeeded (409 while it runs or if it failed)."""
+def finished_job(job: JobRecord) -> JobRecord:
+    """``job``, which must have succeeded (409 while it runs or if it failed)."""
+    noun, path = JOB_NOUNS[job.kind]
     if job.status == SUCCEEDED:
         return job
     if job.status in FINAL_STATUSES:
         why = f": {job.error}" if job.error else ""
-        raise ApiProblem(409, "no-result", f"Plan {job.id} {job.status}{why}; it has no "
-                         f"result.", kind=f"plan_{job.status}")
-    raise ApiProblem(409, "not-ready", f"Plan {job.id} is {job.status} "
-                     f"({job.fraction:.0%}, {job.stage}); poll GET /v1/plans/{job.id} "
+        raise ApiProblem(409, "no-result", f"{noun.capitalize()} {job.id} {job.status}{why}; "
+                         f"it has no result.", kind=f"{noun}_{job.status}")
+    raise ApiProblem(409, "not-ready", f"{noun.capitalize()} {job.id} is {job.status} "
+                     f"({job.fraction:.0%}, {job.stage}); poll GET /v1/{path}/{job.id} "
                      f"until it succeeded.", kind="not_ready", headers={"Retry-After": "1"})
 
 
+def finished_plan(job: OwnedPlan) -> JobRecord:
+    """The caller's plan, which must have succeeded (409 while it runs or if it failed)."""
+    return finished_job(job)
+
+
+def finished_coverage(job: OwnedCoverage) -> JobRecord:
+    """The caller's coverage, which must have succeeded (409 while it runs or if it failed)."""
+    return finished_job(job)
+
+
 FinishedPlan = Annotated[JobRecord, Depends(finished_plan)]
+FinishedCoverage = Annotated[JobRecord, Depends(finished_coverage)]
 
 
 class PartFiles:

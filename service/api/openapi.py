@@ -32,6 +32,13 @@ def openapi_document(app: FastAPI, settings: Settings) -> dict[str, Any]:
                   for name, op in (("GetPlan", "get_plan"), ("CancelPlan", "cancel_plan"),
                                    ("GetResult", "get_result"),
                                    ("GetRegionsGlb", "get_regions_glb"))}
+    coverage_links = {name: {"operationId": op,
+                             "parameters": {"coverage_id": "$response.body#/id"}}
+                      for name, op in (("GetCoverage", "get_coverage"),
+                                       ("CancelCoverage", "cancel_coverage"),
+                                       ("GetCoverageResult", "get_coverage_result"),
+                                       ("GetCoverageGlb", "get_coverage_glb"),
+                                       ("GetCoverageRobotProgram", "get_coverage_robot_program"))}
     paths = schema.get("paths", {})
     for code in ("200", "201"):
         paths["/v1/parts"]["post"]["responses"][code]["links"] = part_links
@@ -39,6 +46,11 @@ def openapi_document(app: FastAPI, settings: Settings) -> dict[str, Any]:
     for path, op in (("/v1/plans/{plan_id}", "get"), ("/v1/plans/{plan_id}/cancel", "post")):
         paths[path][op]["responses"]["200" if op == "get" else "202"]["links"] = {
             k: v for k, v in plan_links.items() if k != "GetPlan" or op == "post"}
+    paths["/v1/coverages"]["post"]["responses"]["202"]["links"] = coverage_links
+    for path, op in (("/v1/coverages/{coverage_id}", "get"),
+                     ("/v1/coverages/{coverage_id}/cancel", "post")):
+        paths[path][op]["responses"]["200" if op == "get" else "202"]["links"] = {
+            k: v for k, v in coverage_links.items() if k != "GetCoverage" or op == "post"}
     # the document describes this server: with no API keys (or no metrics key) nothing
     # needs credentials, so no operation declares a security requirement
     comps_root = schema.get("components", {})

@@ -1,7 +1,5 @@
 """``/v1/plans``: submit, list, status, cancel, delete, result, regions as glTF."""
 
-import hashlib
-import json
 from typing import Annotated, Any, Optional
 
 from fastapi import APIRouter, Body, Header, Query, Response
@@ -9,13 +7,14 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from service import parsing
 from service.api.common import (GLB_MEDIA_TYPE, GLB_RESPONSE, INLINE_POLYGON_VERTICES,
-                                decode_cursor, encode_cursor, over_quota, plan_status)
+                                plan_status)
 from service.api.deps import (ArtifactsDep, ExecutorDep, FinishedPlan, IsolatorDep, OwnedPlan,
-                              Owner, SettingsDep, StoreDep, in_child, not_found)
+                              Owner, SettingsDep, StoreDep, in_child)
+from service.api.jobs import cancel_job, delete_job, list_job_page, submit_job
 from service.isolation import Isolator
 from service.models import PlanPage, PlanRequest, PlanResult, PlanState, PlanStatus
 from service.problems import ApiProblem, problem_responses
-from service.store import CANCELED, RUNNING, SUCCEEDED, IdempotencyConflict, JobStore, NewJob
+from service.store import PLAN, JobStore, PartRecord
 
 router = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
 
@@ -31,27 +30,36 @@ PLAN_EXAMPLES: dict[str, Any] = {
 }
 
 
-def validate_plan(body: PlanRequest, owner: str, store: JobStore, isolator: Isolator) -> None:
-    """422 unless the request's parts are the caller's and its target and workspace can be
-    valid (checked the way the worker will build them)."""
-    doc = body.model_dump(mode="json")
-    owned = store.get_part(body.part_id, owner)
+def check_parts(part_id: str, occluder_part_ids: list[str], owner: str,
+                store: JobStore) -> PartRecord:
+    """The caller's part ``part_id``; 422 unless it and every occluder are the caller's."""
+    owned = store.get_part(part_id, owner)
     if owned is None:
-        raise ApiProblem(422, "unknown-part", f"part_id {body.part_id!r} names no part of "
+        raise ApiProblem(422, "unknown-part", f"part_id {part_id!r} names no part of "
                          f"yours; upload the mesh with POST /v1/parts and use the id it "
                          f"returns.", kind="unknown_part")
-    for pid in body.occluder_part_ids:
+    for pid in occluder_part_ids:
         if store.get_part(pid, owner) is None:
             raise ApiProblem(422, "unknown-part", f"occluder_part_ids contains {pid!r}, "
                              f"which names no part of yours; upload it first.",
                              kind="unknown_part")
+    return owned
+
+
+def check_target(doc: dict[str, Any], owned: PartRecord, isolator: Isolator,
+                 index: Optional[int] = None) -> None:
+    """422 unless ``doc["target"]`` (a face of ``owned``, or a polygon) and the request's
+    workspace, camera and constraints can be valid, checked the way the worker will build
+    them. ``index``: the target's position in a coverage's list (named in the problem)."""
     target = doc["target"]
+    name = "target" if index is None else f"target {index}"
+    extra: dict[str, Any] = {} if index is None else {"target": index}
     if "face_id" in target:
         if target["face_id"] >= owned.face_count:
-            raise ApiProblem(422, "invalid-target", f"Invalid target: face "
+            raise ApiProblem(422, "invalid-target", f"Invalid {name}: face "
                              f"{target['face_id']} does not exist: the part has faces "
-                             f"0..{owned.face_count - 1} (GET /v1/parts/{body.part_id}/"
-                             f"faces).", kind="unknown_face")
+                             f"0..{owned.face_count - 1} (GET /v1/parts/{owned.id}/"
+                             f"faces).", kind="unknown_face", **extra)
     # a polygon of a few hundred vertices builds in well under a millisecond; larger ones
     # (a 3.3 MB polygon with holes took 10 s) go to a child process like mesh parsing
     size = sum(len(ring) for ring in [target.get("polygon") or []] + list(
@@ -61,15 +69,16 @@ def validate_plan(body: PlanRequest, owner: str, store: JobStore, isolator: Isol
     else:
         bad = in_child(isolator, parsing.validate_request, doc)
     if bad is not None:
-        raise ApiProblem(422, f"invalid-{bad['what']}",
-                         f"Invalid {bad['what']}: {bad['message']}", kind=bad["kind"])
+        what = name if bad["what"] == "target" else bad["what"]
+        raise ApiProblem(422, f"invalid-{bad['what']}", f"Invalid {what}: {bad['message']}",
+                         kind=bad["kind"], **(extra if bad["what"] == "target" else {}))
 
 
-def idempotency_conflict(key: str) -> ApiProblem:
-    """The 422 of an Idempotency-Key reused with another body."""
-    return ApiProblem(422, "idempotency-key-reused", f"Idempotency-Key {key!r} was already "
-                      f"used with a different request body. Use a new key for a new "
-                      f"request, or resend the original body.", kind="idempotency_conflict")
+def validate_plan(body: PlanRequest, owner: str, store: JobStore, isolator: Isolator) -> None:
+    """422 unless the request's parts are the caller's and its target and workspace can be
+    valid (checked the way the worker will build them)."""
+    owned = check_parts(body.part_id, body.occluder_part_ids, owner, store)
+    check_target(body.model_dump(mode="json"), owned, isolator)
 
 
 @router.post("/plans", status_code=202, response_model=PlanStatus, tags=["plans"],
@@ -88,30 +97,9 @@ def submit_plan(
 ) -> JSONResponse:
     """Queue the computation of the viewing region. The target and workspace are checked
     now (422 if they cannot be valid); the job then runs in a worker process."""
-    doc = body.model_dump(mode="json")
-    digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-    key = idempotency_key.strip() if idempotency_key and idempotency_key.strip() else None
-    job = None
-    if key is not None:
-        job = store.find_by_idempotency_key(owner, key)
-        if job is not None and job.request_hash != digest:
-            raise idempotency_conflict(key)
-    if job is None:
-        if settings.quota_live_jobs:
-            live = store.usage(owner)["live_jobs"]
-            if live >= settings.quota_live_jobs:
-                raise over_quota(settings, "live_jobs", live + 1, settings.quota_live_jobs,
-                                 "wait until some of your queued or running plans finish "
-                                 "or cancel them", retry_after=5)
-        validate_plan(body, owner, store, isolator)
-        try:
-            job, created = store.create_job(NewJob(owner=owner, part_id=body.part_id,
-                                                   request=doc, request_hash=digest,
-                                                   idempotency_key=key))
-        except IdempotencyConflict:
-            raise idempotency_conflict(key or "") from None
-        if created:
-            executor.notify()
+    job = submit_job(body.model_dump(mode="json"), body.part_id, PLAN, owner, idempotency_key,
+                     lambda: validate_plan(body, owner, store, isolator),
+                     settings=settings, store=store, executor=executor)
     content = plan_status(job).model_dump(mode="json")
     return JSONResponse(content, status_code=202,
                         headers={"Location": f"/v1/plans/{job.id}", "Retry-After": "1"})
@@ -125,11 +113,9 @@ def list_plans(owner: Owner,
                cursor: Annotated[Optional[str], Query(max_length=200)] = None,
                *, store: StoreDep) -> PlanPage:
     """Your plans, newest first, one page at a time."""
-    before = decode_cursor(cursor, "s") if cursor else None
-    states = [s.value for s in status] if status else []
-    jobs = store.list_jobs(owner, states, before, limit + 1)
-    nxt = encode_cursor({"s": jobs[limit - 1].seq}) if len(jobs) > limit else None
-    return PlanPage(items=[plan_status(j) for j in jobs[:limit]], next_cursor=nxt)
+    jobs, nxt = list_job_page(owner, PLAN, [s.value for s in status] if status else [], limit,
+                              cursor, store)
+    return PlanPage(items=[plan_status(j) for j in jobs], next_cursor=nxt)
 
 
 @router.get("/plans/{plan_id}", response_model=PlanStatus, tags=["plans"],
@@ -147,18 +133,7 @@ def cancel_plan(before: OwnedPlan, owner: Owner, store: StoreDep,
                 executor: ExecutorDep) -> PlanStatus:
     """Cancel a queued or running plan (a running job's worker process is stopped).
     Canceling a canceled plan is a no-op; a finished one answers 409."""
-    plan_id = before.id
-    if before.status in (SUCCEEDED, "failed"):
-        raise ApiProblem(409, "already-final", f"Plan {plan_id} already {before.status}; "
-                         f"there is nothing to cancel.", kind="already_final")
-    after = store.cancel(plan_id, owner)
-    assert after is not None
-    if before.status == RUNNING or after.status == CANCELED:
-        executor.cancel(plan_id)
-    if after.status in (SUCCEEDED, "failed"):  # finished in the meantime
-        raise ApiProblem(409, "already-final", f"Plan {plan_id} {after.status} before it "
-                         f"could be canceled.", kind="already_final")
-    return plan_status(after)
+    return plan_status(cancel_job(before, owner, store, executor))
 
 
 @router.delete("/plans/{plan_id}", status_code=204, response_class=Response, tags=["plans"],
@@ -166,14 +141,7 @@ def cancel_plan(before: OwnedPlan, owner: Owner, store: StoreDep,
 def delete_plan(plan_id: str, owner: Owner, store: StoreDep, artifacts: ArtifactsDep) -> Response:
     """Delete a finished (succeeded, failed or canceled) plan and its files (result, GLB,
     images). 409 while it is queued or running: cancel it first."""
-    outcome, status = store.delete_job(plan_id, owner)
-    if outcome == "missing":
-        raise not_found("plan", plan_id, "List your plans with GET /v1/plans.")
-    if outcome == "in_use":
-        raise ApiProblem(409, "plan-active", f"Plan {plan_id} is {status}; cancel it "
-                         f"(POST /v1/plans/{plan_id}/cancel) before deleting it.",
-                         kind="plan_active")
-    artifacts.remove_subject(plan_id)
+    delete_job(plan_id, PLAN, owner, store, artifacts)
     return Response(status_code=204)
 
 

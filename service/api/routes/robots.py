@@ -12,11 +12,12 @@ from fastapi import APIRouter, Query, Response
 
 from service import parsing
 from service.api.common import plan_viewpoints_doc
-from service.api.deps import (ArtifactsDep, Owner, PartFilesDep, StoreDep, finished_plan,
-                              not_found, owned_plan)
+from service.api.deps import (ArtifactsDep, Owner, PartFiles, PartFilesDep, StoreDep,
+                              finished_plan, not_found, owned_plan)
 from service.models import (HandEyeRequest, HandEyeResponse, LocalizationRequest,
                             LocalizationResponse, RobotList, RobotProgram)
 from service.problems import ApiProblem, problem_responses
+from service.store import JobRecord
 
 router = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
 
@@ -101,23 +102,55 @@ def localize(body: LocalizationRequest, owner: Owner) -> LocalizationResponse:
     return LocalizationResponse.model_validate(out)
 
 
+#: The robot-program endpoints' query parameters (a plan's and a coverage's)
+RobotQuery = Annotated[str, Query(max_length=64, description="Robot name (GET /v1/robots).")]
+Object2WorldQuery = Annotated[Optional[str], Query(max_length=1000, description=MATRIX_DOC +
+    "the simulated cell's part placement, rotated 20 deg about z at (0.5, 0.35, 0) m.")]
+Camera2GripperQuery = Annotated[Optional[str], Query(max_length=1000, description=MATRIX_DOC +
+    "the simulated cell's camera mount (robot_adapter.calibration.DEFAULT_CAMERA2GRIPPER).")]
+ApproachQuery = Annotated[float, Query(ge=0.0, le=0.5, description=
+    "Approach and retreat stand-off along the line of sight (m).")]
+PlanningSceneQuery = Annotated[bool, Query(description=
+    "Add the part and occluders as moveit_msgs/msg/CollisionObject (planning_scene).")]
+
+
+def job_robot_program(job: JobRecord, viewpoints: list[dict[str, Any]], units: Optional[str],
+                      robot: str, o2w: Optional[list[list[float]]],
+                      c2g: Optional[list[list[float]]], approach_distance: float,
+                      planning_scene: bool, files: PartFiles, tour: bool) -> dict[str, Any]:
+    """The robot program visiting a finished job's ``viewpoints`` (part units), its moves
+    checked against the job's part and occluders (read in a child process, like every mesh
+    read for a request); with ``tour`` in the order of least travel time. A refusal of the
+    robot adapter is a 422 problem."""
+    res = files.in_child(
+        parsing.robot_program, files.stored_source(job.request["part_id"]),
+        [files.stored_source(p) for p in job.request.get("occluder_part_ids") or ()],
+        robot, viewpoints, units, o2w, c2g, approach_distance, planning_scene, tour)
+    if "error" in res:
+        err = res["error"]
+        raise ApiProblem(422, str(err["kind"] or "invalid").replace("_", "-"), err["message"],
+                         kind=err["kind"], **{k: err[k] for k in ("reason", "joint") if err[k] is not None})
+    out: dict[str, Any] = res["program"]
+    return out
+
+
+def known_robot(robot: str) -> None:
+    """404 unless ``robot`` is a shipped robot."""
+    from robot_adapter import available_robots
+
+    if robot not in available_robots():
+        raise not_found("robot", robot, f"Known robots: {', '.join(available_robots())} "
+                        f"(GET /v1/robots).")
+
+
 @router.get("/plans/{plan_id}/robot-program", response_model=RobotProgram, tags=["robots"],
             summary="Joint program for a plan's viewpoints",
             responses=problem_responses(404, 409))
 def get_robot_program(
-    plan_id: str, owner: Owner,
-    robot: Annotated[str, Query(max_length=64, description="Robot name (GET /v1/robots).")] = "crr",
-    object2world: Annotated[Optional[str], Query(max_length=1000, description=MATRIX_DOC +
-        "the simulated cell's part placement, rotated 20 deg about z at (0.5, 0.35, 0) m.")] = None,
-    camera2gripper: Annotated[Optional[str], Query(max_length=1000, description=MATRIX_DOC +
-        "the simulated cell's camera mount (robot_adapter.calibration.DEFAULT_CAMERA2GRIPPER)."
-        )] = None,
-    approach_distance: Annotated[float, Query(ge=0.0, le=0.5, description=
-        "Approach and retreat stand-off along the line of sight (m).")] = 0.05,
-    planning_scene: Annotated[bool, Query(description=
-        "Add the part and occluders as moveit_msgs/msg/CollisionObject (planning_scene).")
-        ] = True,
- *, store: StoreDep, artifacts: ArtifactsDep, files: PartFilesDep,
+    plan_id: str, owner: Owner, robot: RobotQuery = "crr", object2world: Object2WorldQuery = None,
+    camera2gripper: Camera2GripperQuery = None, approach_distance: ApproachQuery = 0.05,
+    planning_scene: PlanningSceneQuery = True,
+    *, store: StoreDep, artifacts: ArtifactsDep, files: PartFilesDep,
 ) -> RobotProgram:
     """A joint program visiting every reachable viewpoint of the plan from the robot's
     home: approach, view (0.5 s dwell), retreat; the camera's free roll about its optical
@@ -127,28 +160,15 @@ def get_robot_program(
     views, frames and units beside it. Each viewpoint is reported reachable (joints, roll) or not (the failing
     joint, its needed value and limits). Viewpoint poses are scaled from part units to
     metres."""
-    from robot_adapter import available_robots
-
-    if robot not in available_robots():
-        raise not_found("robot", robot, f"Known robots: {', '.join(available_robots())} "
-                        f"(GET /v1/robots).")
+    known_robot(robot)
     o2w = parse_matrix(object2world, "object2world")
     c2g = parse_matrix(camera2gripper, "camera2gripper")
     # the plan is looked up after the parameters are checked (not as a dependency, which
     # FastAPI would resolve first): a bad parameter is a 422 whatever the plan's state
     job = finished_plan(owned_plan(plan_id, owner, store))
     doc = plan_viewpoints_doc(job, artifacts)
-    # the moves are checked against the part's mesh, which is read in a child process
-    # (service.isolation) like every mesh read for a request
-    res = files.in_child(
-        parsing.robot_program, files.stored_source(job.request["part_id"]),
-        [files.stored_source(p) for p in job.request.get("occluder_part_ids") or ()],
-        robot, doc["viewpoints"], doc.get("units"), o2w, c2g, approach_distance, planning_scene)
-    if "error" in res:
-        err = res["error"]
-        raise ApiProblem(422, str(err["kind"] or "invalid").replace("_", "-"), err["message"],
-                         kind=err["kind"], **{k: err[k] for k in ("reason", "joint") if err[k] is not None})
-    out = res["program"]
+    out = job_robot_program(job, doc["viewpoints"], doc.get("units"), robot, o2w, c2g,
+                            approach_distance, planning_scene, files, tour=False)
     out["plan_id"] = plan_id
     return RobotProgram.model_validate(out)
 

@@ -1,0 +1,105 @@
+"""What the job collections (``/v1/plans``, ``/v1/coverages``) share: submission with
+idempotency and quotas, listing, cancel and delete. The routes differ only in the request
+they validate and the view they answer with; the job itself is one row of the job store,
+run by whichever executor serves the store (``service.worker.JobRunner`` dispatches on the
+stored request's kind)."""
+
+import hashlib
+import json
+from typing import Callable, Optional, Sequence
+
+from service.api.common import decode_cursor, encode_cursor, over_quota
+from service.api.deps import JOB_NOUNS, not_found
+from service.artifacts import ArtifactStore
+from service.config import Settings
+from service.executor import Executor
+from service.problems import ApiProblem
+from service.store import (CANCELED, FAILED, PLAN, RUNNING, SUCCEEDED, IdempotencyConflict,
+                           JobRecord, JobStore, NewJob, new_job_id)
+
+
+def idempotency_conflict(key: str) -> ApiProblem:
+    """The 422 of an Idempotency-Key reused with another body."""
+    return ApiProblem(422, "idempotency-key-reused", f"Idempotency-Key {key!r} was already "
+                      f"used with a different request body. Use a new key for a new "
+                      f"request, or resend the original body.", kind="idempotency_conflict")
+
+
+def submit_job(request: dict[str, object], part_id: str, kind: str, owner: str,
+               idempotency_key: Optional[str], validate: Callable[[], None], *,
+               settings: Settings, store: JobStore, executor: Executor) -> JobRecord:
+    """Queue a job of ``kind`` for ``request`` (the stored request: for kinds other than a
+    plan it carries ``"kind"``), or return the job the same Idempotency-Key and body made.
+    ``validate()`` raises the request's 422 before anything is stored; the caller's live-jobs
+    quota is checked first (429)."""
+    digest = hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()
+    key = idempotency_key.strip() if idempotency_key and idempotency_key.strip() else None
+    job = None
+    if key is not None:
+        job = store.find_by_idempotency_key(owner, key)
+        if job is not None and job.request_hash != digest:
+            raise idempotency_conflict(key)
+    if job is None:
+        if settings.quota_live_jobs:
+            live = store.usage(owner)["live_jobs"]
+            if live >= settings.quota_live_jobs:
+                raise over_quota(settings, "live_jobs", live + 1, settings.quota_live_jobs,
+                                 "wait until some of your queued or running plans and "
+                                 "coverages finish or cancel them" if kind != PLAN else
+                                 "wait until some of your queued or running plans finish "
+                                 "or cancel them", retry_after=5)
+        validate()
+        try:
+            job, created = store.create_job(NewJob(owner=owner, part_id=part_id,
+                                                   request=request, request_hash=digest,
+                                                   idempotency_key=key, id=new_job_id(kind)))
+        except IdempotencyConflict:
+            raise idempotency_conflict(key or "") from None
+        if created:
+            executor.notify()
+    return job
+
+
+def list_job_page(owner: str, kind: str, states: Sequence[str], limit: int,
+                  cursor: Optional[str], store: JobStore) -> tuple[list[JobRecord], Optional[str]]:
+    """One page of the caller's jobs of ``kind``, newest first, and the next page's cursor."""
+    before = decode_cursor(cursor, "s") if cursor else None
+    jobs = store.list_jobs(owner, list(states), before, limit + 1, kind=kind)
+    nxt = encode_cursor({"s": jobs[limit - 1].seq}) if len(jobs) > limit else None
+    return jobs[:limit], nxt
+
+
+def cancel_job(before: JobRecord, owner: str, store: JobStore, executor: Executor) -> JobRecord:
+    """Cancel a queued or running job (its worker process is stopped); a canceled one is a
+    no-op, a finished one 409."""
+    noun = JOB_NOUNS[before.kind][0].capitalize()
+    job_id = before.id
+    if before.status in (SUCCEEDED, FAILED):
+        raise ApiProblem(409, "already-final", f"{noun} {job_id} already {before.status}; "
+                         f"there is nothing to cancel.", kind="already_final")
+    after = store.cancel(job_id, owner)
+    assert after is not None
+    if before.status == RUNNING or after.status == CANCELED:
+        executor.cancel(job_id)
+    if after.status in (SUCCEEDED, FAILED):  # finished in the meantime
+        raise ApiProblem(409, "already-final", f"{noun} {job_id} {after.status} before it "
+                         f"could be canceled.", kind="already_final")
+    return after
+
+
+def delete_job(job_id: str, kind: str, owner: str, store: JobStore,
+               artifacts: ArtifactStore) -> None:
+    """Delete a finished job of ``kind`` and its files; 404 for another kind's id or an
+    unknown one, 409 while it is queued or running."""
+    noun, path = JOB_NOUNS[kind]
+    job = store.get_job(job_id, owner)
+    if job is None or job.kind != kind:
+        raise not_found(noun, job_id, f"List your {noun}s with GET /v1/{path}.")
+    outcome, status = store.delete_job(job_id, owner)
+    if outcome == "missing":
+        raise not_found(noun, job_id, f"List your {noun}s with GET /v1/{path}.")
+    if outcome == "in_use":
+        raise ApiProblem(409, f"{noun}-active", f"{noun.capitalize()} {job_id} is {status}; "
+                         f"cancel it (POST /v1/{path}/{job_id}/cancel) before deleting it.",
+                         kind=f"{noun}_active")
+    artifacts.remove_subject(job_id)
