@@ -9,20 +9,26 @@ talk to something other than a real server::
         plan = c.submit(part.id, face_id=3)
         done = c.wait(plan.id, progress=lambda f, stage: print(f"{f:4.0%} {stage}"))
         glb = c.regions_glb(plan.id, "plan.glb")
+        cov = c.submit_coverage(part.id, [{"face_id": 3}, {"face_id": 7}])
+        done = c.wait_coverage(cov.id)
+        views = c.coverage_result(cov.id).views
+        program = c.coverage_robot_program(cov.id)
 """
 
 from __future__ import annotations
 
 import asyncio
+import numbers
 import os
 import time
 import uuid
 from pathlib import Path
-from typing import Any, AsyncIterator, BinaryIO, Callable, Iterator, Mapping, Sequence
+from typing import Any, AsyncIterator, BinaryIO, Callable, Iterator, Mapping, Sequence, TypeVar
 
 import httpx
 
-from service.models import FaceInfo, FacePage, PartInfo, PlanPage, PlanResult, PlanStatus
+from service.models import (CoveragePage, CoverageResult, CoverageStatus, FaceInfo, FacePage,
+                            PartInfo, PlanPage, PlanResult, PlanStatus)
 
 #: ``progress(fraction, stage)`` callback of :meth:`Client.wait`.
 ProgressCallback = Callable[[float, str], None]
@@ -45,12 +51,14 @@ class ApiError(Exception):
 
 
 class PlanFailed(Exception):
-    """:meth:`Client.wait` saw the plan end ``failed`` or ``canceled``."""
+    """:meth:`Client.wait` (or :meth:`Client.wait_coverage`) saw the job end ``failed`` or
+    ``canceled``; ``status`` is its last status."""
 
-    def __init__(self, status: PlanStatus) -> None:
+    def __init__(self, status: PlanStatus | CoverageStatus) -> None:
         self.status = status
         why = f": {status.error.kind}: {status.error.message}" if status.error else ""
-        super().__init__(f"plan {status.id} {status.status.value}{why}")
+        noun = "coverage" if isinstance(status, CoverageStatus) else "plan"
+        super().__init__(f"{noun} {status.id} {status.status.value}{why}")
 
 
 def _check(r: httpx.Response) -> httpx.Response:
@@ -103,6 +111,56 @@ def _plan_body(part_id: str, face_id: int | None, polygon: Sequence[Sequence[flo
         if value is not None:
             body[key] = value.to_dict() if hasattr(value, "to_dict") else value
     return body
+
+
+def _target(spec: Any) -> dict[str, Any]:
+    """A request target from a face id (int), a ``{"face_id"}`` / ``{"polygon", "holes"}``
+    mapping, or a polygon ((n, 3) points, counter-clockwise from the front)."""
+    if isinstance(spec, Mapping):
+        if "face_id" in spec:
+            return {"face_id": int(spec["face_id"])}
+        return {"polygon": [list(map(float, p)) for p in spec["polygon"]],
+                "holes": [[list(map(float, p)) for p in h] for h in spec.get("holes") or ()]}
+    if isinstance(spec, numbers.Integral) and not isinstance(spec, bool):
+        return {"face_id": int(spec)}
+    return {"polygon": [list(map(float, p)) for p in spec], "holes": []}
+
+
+def _coverage_body(part_id: str, targets: Sequence[Any], workspace: Any,
+                   occluder_part_ids: Sequence[str], camera: Any,
+                   constraints: Mapping[str, Any] | None, roll: float | None,
+                   seed: int) -> dict[str, Any]:
+    """The body of POST /v1/coverages (targets in the order given: result indices are into
+    it)."""
+    body = _plan_body(part_id, 0, None, (), workspace, None, occluder_part_ids,
+                      {"camera": camera, "constraints": constraints, "roll": roll})
+    body.pop("target")
+    body.pop("prune_depth")
+    body["targets"] = [_target(t) for t in targets]
+    body["seed"] = int(seed)
+    return body
+
+
+_S = TypeVar("_S", PlanStatus, CoverageStatus)
+
+
+def _poll_step(st: PlanStatus | CoverageStatus, progress: ProgressCallback | None,
+               last: tuple[float, str] | None, raise_on_failure: bool, deadline: float,
+               timeout: float, r: httpx.Response, backoff: float) -> float:
+    """One poll of a wait: report progress on a change; -1 once the job is final (raises
+    :class:`PlanFailed` for a failed or canceled one with ``raise_on_failure``), else the
+    next delay (s); ``TimeoutError`` past ``deadline``."""
+    now = (st.progress.fraction, st.progress.stage)
+    if progress is not None and now != last:
+        progress(*now)
+    if st.status.value in FINAL:
+        if raise_on_failure and st.status.value != "succeeded":
+            raise PlanFailed(st)
+        return -1.0
+    if time.monotonic() > deadline:
+        noun = "coverage" if isinstance(st, CoverageStatus) else "plan"
+        raise TimeoutError(f"{noun} {st.id} still {st.status.value} after {timeout} s")
+    return min(backoff * 1.5, _retry_after(r, 1.0))
 
 
 def _retry_after(r: httpx.Response, default: float) -> float:
@@ -190,16 +248,22 @@ class Client:
         body = _plan_body(part_id, face_id, polygon, holes, workspace, prune_depth,
                           occluder_part_ids, {"camera": camera, "constraints": constraints,
                                               "roll": roll, "viewpoints": viewpoints})
+        return PlanStatus.model_validate(
+            self._post_job("/v1/plans", body, idempotency_key, retries).json())
+
+    def _post_job(self, path: str, body: dict[str, Any], idempotency_key: str | None,
+                  retries: int) -> httpx.Response:
+        """POST a job body, retried on network errors with one Idempotency-Key."""
         headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
         for attempt in range(retries + 1):
             try:
-                r = self.http.post("/v1/plans", json=body, headers=headers)
+                r = self.http.post(path, json=body, headers=headers)
                 break
             except httpx.TransportError:
                 if attempt == retries:
                     raise
                 time.sleep(0.2 * 2 ** attempt)
-        return PlanStatus.model_validate(_check(r).json())
+        return _check(r)
 
     def get_plan(self, plan_id: str) -> PlanStatus:
         """Status, progress, timings and error of a plan."""
@@ -238,23 +302,22 @@ class Client:
         """Poll until the plan is final; ``progress(fraction, stage)`` on every change.
         Raises :class:`PlanFailed` for failed/canceled plans (unless ``raise_on_failure`` is
         False) and ``TimeoutError`` after ``timeout`` seconds."""
+        return self._wait(f"/v1/plans/{plan_id}", PlanStatus, timeout, poll_interval, progress,
+                          raise_on_failure)
+
+    def _wait(self, path: str, model: type[_S], timeout: float, poll_interval: float | None,
+              progress: ProgressCallback | None, raise_on_failure: bool) -> _S:
+        """Poll the job status at ``path`` until it is final (see :meth:`wait`)."""
         deadline = time.monotonic() + timeout
         last: tuple[float, str] | None = None
         backoff = 0.05  # fast first polls for small jobs, then up to the server's Retry-After
         while True:
-            r = _check(self.http.get(f"/v1/plans/{plan_id}"))
-            st = PlanStatus.model_validate(r.json())
-            now = (st.progress.fraction, st.progress.stage)
-            if progress is not None and now != last:
-                progress(*now)
-            last = now
-            if st.status.value in FINAL:
-                if raise_on_failure and st.status.value != "succeeded":
-                    raise PlanFailed(st)
+            r = _check(self.http.get(path))
+            st = model.model_validate(r.json())
+            backoff = _poll_step(st, progress, last, raise_on_failure, deadline, timeout, r, backoff)
+            if backoff < 0:
                 return st
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"plan {plan_id} still {st.status.value} after {timeout} s")
-            backoff = min(backoff * 1.5, _retry_after(r, 1.0))
+            last = (st.progress.fraction, st.progress.stage)
             time.sleep(poll_interval if poll_interval is not None else backoff)
 
     def result(self, plan_id: str) -> PlanResult:
@@ -308,6 +371,79 @@ class Client:
         if path is not None:
             Path(path).write_text(text, encoding="utf-8")
         return text
+
+    # -- coverages (issue 17)
+    def submit_coverage(self, part_id: str, targets: Sequence[Any], *, workspace: Any = None,
+                        occluder_part_ids: Sequence[str] = (), camera: Any = None,
+                        constraints: Mapping[str, Any] | None = None, roll: float | None = None,
+                        seed: int = 0, idempotency_key: str | None = None,
+                        retries: int = 2) -> CoverageStatus:
+        """Submit a coverage of 2-30 ``targets``, each a face id (int), a ``{"face_id"}`` or
+        ``{"polygon", "holes"}`` mapping, or a polygon ((n, 3) part units, counter-clockwise
+        from the front); result indices are into this order. ``workspace``, ``camera``,
+        ``constraints``, retries and the Idempotency-Key as in :meth:`submit`."""
+        body = _coverage_body(part_id, targets, workspace, occluder_part_ids, camera,
+                              constraints, roll, seed)
+        return CoverageStatus.model_validate(
+            self._post_job("/v1/coverages", body, idempotency_key, retries).json())
+
+    def get_coverage(self, coverage_id: str) -> CoverageStatus:
+        """Status, progress, timings and error of a coverage."""
+        return CoverageStatus.model_validate(
+            _check(self.http.get(f"/v1/coverages/{coverage_id}")).json())
+
+    def coverages(self, *, status: str | Sequence[str] | None = None,
+                  page_size: int = 50) -> Iterator[CoverageStatus]:
+        """Your coverages, newest first, optionally only in the given state(s)."""
+        states = [status] if isinstance(status, str) else list(status or [])
+        cursor: str | None = None
+        while True:
+            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
+            if cursor:
+                params.append(("cursor", cursor))
+            page = CoveragePage.model_validate(
+                _check(self.http.get("/v1/coverages", params=params)).json())
+            yield from page.items
+            if not page.next_cursor:
+                return
+            cursor = page.next_cursor
+
+    def wait_coverage(self, coverage_id: str, *, timeout: float = 900.0,
+                      poll_interval: float | None = None, progress: ProgressCallback | None = None,
+                      raise_on_failure: bool = True) -> CoverageStatus:
+        """Poll until the coverage is final (as :meth:`wait` does for a plan)."""
+        return self._wait(f"/v1/coverages/{coverage_id}", CoverageStatus, timeout,
+                          poll_interval, progress, raise_on_failure)
+
+    def cancel_coverage(self, coverage_id: str) -> CoverageStatus:
+        """Cancel a queued or running coverage (idempotent)."""
+        return CoverageStatus.model_validate(
+            _check(self.http.post(f"/v1/coverages/{coverage_id}/cancel")).json())
+
+    def delete_coverage(self, coverage_id: str) -> None:
+        """Delete a finished coverage and its files (ApiError 409 while it is live)."""
+        _check(self.http.delete(f"/v1/coverages/{coverage_id}"))
+
+    def coverage_result(self, coverage_id: str) -> CoverageResult:
+        """The result of a succeeded coverage: views (position, camera2object, targets),
+        the set cover's status, unseen targets with reasons."""
+        return CoverageResult.model_validate(
+            _check(self.http.get(f"/v1/coverages/{coverage_id}/result")).json())
+
+    def coverage_glb(self, coverage_id: str, path: str | os.PathLike[str] | None = None) -> bytes:
+        """The coverage as binary glTF, a node per view (optionally also written to ``path``)."""
+        data = _check(self.http.get(f"/v1/coverages/{coverage_id}/coverage.glb")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    def coverage_robot_program(self, coverage_id: str, robot: str = "crr", *,
+                               object2world: Any = None, camera2gripper: Any = None) -> dict[str, Any]:
+        """The joint program of the coverage's tour (views in the order of least travel
+        time, ``tour``), as :meth:`robot_program` for a plan."""
+        return dict(_check(self.http.get(f"/v1/coverages/{coverage_id}/robot-program",
+                                         params=_program_params(robot, object2world,
+                                                                camera2gripper))).json())
 
 
 def _robot_file_kind(kind: str) -> str:
@@ -398,16 +534,22 @@ class AsyncClient:
         body = _plan_body(part_id, face_id, polygon, holes, workspace, prune_depth,
                           occluder_part_ids, {"camera": camera, "constraints": constraints,
                                               "roll": roll, "viewpoints": viewpoints})
+        return PlanStatus.model_validate(
+            (await self._post_job("/v1/plans", body, idempotency_key, retries)).json())
+
+    async def _post_job(self, path: str, body: dict[str, Any], idempotency_key: str | None,
+                        retries: int) -> httpx.Response:
+        """See :meth:`Client._post_job`."""
         headers = {"Idempotency-Key": idempotency_key or uuid.uuid4().hex}
         for attempt in range(retries + 1):
             try:
-                r = await self.http.post("/v1/plans", json=body, headers=headers)
+                r = await self.http.post(path, json=body, headers=headers)
                 break
             except httpx.TransportError:
                 if attempt == retries:
                     raise
                 await asyncio.sleep(0.2 * 2 ** attempt)
-        return PlanStatus.model_validate(_check(r).json())
+        return _check(r)
 
     async def get_plan(self, plan_id: str) -> PlanStatus:
         """See :meth:`Client.get_plan`."""
@@ -448,23 +590,23 @@ class AsyncClient:
                    poll_interval: float | None = None, progress: ProgressCallback | None = None,
                    raise_on_failure: bool = True) -> PlanStatus:
         """See :meth:`Client.wait`."""
+        return await self._wait(f"/v1/plans/{plan_id}", PlanStatus, timeout, poll_interval,
+                                progress, raise_on_failure)
+
+    async def _wait(self, path: str, model: type[_S], timeout: float,
+                    poll_interval: float | None, progress: ProgressCallback | None,
+                    raise_on_failure: bool) -> _S:
+        """Poll the job status at ``path`` until it is final (see :meth:`Client.wait`)."""
         deadline = time.monotonic() + timeout
         last: tuple[float, str] | None = None
         backoff = 0.05  # fast first polls for small jobs, then up to the server's Retry-After
         while True:
-            r = _check(await self.http.get(f"/v1/plans/{plan_id}"))
-            st = PlanStatus.model_validate(r.json())
-            now = (st.progress.fraction, st.progress.stage)
-            if progress is not None and now != last:
-                progress(*now)
-            last = now
-            if st.status.value in FINAL:
-                if raise_on_failure and st.status.value != "succeeded":
-                    raise PlanFailed(st)
+            r = _check(await self.http.get(path))
+            st = model.model_validate(r.json())
+            backoff = _poll_step(st, progress, last, raise_on_failure, deadline, timeout, r, backoff)
+            if backoff < 0:
                 return st
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"plan {plan_id} still {st.status.value} after {timeout} s")
-            backoff = min(backoff * 1.5, _retry_after(r, 1.0))
+            last = (st.progress.fraction, st.progress.stage)
             await asyncio.sleep(poll_interval if poll_interval is not None else backoff)
 
     async def result(self, plan_id: str) -> PlanResult:
@@ -517,3 +659,75 @@ class AsyncClient:
         if path is not None:
             Path(path).write_text(text, encoding="utf-8")
         return text
+
+    async def submit_coverage(self, part_id: str, targets: Sequence[Any], *,
+                              workspace: Any = None, occluder_part_ids: Sequence[str] = (),
+                              camera: Any = None, constraints: Mapping[str, Any] | None = None,
+                              roll: float | None = None, seed: int = 0,
+                              idempotency_key: str | None = None,
+                              retries: int = 2) -> CoverageStatus:
+        """See :meth:`Client.submit_coverage`."""
+        body = _coverage_body(part_id, targets, workspace, occluder_part_ids, camera,
+                              constraints, roll, seed)
+        return CoverageStatus.model_validate(
+            (await self._post_job("/v1/coverages", body, idempotency_key, retries)).json())
+
+    async def get_coverage(self, coverage_id: str) -> CoverageStatus:
+        """See :meth:`Client.get_coverage`."""
+        return CoverageStatus.model_validate(
+            _check(await self.http.get(f"/v1/coverages/{coverage_id}")).json())
+
+    async def coverages(self, *, status: str | Sequence[str] | None = None,
+                        page_size: int = 50) -> AsyncIterator[CoverageStatus]:
+        """See :meth:`Client.coverages`."""
+        states = [status] if isinstance(status, str) else list(status or [])
+        cursor: str | None = None
+        while True:
+            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
+            if cursor:
+                params.append(("cursor", cursor))
+            page = CoveragePage.model_validate(
+                _check(await self.http.get("/v1/coverages", params=params)).json())
+            for c in page.items:
+                yield c
+            if not page.next_cursor:
+                return
+            cursor = page.next_cursor
+
+    async def wait_coverage(self, coverage_id: str, *, timeout: float = 900.0,
+                            poll_interval: float | None = None,
+                            progress: ProgressCallback | None = None,
+                            raise_on_failure: bool = True) -> CoverageStatus:
+        """See :meth:`Client.wait_coverage`."""
+        return await self._wait(f"/v1/coverages/{coverage_id}", CoverageStatus, timeout,
+                                poll_interval, progress, raise_on_failure)
+
+    async def cancel_coverage(self, coverage_id: str) -> CoverageStatus:
+        """See :meth:`Client.cancel_coverage`."""
+        return CoverageStatus.model_validate(
+            _check(await self.http.post(f"/v1/coverages/{coverage_id}/cancel")).json())
+
+    async def delete_coverage(self, coverage_id: str) -> None:
+        """See :meth:`Client.delete_coverage`."""
+        _check(await self.http.delete(f"/v1/coverages/{coverage_id}"))
+
+    async def coverage_result(self, coverage_id: str) -> CoverageResult:
+        """See :meth:`Client.coverage_result`."""
+        return CoverageResult.model_validate(
+            _check(await self.http.get(f"/v1/coverages/{coverage_id}/result")).json())
+
+    async def coverage_glb(self, coverage_id: str,
+                           path: str | os.PathLike[str] | None = None) -> bytes:
+        """See :meth:`Client.coverage_glb`."""
+        data = _check(await self.http.get(f"/v1/coverages/{coverage_id}/coverage.glb")).content
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    async def coverage_robot_program(self, coverage_id: str, robot: str = "crr", *,
+                                     object2world: Any = None,
+                                     camera2gripper: Any = None) -> dict[str, Any]:
+        """See :meth:`Client.coverage_robot_program`."""
+        return dict(_check(await self.http.get(
+            f"/v1/coverages/{coverage_id}/robot-program",
+            params=_program_params(robot, object2world, camera2gripper))).json())
