@@ -51,12 +51,17 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
         plan_id = http.post("/v1/plans", json={"part_id": part_id,
                                                "target": {"face_id": target.face_id},
                                                "viewpoints": True}).json()["id"]
+        coverage_id = http.post("/v1/coverages", json={
+            "part_id": part_id, "targets": [{"face_id": target.face_id}, {"polygon": [
+                [100, 40, 20], [100, 60, 20], [100, 60, 40], [100, 40, 40]]}]}).json()["id"]
         deadline = time.monotonic() + 120
-        while http.get(f"/v1/plans/{plan_id}").json()["status"] != "succeeded":
-            assert time.monotonic() < deadline, "the seed plan did not finish"
+        while http.get(f"/v1/plans/{plan_id}").json()["status"] != "succeeded" or \
+                http.get(f"/v1/coverages/{coverage_id}").json()["status"] != "succeeded":
+            assert time.monotonic() < deadline, "the seed plan or coverage did not finish"
             time.sleep(0.1)
     config = tmp_path / "schemathesis.toml"
-    config.write_text(f'[parameters]\npart_id = "{part_id}"\nplan_id = "{plan_id}"\nname = "crr"\n')
+    config.write_text(f'[parameters]\npart_id = "{part_id}"\nplan_id = "{plan_id}"\n'
+                      f'coverage_id = "{coverage_id}"\nname = "crr"\n')
     base = _st_command() + [
         "--config-file", str(config), "--no-color", "run", f"{server.url}/openapi.json",
         "--checks", CHECKS, "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
@@ -66,12 +71,12 @@ def test_openapi_conformance(server: ServerProcess, tmp_path: Path) -> None:
     # the deletes last, so that they do not remove the pinned part and plan before the
     # other operations' success responses are checked
     for selection, count in (
-            (["--exclude-method", "DELETE", "--phases", "examples,coverage,fuzzing,stateful"], 21),
-            (["--include-method", "DELETE", "--phases", "examples,coverage,fuzzing"], 2)):
+            (["--exclude-method", "DELETE", "--phases", "examples,coverage,fuzzing,stateful"], 29),
+            (["--include-method", "DELETE", "--phases", "examples,coverage,fuzzing"], 3)):
         run = subprocess.run(base + selection, capture_output=True, text=True, timeout=300,
                              cwd=tmp_path)
         out = run.stdout + run.stderr
         assert run.returncode == 0, out[-15000:]
-        assert f"Operations:       {count} selected / 23 total" in out, out[-3000:]
+        assert f"Operations:       {count} selected / 32 total" in out, out[-3000:]
     # the server stayed healthy throughout
     assert httpx.get(f"{server.url}/readyz", timeout=10).status_code == 200
