@@ -69,6 +69,31 @@ def _status(plan_id: str, status: str, fraction: float, stage: str, error: dict 
             "links": {k: "/x" for k in ("self", "part", "cancel", "result", "regions_glb")}}
 
 
+def test_coverages_are_owned_like_plans(server: ServerProcess) -> None:
+    """A coverage (issue 17) is another key's 404 everywhere, and its listing is per key."""
+    part, target, _ = planner.scenes.figure9()
+    stl = bytes(part.mesh.export(file_type="stl"))
+    wall = [[100, 40, 20], [100, 60, 20], [100, 60, 40], [100, 40, 40]]
+    with Client(server.url, api_key=ALPHA) as alpha, Client(server.url, api_key=BETA) as beta:
+        mine = alpha.upload_part(stl, filename="f9.stl", units="mm")
+        cov = alpha.submit_coverage(mine.id, [int(target.face_id), wall])
+        assert alpha.wait_coverage(cov.id, timeout=120).status.value == "succeeded"
+        assert [c.id for c in alpha.coverages()] == [cov.id]
+        for call in (lambda: beta.get_coverage(cov.id), lambda: beta.coverage_result(cov.id),
+                     lambda: beta.coverage_glb(cov.id), lambda: beta.cancel_coverage(cov.id),
+                     lambda: beta.coverage_robot_program(cov.id),
+                     lambda: beta.delete_coverage(cov.id)):
+            with pytest.raises(ApiError) as e:
+                call()
+            assert e.value.status == 404
+        assert list(beta.coverages()) == []
+        with pytest.raises(ApiError) as e:
+            beta.submit_coverage(mine.id, [int(target.face_id), wall])
+        assert e.value.status == 422 and e.value.kind == "unknown_part"
+        assert httpx.get(f"{server.url}/v1/coverages/{cov.id}/events", timeout=30,
+                         headers={"Authorization": f"Bearer {BETA}"}).status_code == 404
+
+
 def test_client_with_mock_transport() -> None:
     polls = iter([("queued", 0.0, "queued"), ("running", 0.3, "convex regions"),
                   ("running", 0.3, "convex regions"), ("running", 0.8, "union"),
