@@ -1,7 +1,9 @@
 """The web viewer (issue 15): ``/viewer/`` serves a page that uploads a part, picks the
 target face on it, edits the workspace, submits a plan and follows it over the event stream
 (``GET /v1/plans/{id}/events``), and shows the regions, viewpoints, images and robot
-reachability of the result; ``/viewer/plans/{id}`` opens a plan directly.
+reachability of the result; ``/viewer/plans/{id}`` opens a plan directly, and
+``/viewer/coverages/{id}`` a coverage (issue 17: its views coloured and labelled by the
+targets they see, and the robot tour).
 
 The page is static files shipped in the package (``service/static/viewer/``: HTML, ES
 modules, CSS) and three.js vendored from its npm package by ``tools/vendor_viewer_assets.py``
@@ -27,7 +29,7 @@ ASSETS_URL = "/viewer/static"
 ROOT_PLACEHOLDER = "__VISPLAN_ROOT__"
 
 #: Files the page cannot work without (relative to :data:`VIEWER_DIR`).
-REQUIRED = ["index.html", "viewer.css", "main.js", "api.js", "scene.js",
+REQUIRED = ["index.html", "viewer.css", "main.js", "api.js", "scene.js", "coverage.js",
             "vendor/three/build/three.module.js", "vendor/three/build/three.core.js",
             "vendor/three/examples/jsm/loaders/GLTFLoader.js",
             "vendor/three/examples/jsm/controls/OrbitControls.js",
@@ -66,6 +68,11 @@ def install_viewer(app: FastAPI) -> None:
     @app.get(VIEWER_URL + "/", include_in_schema=False)
     def viewer_page(request: Request) -> HTMLResponse:
         """The viewer: upload a part, pick the target, plan, look at the result."""
+        return page(request)
+
+    @app.get(VIEWER_URL + "/coverages/{coverage_id}", include_in_schema=False)
+    def viewer_coverage(coverage_id: str, request: Request) -> HTMLResponse:
+        """The viewer opening coverage ``coverage_id`` (issue 17; ``coverage.js``)."""
         return page(request)
 
     @app.get(VIEWER_URL + "/plans/{plan_id}", include_in_schema=False)

@@ -521,8 +521,12 @@ async function start() {
     }
     if (api.key) $("#key-forget-row").hidden = false;
     const m = location.pathname.match(/\/viewer\/plans\/([^/]+)$/);
+    const c = location.pathname.match(/\/viewer\/coverages\/([^/]+)$/);  // issue 17
     if (m) await openPlan(decodeURIComponent(m[1]));
-    else setStatus("Drop a mesh file (or choose one) to start.");
+    else if (c) {
+      const { openCoverage } = await import("./coverage.js");
+      await openCoverage({ api, view, showPart, setStatus }, decodeURIComponent(c[1]));
+    } else setStatus("Drop a mesh file (or choose one) to start.");
   });
 }
 
