@@ -40,8 +40,10 @@ function label(text, colour, height) {
   ctx.fillStyle = "#222222";
   ctx.textBaseline = "middle";
   ctx.fillText(text, 36, canvas.height / 2);
+  const texture = new THREE.CanvasTexture(canvas);
+  texture.colorSpace = THREE.SRGBColorSpace;  // the canvas is sRGB, as the swatches are
   const sprite = new THREE.Sprite(new THREE.SpriteMaterial({
-    map: new THREE.CanvasTexture(canvas), depthTest: false, transparent: true }));
+    map: texture, depthTest: false, transparent: true }));
   sprite.scale.set(height * canvas.width / canvas.height, height, 1);
   sprite.renderOrder = 10;
   return sprite;
