@@ -351,3 +351,62 @@ def test_python_clients(server: ServerProcess, scene: dict[str, Any], part_id: s
             assert st.id in [x.id async for x in ac.coverages()]
 
     asyncio.run(go())
+
+
+# ------------------------------------------------------------------ without a server
+def test_documented_examples_are_valid() -> None:
+    """Every example the OpenAPI document shows for the coverage models validates."""
+    from service import models
+    from service.api.routes.coverages import COVERAGE_EXAMPLES
+
+    for cls in (models.CoverageRequest, models.CoverageStatus, models.CoveragePage,
+                models.CoverageResult, models.RobotProgram):
+        examples = cls.model_json_schema().get("examples", [])
+        assert examples, cls.__name__
+        for ex in examples:
+            cls.model_validate(ex)
+    for ex in COVERAGE_EXAMPLES.values():
+        models.CoverageRequest.model_validate(ex["value"])
+
+
+def test_job_runner_runs_coverages_in_process(tmp_path: Any, scene: dict[str, Any]) -> None:
+    """JobRunner.run, which every executor calls, runs a coverage by its stored kind (the
+    local workers and any other executor alike), fails a kind it does not know, and the
+    store lists each kind apart."""
+    from service.config import Settings
+    from service.store import (COVERAGE, FAILED, PLAN, SUCCEEDED, NewJob, PartRecord,
+                               SqlJobStore, new_job_id)
+    from service.worker import JobRunner
+
+    settings = Settings(data_dir=tmp_path).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    runner = JobRunner(settings, store)
+    runner.artifacts.put("prt_f9", "source", scene["stl"], "model/stl")
+    store.add_part(PartRecord(id="prt_f9", owner="", sha256="x", filename="f.stl", format="stl",
+                              units="mm", size_bytes=len(scene["stl"]), triangle_count=1,
+                              vertex_count=1, face_count=1, bounds=[[0, 0, 0], [1, 1, 1]],
+                              watertight=True, created_at=time.time()))
+    request = {**_body(scene, "prt_f9"), "kind": COVERAGE}
+    cov, _ = store.create_job(NewJob(owner="", part_id="prt_f9", request=request,
+                                     request_hash="c", id=new_job_id(COVERAGE)))
+    odd, _ = store.create_job(NewJob(owner="", part_id="prt_f9", request_hash="o",
+                                     request={**request, "kind": "survey"}, id="job_odd"))
+    plan, _ = store.create_job(NewJob(owner="", part_id="prt_f9", request_hash="p",
+                                      request={"part_id": "prt_f9", "target": {"face_id": 0}}))
+    assert cov.id.startswith("cov_") and plan.id.startswith("pln_") and cov.kind == COVERAGE
+    assert [j.id for j in store.list_jobs("", kind=COVERAGE)] == [cov.id]
+    assert [j.id for j in store.list_jobs("", kind=PLAN)] == [plan.id, odd.id]
+    assert len(store.list_jobs("")) == 3
+    assert store.claim_next("test", None).id == cov.id  # type: ignore[union-attr]
+    assert runner.run(cov.id, 1) == SUCCEEDED
+    doc = json.loads(runner.artifacts.read(cov.id, "result.json") or b"{}")
+    assert doc["coverage_id"] == cov.id and [v["id"] for v in doc["views"]] == ["view_0", "view_1"]
+    assert (runner.artifacts.read(cov.id, "coverage.glb") or b"")[:4] == b"glTF"
+    done = store.get_job(cov.id)
+    assert done is not None and done.fraction == 1.0 and "set_cover" in done.stats["planner"]
+    assert store.claim_next("test", None).id == odd.id  # type: ignore[union-attr]
+    assert runner.run(odd.id, 1) == FAILED
+    failed = store.get_job(odd.id)
+    assert failed is not None and failed.error_kind == "unknown_job_kind"
+    store.dispose()
