@@ -31,6 +31,8 @@ from service.testing import ServerProcess, gltf_validator_report
 #: every job waits this long (VISPLAN_DEBUG_JOB_DELAY) before planning, so that a running
 #: coverage can be canceled; the coverages themselves take a fraction of a second
 DELAY = 1.5
+#: live jobs (queued or running) per key: plans and coverages count together
+QUOTA = 2
 #: outer walls of the Figure-9 enclosure, facing +x, -x and -y (10 x 20 mm patches)
 WALL_PLUS_X = [[100, 40, 20], [100, 60, 20], [100, 60, 40], [100, 40, 40]]
 WALL_MINUS_X = [[0, 60, 20], [0, 40, 20], [0, 40, 40], [0, 60, 40]]
@@ -40,7 +42,8 @@ WALL_MINUS_Y = [[40, 0, 20], [60, 0, 20], [60, 0, 40], [40, 0, 40]]
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     data = tmp_path_factory.mktemp("svc-coverage") / "data"
-    with ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": str(DELAY)}) as srv:
+    with ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": str(DELAY),
+                                             "VISPLAN_QUOTA_LIVE_JOBS": str(QUOTA)}) as srv:
         yield srv
 
 
@@ -291,6 +294,12 @@ def test_cancel_running_and_queued(http: httpx.Client, scene: dict[str, Any], pa
         time.sleep(0.05)
     # one worker: the second waits in the queue while the first is in its debug delay
     assert http.get(f"/v1/coverages/{second}").json()["status"] == "queued"
+    # at the live-jobs quota, a third job of either kind is refused
+    third = assert_problem(http.post("/v1/coverages", json=_body(scene, part_id, seed=13)), 429)
+    assert third["kind"] == "quota_exceeded" and third["quota"] == "live_jobs"
+    plan = assert_problem(http.post("/v1/plans", json={
+        "part_id": part_id, "target": scene["specs"][0]}), 429)
+    assert plan["kind"] == "quota_exceeded"
     for cid in (second, first):
         r = http.post(f"/v1/coverages/{cid}/cancel")
         assert r.status_code == 202 and r.json()["status"] == "canceled", r.text
