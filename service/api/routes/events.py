@@ -1,5 +1,5 @@
 """``GET /v1/plans/{plan_id}/events``: a plan's progress as server-sent events (issue 15; the
-stream itself is :mod:`service.events`)."""
+stream itself is :mod:`service.events`); :func:`job_events` serves a coverage's too."""
 
 from typing import Annotated, Any, Optional
 
