@@ -90,16 +90,27 @@ class StoreProgress:
 
 
 class JobRunner:
-    """Runs jobs inside one worker process (also usable in-process, for tests)."""
+    """Runs jobs inside one worker process (also usable in-process, for tests).
 
-    def __init__(self, settings: Settings, store: JobStore | None = None) -> None:
+    ``union_executor`` (a ``concurrent.futures.Executor``) takes the union cells of plans
+    with at least ``settings.fan_out_regions`` regions (``planner.plan_visibility``); the
+    Celery worker passes one that spreads them over the cluster (:mod:`service.distributed`).
+    An exception of a type in ``timeouts`` fails the job as ``timeout`` (Celery's soft time
+    limit)."""
+
+    def __init__(self, settings: Settings, store: JobStore | None = None, *,
+                 union_executor: Any = None,
+                 timeouts: tuple[type[BaseException], ...] = ()) -> None:
         from service.artifacts import ArtifactStore
         from service import planning
 
         self.settings = settings
         self.store = store or SqlJobStore(settings.database_url, settings.database_schema,
                                           pool_size=1)
-        self.artifacts = ArtifactStore(settings.data_dir, self.store)
+        self.artifacts = ArtifactStore(settings.data_dir, self.store,
+                                       in_database=settings.artifact_store == "database")
+        self.union_executor = union_executor
+        self.timeouts = timeouts
         self.planning = planning
         self.parts = planning.PartCache(self._load_part, size=4)
 
@@ -125,10 +136,18 @@ class JobRunner:
         t0 = time.perf_counter()
         try:
             progress.report(0.01, "loading part", force=True)
-            stats = self._execute(job.id, job.request, progress)
+            stats = self._execute(job.id, job.request, progress, job.started_at)
         except VisplanError as e:
             kind = getattr(e, "kind", "invalid")
             self.store.finish(job_id, attempt, FAILED, error_kind=str(kind), error=str(e))
+            return FAILED
+        except self.timeouts:
+            limit = self.settings.job_timeout
+            self.store.finish(
+                job_id, attempt, FAILED, error_kind="timeout",
+                error=f"The job ran longer than the time limit of {limit:g} s and was "
+                      f"stopped. Use a smaller workspace, a prune_depth, or ask the "
+                      f"operator to raise VISPLAN_JOB_TIMEOUT.")
             return FAILED
         except Exception as e:
             traceback.print_exc(file=sys.stderr)
@@ -143,18 +162,20 @@ class JobRunner:
             return after.status if after is not None else "missing"
         return SUCCEEDED
 
-    def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress) -> dict[str, Any]:
+    def _execute(self, job_id: str, request: dict[str, Any], progress: StoreProgress,
+                 started_at: float | None = None) -> dict[str, Any]:
         """Run the job's request, by its kind (``service.store.job_kind``): write its
-        artifacts, return its stats."""
+        artifacts, return its stats. ``started_at``: the attempt's start (s since the epoch),
+        from which the job's time limit counts."""
         kind = job_kind(request)
         if kind == COVERAGE:
-            return self._execute_coverage(job_id, request, progress)
+            return self._execute_coverage(job_id, request, progress, started_at)
         if kind != PLAN:
             from planner.errors import VisplanError
 
             raise VisplanError(f"this worker does not know jobs of kind {kind!r}",
                                kind="unknown_job_kind")
-        return self._execute_plan(job_id, request, progress)
+        return self._execute_plan(job_id, request, progress, started_at)
 
     def _debug_delay(self, progress: StoreProgress) -> None:
         """Fault injection (``VISPLAN_DEBUG_JOB_DELAY``): a job slow enough to be killed or
@@ -166,11 +187,16 @@ class JobRunner:
                 progress.report(0.05 * (1 - left / delay), "debug delay")
                 time.sleep(min(0.1, left))
 
-    def _execute_coverage(self, job_id: str, request: dict[str, Any],
-                          progress: StoreProgress) -> dict[str, Any]:
+    @staticmethod
+    def _started(started_at: float | None) -> float:
+        """The attempt's start on the monotonic clock (now when not given)."""
+        return time.monotonic() - max(0.0, time.time() - (started_at or time.time()))
+
+    def _execute_coverage(self, job_id: str, request: dict[str, Any], progress: StoreProgress,
+                          started_at: float | None = None) -> dict[str, Any]:
         """A coverage job (issue 17): ``planning.compute_coverage``, then result.json and
         coverage.glb."""
-        started = time.monotonic()
+        started = self._started(started_at)
         pl = self.planning
         part = self.parts.get(request["part_id"])
         occluders = tuple(self.parts.get(pid) for pid in request.get("occluder_part_ids") or ())
@@ -188,12 +214,14 @@ class JobRunner:
         return {"planner": {str(k): float(v) for k, v in raw.items()
                             if isinstance(v, (int, float)) and not isinstance(v, bool)}}
 
-    def _execute_plan(self, job_id: str, request: dict[str, Any],
-                      progress: StoreProgress) -> dict[str, Any]:
+    def _execute_plan(self, job_id: str, request: dict[str, Any], progress: StoreProgress,
+                      started_at: float | None = None) -> dict[str, Any]:
         """A plan job: the viewing region (and viewpoints), then result.json and regions.glb."""
         import planner
 
-        started = time.monotonic()
+        # the attempt's start, not this call's: a fanned-out plan's merge step runs its
+        # planner again, within the same time limit
+        started = self._started(started_at)
         pl = self.planning
         part = self.parts.get(request["part_id"])
         progress.report(0.03, "building target", force=True)
@@ -205,9 +233,14 @@ class JobRunner:
         # the planner stops with a too_complex error at the job's time limit (a little
         # before the supervisor would kill the worker), so the job fails with the reason
         left = 0.95 * self.settings.job_timeout - (time.monotonic() - started)
+        fan_out: dict[str, Any] = {}
+        if self.union_executor is not None and self.settings.fan_out_regions > 0:
+            fan_out = dict(union_executor=self.union_executor,
+                           fan_out_regions=self.settings.fan_out_regions)
         plan = planner.plan_visibility(part, target, workspace=workspace, occluders=occluders,
                                        prune_depth=request.get("prune_depth"), progress=progress,
-                                       budget=planner.Budget(seconds=max(left, 1e-3)))
+                                       budget=planner.Budget(seconds=max(left, 1e-3)),
+                                       **fan_out)
         progress.report(0.96, "writing results", force=True)
         result = pl.plan_result(job_id, request["part_id"], part, plan)
         viewpoints = None
