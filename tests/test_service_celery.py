@@ -302,6 +302,34 @@ def test_twenty_jobs_across_two_servers_each_succeed_once(cluster: Cluster) -> N
     assert not list((cluster.root / "worker0").glob("*.db"))
 
 
+def test_coverage_runs_on_the_celery_workers(cluster: Cluster) -> None:
+    """A coverage (issue 17) is a job of the same table: the Celery workers run it through
+    JobRunner.run unchanged, and either server answers its result, GLB and tour program."""
+    a, b = cluster.http
+    pid, body = upload_figure9(a)
+    wall = [[100, 40, 20], [100, 60, 20], [100, 60, 40], [100, 40, 40]]
+    r = a.post("/v1/coverages", json={"part_id": pid, "workspace": body["workspace"],
+                                      "targets": [body["target"], {"polygon": wall}]})
+    assert r.status_code == 202, r.text
+    cid = r.json()["id"]
+    deadline = time.monotonic() + 120
+    while (st := b.get(f"/v1/coverages/{cid}").json())["status"] not in FINAL:
+        assert time.monotonic() < deadline, st
+        time.sleep(0.2)
+    assert st["status"] == "succeeded", (st, cluster.log())
+    row = cluster.rows()[cid]
+    assert row.attempts == 1 and row.lost_attempts == 0 and row.worker
+    results = [h.get(f"/v1/coverages/{cid}/result").json() for h in cluster.http]
+    assert results[0] == results[1] and results[0]["status"] == "optimal"
+    assert {j for v in results[0]["views"] for j in v["targets"]} == {0, 1}
+    glbs = [h.get(f"/v1/coverages/{cid}/coverage.glb").content for h in cluster.http]
+    assert glbs[0] == glbs[1] and glbs[0][:4] == b"glTF"
+    prog = b.get(f"/v1/coverages/{cid}/robot-program", params={"planning_scene": "false"})
+    assert prog.status_code == 200, prog.text
+    assert sorted(prog.json()["tour"]["order"]) == sorted(
+        v["id"] for v in prog.json()["views"] if v["reachable"])
+
+
 def test_fanned_out_plan_matches_the_local_plan_and_the_oracle(cluster: Cluster) -> None:
     mesh = planner.scenes.perforated_plate(6)
     part = planner.load_part(mesh)
