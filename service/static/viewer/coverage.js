@@ -57,11 +57,6 @@ function buildScene(gltf, result, tourOrder) {
   const nodes = [];
   gltf.scene.traverse((o) => { if (o !== gltf.scene && o.parent === gltf.scene) nodes.push(o); });
   const views = result.views;
-  const seenBy = new Map();  // target -> first view (in tour order) that sees it
-  for (const id of tourOrder) {
-    const v = views.find((w) => w.id === id);
-    for (const t of v ? v.targets : []) if (!seenBy.has(t)) seenBy.set(t, v);
-  }
   const viewColour = (v) => targetColour(v.targets.length ? Math.min(...v.targets) : 0);
   const box = new THREE.Box3();
   for (const n of nodes) if (n.name !== "part") box.expandByObject(n);
@@ -133,11 +128,11 @@ function buildScene(gltf, result, tourOrder) {
     line.renderOrder = 9;
     group.add(line);
   }
-  return { group, frusta, seenBy };
+  return group;
 }
 
 // The panel section (made here, so index.html stays as the plan page has it).
-function panel(result, tour, robotError, frusta, view) {
+function panel(result, tour, robotError, view) {
   let section = document.querySelector("#coverage-section");
   if (!section) {
     section = document.createElement("section");
@@ -285,10 +280,9 @@ export async function openCoverage(ctx, id) {
   }
   const old = view.scene.getObjectByName("coverage");
   if (old) view.scene.remove(old);
-  const { group, frusta } = buildScene(await parseGlb(glb), result,
-    state.tour ? state.tour.order : []);
+  const group = buildScene(await parseGlb(glb), result, state.tour ? state.tour.order : []);
   view.scene.add(group);
-  panel(result, state.tour, state.robotError, frusta, view);
+  panel(result, state.tour, state.robotError, view);
   frameAll(view, group);
   setStatus(`Coverage ${id} succeeded: ${result.views.length} view(s), set cover ${result.status}` +
     (result.unseen.length ? `, ${result.unseen.length} target(s) unseen.` : "."));
