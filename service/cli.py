@@ -305,43 +305,32 @@ def _cmd_example(args: argparse.Namespace) -> int:
 
 def _cover_tour(cov: Any, args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
     """The robot tour of a coverage's views: each view solved for the robot (free roll), the
-    reachable ones ordered for the least travel time, and their program."""
-    import numpy as np
+    reachable ones ordered for the least travel time, and their program, by the service's
+    robot program (``service.robotics.robot_program`` with ``tour``, as
+    ``GET /v1/coverages/{id}/robot-program`` without the collision checks). Returns the
+    summary (``order`` as indices into the views) and the program (None when no view is
+    reachable)."""
+    from service.robotics import robot_program
 
-    from planner.units import metres_per_unit
-    from robot_adapter import Kinematics, Unreachable, ViewTarget, load_robot
-    from robot_adapter.calibration import DEFAULT_CAMERA2GRIPPER
-    from robot_adapter.tour import tour_program
-    from robot_adapter.transforms import scale_translation
-    from service.robotics import defaults
-
-    robot = load_robot(args.robot)
-    kin = Kinematics(robot)
-    o2w = np.asarray(defaults()["object2world"], dtype=np.float64)
-    c2g = np.asarray(DEFAULT_CAMERA2GRIPPER, dtype=np.float64)
-    scale, how = metres_per_unit(cov.part.units)
-    reach, unreachable, names = [], [], []
-    seed = robot.home.copy()
-    for k, v in enumerate(cov.views):
-        try:
-            sol = kin.solve_view(scale_translation(np.asarray(v.camera2object), scale), o2w, c2g, seed=seed)
-        except Unreachable as exc:
-            unreachable.append({"view": k, "message": str(exc), "joint": exc.joint})
-            continue
-        reach.append(ViewTarget(f"view_{k}", sol.joints))
-        names.append(k)
-        seed = sol.joints
-    out: dict[str, Any] = {"robot": robot.name, "object2world": o2w.tolist(), "camera2gripper": c2g.tolist(),
-                 "metres_per_part_unit": scale, "units_source": how, "unreachable": unreachable}
-    if not reach:
+    views = [{"id": f"view_{k}", "kind": "coverage", "component": None,
+              "camera2object": v.camera2object} for k, v in enumerate(cov.views)]
+    prog = robot_program(args.robot, views, cov.part.units, None, None,
+                         approach_distance=args.approach_distance, dwell=args.dwell, tour=True)
+    index = {v["id"]: k for k, v in enumerate(views)}
+    unreachable = [{"view": index[v["id"]], "message": v["error"]["message"],
+                    "joint": v["error"]["joint"]} for v in prog["views"] if not v["reachable"]]
+    out: dict[str, Any] = {k: prog[k] for k in ("robot", "object2world", "camera2gripper",
+                                                "metres_per_part_unit", "units_source")}
+    out["unreachable"] = unreachable
+    if len(unreachable) == len(views):
         out.update(order=[], travel_time_s=0.0, given_order_travel_time_s=0.0, method=None,
                    program_duration_s=0.0)
         return out, None
-    tour = tour_program(kin, robot.home, reach, c2g, approach_distance=args.approach_distance,
-                        dwell=args.dwell)
-    out.update(tour.to_dict())
-    out["order"] = [names[i] for i in tour.order]  # indices into "views"
-    return out, tour.program
+    tour = prog["tour"]
+    out.update(order=[index[i] for i in tour["order"]], travel_time_s=tour["travel_time_s"],
+               given_order_travel_time_s=tour["given_order_travel_time_s"],
+               method=tour["method"], program_duration_s=prog["duration"])
+    return out, prog
 
 
 def _cmd_cover(args: argparse.Namespace) -> int:
@@ -377,7 +366,7 @@ def _cmd_cover(args: argparse.Namespace) -> int:
     if args.json:
         exchange.write_bytes_atomic(args.json, json.dumps(summary, indent=2).encode())
     if args.program and program is not None:
-        exchange.write_bytes_atomic(args.program, json.dumps(program.to_dict(), indent=2).encode())
+        exchange.write_bytes_atomic(args.program, json.dumps(program, indent=2).encode())
     print(f"{len(cov.views)} view(s) see {sum(1 for i in range(len(cov.targets)) if not any(u.target == i for u in cov.unseen))}"
           f" of {len(cov.targets)} targets; set cover {cov.status}; {cov.stats['candidates']} candidates, "
           f"{cov.stats['cells']} cells; {cov.stats['timings_s']['total']:.2f} s")
