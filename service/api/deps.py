@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Callable, Optional
 
 from fastapi import Depends, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service import parsing
@@ -155,9 +156,20 @@ def owned_coverage(coverage_id: str, owner: Owner, store: StoreDep) -> JobRecord
     return owned_job(coverage_id, owner, store, COVERAGE)
 
 
+async def _owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
+    # async, with the store read in the threadpool: a sync dependency and a sync endpoint
+    # would cost a status poll (the API's most frequent call) two threadpool round trips
+    return await run_in_threadpool(owned_plan, plan_id, owner, store)
+
+
+async def _owned_coverage(coverage_id: str, owner: Owner, store: StoreDep) -> JobRecord:
+    # as _owned_plan: a coverage's status poll is as frequent
+    return await run_in_threadpool(owned_coverage, coverage_id, owner, store)
+
+
 OwnedPart = Annotated[PartRecord, Depends(owned_part)]
-OwnedPlan = Annotated[JobRecord, Depends(owned_plan)]
-OwnedCoverage = Annotated[JobRecord, Depends(owned_coverage)]
+OwnedPlan = Annotated[JobRecord, Depends(_owned_plan)]
+OwnedCoverage = Annotated[JobRecord, Depends(_owned_coverage)]
 
 
 def finished_job(job: JobRecord) -> JobRecord:
@@ -184,8 +196,16 @@ def finished_coverage(job: OwnedCoverage) -> JobRecord:
     return finished_job(job)
 
 
-FinishedPlan = Annotated[JobRecord, Depends(finished_plan)]
-FinishedCoverage = Annotated[JobRecord, Depends(finished_coverage)]
+async def _finished_plan(job: OwnedPlan) -> JobRecord:
+    return finished_plan(job)  # no I/O: async, so no threadpool round trip
+
+
+async def _finished_coverage(job: OwnedCoverage) -> JobRecord:
+    return finished_coverage(job)  # no I/O: async, so no threadpool round trip
+
+
+FinishedPlan = Annotated[JobRecord, Depends(_finished_plan)]
+FinishedCoverage = Annotated[JobRecord, Depends(_finished_coverage)]
 
 
 class PartFiles:

@@ -101,11 +101,12 @@ def list_coverages(owner: Owner,
 
 @router.get("/coverages/{coverage_id}", response_model=CoverageStatus, tags=["coverages"],
             summary="Status of a coverage", responses=problem_responses(404))
-def get_coverage(job: OwnedCoverage, response: Response) -> CoverageStatus:
+async def get_coverage(job: OwnedCoverage) -> Response:
     """State, progress (fraction and stage), timings, error and links."""
-    if not job.final:
-        response.headers["Retry-After"] = "1"
-    return coverage_status(job)
+    # as a plan's status (the most frequent call): async and serialised once here
+    headers = {} if job.final else {"Retry-After": "1"}
+    return Response(coverage_status(job).model_dump_json(), media_type="application/json",
+                    headers=headers)
 
 
 @router.get("/coverages/{coverage_id}/events", tags=["coverages"],
