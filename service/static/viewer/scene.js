@@ -19,7 +19,51 @@ export const COLOURS = {
   workspace: 0x009e73,    // bluish green
 };
 
+// The camera path of a viewpoint in the robot program: told apart by line style and
+// arrowheads first, colour second (dash lengths are fractions of the part's size).
+export const PATH_STYLES = {
+  transit: { colour: 0x666666, dash: 0.006, gap: 0.006 },            // dotted grey
+  approach: { colour: 0xd55e00, arrow: true },                       // solid vermillion, arrow in
+  view: { colour: 0xd55e00, dash: 0.03, gap: 0.012, ball: true },     // long dashes, camera ball
+  retreat: { colour: 0x000000, dash: 0.012, gap: 0.008, arrow: true }, // dashed black, arrow out
+};
+
 const FACE_ATTRIBUTE = "_face_id";  // GLTFLoader lower-cases the GLB's _FACE_ID
+
+// A polyline drawn thick: cylinders along it, only where a dash pattern (lengths in scene
+// units, none: solid) is on; WebGL draws THREE.Line one pixel wide, too thin to see.
+function tubeAlong(points, radius, colour, dash, gap) {
+  const group = new THREE.Group();
+  const geom = new THREE.CylinderGeometry(radius, radius, 1, 10, 1);
+  const mat = new THREE.MeshBasicMaterial({ color: colour });
+  const up = new THREE.Vector3(0, 1, 0);
+  let phase = 0;
+  for (let i = 0; i + 1 < points.length; i++) {
+    const a = points[i];
+    const len = a.distanceTo(points[i + 1]);
+    if (!(len > 0)) continue;
+    const dir = points[i + 1].clone().sub(a).divideScalar(len);
+    for (let s = 0; s < len;) {
+      let on = true, left = len - s;
+      if (dash) {
+        const p = phase % (dash + gap);
+        on = p < dash;
+        left = on ? dash - p : dash + gap - p;
+      }
+      const step = Math.max(Math.min(left, len - s), 1e-9);
+      if (on) {
+        const piece = new THREE.Mesh(geom, mat);
+        piece.scale.set(1, step, 1);
+        piece.quaternion.setFromUnitVectors(up, dir);
+        piece.position.copy(a).addScaledVector(dir, s + step / 2);
+        group.add(piece);
+      }
+      s += step;
+      phase += step;
+    }
+  }
+  return group;
+}
 
 function parseGlb(buffer) {
   return new Promise((resolve, reject) => {
@@ -43,12 +87,24 @@ export class SceneView {
     this.renderer.setClearColor(0xf4f4f2);
     container.appendChild(this.renderer.domElement);
     this.renderer.domElement.setAttribute("aria-label",
-      "3-D view of the part; drag to orbit, wheel to zoom, click a face to make it the target");
+      "3-D view of the part; drag to orbit, wheel to zoom, click a face to make it the target; " +
+      "with the keyboard: arrows pan, Shift+arrows orbit, + and - zoom");
+    this.renderer.domElement.tabIndex = 0;  // focusable: the keys below work on it
     this.scene = new THREE.Scene();
     this.camera = new THREE.PerspectiveCamera(40, 1, 0.0001, 100);
     this.camera.position.set(0.3, 0.3, 0.3);
     this.controls = new OrbitControls(this.camera, this.renderer.domElement);
     this.controls.addEventListener("change", () => this.render());
+    this.controls.listenToKeyEvents(this.renderer.domElement);
+    this.renderer.domElement.addEventListener("keydown", (ev) => {
+      const f = { "+": 0.8, "=": 0.8, "-": 1.25, "_": 1.25 }[ev.key];
+      if (!f) return;
+      ev.preventDefault();
+      const t = this.controls.target;
+      this.camera.position.sub(t).multiplyScalar(f).add(t);
+      this.controls.update();
+      this.render();
+    });
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x808080, 2.0));
     const sun = new THREE.DirectionalLight(0xffffff, 1.5);
     sun.position.set(1, 2, 1.5);
@@ -65,6 +121,8 @@ export class SceneView {
     this.scene.add(this.occluderParts);
     this.viewpoints = new Map(); // id -> Object3D
     this.selectedViewpoint = null;
+    this.cameraPath = null;    // THREE.Group "camera-path" of the selected viewpoint
+    this.pathShown = true;
     this.renderPending = false;
     new ResizeObserver(() => this.resize()).observe(container);
     this.resize();
@@ -187,8 +245,7 @@ export class SceneView {
     return box;
   }
 
-  frame(direction = new THREE.Vector3(1, 0.9, 1.3)) {
-    const box = this.frameBox();
+  frame(direction = new THREE.Vector3(1, 0.9, 1.3), box = this.frameBox()) {
     if (box.isEmpty()) return;
     const centre = box.getCenter(new THREE.Vector3());
     const radius = box.getSize(new THREE.Vector3()).length() / 2;
@@ -358,7 +415,96 @@ export class SceneView {
     });
   }
 
+  // The robot's camera path for one viewpoint: segments [{kind, points}] with points in
+  // the part's frame and units, kind one of PATH_STYLES; null or [] removes it. Each segment
+  // is a line "camera-path-<kind>" (with its arrowhead or ball as children).
+  setCameraPath(segments) {
+    if (this.cameraPath) { this.scene.remove(this.cameraPath); disposeTree(this.cameraPath); }
+    this.cameraPath = null;
+    if (!segments || !segments.length) { this.render(); return; }
+    const group = new THREE.Group();
+    group.name = "camera-path";
+    // sizes from the part and its viewpoints (a far start of the program would thicken all)
+    const size = this.frameBox().getSize(new THREE.Vector3()).length() || 1;
+    for (const seg of segments) {
+      const style = PATH_STYLES[seg.kind];
+      const pts = seg.points.map((p) => new THREE.Vector3(...p).applyMatrix4(this.partToGltf));
+      if (!style || pts.length < 2) continue;
+      const mat = style.dash
+        ? new THREE.LineDashedMaterial({ color: style.colour, dashSize: style.dash * size,
+          gapSize: style.gap * size })
+        : new THREE.LineBasicMaterial({ color: style.colour });
+      const line = new THREE.Line(new THREE.BufferGeometry().setFromPoints(pts), mat);
+      if (style.dash) line.computeLineDistances();
+      line.name = `camera-path-${seg.kind}`;
+      line.renderOrder = 6;
+      const tube = tubeAlong(pts, (seg.kind === "retreat" ? 0.004 : 0.0028) * size, style.colour,
+        style.dash && style.dash * size, style.dash && style.gap * size);
+      tube.name = `camera-path-${seg.kind}-tube`;
+      line.add(tube);
+      if (style.arrow) {
+        const end = pts[pts.length - 1];
+        const dir = end.clone().sub(pts[pts.length - 2]).normalize();
+        const cone = new THREE.Mesh(new THREE.ConeGeometry(0.008 * size, 0.03 * size, 16),
+          new THREE.MeshBasicMaterial({ color: style.colour }));
+        cone.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), dir);
+        cone.position.copy(end).addScaledVector(dir, -0.015 * size);  // its tip on the end
+        cone.name = `camera-path-${seg.kind}-arrow`;
+        line.add(cone);
+      }
+      if (style.ball) {
+        const ball = new THREE.Mesh(new THREE.SphereGeometry(0.008 * size, 16, 12),
+          new THREE.MeshBasicMaterial({ color: style.colour }));
+        ball.position.copy(pts[0]);
+        ball.name = `camera-path-${seg.kind}-camera`;
+        line.add(ball);
+      }
+      group.add(line);
+    }
+    group.visible = this.pathShown;
+    this.cameraPath = group;
+    this.scene.add(group);
+    this.render();
+  }
+
+  // Frame the part and the whole camera path, looking from where the camera is now.
+  framePath() {
+    if (!this.cameraPath) return;
+    const box = this.partBox().union(new THREE.Box3().setFromObject(this.cameraPath));
+    this.frame(this.camera.position.clone().sub(this.controls.target), box);
+  }
+
+  // The drawn camera path read back from the scene: kind -> points in the part's frame.
+  cameraPathPoints() {
+    if (!this.cameraPath) return null;
+    const toPart = this.partToGltf.clone().invert();
+    const out = {};
+    for (const line of this.cameraPath.children) {
+      const pos = line.geometry.getAttribute("position");
+      const pts = [];
+      for (let i = 0; i < pos.count; i++) {
+        pts.push(new THREE.Vector3().fromBufferAttribute(pos, i).applyMatrix4(toPart).toArray());
+      }
+      out[line.name.replace("camera-path-", "")] = pts;
+    }
+    return out;
+  }
+
+  // How each drawn segment looks: kind -> { dashed, colour (hex), arrow, ball }.
+  cameraPathStyle() {
+    if (!this.cameraPath) return null;
+    const out = {};
+    for (const line of this.cameraPath.children) {
+      out[line.name.replace("camera-path-", "")] = {
+        dashed: !!line.material.isLineDashedMaterial, colour: line.material.color.getHex(),
+        arrow: line.children.some((c) => c.name.endsWith("-arrow")),
+        ball: line.children.some((c) => c.name.endsWith("-camera")) };
+    }
+    return out;
+  }
+
   clearResult() {
+    this.setCameraPath(null);
     if (this.result) { this.scene.remove(this.result); disposeTree(this.result); }
     for (const c of [...this.occluderParts.children]) {
       if (c.name.startsWith("occluder-plan-")) { this.occluderParts.remove(c); disposeTree(c); }
@@ -370,7 +516,9 @@ export class SceneView {
   }
 
   setShown(name, on) {
-    const obj = name === "viewpoints" ? [...this.viewpoints.values()]
+    if (name === "camera-path") this.pathShown = on;
+    const obj = name === "camera-path" ? [this.cameraPath]
+      : name === "viewpoints" ? [...this.viewpoints.values()]
       : name === "workspace" ? [this.workspaceBox]
       : [this.result?.getObjectByName(name)];
     for (const o of obj) if (o) o.visible = on;
