@@ -13,7 +13,7 @@ from the rendered pixels. Screenshots go to ``out/test-artifacts/``.
 
 from __future__ import annotations
 
-from typing import Any, Iterator
+from typing import Any
 
 import httpx
 import numpy as np
@@ -22,7 +22,7 @@ from playwright.sync_api import Page
 
 import planner.scenes
 from service.testing import ServerProcess
-from tests.browser import ARTIFACTS, PageWatch, assert_local_only, watched_page
+from tests.browser import ARTIFACTS, PageWatch, assert_local_only
 from tests.service.helpers import upload, wait_final
 
 pytestmark = pytest.mark.browser
@@ -54,13 +54,6 @@ def coverage(server: ServerProcess) -> dict[str, Any]:
                            params={"planning_scene": "false"}).json()
     assert result["views"] and program["tour"], (result, program)
     return {"id": cid, "result": result, "tour": program["tour"]}
-
-
-@pytest.fixture
-def watched(browser: Any) -> Iterator[tuple[Page, PageWatch]]:
-    page, watch = watched_page(browser, viewport={"width": 1400, "height": 900})
-    yield page, watch
-    page.context.close()
 
 
 def wait_state(page: Page, want: str = "ready") -> None:
