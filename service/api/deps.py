@@ -168,6 +168,8 @@ async def _owned_plan(plan_id: str, owner: Owner, store: StoreDep) -> JobRecord:
 
 async def _owned_coverage(coverage_id: str, owner: Owner, store: StoreDep) -> JobRecord:
     # as _owned_plan: a coverage's status poll is as frequent
+    if getattr(store, "is_sqlite", False):
+        return owned_coverage(coverage_id, owner, store)
     return await run_in_threadpool(owned_coverage, coverage_id, owner, store)
 
 
