@@ -70,15 +70,16 @@ def submit(http: httpx.Client, part_id: str, face_id: int = 0, **fields: Any) ->
     return str(r.json()["id"])
 
 
-def wait_final(http: httpx.Client, plan_id: str, timeout: float = 120) -> dict[str, Any]:
-    """Poll a plan until it is succeeded, failed or canceled; its status. Fails after
-    ``timeout`` seconds."""
+def wait_final(http: httpx.Client, plan_id: str, timeout: float = 120,
+               collection: str = "plans") -> dict[str, Any]:
+    """Poll a plan (or, with ``collection="coverages"``, a coverage) until it is succeeded,
+    failed or canceled; its status. Fails after ``timeout`` seconds."""
     deadline = time.monotonic() + timeout
     while True:
-        st: dict[str, Any] = http.get(f"/v1/plans/{plan_id}").json()
+        st: dict[str, Any] = http.get(f"/v1/{collection}/{plan_id}").json()
         if st["status"] in FINAL:
             return st
-        assert time.monotonic() < deadline, f"plan {plan_id} not final after {timeout} s: {st}"
+        assert time.monotonic() < deadline, f"{plan_id} not final after {timeout} s: {st}"
         time.sleep(0.1)
 
 
