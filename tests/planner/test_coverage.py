@@ -352,3 +352,43 @@ def test_regions_manifold3d_refuses_enter_as_hulls(monkeypatch: pytest.MonkeyPat
     cov = plan_coverage(part, _figure9_targets(part)[:3], ws)
     _check_views(cov)
     assert {j for v in cov.views for j in v.targets} == {0, 1, 2}
+
+
+def _tapered_pockets_block(centres: list[tuple[float, float]]) -> trimesh.Trimesh:
+    """A 1000 x 200 x 100 mm block with a tapered pocket at each centre: a 40 x 40 mm floor
+    60 mm deep (z = 40), opening to 80 x 80 mm at the top. A floor is seen through its
+    opening from a region that widens upward: half-width 20 + H / 3 mm at H mm above the
+    floor (the line from a floor edge past the opposite rim)."""
+    import manifold3d
+
+    block = manifold3d.Manifold.cube((1000.0, 200.0, 100.0))
+    cuts = []
+    for cx, cy in centres:
+        floor = [(cx + sx * 20.0, cy + sy * 20.0, 40.0) for sx in (-1, 1) for sy in (-1, 1)]
+        top = [(cx + sx * 40.0, cy + sy * 40.0, 100.5) for sx in (-1, 1) for sy in (-1, 1)]
+        cuts.append(manifold3d.Manifold.hull_points(np.array(floor + top)))
+    m = (block - manifold3d.Manifold.batch_boolean(cuts, manifold3d.OpType.Add)).to_mesh64()
+    return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64))
+
+
+def test_four_pockets_meeting_pairwise_need_two_views() -> None:
+    """Four pocket floors whose viewing regions meet pairwise only: two pockets 100 mm apart
+    at each end of the block, the pairs 600 mm apart, and the workspace at most 650 mm above
+    the floors, where a region is 2 x (20 + 650 / 3) = 473 mm wide, so the pairs' regions
+    never meet and no point sees three floors. The default camera (21 x 17 degrees, in
+    focus from 418 to 621 mm) sees a pair from about 500 mm. The optimum is two views, one
+    per pair."""
+    centres = [(100.0, 100.0), (200.0, 100.0), (800.0, 100.0), (900.0, 100.0)]
+    part = planner.load_part(_tapered_pockets_block(centres), units="mm", name="four pockets")
+    ids = [_face(part, (0, 0, 1), (cx, cy, 40.0)) for cx, cy in centres]
+    assert len(set(ids)) == 4
+    ws = planner.Workspace([-400.0, -500.0, 100.5], [1400.0, 700.0, 690.0])
+    cov = plan_coverage(part, ids, ws)
+    _check_views(cov)
+    assert cov.status == "optimal" and not cov.unseen
+    # the regions meet pairwise only: no candidate sees more than one pair
+    assert max(len(c.targets) for c in cov.candidates) == 2
+    assert {tuple(sorted(c.targets)) for c in cov.candidates if len(c.targets) == 2} == {(0, 1), (2, 3)}
+    assert len(cov.views) == 2
+    assert sorted(tuple(sorted(v.targets)) for v in cov.views) == [(0, 1), (2, 3)]
+    assert len(cov.views) == _brute_force_minimum([c.targets for c in cov.candidates], set(range(4)))
