@@ -16,6 +16,12 @@ figures are also printed as ratios to the 1-worker ones (the baseline of this ru
 machine with fewer cores than workers + API + PostgreSQL the ratio stays below 2.
 
     python benchmarks/bench_scaleout.py [--small 20] [--large 4] [--plate 10]
+
+Measured (2 cores, otherwise quiet; the API, PostgreSQL and Redis on the same cores): small
+plans 548 -> 785 jobs/min (1 -> 2 workers, 1.43x), large plans 38.1 -> 53.8 jobs/min (1.41x);
+the fanned-out large plan (468 regions) 4.57 s with 1 worker, 4.06 s with 2, against 1.64 s
+in this process: at this size the kd-tree union and the second run of the faces and regions
+stage cost more than the second worker gives back (hence the default threshold of 600).
 """
 
 from __future__ import annotations

@@ -9,7 +9,17 @@
 3. End-to-end time of a small job (the Figure-9 scene: submit, run in a worker, poll until
    succeeded) against the bare ``planner.plan_visibility`` call on the same input.
 
+The load comes from a raw HTTP/1.1 keep-alive client (:class:`RawConnection`): with httpx
+as the client the bare app measured a third of its real throughput, which flattered the
+ratios.
+
     python benchmarks/bench_service.py [--clients 50] [--requests 10] [--workers 2]
+
+Measured (2 cores, otherwise quiet): status 1,118 req/s (p99 60 ms) against 4,416 for the
+bare async app (0.25); submit 262 req/s, p99 365 ms, against 3,173. In-process profiling
+puts 60 % of a status request in FastAPI's solving of its six nested dependencies and 26 %
+in the store read; the submit tail is the workers' own SQLite writes (claim, progress,
+finish) sharing the one writer lock with the API's.
 """
 
 from __future__ import annotations
