@@ -47,7 +47,9 @@ class Settings(BaseSettings):
       any free port).
     - ``log_level`` [VISPLAN_LOG_LEVEL]: server log level (stderr).
     - ``workers`` [VISPLAN_WORKERS]: number of planning worker processes.
-    - ``job_timeout`` [VISPLAN_JOB_TIMEOUT]: per-job time limit in seconds.
+    - ``job_timeout`` [VISPLAN_JOB_TIMEOUT]: per-job time limit in seconds. The planner gets
+      95 % of it as its budget and stops itself with a ``too_complex`` error naming the
+      stage; a job still running :attr:`kill_after` seconds after its start is killed.
     - ``max_attempts`` [VISPLAN_MAX_ATTEMPTS]: how many times a job may lose its worker
       (killed, out of memory, server crash) before it is failed.
     - ``max_upload_bytes`` [VISPLAN_MAX_UPLOAD_BYTES]: largest accepted part file.
@@ -214,6 +216,14 @@ class Settings(BaseSettings):
         if not self.result_backend:
             raise ValueError(f"{env_name('executor')}=celery with this broker needs "
                              f"{env_name('result_backend')} (or a PostgreSQL job store)")
+
+    @property
+    def kill_after(self) -> float:
+        """Seconds after which a running job is killed (failed ``timeout``): the time limit
+        and a grace of 5 % of it, at least 2 s. The planner stops itself at 95 % of the limit,
+        but only between the pieces of a stage; the grace lets a stage in progress reach
+        that check, so the killing is the backstop and the user gets the planner's reason."""
+        return self.job_timeout + max(2.0, 0.05 * self.job_timeout)
 
     @property
     def owners(self) -> dict[str, str]:

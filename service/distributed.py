@@ -27,9 +27,9 @@ The job store stays the one truth; the broker only says "job X wants running":
   holds fewer messages than there are queued jobs: the supervisors send the missing ones
   again (oldest first; a duplicate is dropped at claim).
 - **Time limit.** The planner stops itself at 95 % of ``VISPLAN_JOB_TIMEOUT`` (a
-  ``too_complex`` failure with the reason); Celery's soft limit at the time limit fails the
-  job ``timeout``; its hard limit 30 s later kills the process, and the job is failed
-  ``timeout`` by the lease check.
+  ``too_complex`` failure with the reason); Celery's soft limit at the time limit and its
+  grace (``Settings.kill_after``) fails the job ``timeout``; its hard limit 30 s later kills
+  the process, and the job is failed ``timeout`` by the lease check.
 - **Cancel.** The API marks the job canceled; its worker sees it at its next heartbeat and
   ends its own process (Celery starts a new one); the re-delivered message is dropped.
 - **Fan-out.** A plan with at least ``VISPLAN_FAN_OUT_REGIONS`` convex regions has its
@@ -134,7 +134,7 @@ def celery_app(settings: Settings) -> Celery:
     visplan tasks registered; the same on API servers (which send) and workers (which run)."""
     app = Celery("visplan", broker=settings.broker_url, backend=settings.result_backend or None,
                  set_as_current=False)
-    limit = float(settings.job_timeout)
+    limit = float(settings.kill_after)  # the time limit and its grace (Settings.kill_after)
     app.conf.update(
         task_acks_late=True,
         task_reject_on_worker_lost=True,
@@ -520,7 +520,7 @@ class CeleryExecutor(Executor):
 
     def _expire_leases(self) -> None:
         now = time.time()
-        limit = self.settings.job_timeout + HARD_LIMIT_GRACE
+        limit = self.settings.kill_after + HARD_LIMIT_GRACE
         for job in self.store.stale_running(now - self.lease):
             ran = now - (job.started_at or now)
             if ran > limit:

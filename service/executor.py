@@ -392,7 +392,7 @@ class LocalProcessExecutor(Executor):
                 self._kill(slot)
                 self._close(slot)
                 self._spawn(slot)
-            elif now - slot.started > self.settings.job_timeout:
+            elif now - slot.started > self.settings.kill_after:
                 limit = self.settings.job_timeout
                 self.store.finish(
                     job_id, slot.attempt, FAILED, error_kind="timeout",

@@ -206,12 +206,14 @@ def test_server_crash_restart_and_clean_stop(tmp_path: Path, fig9_stl: bytes) ->
     assert running_count(data) == 0
     assert db_row(data, more[0])["lost_attempts"] == 0
 
-    srv = ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": "3",
+    # the delay (6 s) outlasts the time limit and its grace (1 + 2 s: Settings.kill_after),
+    # and the planner's budget is not checked during it: the jobs are killed
+    srv = ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": "6",
                                               "VISPLAN_JOB_TIMEOUT": "1"}).start()
     try:
         with httpx.Client(base_url=srv.url, timeout=30) as http:
             finals = [wait_final(http, p) for p in more]
-            # the time limit (1 s) is shorter than the delay: both fail with the reason
+            # the time limit (1 s, killed at 3 s) is shorter than the delay: both fail with it
             for f in finals:
                 assert f["status"] == "failed" and f["error"]["kind"] == "timeout", f
                 assert "time limit" in f["error"]["message"]
@@ -220,3 +222,35 @@ def test_server_crash_restart_and_clean_stop(tmp_path: Path, fig9_stl: bytes) ->
     finally:
         srv.stop()
     assert running_count(data) == 0
+
+
+def test_plan_past_its_time_budget_fails_too_complex_with_the_stage(tmp_path: Path) -> None:
+    """A real plan longer than the job's time limit: the planner stops itself at 95 % of it
+    (the budget the worker gives it) and the job fails ``too_complex`` naming the stage, so
+    the user learns why; the worker is not killed and the next small job succeeds."""
+    import numpy as np
+
+    import planner
+    import planner.scenes
+
+    # 400 holes, the workspace below the plate (no windows): 1,944 convex regions, 36 s here
+    mesh = planner.scenes.perforated_plate(20)
+    part = planner.load_part(bytes(mesh.export(file_type="stl")), file_type="stl", units="mm")
+    target, _ = planner.scenes.held_over_target(part, drop=3.0)
+    b = part.bounds
+    ext = float(np.ptp(b, axis=0).max())
+    ws = {"min": [b[0][0] - 0.3 * ext, b[0][1] - 0.3 * ext, float(target.polygon[:, 2].min()) + 0.5],
+          "max": [b[1][0] + 0.3 * ext, b[1][1] + 0.3 * ext, b[1][2] + 0.5 * ext]}
+    with ServerProcess(tmp_path / "data", workers=1, env={"VISPLAN_JOB_TIMEOUT": "2"}) as srv, \
+            httpx.Client(base_url=srv.url, timeout=30) as http:
+        plate = upload(http, bytes(mesh.export(file_type="stl")), name="plate.stl")
+        r = http.post("/v1/plans", json={"part_id": plate, "target": {"polygon": target.polygon.tolist()},
+                                         "workspace": ws})
+        assert r.status_code == 202, r.text
+        st = wait_final(http, r.json()["id"], timeout=60)
+        assert st["status"] == "failed" and st["error"]["kind"] == "too_complex", st
+        assert "time budget" in st["error"]["message"] and " during the " in st["error"]["message"], st["error"]
+        assert st["attempts"] == 1 and not st["notes"], st  # stopped by itself, not killed
+        small = submit(http, upload(http), face_id=0)
+        assert wait_final(http, small)["status"] == "succeeded"
+        assert "killing worker" not in srv.log()
