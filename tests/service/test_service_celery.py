@@ -146,11 +146,12 @@ def cluster(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
 
 @pytest.fixture(scope="module", params=["redis", "rabbitmq"])
 def slow_cluster(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
-    """A cluster whose every job first waits 4 s (fault injection), with a 3 s lease."""
+    """A cluster whose every job first waits 4 s (fault injection), with a 3 s lease and
+    two attempts a job may lose."""
     root = tmp_path_factory.mktemp(f"celery-slow-{request.param}")
     c = Cluster(root, _broker(request.param, root),
                 {"VISPLAN_DEBUG_JOB_DELAY": "4", "VISPLAN_LEASE_HEARTBEATS": "6",
-                 "VISPLAN_MAX_ATTEMPTS": "3"})
+                 "VISPLAN_MAX_ATTEMPTS": "2"})
     try:
         yield c.start()
     finally:
@@ -406,6 +407,33 @@ def test_killed_worker_job_runs_again_on_the_other(slow_cluster: Cluster) -> Non
     assert 'visplan_worker_losses_total{reason="heartbeat"} 1.0' in text
     victim.start()
     c.wait_workers(2)
+
+
+def test_job_that_loses_every_worker_fails_worker_lost(slow_cluster: Cluster) -> None:
+    """VISPLAN_MAX_ATTEMPTS=2: the job's worker is killed, then the other one's too; the job
+    fails worker_lost with the reason (never stuck running, never run a third time)."""
+    c = slow_cluster
+    _, body = upload_figure9(c.http[0])
+    plan_id = c.http[0].post("/v1/plans", json=body).json()["id"]
+    killed = []
+    for attempt in (1, 2):
+        deadline = time.monotonic() + 60
+        while (row := c.rows()[plan_id]).status != "running" or row.attempts != attempt:
+            assert time.monotonic() < deadline, row
+            time.sleep(0.05)
+        victim = worker_running(c, plan_id)
+        victim.kill()
+        killed.append(victim)
+    st = wait_final(c.http[1], plan_id, timeout=60)
+    assert st["status"] == "failed" and st["error"]["kind"] == "worker_lost", st
+    assert "stopped sending heartbeats" in st["error"]["message"]
+    row = c.rows()[plan_id]
+    assert (row.attempts, row.lost_attempts) == (2, 2), row
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(lambda w: w.start(timeout=120), killed))
+    c.wait_workers(2)
+    time.sleep(2)  # the re-delivered messages of the killed attempts are dropped at claim
+    assert c.rows()[plan_id].attempts == 2
 
 
 def test_canceled_job_stops_and_never_succeeds(slow_cluster: Cluster) -> None:
