@@ -61,6 +61,16 @@ class PlanFailed(Exception):
         super().__init__(f"{noun} {status.id} {status.status.value}{why}")
 
 
+def _list_params(status: str | Sequence[str] | None, page_size: int,
+                 cursor: str | None) -> list[tuple[str, Any]]:
+    """The query of one page of a listing: its size, the states wanted, the cursor."""
+    states = [status] if isinstance(status, str) else list(status or [])
+    params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", st) for st in states]
+    if cursor:
+        params.append(("cursor", cursor))
+    return params
+
+
 def _check(r: httpx.Response) -> httpx.Response:
     if r.status_code >= 400:
         try:
@@ -269,20 +279,22 @@ class Client:
         """Status, progress, timings and error of a plan."""
         return PlanStatus.model_validate(_check(self.http.get(f"/v1/plans/{plan_id}")).json())
 
-    def plans(self, *, status: str | Sequence[str] | None = None,
-              page_size: int = 50) -> Iterator[PlanStatus]:
-        """Your plans, newest first, optionally only in the given state(s)."""
-        states = [status] if isinstance(status, str) else list(status or [])
+    def _pages(self, path: str, page_model: Any, status: str | Sequence[str] | None,
+               page_size: int) -> Iterator[Any]:
+        """The items of every page of the listing at ``path`` (newest first)."""
         cursor: str | None = None
         while True:
-            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
-            if cursor:
-                params.append(("cursor", cursor))
-            page = PlanPage.model_validate(_check(self.http.get("/v1/plans", params=params)).json())
+            page = page_model.model_validate(
+                _check(self.http.get(path, params=_list_params(status, page_size, cursor))).json())
             yield from page.items
             if not page.next_cursor:
                 return
             cursor = page.next_cursor
+
+    def plans(self, *, status: str | Sequence[str] | None = None,
+              page_size: int = 50) -> Iterator[PlanStatus]:
+        """Your plans, newest first, optionally only in the given state(s)."""
+        return self._pages("/v1/plans", PlanPage, status, page_size)
 
     def cancel(self, plan_id: str) -> PlanStatus:
         """Cancel a queued or running plan (idempotent)."""
@@ -395,18 +407,7 @@ class Client:
     def coverages(self, *, status: str | Sequence[str] | None = None,
                   page_size: int = 50) -> Iterator[CoverageStatus]:
         """Your coverages, newest first, optionally only in the given state(s)."""
-        states = [status] if isinstance(status, str) else list(status or [])
-        cursor: str | None = None
-        while True:
-            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
-            if cursor:
-                params.append(("cursor", cursor))
-            page = CoveragePage.model_validate(
-                _check(self.http.get("/v1/coverages", params=params)).json())
-            yield from page.items
-            if not page.next_cursor:
-                return
-            cursor = page.next_cursor
+        return self._pages("/v1/coverages", CoveragePage, status, page_size)
 
     def wait_coverage(self, coverage_id: str, *, timeout: float = 900.0,
                       poll_interval: float | None = None, progress: ProgressCallback | None = None,
@@ -556,22 +557,23 @@ class AsyncClient:
         return PlanStatus.model_validate(
             _check(await self.http.get(f"/v1/plans/{plan_id}")).json())
 
-    async def plans(self, *, status: str | Sequence[str] | None = None,
-                    page_size: int = 50) -> AsyncIterator[PlanStatus]:
-        """See :meth:`Client.plans`."""
-        states = [status] if isinstance(status, str) else list(status or [])
+    async def _pages(self, path: str, page_model: Any, status: str | Sequence[str] | None,
+                     page_size: int) -> AsyncIterator[Any]:
+        """See :meth:`Client._pages`."""
         cursor: str | None = None
         while True:
-            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
-            if cursor:
-                params.append(("cursor", cursor))
-            page = PlanPage.model_validate(
-                _check(await self.http.get("/v1/plans", params=params)).json())
-            for p in page.items:
-                yield p
+            r = await self.http.get(path, params=_list_params(status, page_size, cursor))
+            page = page_model.model_validate(_check(r).json())
+            for item in page.items:
+                yield item
             if not page.next_cursor:
                 return
             cursor = page.next_cursor
+
+    def plans(self, *, status: str | Sequence[str] | None = None,
+              page_size: int = 50) -> AsyncIterator[PlanStatus]:
+        """See :meth:`Client.plans`."""
+        return self._pages("/v1/plans", PlanPage, status, page_size)
 
     async def cancel(self, plan_id: str) -> PlanStatus:
         """See :meth:`Client.cancel`."""
@@ -677,22 +679,10 @@ class AsyncClient:
         return CoverageStatus.model_validate(
             _check(await self.http.get(f"/v1/coverages/{coverage_id}")).json())
 
-    async def coverages(self, *, status: str | Sequence[str] | None = None,
-                        page_size: int = 50) -> AsyncIterator[CoverageStatus]:
+    def coverages(self, *, status: str | Sequence[str] | None = None,
+                  page_size: int = 50) -> AsyncIterator[CoverageStatus]:
         """See :meth:`Client.coverages`."""
-        states = [status] if isinstance(status, str) else list(status or [])
-        cursor: str | None = None
-        while True:
-            params: list[tuple[str, Any]] = [("limit", page_size)] + [("status", s) for s in states]
-            if cursor:
-                params.append(("cursor", cursor))
-            page = CoveragePage.model_validate(
-                _check(await self.http.get("/v1/coverages", params=params)).json())
-            for c in page.items:
-                yield c
-            if not page.next_cursor:
-                return
-            cursor = page.next_cursor
+        return self._pages("/v1/coverages", CoveragePage, status, page_size)
 
     async def wait_coverage(self, coverage_id: str, *, timeout: float = 900.0,
                             poll_interval: float | None = None,
