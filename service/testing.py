@@ -22,7 +22,45 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-class ServerProcess:
+class _VisplanProcess:
+    """What :class:`ServerProcess` and :class:`WorkerProcess` share: a ``python -m service.cli``
+    child with this checkout on its path, its output in ``log_path``, and a SIGTERM stop."""
+
+    log_path: Path
+    proc: subprocess.Popen[bytes] | None
+    env: dict[str, str]
+
+    def _popen(self, args: list[str], **popen: Any) -> subprocess.Popen[bytes]:
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        env.update(self.env)
+        with open(self.log_path, "ab") as log:
+            return subprocess.Popen([sys.executable, "-m", "service.cli", *args], env=env,
+                                    stdout=log, stderr=subprocess.STDOUT, cwd=root, **popen)
+
+    def log(self) -> str:
+        """The process's output so far (its last 20,000 characters)."""
+        try:
+            return self.log_path.read_text(errors="replace")[-20000:]
+        except FileNotFoundError:
+            return ""
+
+    def kill(self) -> int | None:  # pragma: no cover - each kind says how it is killed
+        raise NotImplementedError
+
+    def stop(self, timeout: float = 30.0) -> int | None:
+        """SIGTERM and wait (the clean shutdown); killed if it does not end in ``timeout``."""
+        if self.proc is None or self.proc.poll() is not None:
+            return None if self.proc is None else self.proc.returncode
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return self.kill()
+
+
+class ServerProcess(_VisplanProcess):
     """``python -m service.cli serve`` on 127.0.0.1:<free port> with a data folder.
 
     Use as a context manager, or call :meth:`start` / :meth:`stop` (SIGTERM, clean) /
@@ -57,18 +95,9 @@ class ServerProcess:
         raise AssertionError("unreachable")  # pragma: no cover
 
     def _start(self, timeout: float) -> "ServerProcess":
-        env = dict(os.environ)
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        env.update(self.env)
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        log = open(self.log_path, "ab")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1",
-             "--port", str(self.port), "--data-dir", str(self.data_dir),
-             "--workers", str(self.workers)],
-            env=env, stdout=log, stderr=subprocess.STDOUT, cwd=root)
-        log.close()
+        self.proc = self._popen(["serve", "--host", "127.0.0.1", "--port", str(self.port),
+                                 "--data-dir", str(self.data_dir), "--workers", str(self.workers)])
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -81,23 +110,6 @@ class ServerProcess:
             time.sleep(0.1)
         self.kill()
         raise RuntimeError(f"server not ready after {timeout} s:\n{self.log()}")
-
-    def log(self) -> str:
-        """The server's output so far."""
-        try:
-            return self.log_path.read_text(errors="replace")[-20000:]
-        except FileNotFoundError:
-            return ""
-
-    def stop(self, timeout: float = 30.0) -> int | None:
-        """SIGTERM and wait: the clean shutdown path."""
-        if self.proc is None or self.proc.poll() is not None:
-            return None if self.proc is None else self.proc.returncode
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return self.kill()
 
     def kill(self) -> int | None:
         """SIGKILL and wait: a crash (its workers die with it)."""
@@ -160,7 +172,7 @@ class RedisServer:
         self.stop()
 
 
-class WorkerProcess:
+class WorkerProcess(_VisplanProcess):
     """``python -m service.cli worker`` (a Celery worker of visplan jobs) with its own data
     folder; the broker and store come from ``env`` (VISPLAN_BROKER_URL, VISPLAN_DATABASE_URL).
 
@@ -182,19 +194,12 @@ class WorkerProcess:
 
     def start(self, timeout: float = 60.0) -> "WorkerProcess":
         """Start the worker and wait until it consumes from the broker."""
-        env = dict(os.environ)
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        env.update(self.env)
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        self.log_path.write_bytes(b"")
-        log = open(self.log_path, "ab")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", "worker", "--data-dir", str(self.data_dir),
-             "--concurrency", str(self.concurrency),
-             "--hostname", f"visplan-{self.name}@{socket.gethostname()}"],
-            env=env, stdout=log, stderr=subprocess.STDOUT, cwd=root, start_new_session=True)
-        log.close()
+        self.log_path.write_bytes(b"")  # the readiness line is looked for in this start's log
+        self.proc = self._popen(["worker", "--data-dir", str(self.data_dir),
+                                 "--concurrency", str(self.concurrency),
+                                 "--hostname", f"visplan-{self.name}@{socket.gethostname()}"],
+                                start_new_session=True)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -205,13 +210,6 @@ class WorkerProcess:
         self.kill()
         raise RuntimeError(f"worker not ready after {timeout} s:\n{self.log()}")
 
-    def log(self) -> str:
-        """The worker's output so far."""
-        try:
-            return self.log_path.read_text(errors="replace")[-20000:]
-        except FileNotFoundError:
-            return ""
-
     def pool_pids(self) -> list[int]:
         """The pids of the worker's pool processes (its children)."""
         if self.proc is None:
@@ -221,16 +219,6 @@ class WorkerProcess:
         except OSError:
             return []
         return [int(p) for p in kids.split()]
-
-    def stop(self, timeout: float = 30.0) -> int | None:
-        """SIGTERM (warm shutdown) and wait."""
-        if self.proc is None or self.proc.poll() is not None:
-            return None if self.proc is None else self.proc.returncode
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return self.kill()
 
     def kill(self) -> int | None:
         """SIGKILL of the worker's whole process group (a crash of its host) and wait."""
