@@ -28,6 +28,22 @@ def _server_class() -> type:
     return Server
 
 
+def _settings(command: str, **given: object) -> Settings | None:
+    """The settings from the environment with the command line's ``given`` values (None
+    values left out), checked, with logging configured; None after printing one line on
+    stderr if they are invalid (``visplan <command>: ...``)."""
+    if given.get("data_dir") is not None:
+        given["data_dir"] = Path(str(given["data_dir"]))
+    try:
+        settings = Settings.from_env(None, **{k: v for k, v in given.items() if v is not None})
+        settings.check_distributed()
+    except ValueError as e:
+        print(f"visplan {command}: {e}", file=sys.stderr)
+        return None
+    settings.configure_logging()
+    return settings
+
+
 def serve(host: str | None = None, port: int | None = None,
           data_dir: str | os.PathLike[str] | None = None, workers: int | None = None,
           executor: str | None = None) -> int:
@@ -45,16 +61,10 @@ def serve(host: str | None = None, port: int | None = None,
 
     from service.api import create_app
 
-    given: dict[str, object] = {"host": host, "port": port, "workers": workers,
-                                "executor": executor,
-                                "data_dir": None if data_dir is None else Path(data_dir)}
-    try:
-        settings = Settings.from_env(None, **{k: v for k, v in given.items() if v is not None})
-        settings.check_distributed()
-    except ValueError as e:
-        print(f"visplan serve: {e}", file=sys.stderr)
+    settings = _settings("serve", host=host, port=port, workers=workers, executor=executor,
+                         data_dir=data_dir)
+    if settings is None:
         return 2
-    settings.configure_logging()
     app = create_app(settings)
     try:  # before uvicorn starts, so a conflict is one line and no traceback
         app.state.visplan.executor.acquire()
@@ -86,15 +96,9 @@ def work(concurrency: int | None = None, data_dir: str | os.PathLike[str] | None
     processes (default VISPLAN_WORKERS), on the broker and job store of the settings
     (VISPLAN_BROKER_URL, VISPLAN_DATABASE_URL); ``data_dir`` is this host's artifact cache.
     Blocks until SIGTERM (warm shutdown) or SIGINT; returns the exit code."""
-    given: dict[str, object] = {"executor": "celery", "workers": concurrency,
-                                "data_dir": None if data_dir is None else Path(data_dir)}
-    try:
-        settings = Settings.from_env(None, **{k: v for k, v in given.items() if v is not None})
-        settings.check_distributed()
-    except ValueError as e:
-        print(f"visplan worker: {e}", file=sys.stderr)
+    settings = _settings("worker", executor="celery", workers=concurrency, data_dir=data_dir)
+    if settings is None:
         return 2
-    settings.configure_logging()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     from service.distributed import run_worker
 
