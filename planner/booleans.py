@@ -6,6 +6,8 @@ are in :mod:`planner.csg`.
 
 from __future__ import annotations
 
+import warnings
+
 import manifold3d
 import numpy as np
 import trimesh
@@ -44,27 +46,48 @@ def union_local(solids: list[manifold3d.Manifold], anchors: np.ndarray) -> manif
     """The union of the solids, neighbours first: they are clustered (k-means, a fixed
     seed) by their ``anchors`` (n, 3), one point of each (:func:`planner.csg.union_nodes`
     takes the point where a region leaves its occluder), in groups of about
-    :data:`UNION_GROUP`; each group is unioned, then groups of groups, then all. On the
-    counter this takes 9-11 s against 23 s for one flat union, which pairs far-apart
-    regions whose union is needlessly complex."""
+    :data:`UNION_GROUP`; each group is unioned, then groups of groups (and so on while more
+    than :data:`TOP_GROUPS` are left), then all. On the counter this takes 9-11 s against
+    23 s for one flat union, which pairs far-apart regions whose union is needlessly
+    complex."""
     if len(solids) <= 2 * UNION_GROUP:
         return union(solids)
     groups, centres = clustered(solids, anchors, len(solids) // UNION_GROUP)
     if len(groups) > 4 * UNION_GROUP:
-        groups, _ = clustered(groups, centres, len(groups) // (2 * UNION_GROUP))
+        groups, centres = clustered(groups, centres, len(groups) // (2 * UNION_GROUP))
+    while TOP_GROUPS is not None and len(groups) > TOP_GROUPS:
+        # and on up, about five neighbouring groups at a time, until the last batch is small
+        groups, centres = clustered(groups, centres, max(2, len(groups) // 5))
     return union(groups)
+
+
+#: evaluate each cluster's union at once (:func:`clustered`) rather than leave manifold3d one
+#: lazy tree of every cluster: it rebalances such a tree and pairs far-apart clusters'
+#: operands (the counter's union 18-19 s lazy against 14-15 s level by level, volumes equal
+#: to 3e-14)
+EAGER_CLUSTERS = True
+#: most groups joined in the last batch of :func:`union_local` (None: two levels of groups,
+#: then one batch of all, as before): on the counter the last batch of 28 groups took
+#: 5.6-7.9 s, against 3.9-5.3 s for another level of groups of about five first
+TOP_GROUPS: int | None = UNION_GROUP
 
 
 def clustered(solids: list[manifold3d.Manifold], points: np.ndarray,
               k: int) -> tuple[list[manifold3d.Manifold], np.ndarray]:
     """Union the solids in ``k`` k-means clusters of their points (n, 3); returns the unions
     and the cluster centres."""
-    centres, label = kmeans2(points, k, seed=1, minit="++")
+    with warnings.catch_warnings():
+        # an empty cluster (few points, as in the upper levels) is only skipped below
+        warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
+        centres, label = kmeans2(points, k, seed=1, minit="++")
     out, kept = [], []
     for j in range(k):
         members = np.flatnonzero(label == j)
         if len(members):
-            out.append(union([solids[i] for i in members]))
+            m = union([solids[i] for i in members])
+            if EAGER_CLUSTERS:
+                m.num_tri()  # evaluated now (see EAGER_CLUSTERS)
+            out.append(m)
             kept.append(j)
     return out, centres[kept]
 
