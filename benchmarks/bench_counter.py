@@ -4,7 +4,8 @@ faces with part of the mesh in front of them, a triangle inside the face at most
 part's extent across, workspace the bounding box grown by 1.5 × the extents on every side),
 planned with the union as it was (the baseline: manifold3d left one lazy tree of every
 k-means cluster and the last batch joining all the second-level groups,
-``planner.booleans.EAGER_CLUSTERS`` off and ``TOP_GROUPS`` None) and as it is now,
+``planner.booleans.EAGER_CLUSTERS`` off and ``TOP_GROUPS`` None, and the convex regions
+made in this process, ``planner.region.PARALLEL_MIN_JOBS`` out of reach) and as it is now,
 alternately in one run, ``--repeat`` times each.
 
     python benchmarks/bench_counter.py [--ranks 0 2] [--repeat 2] [--workspace box1.5|around]
@@ -30,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-from planner import booleans  # noqa: E402
+from planner import booleans, region, subdivide  # noqa: E402
 from planner.polygon import plane_frame  # noqa: E402
 
 MESH = ROOT / "tests" / "data" / "meshes" / "counter.unitsmm.STL"
@@ -65,11 +66,13 @@ def main() -> None:
     ap.add_argument("--workspace", choices=["box1.5", "around"], default="box1.5")
     args = ap.parse_args()
     part = planner.load_part(MESH)
+    parallel_min = region.PARALLEL_MIN_JOBS
     b = np.asarray(part.bounds)
     e = np.ptp(b, axis=0)
     ws = planner.Workspace(b[0] - 1.5 * e, b[1] + 1.5 * e) if args.workspace == "box1.5" \
         else planner.Workspace.around(part)
-    print(f"{'face':>5} {'union':9} {'s':>6} {'union s':>7} {'other s':>7} {'regions':>7} {'unsure':>6} visible volume")
+    print(f"cores {subdivide.available_cores()}")
+    print(f"{'face':>5} {'run':9} {'s':>6} {'union s':>7} {'other s':>7} {'regions':>7} {'unsure':>6} visible volume")
     for rank in args.ranks:
         fid, target = small_target(part, rank)
         best: dict[str, float] = {}
@@ -78,6 +81,7 @@ def main() -> None:
             for name, eager in (("baseline", False), ("now", True)):
                 booleans.EAGER_CLUSTERS = eager
                 booleans.TOP_GROUPS = booleans.UNION_GROUP if eager else None
+                region.PARALLEL_MIN_JOBS = parallel_min if eager else 10**12
                 t0 = time.perf_counter()
                 plan = planner.plan_visibility(part, target, ws, max_regions=10**7)
                 wall = time.perf_counter() - t0
@@ -88,6 +92,7 @@ def main() -> None:
                 best[name] = min(best.get(name, np.inf), wall)
                 vols[name] = plan.visible_volume
         booleans.EAGER_CLUSTERS, booleans.TOP_GROUPS = True, booleans.UNION_GROUP
+        region.PARALLEL_MIN_JOBS = parallel_min
         rel = abs(vols["now"] - vols["baseline"]) / max(abs(vols["baseline"]), 1e-300)
         print(f"face {fid} (target {target.size:.1f} mm): best baseline {best['baseline']:.2f} s, now "
               f"{best['now']:.2f} s ({best['baseline'] / best['now']:.2f}x); volumes' relative difference "

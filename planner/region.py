@@ -14,7 +14,8 @@ each of its convex pieces is).
 
 The stages, each a function here: :func:`_select_jobs` (which faces of each part, and how:
 ``planner.faces``), :func:`_convex_regions` (their occluded regions: ``planner.occlusion``,
-or the windows of a separating face: ``planner.window_regions``), :func:`_occluded_solid`
+on worker processes in chunks of jobs for a large plan, :func:`job_regions`; or the windows
+of a separating face: ``planner.window_regions``), :func:`_occluded_solid`
 (the union), :func:`_components` (the difference, split into components, and the cells of a
 silhouette plan labelled: ``planner.silhouette``), :func:`_stats`.
 """
@@ -59,6 +60,10 @@ SLIVER_VOLUME = 1e-9
 #: ``max_regions``, and of the front/back-facing attempt made when a silhouette cell stays
 #: unsure (``plan_visibility``): past it a plan can take many minutes
 DEFAULT_MAX_REGIONS = 4000
+#: fewest job-target piece pairs whose convex regions are made on worker processes
+PARALLEL_MIN_JOBS = 1500
+#: chunks of jobs per worker process
+CHUNKS_PER_WORKER = 4
 
 
 def plan_visibility(
@@ -191,7 +196,8 @@ def _plan(
         n_convex = sum(r.count() for r in wplan.regions)
         bound = wplan.bound
     else:
-        regions, by_piece, n_convex, bound = _convex_regions(ctx, sel.jobs, check, report)
+        regions, by_piece, n_convex, bound = _convex_regions(
+            ctx, sel.jobs, check, report, subdivide.available_cores() if joins.workers is None else joins.workers)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -345,10 +351,14 @@ def _region_limit(max_regions: int | None, n_jobs: int, n_pieces: int, meter: Me
 
 
 def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int], None],
-                    report: ProgressFn) -> tuple[list[Node], dict[int, list[Node]], int, float]:
+                    report: ProgressFn, workers: int = 1
+                    ) -> tuple[list[Node], dict[int, list[Node]], int, float]:
     """The occluded region of every job for every convex target piece (and the slabs of
     grown silhouette faces): the regions, the same grouped by target piece index, their
-    count of convex leaves, and the pruning bound (cubic part units)."""
+    count of convex leaves, and the pruning bound (cubic part units). With ``workers`` > 1
+    and at least :data:`PARALLEL_MIN_JOBS` job-piece pairs the jobs go in chunks to that
+    many worker processes (``planner.subdivide.worker_pool``; :func:`job_regions` is a pure
+    function of picklable input), and the regions come back in the same order."""
     target = ctx.target
     regions: list[Node] = []
     by_piece: dict[int, list[Node]] = {}
@@ -359,22 +369,43 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
             bound += sum(pruned_bound(ctx, job.plane, job.tree, piece) for piece in target.pieces)
     total = max(1, len(jobs) * len(target.pieces))
     done = 0
-    for j, piece in enumerate(target.pieces):
-        for job in jobs:
-            done += 1
-            nodes = [job_region(ctx, job, piece)]
-            if job.tree is None and job.grow > 0 and j == 0:
-                nodes.extend(ctx.slab(b, job.grow) for b in job.pieces)
-            for node in nodes:
-                if node is None:
-                    continue
-                regions.append(node)
-                by_piece.setdefault(j, []).append(node)
-                n_convex += node.count()
+    pool = None
+    if workers > 1 and total >= PARALLEL_MIN_JOBS:
+        pool = subdivide.worker_pool(workers)
+    for j in range(len(target.pieces)):
+        if pool is None:
+            chunks = [jobs[s:s + 200] for s in range(0, len(jobs), 200)]
+            results: Iterable[list[list[Node]]] = (job_regions(ctx, c, j) for c in chunks)
+        else:
+            size = max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers)))
+            chunks = [jobs[s:s + size] for s in range(0, len(jobs), size)]
+            # in order: the regions come out as the sequential loop makes them
+            results = (f.result() for f in [pool.submit(job_regions, ctx, c, j) for c in chunks])
+        for chunk, per_job in zip(chunks, results):
+            for nodes in per_job:
+                for node in nodes:
+                    regions.append(node)
+                    by_piece.setdefault(j, []).append(node)
+                    n_convex += node.count()
+            done += len(chunk)
             check(n_convex)
-            if done % 200 == 0:
-                report(0.05 + 0.6 * done / total, "convex regions")
+            report(0.05 + 0.6 * done / total, "convex regions")
     return regions, by_piece, n_convex, bound
+
+
+def job_regions(ctx: PlanContext, jobs: list[FaceJob], j: int) -> list[list[Node]]:
+    """For each job, its occluded region for the target piece ``ctx.target.pieces[j]``
+    and, for the first piece, the slabs of a grown silhouette face (``FaceJob.grow``): the
+    non-empty ones, in that order. A pure function of its (picklable) arguments, a unit of
+    work for a worker process."""
+    piece = ctx.target.pieces[j]
+    out = []
+    for job in jobs:
+        nodes = [job_region(ctx, job, piece)]
+        if job.tree is None and job.grow > 0 and j == 0:
+            nodes.extend(ctx.slab(b, job.grow) for b in job.pieces)
+        out.append([n for n in nodes if n is not None])
+    return out
 
 
 @dataclass(frozen=True)

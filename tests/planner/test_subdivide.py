@@ -321,3 +321,55 @@ def test_real_part_plans_agree(data, mesh_dir):
     rng = np.random.default_rng(face.id)
     check_plan_against_oracle(plans[2], [target.polygon, *target.holes], target.normal, tris, [part.mesh],
                               label + " (cells)", rng, min_checked=500)
+
+
+# ------------------------------------------------------------------ convex regions on workers
+
+@settings(max_examples=8, **SETTINGS)
+@given(scene=rs.scenes(max_occluders=3))
+def test_convex_regions_on_worker_processes_equal_the_plan_made_here(scene, monkeypatch_module):
+    """planner.region makes a large plan's convex regions in chunks of jobs on worker
+    processes (region.job_regions); forced onto two workers for any size, the plan has the
+    same regions in the same order, bit for bit, hence the same volume, and passes the
+    oracle."""
+    from planner import region
+
+    here = plan_random_scene_with(scene, workers=1)
+    monkeypatch_module.setattr(region, "PARALLEL_MIN_JOBS", 0)
+    try:
+        there = plan_random_scene_with(scene, workers=2)
+    finally:
+        monkeypatch_module.undo()
+    assert there.stats["convex_regions"] == here.stats["convex_regions"]
+    assert len(there.regions) == len(here.regions)
+    for a, b in zip(here.regions, there.regions):
+        assert a.op == b.op and np.array_equal(a.lo, b.lo) and np.array_equal(a.hi, b.hi)
+    assert there.visible_volume == here.visible_volume
+    label = "workers scene " + scene.describe()
+    rng = np.random.default_rng(zlib.crc32(scene.describe().encode()))
+    check_plan_against_oracle(there, [scene.target, *scene.target_holes], scene.normal, scene.all_triangles(),
+                              scene.fixtures, label, rng)
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    mp = pytest.MonkeyPatch()
+    yield mp
+    mp.undo()
+
+
+def plan_random_scene_with(scene: rs.Scene, workers: int):
+    """plan_random_scene with ``workers`` for the convex regions."""
+    import trimesh
+
+    tri = scene.soup.reshape(-1, 3, 3)
+    verts = tri.reshape(-1, 3)
+    faces = np.arange(len(verts)).reshape(-1, 3)
+    fixtures = [planner.load_part(f.copy()) for f in scene.fixtures]
+    if len(faces):
+        part = planner.load_part(trimesh.Trimesh(verts, faces, process=False))
+    else:
+        part, fixtures = fixtures[0], fixtures[1:]
+    target = planner.Target.from_polygon(scene.target, holes=scene.target_holes)
+    ws = planner.Workspace(scene.lo, scene.hi)
+    return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures, workers=workers)
