@@ -370,7 +370,7 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     total = max(1, len(jobs) * len(target.pieces))
     done = 0
     pool = None
-    if workers > 1 and total >= PARALLEL_MIN_JOBS:
+    if workers > 1 and total >= PARALLEL_MIN_JOBS and subdivide.can_start_workers():
         pool = subdivide.worker_pool(workers)
     for j in range(len(target.pieces)):
         if pool is None:

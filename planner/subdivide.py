@@ -504,6 +504,13 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def can_start_workers() -> bool:
+    """Whether this process may start worker processes: not when it is a daemonic process
+    itself (a service worker: multiprocessing refuses it children, and its own server
+    already runs one planning process per core), then plans run here."""
+    return not mp.current_process().daemon
+
+
 def worker_pool(workers: int) -> ProcessPoolExecutor:
     """A process pool of ``workers`` processes, kept for the next calls (``forkserver``
     where it exists, else ``spawn``: never ``fork``, which would copy this process's
@@ -559,7 +566,7 @@ def subdivided_union(groups: Iterable[Iterable[Any]], workers: int | None = None
                      cell_regions=sum(len(c[3]) for c in leaves))
     workers = available_cores() if workers is None else max(1, int(workers))
     solids: list[manifold3d.Manifold] = []
-    if executor is None and (workers == 1 or len(pieces) < PARALLEL_MIN_REGIONS):
+    if executor is None and (workers == 1 or len(pieces) < PARALLEL_MIN_REGIONS or not can_start_workers()):
         batches = _batches(leaves, max(1, min(len(leaves), 4 * TASKS_PER_WORKER)))
         for k, batch in enumerate(batches):
             solids.extend(m for c in batch if not (m := cell_solid(*c, tol)).is_empty())
