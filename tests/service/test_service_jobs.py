@@ -241,7 +241,9 @@ def test_plan_past_its_time_budget_fails_too_complex_with_the_stage(tmp_path: Pa
     ext = float(np.ptp(b, axis=0).max())
     ws = {"min": [b[0][0] - 0.3 * ext, b[0][1] - 0.3 * ext, float(target.polygon[:, 2].min()) + 0.5],
           "max": [b[1][0] + 0.3 * ext, b[1][1] + 0.3 * ext, b[1][2] + 0.5 * ext]}
-    with ServerProcess(tmp_path / "data", workers=1, env={"VISPLAN_JOB_TIMEOUT": "2"}) as srv, \
+    # a 1 s limit: the budget runs out in the faces or the convex regions (both checked
+    # between their pieces), long before the union; the kill would come at 3 s
+    with ServerProcess(tmp_path / "data", workers=1, env={"VISPLAN_JOB_TIMEOUT": "1"}) as srv, \
             httpx.Client(base_url=srv.url, timeout=30) as http:
         plate = upload(http, bytes(mesh.export(file_type="stl")), name="plate.stl")
         r = http.post("/v1/plans", json={"part_id": plate, "target": {"polygon": target.polygon.tolist()},
