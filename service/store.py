@@ -783,17 +783,7 @@ class SqlJobStore(JobStore):
 
     # -- artifacts -------------------------------------------------------------------------
     def put_artifact(self, artifact: ArtifactRecord) -> None:
-        a = self.artifacts
-        for _ in range(3):
-            try:
-                with self._begin() as c:
-                    c.execute(sa.delete(a).where(a.c.subject == artifact.subject,
-                                                 a.c.name == artifact.name))
-                    c.execute(a.insert().values(**artifact.__dict__))
-                return
-            except IntegrityError:  # a concurrent writer of the same artifact won: retry
-                continue
-        raise RuntimeError(f"could not record artifact {artifact.subject}/{artifact.name}")
+        self._replace(self.artifacts, dict(artifact.__dict__), "record artifact")
 
     def get_artifact(self, subject: str, name: str) -> ArtifactRecord | None:
         a = self.artifacts
@@ -866,16 +856,22 @@ class SqlJobStore(JobStore):
                       .values(dispatched_at=None))
 
     def put_blob(self, subject: str, name: str, data: bytes) -> None:
-        b = self.blobs
+        self._replace(self.blobs, dict(subject=subject, name=name, data=bytes(data)),
+                      "store the bytes of")
+
+    def _replace(self, table: sa.Table, row: dict[str, Any], what: str) -> None:
+        """Put ``row`` in ``table`` (artifacts or blobs, keyed by subject and name) in place
+        of the row with its key, retrying when a concurrent writer of that key wins."""
         for _ in range(3):
             try:
                 with self._begin() as c:
-                    c.execute(sa.delete(b).where(b.c.subject == subject, b.c.name == name))
-                    c.execute(b.insert().values(subject=subject, name=name, data=bytes(data)))
+                    c.execute(sa.delete(table).where(table.c.subject == row["subject"],
+                                                     table.c.name == row["name"]))
+                    c.execute(table.insert().values(**row))
                 return
-            except IntegrityError:  # a concurrent writer of the same blob won: retry
+            except IntegrityError:  # a concurrent writer of the same key won: retry
                 continue
-        raise RuntimeError(f"could not store the bytes of {subject}/{name}")
+        raise RuntimeError(f"could not {what} {row['subject']}/{row['name']}")
 
     def get_blob(self, subject: str, name: str) -> bytes | None:
         b = self.blobs
