@@ -14,10 +14,11 @@ import abc
 import contextlib
 import json
 import secrets
+import sqlite3
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
@@ -388,6 +389,22 @@ def job_store_metadata(schema: str | None = None) -> sa.MetaData:
     return md
 
 
+#: a result row by column name: SQLAlchemy's ``row._mapping`` or a raw ``sqlite3.Row``
+_Row = Mapping[str, Any] | sqlite3.Row
+
+
+def _sqlite_file(url: str) -> str | None:
+    """The file of a plain ``sqlite:///path`` URL (None for an in-memory database, a URL
+    with query options, or another driver's)."""
+    u = sa.engine.make_url(url)
+    if u.drivername not in ("sqlite", "sqlite+pysqlite") or u.query:
+        return None
+    db = u.database or ""
+    if db in ("", ":memory:") or db.startswith("file:"):
+        return None
+    return db
+
+
 def _qualified(table: str, schema: str | None) -> str:
     return f"{schema}.{table}" if schema else table
 
@@ -432,9 +449,49 @@ class SqlJobStore(JobStore):
         # SQLite has one writer at a time and makes the others sleep and retry (up to 100 ms
         # a time): this process's writers queue on a lock instead
         self._write_lock = threading.Lock() if self.is_sqlite else None
-        j = self.jobs
+        j, p = self.jobs, self.parts
         self._job_by_id = sa.select(j).where(j.c.id == sa.bindparam("id"))
         self._job_by_id_owner = self._job_by_id.where(j.c.owner == sa.bindparam("owner"))
+        self._part_by_id = sa.select(p).where(p.c.id == sa.bindparam("id"))
+        self._part_by_id_owner = self._part_by_id.where(p.c.owner == sa.bindparam("owner"))
+        self._job_by_key = sa.select(j).where(j.c.owner == sa.bindparam("owner"),
+                                              j.c.idempotency_key == sa.bindparam("key"))
+        # The API's most frequent reads (a job or part by id, a job by idempotency key) on
+        # a SQLite file skip SQLAlchemy: a raw sqlite3 connection per thread, in autocommit
+        # (every read sees the last commit, as a pooled connection's would), its statements
+        # prepared once (sqlite3's statement cache). Measured on a status poll: the pooled
+        # connection's checkout and SQLAlchemy's execution context cost more than the read.
+        self._raw_path = _sqlite_file(url) if self.is_sqlite and schema is None else None
+        self._raw_local = threading.local()
+        self._raw_conns: list[sqlite3.Connection] = []
+        self._raw_lock = threading.Lock()
+        self._raw_generation = 0
+        jc = ", ".join(c.name for c in j.columns)
+        pc = ", ".join(c.name for c in p.columns)
+        self._raw_sql = {
+            "job": f"SELECT {jc} FROM {j.name} WHERE id = ?",
+            "job_owner": f"SELECT {jc} FROM {j.name} WHERE id = ? AND owner = ?",
+            "job_key": f"SELECT {jc} FROM {j.name} WHERE owner = ? AND idempotency_key = ?",
+            "part": f"SELECT {pc} FROM {p.name} WHERE id = ?",
+            "part_owner": f"SELECT {pc} FROM {p.name} WHERE id = ? AND owner = ?",
+        }
+
+    def _raw_one(self, name: str, params: tuple[Any, ...]) -> sqlite3.Row | None:
+        """The first row of raw read ``name`` (:attr:`_raw_sql`) on this thread's read
+        connection; only when :attr:`_raw_path` is set."""
+        local = self._raw_local
+        conn: sqlite3.Connection | None = getattr(local, "conn", None)
+        if conn is None or local.generation != self._raw_generation:
+            assert self._raw_path is not None
+            conn = sqlite3.connect(self._raw_path, timeout=30, isolation_level=None,
+                                   check_same_thread=False)
+            conn.row_factory = sqlite3.Row
+            conn.execute("PRAGMA busy_timeout=30000")
+            with self._raw_lock:
+                self._raw_conns.append(conn)
+                local.conn, local.generation = conn, self._raw_generation
+        row: sqlite3.Row | None = conn.execute(self._raw_sql[name], params).fetchone()
+        return row
 
     @contextlib.contextmanager
     def _begin(self) -> Iterator[sa.Connection]:
@@ -477,10 +534,18 @@ class SqlJobStore(JobStore):
 
     def dispose(self) -> None:
         self.engine.dispose()
+        with self._raw_lock:
+            conns, self._raw_conns = self._raw_conns, []
+            self._raw_generation += 1  # every thread opens a new read connection
+        for conn in conns:
+            conn.close()
 
     # -- parts -----------------------------------------------------------------------------
     def _part(self, row: Any) -> PartRecord:
-        m = row._mapping
+        return self._part_of(row._mapping)
+
+    @staticmethod
+    def _part_of(m: _Row) -> PartRecord:
         return PartRecord(id=m["id"], owner=m["owner"], sha256=m["sha256"],
                           filename=m["filename"], format=m["format"], units=m["units"],
                           size_bytes=int(m["size_bytes"]), triangle_count=int(m["triangle_count"]),
@@ -502,16 +567,22 @@ class SqlJobStore(JobStore):
             return existing, False
 
     def get_part(self, part_id: str, owner: str | None = None) -> PartRecord | None:
-        q = sa.select(self.parts).where(self.parts.c.id == part_id)
-        if owner is not None:
-            q = q.where(self.parts.c.owner == owner)
+        if self._raw_path is not None:
+            raw = (self._raw_one("part", (part_id,)) if owner is None
+                   else self._raw_one("part_owner", (part_id, owner)))
+            return None if raw is None else self._part_of(raw)
+        q, params = (self._part_by_id, {"id": part_id}) if owner is None else (
+            self._part_by_id_owner, {"id": part_id, "owner": owner})
         with self.engine.connect() as c:
-            row = c.execute(q).first()
+            row = c.execute(q, params).first()
         return None if row is None else self._part(row)
 
     # -- jobs ------------------------------------------------------------------------------
     def _job(self, row: Any) -> JobRecord:
-        m = row._mapping
+        return self._job_of(row._mapping)
+
+    @staticmethod
+    def _job_of(m: _Row) -> JobRecord:
         return JobRecord(
             seq=int(m["seq"]), id=m["id"], owner=m["owner"], part_id=m["part_id"],
             request=json.loads(m["request"]), request_hash=m["request_hash"],
@@ -552,15 +623,20 @@ class SqlJobStore(JobStore):
         return rec, True
 
     def find_by_idempotency_key(self, owner: str, key: str) -> JobRecord | None:
-        q = sa.select(self.jobs).where(self.jobs.c.owner == owner,
-                                       self.jobs.c.idempotency_key == key)
+        if self._raw_path is not None:
+            raw = self._raw_one("job_key", (owner, key))
+            return None if raw is None else self._job_of(raw)
         with self.engine.connect() as c:
-            row = c.execute(q).first()
+            row = c.execute(self._job_by_key, {"owner": owner, "key": key}).first()
         return None if row is None else self._job(row)
 
     def get_job(self, job_id: str, owner: str | None = None) -> JobRecord | None:
         # the statements are built once: a status poll is the API's most frequent call, and
         # building the expression (and its cache key) cost more than running it
+        if self._raw_path is not None:
+            raw = (self._raw_one("job", (job_id,)) if owner is None
+                   else self._raw_one("job_owner", (job_id, owner)))
+            return None if raw is None else self._job_of(raw)
         q, params = (self._job_by_id, {"id": job_id}) if owner is None else (
             self._job_by_id_owner, {"id": job_id, "owner": owner})
         with self.engine.connect() as c:

@@ -30,6 +30,7 @@ from service.store import (
     NewJob,
     PartRecord,
     SqlJobStore,
+    _sqlite_file,
 )
 from service.testing import ServerProcess
 from tests.service.helpers import PG_URL, drop_pg_schema, part_record, wait_final
@@ -63,6 +64,49 @@ def test_sqlite_is_in_wal_mode(tmp_path: Path) -> None:
         assert c.execute(sa.text("PRAGMA journal_mode")).scalar() == "wal"
     s.dispose()
 
+
+
+def test_raw_sqlite_reads_equal_sqlalchemy_reads(tmp_path: Path) -> None:
+    """On a SQLite file, get_job, get_part and find_by_idempotency_key read through a raw
+    sqlite3 connection per thread: every record equals the one SQLAlchemy reads, in every
+    state, each read sees the last commit (also of another store, as a worker's), and the
+    store still reads after dispose()."""
+    url = f"sqlite:///{tmp_path / 'raw.db'}"
+    s = SqlJobStore(url)
+    s.create_schema()
+    ref = SqlJobStore(url)
+    assert s._raw_path is not None
+    ref._raw_path = None  # the SQLAlchemy reads
+    part = part_record("o")
+    s.add_part(part)
+    assert s.get_part(part.id) == ref.get_part(part.id) == part
+    assert s.get_part(part.id, "o") == part and s.get_part(part.id, "x") is None
+    job, _ = s.create_job(NewJob(owner="o", part_id=part.id, request={"b": 1, "a": [1.5]},
+                                 request_hash="h", idempotency_key="k"))
+
+    def same() -> None:
+        a, b = s.get_job(job.id), ref.get_job(job.id)
+        assert a == b and a is not None
+        assert [type(v) for v in a.__dict__.values()] == [type(v) for v in b.__dict__.values()]
+        assert s.find_by_idempotency_key("o", "k") == ref.find_by_idempotency_key("o", "k") == a
+        assert s.get_job(job.id, "o") == a and s.get_job(job.id, "x") is None
+
+    same()
+    assert ref.claim_next("w", 7) is not None  # another store writes: s sees it at once
+    same()
+    assert ref.set_progress(job.id, 1, 0.5, "half")
+    same()
+    assert ref.finish(job.id, 1, FAILED, error_kind="invalid", error="no", stats={"a": 1.0})
+    same()
+    with ThreadPoolExecutor(4) as pool:  # one read connection per thread
+        assert list(pool.map(lambda _: s.get_job(job.id), range(16))) == [s.get_job(job.id)] * 16
+    s.dispose()
+    assert s.get_job(job.id) == ref.get_job(job.id)
+    # in-memory databases and URLs with options go through SQLAlchemy alone
+    assert _sqlite_file("sqlite://") is None and _sqlite_file("sqlite:///:memory:") is None
+    assert _sqlite_file(f"{url}?uri=true") is None
+    s.dispose()
+    ref.dispose()
 
 def test_parts_dedup_and_ownership(store: SqlJobStore) -> None:
     rec = part_record("alice")
