@@ -72,6 +72,13 @@ def problem(status: int, code: str, detail: str, instance: str | None = None, *,
     return ProblemResponse(jsonable_encoder(body), status_code=status, headers=dict(headers or {}))
 
 
+def api_problem_response(exc: ApiProblem, path: str) -> ProblemResponse:
+    """The response of an :class:`ApiProblem` raised on a request for ``path`` (the handler
+    :func:`install` registers, also used by ``service.api.fastpath``)."""
+    return problem(exc.status_code, exc.code, str(exc.detail), path, headers=exc.headers,
+                   kind=exc.kind, **exc.extra)
+
+
 def field_path(loc: "Sequence[str | int]") -> str:
     """The field a validation error is about, as a user writes it: ``target.polygon[2][1]``
     for the loc ``("body", "target", "polygon", 2, 1)`` (the ``body``/``query`` prefix left
@@ -100,8 +107,7 @@ def install(app: FastAPI) -> None:
     async def http_error(request: Request, exc: Exception) -> ProblemResponse:
         assert isinstance(exc, StarletteHTTPException)
         if isinstance(exc, ApiProblem):
-            return problem(exc.status_code, exc.code, str(exc.detail), request.url.path,
-                           headers=exc.headers, kind=exc.kind, **exc.extra)
+            return api_problem_response(exc, request.url.path)
         status = exc.status_code
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         generic = HTTPStatus(status).phrase if status in HTTPStatus._value2member_map_ else ""

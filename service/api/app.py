@@ -9,6 +9,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from service.api.common import API_VERSION
 from service.api.deps import AppState
+from service.api.fastpath import StatusFastPath
 from service.api.middleware import BodyLimit, HttpMetrics
 from service.api.openapi import install_openapi
 from service.api.routes import (coverages, events, operations, parts, plans, robots,
@@ -105,6 +106,8 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                                      in_database=settings.artifact_store == "database"),
                                  executor=executor, metrics=metrics, isolator=isolator)
     install(app)
+    # innermost, so the body limit and the HTTP metrics see the fast path's requests too
+    app.add_middleware(StatusFastPath)
     app.add_middleware(BodyLimit, upload_limit=settings.max_upload_bytes)
     app.add_middleware(HttpMetrics, metrics=metrics)
     for module in (parts, plans, coverages, viewpoints, robots, events, operations):

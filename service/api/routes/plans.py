@@ -14,7 +14,7 @@ from service.api.jobs import cancel_job, delete_job, list_job_page, submit_job
 from service.isolation import Isolator
 from service.models import PlanPage, PlanRequest, PlanResult, PlanState, PlanStatus
 from service.problems import ApiProblem, problem_responses
-from service.store import PLAN, JobStore, PartRecord
+from service.store import PLAN, JobRecord, JobStore, PartRecord
 
 router = APIRouter(prefix="/v1", responses=problem_responses(401, 422, 500))
 
@@ -123,7 +123,14 @@ def list_plans(owner: Owner,
 async def get_plan(job: OwnedPlan) -> Response:
     """State, progress (fraction and stage), timings, error and links."""
     # async and serialised here: the most frequent call, so no threadpool round trip and no
-    # second validation of the model against response_model (which still documents it)
+    # second validation of the model against response_model (which still documents it).
+    # service.api.fastpath answers it without the router, unless dependencies are overridden
+    return plan_status_response(job)
+
+
+def plan_status_response(job: JobRecord) -> Response:
+    """The response of ``GET /v1/plans/{plan_id}`` for ``job`` (the route's and the fast
+    path's, :mod:`service.api.fastpath`): the status JSON, Retry-After while it is live."""
     headers = {} if job.final else {"Retry-After": "1"}
     return Response(plan_status(job).model_dump_json(), media_type="application/json",
                     headers=headers)

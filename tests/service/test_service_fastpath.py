@@ -1,0 +1,176 @@
+"""The status poll's fast path (service.api.fastpath): ``GET /v1/plans/{plan_id}`` answered
+in front of the router gives the route's response byte for byte (status, headers, body) for
+queued, running, succeeded and failed plans, an unknown id, a coverage's id, another owner's
+plan, and a missing or invalid API key; it records the same HTTP latency metric; and the
+route answers instead whenever dependencies are overridden."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import httpx
+import pytest
+
+from service.api import common as api_common
+from service.api import create_app, fastpath
+from service.api.deps import get_owner, get_store
+from service.config import Settings, key_owner
+from service.store import COVERAGE, FAILED, SUCCEEDED, NewJob, SqlJobStore, new_job_id
+from tests.service.helpers import part_record
+from tests.service.test_service_deps import IdleExecutor
+
+ALPHA, BETA = "key-alpha-0123456789", "key-beta-0123456789"
+
+
+def _job(store: SqlJobStore, owner: str, part_id: str, kind: str = "plan") -> str:
+    request: dict[str, Any] = {"part_id": part_id, "target": {"face_id": 1},
+                               "workspace": {"min": [-5, -5, -5], "max": [5, 5, 5]}}
+    if kind == COVERAGE:
+        request = {"kind": COVERAGE, "part_id": part_id, "targets": [{"face_id": 1}]}
+    job, _ = store.create_job(NewJob(owner=owner, part_id=part_id, request=request,
+                                     request_hash="h", id=new_job_id(kind)))
+    return job.id
+
+
+def _responses(app: Any, store: SqlJobStore, requests: list[tuple[str, dict[str, str]]],
+               monkeypatch: pytest.MonkeyPatch) -> list[tuple[httpx.Response, httpx.Response]]:
+    """Each request's response by the fast path, then by the route (overrides set)."""
+    taken: list[int] = []
+    real_owner = fastpath.get_owner
+
+    async def counting_owner(*args: Any) -> str:
+        taken.append(1)
+        return await real_owner(*args)
+
+    monkeypatch.setattr(fastpath, "get_owner", counting_owner)
+    # the same clock for both answers: a live job's timings count up to now
+    now = time.time()
+    monkeypatch.setattr(api_common, "time", SimpleNamespace(time=lambda: now))
+    out: list[tuple[httpx.Response, httpx.Response]] = []
+
+    async def main() -> None:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            for path, headers in requests:
+                app.dependency_overrides.clear()
+                before = len(taken)
+                fast = await c.get(path, headers=headers)
+                assert len(taken) == before + 1, f"{path}: the fast path did not answer"
+                app.dependency_overrides[get_store] = lambda: store  # the same store
+                normal = await c.get(path, headers=headers)
+                assert len(taken) == before + 1, f"{path}: the fast path answered"
+                out.append((fast, normal))
+            app.dependency_overrides.clear()
+
+    asyncio.run(main())
+    return out
+
+
+def _assert_same(fast: httpx.Response, normal: httpx.Response) -> None:
+    assert fast.status_code == normal.status_code, (fast.text, normal.text)
+    assert fast.headers.raw == normal.headers.raw
+    assert fast.content == normal.content
+
+
+def test_fast_path_answers_as_the_route_without_keys(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    settings = Settings(data_dir=tmp_path).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    part = part_record("")
+    store.add_part(part)
+    queued = _job(store, "", part.id)
+    running = _job(store, "", part.id)
+    succeeded = _job(store, "", part.id)
+    failed = _job(store, "", part.id)
+    for job_id in (running, succeeded, failed):
+        assert store.claim(job_id, "w", 1) is not None
+    store.set_progress(running, 1, 0.4, "planning")
+    store.finish(succeeded, 1, SUCCEEDED, stats={"planner": {"regions": 0.25}})
+    store.finish(failed, 1, FAILED, error_kind="invalid_target", error="no such face")
+    coverage = _job(store, "", part.id, COVERAGE)
+    other = _job(store, "someone-else", part.id)
+    app = create_app(settings, store=store, executor=IdleExecutor())
+    paths = [f"/v1/plans/{j}" for j in (queued, running, succeeded, failed, coverage, other)]
+    paths += ["/v1/plans/pln_unknown", "/v1/plans/pln%20odd?x=1", f"/v1/plans/{queued}?a=b"]
+    pairs = _responses(app, store, [(p, {}) for p in paths], monkeypatch)
+    for fast, normal in pairs:
+        _assert_same(fast, normal)
+    by_path = dict(zip(paths, (f for f, _ in pairs)))
+    assert {by_path[f"/v1/plans/{j}"].json()["status"] for j in (queued, running, succeeded,
+                                                                   failed)} == {
+        "queued", "running", "succeeded", "failed"}
+    assert by_path[f"/v1/plans/{queued}"].headers["Retry-After"] == "1"
+    assert "retry-after" not in by_path[f"/v1/plans/{succeeded}"].headers
+    for p in (f"/v1/plans/{coverage}", f"/v1/plans/{other}", "/v1/plans/pln_unknown"):
+        assert by_path[p].status_code == 404
+        assert by_path[p].headers["content-type"] == "application/problem+json"
+        assert by_path[p].json()["kind"] == "unknown_plan"
+    # the HTTP latency metric counts both answers under the route's template
+    metrics = app.state.visplan.metrics
+    for status, n in (("200", 5 * 2), ("404", 4 * 2)):
+        assert metrics.registry.get_sample_value(
+            "visplan_http_request_duration_seconds_count",
+            {"method": "GET", "route": "/v1/plans/{plan_id}", "status": status}) == n
+    store.dispose()
+
+
+def test_fast_path_answers_as_the_route_with_keys(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    settings = Settings(data_dir=tmp_path, api_keys=(ALPHA, BETA)).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    alpha = key_owner(ALPHA)
+    part = part_record(alpha)
+    store.add_part(part)
+    mine = _job(store, alpha, part.id)
+    assert store.claim(mine, "w", 1) is not None
+    store.finish(mine, 1, SUCCEEDED, stats={})
+    live = _job(store, alpha, part.id)
+    app = create_app(settings, store=store, executor=IdleExecutor())
+    requests = [
+        (f"/v1/plans/{mine}", {"Authorization": f"Bearer {ALPHA}"}),
+        (f"/v1/plans/{live}", {"Authorization": f"bearer {ALPHA}"}),
+        (f"/v1/plans/{mine}", {"Authorization": f"Bearer {BETA}"}),  # another owner's: 404
+        (f"/v1/plans/{mine}", {}),  # missing key: 401
+        (f"/v1/plans/{mine}", {"Authorization": "Bearer not-a-key"}),  # invalid key: 401
+        (f"/v1/plans/{mine}", {"Authorization": f"Basic {ALPHA}"}),  # not a bearer: 401
+        ("/v1/plans/pln_unknown", {}),  # 401 before 404
+    ]
+    pairs = _responses(app, store, requests, monkeypatch)
+    for fast, normal in pairs:
+        _assert_same(fast, normal)
+    statuses = [f.status_code for f, _ in pairs]
+    assert statuses == [200, 200, 404, 401, 401, 401, 401]
+    assert [f.json()["kind"] for f, _ in pairs[3:]] == [
+        "missing_api_key", "invalid_api_key", "missing_api_key", "missing_api_key"]
+    assert pairs[3][0].headers["WWW-Authenticate"] == 'Bearer realm="visplan"'
+    store.dispose()
+
+
+def test_overrides_reach_the_status_route(tmp_path: Path) -> None:
+    """With get_owner overridden, the status poll sees the override (the route answers)."""
+    settings = Settings(data_dir=tmp_path).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    part = part_record("key_someone_else")
+    store.add_part(part)
+    theirs = _job(store, "key_someone_else", part.id)
+    app = create_app(settings, store=store, executor=IdleExecutor())
+
+    async def main() -> None:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            assert (await c.get(f"/v1/plans/{theirs}")).status_code == 404
+            app.dependency_overrides[get_owner] = lambda: "key_someone_else"
+            r = await c.get(f"/v1/plans/{theirs}")
+            assert r.status_code == 200 and r.json()["id"] == theirs
+            app.dependency_overrides.clear()
+            assert (await c.get(f"/v1/plans/{theirs}")).status_code == 404
+
+    asyncio.run(main())
+    store.dispose()
