@@ -68,8 +68,12 @@ def validate_request(doc: Mapping[str, Any]) -> dict[str, str] | None:
                 ("target", polygon_target),
                 ("workspace", lambda: doc.get("workspace") and
                  planning.build_workspace(doc["workspace"], None)),
-                ("camera", lambda: planning.build_camera(doc.get("camera"))),
-                ("constraints", lambda: planning.build_constraints(doc.get("constraints"))))
+                # null: the defaults, which are valid (building the default camera took
+                # half of a submit's validation)
+                ("camera", lambda: doc.get("camera") is not None and
+                 planning.build_camera(doc["camera"])),
+                ("constraints", lambda: doc.get("constraints") is not None and
+                 planning.build_constraints(doc["constraints"])))
     for what, build in builders:
         try:
             build()

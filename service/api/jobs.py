@@ -8,6 +8,8 @@ import hashlib
 import json
 from typing import Callable, Optional, Sequence
 
+from fastapi.concurrency import run_in_threadpool
+
 from service.api.common import decode_cursor, encode_cursor, over_quota
 from service.api.deps import JOB_NOUNS, not_found
 from service.artifacts import ArtifactStore
@@ -25,6 +27,46 @@ def idempotency_conflict(key: str) -> ApiProblem:
                       f"request, or resend the original body.", kind="idempotency_conflict")
 
 
+def prepare_submission(request: dict[str, object], part_id: str, kind: str, owner: str,
+                       idempotency_key: Optional[str], validate: Callable[[], None], *,
+                       settings: Settings, store: JobStore) -> JobRecord | NewJob:
+    """The reads and checks of :func:`submit_job`, before its one write: the job the same
+    Idempotency-Key and body already made, or the :class:`NewJob` to store
+    (:func:`create_submitted`). Raises the 422 of a key reused with another body, the 429
+    of the live-jobs quota, and ``validate()``'s 422."""
+    digest = hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()
+    key = idempotency_key.strip() if idempotency_key and idempotency_key.strip() else None
+    if key is not None:
+        job = store.find_by_idempotency_key(owner, key)
+        if job is not None:
+            if job.request_hash != digest:
+                raise idempotency_conflict(key)
+            return job
+    if settings.quota_live_jobs:
+        live = store.usage(owner)["live_jobs"]
+        if live >= settings.quota_live_jobs:
+            raise over_quota(settings, "live_jobs", live + 1, settings.quota_live_jobs,
+                             "wait until some of your queued or running plans and "
+                             "coverages finish or cancel them" if kind != PLAN else
+                             "wait until some of your queued or running plans finish "
+                             "or cancel them", retry_after=5)
+    validate()
+    return NewJob(owner=owner, part_id=part_id, request=request, request_hash=digest,
+                  idempotency_key=key, id=new_job_id(kind))
+
+
+def create_submitted(new: NewJob, store: JobStore, executor: Executor) -> JobRecord:
+    """Store the job :func:`prepare_submission` made (or, when a concurrent request with the
+    same Idempotency-Key and body stored it first, return that one) and wake the executor."""
+    try:
+        job, created = store.create_job(new)
+    except IdempotencyConflict:
+        raise idempotency_conflict(new.idempotency_key or "") from None
+    if created:
+        executor.notify()
+    return job
+
+
 def submit_job(request: dict[str, object], part_id: str, kind: str, owner: str,
                idempotency_key: Optional[str], validate: Callable[[], None], *,
                settings: Settings, store: JobStore, executor: Executor) -> JobRecord:
@@ -32,32 +74,32 @@ def submit_job(request: dict[str, object], part_id: str, kind: str, owner: str,
     plan it carries ``"kind"``), or return the job the same Idempotency-Key and body made.
     ``validate()`` raises the request's 422 before anything is stored; the caller's live-jobs
     quota is checked first (429)."""
-    digest = hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()
-    key = idempotency_key.strip() if idempotency_key and idempotency_key.strip() else None
-    job = None
-    if key is not None:
-        job = store.find_by_idempotency_key(owner, key)
-        if job is not None and job.request_hash != digest:
-            raise idempotency_conflict(key)
-    if job is None:
-        if settings.quota_live_jobs:
-            live = store.usage(owner)["live_jobs"]
-            if live >= settings.quota_live_jobs:
-                raise over_quota(settings, "live_jobs", live + 1, settings.quota_live_jobs,
-                                 "wait until some of your queued or running plans and "
-                                 "coverages finish or cancel them" if kind != PLAN else
-                                 "wait until some of your queued or running plans finish "
-                                 "or cancel them", retry_after=5)
-        validate()
-        try:
-            job, created = store.create_job(NewJob(owner=owner, part_id=part_id,
-                                                   request=request, request_hash=digest,
-                                                   idempotency_key=key, id=new_job_id(kind)))
-        except IdempotencyConflict:
-            raise idempotency_conflict(key or "") from None
-        if created:
-            executor.notify()
-    return job
+    prepared = prepare_submission(request, part_id, kind, owner, idempotency_key, validate,
+                                  settings=settings, store=store)
+    if isinstance(prepared, JobRecord):
+        return prepared
+    return create_submitted(prepared, store, executor)
+
+
+async def submit_job_async(request: dict[str, object], part_id: str, kind: str, owner: str,
+                           idempotency_key: Optional[str], validate: Callable[[], None], *,
+                           inline: bool, settings: Settings, store: JobStore,
+                           executor: Executor) -> JobRecord:
+    """:func:`submit_job` for an ``async`` route. With ``inline`` (``validate`` is cheap,
+    no I/O but reads) and a SQLite store, the reads and checks run here, on the event loop,
+    and only the write goes to the threadpool: reads of a local SQLite file take tens of
+    microseconds, and a whole submission per thread made the threads contend for the GIL
+    (measured: 337 submits/s at 50 connections, the event loop mostly waiting). Otherwise
+    everything runs in the threadpool, as a sync route would."""
+    if not (inline and getattr(store, "is_sqlite", False)):
+        return await run_in_threadpool(submit_job, request, part_id, kind, owner,
+                                       idempotency_key, validate, settings=settings,
+                                       store=store, executor=executor)
+    prepared = prepare_submission(request, part_id, kind, owner, idempotency_key, validate,
+                                  settings=settings, store=store)
+    if isinstance(prepared, JobRecord):
+        return prepared
+    return await run_in_threadpool(create_submitted, prepared, store, executor)
 
 
 def list_job_page(owner: str, kind: str, states: Sequence[str], limit: int,

@@ -10,7 +10,7 @@ from service.api.common import (GLB_MEDIA_TYPE, GLB_RESPONSE, INLINE_POLYGON_VER
                                 plan_status)
 from service.api.deps import (ArtifactsDep, ExecutorDep, FinishedPlan, IsolatorDep, OwnedPlan,
                               Owner, SettingsDep, StoreDep, in_child)
-from service.api.jobs import cancel_job, delete_job, list_job_page, submit_job
+from service.api.jobs import cancel_job, delete_job, list_job_page, submit_job_async
 from service.isolation import Isolator
 from service.models import PlanPage, PlanRequest, PlanResult, PlanState, PlanStatus
 from service.problems import ApiProblem, problem_responses
@@ -46,6 +46,16 @@ def check_parts(part_id: str, occluder_part_ids: list[str], owner: str,
     return owned
 
 
+def inline_target(target: dict[str, Any]) -> bool:
+    """Whether :func:`check_target` checks ``target`` in this process (a face, or a polygon
+    of at most INLINE_POLYGON_VERTICES vertices) rather than in a child process."""
+    # a polygon of a few hundred vertices builds in well under a millisecond; larger ones
+    # (a 3.3 MB polygon with holes took 10 s) go to a child process like mesh parsing
+    size = sum(len(ring) for ring in [target.get("polygon") or []] + list(
+        target.get("holes") or []))
+    return size <= INLINE_POLYGON_VERTICES
+
+
 def check_target(doc: dict[str, Any], owned: PartRecord, isolator: Isolator,
                  index: Optional[int] = None) -> None:
     """422 unless ``doc["target"]`` (a face of ``owned``, or a polygon) and the request's
@@ -60,11 +70,7 @@ def check_target(doc: dict[str, Any], owned: PartRecord, isolator: Isolator,
                              f"{target['face_id']} does not exist: the part has faces "
                              f"0..{owned.face_count - 1} (GET /v1/parts/{owned.id}/"
                              f"faces).", kind="unknown_face", **extra)
-    # a polygon of a few hundred vertices builds in well under a millisecond; larger ones
-    # (a 3.3 MB polygon with holes took 10 s) go to a child process like mesh parsing
-    size = sum(len(ring) for ring in [target.get("polygon") or []] + list(
-        target.get("holes") or []))
-    if size <= INLINE_POLYGON_VERTICES:
+    if inline_target(target):
         bad = parsing.validate_request(doc)
     else:
         bad = in_child(isolator, parsing.validate_request, doc)
@@ -88,7 +94,7 @@ def validate_plan(body: PlanRequest, owner: str, store: JobStore, isolator: Isol
                               "headers": {"Location": {"schema": {"type": "string"}},
                                           "Retry-After": {"schema": {"type": "integer"}}}},
                         **problem_responses(400, 413, 429)})
-def submit_plan(
+async def submit_plan(
     body: Annotated[PlanRequest, Body(openapi_examples=PLAN_EXAMPLES)], owner: Owner,
     idempotency_key: Annotated[Optional[str], Header(
         alias="Idempotency-Key", max_length=255,
@@ -97,9 +103,14 @@ def submit_plan(
 ) -> JSONResponse:
     """Queue the computation of the viewing region. The target and workspace are checked
     now (422 if they cannot be valid); the job then runs in a worker process."""
-    job = submit_job(body.model_dump(mode="json"), body.part_id, PLAN, owner, idempotency_key,
-                     lambda: validate_plan(body, owner, store, isolator),
-                     settings=settings, store=store, executor=executor)
+    # async: on SQLite the reads and the (small) target's check run on the event loop, only
+    # the insert in the threadpool (submit_job_async); a large polygon's check, which runs in
+    # a child process, and other databases take the threadpool for all of it
+    request = body.model_dump(mode="json")
+    job = await submit_job_async(request, body.part_id, PLAN, owner, idempotency_key,
+                                 lambda: validate_plan(body, owner, store, isolator),
+                                 inline=inline_target(request["target"]),
+                                 settings=settings, store=store, executor=executor)
     content = plan_status(job).model_dump(mode="json")
     return JSONResponse(content, status_code=202,
                         headers={"Location": f"/v1/plans/{job.id}", "Retry-After": "1"})
