@@ -101,25 +101,32 @@ _DEFAULT_DETAILS = {
 }
 
 
+def http_problem_response(exc: StarletteHTTPException, path: str) -> ProblemResponse:
+    """The response of an HTTP error raised on a request for ``path``: an
+    :class:`ApiProblem`'s own, or Starlette's 404/405/400 with a detail that says what to do
+    (the handler :func:`install` registers, also used by ``service.api.fastpath``)."""
+    if isinstance(exc, ApiProblem):
+        return api_problem_response(exc, path)
+    status = exc.status_code
+    detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+    generic = HTTPStatus(status).phrase if status in HTTPStatus._value2member_map_ else ""
+    if not detail or detail == generic:
+        detail = _DEFAULT_DETAILS.get(status, detail or "Request failed.")
+    elif status == 400 and detail == "There was an error parsing the body":
+        detail = ("The request body could not be parsed: send UTF-8 JSON with "
+                  "Content-Type: application/json (or, for uploads, a well-formed "
+                  "multipart/form-data body).")
+    code = {404: "not-found", 405: "method-not-allowed", 400: "bad-request"}.get(
+        status, f"http-{status}")
+    return problem(status, code, detail, path, headers=exc.headers)
+
+
 def install(app: FastAPI) -> None:
     """Register the problem+json exception handlers on ``app``."""
 
     async def http_error(request: Request, exc: Exception) -> ProblemResponse:
         assert isinstance(exc, StarletteHTTPException)
-        if isinstance(exc, ApiProblem):
-            return api_problem_response(exc, request.url.path)
-        status = exc.status_code
-        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-        generic = HTTPStatus(status).phrase if status in HTTPStatus._value2member_map_ else ""
-        if not detail or detail == generic:
-            detail = _DEFAULT_DETAILS.get(status, detail or "Request failed.")
-        elif status == 400 and detail == "There was an error parsing the body":
-            detail = ("The request body could not be parsed: send UTF-8 JSON with "
-                      "Content-Type: application/json (or, for uploads, a well-formed "
-                      "multipart/form-data body).")
-        code = {404: "not-found", 405: "method-not-allowed", 400: "bad-request"}.get(
-            status, f"http-{status}")
-        return problem(status, code, detail, request.url.path, headers=exc.headers)
+        return http_problem_response(exc, request.url.path)
 
     async def validation_error(request: Request, exc: Exception) -> ProblemResponse:
         assert isinstance(exc, RequestValidationError)

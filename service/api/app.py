@@ -1,5 +1,6 @@
 """The application factory: :func:`create_app` wires settings, store, executor and the routers."""
 
+import gc
 import logging
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
@@ -9,7 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from service.api.common import API_VERSION
 from service.api.deps import AppState
-from service.api.fastpath import StatusFastPath
+from service.api.fastpath import FastPath
 from service.api.middleware import BodyLimit, HttpMetrics
 from service.api.openapi import install_openapi
 from service.api.routes import (coverages, events, operations, parts, plans, robots,
@@ -52,6 +53,12 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
                           settings.retention_sweep_seconds,
                           orphan_age=max(3600.0, 2 * settings.parse_timeout))
     retention.start()
+    # The objects of the start-up (the planner's and the app's modules, the routes, the
+    # models: 150,000) out of the cyclic garbage collector's view: a full collection then
+    # scans what requests made, instead of pausing every request for 35 ms or more
+    # (the submit load's p99 was such a pause)
+    gc.collect()
+    gc.freeze()
     try:
         yield
     finally:
@@ -107,7 +114,7 @@ def create_app(settings: Settings | None = None, *, store: JobStore | None = Non
                                  executor=executor, metrics=metrics, isolator=isolator)
     install(app)
     # innermost, so the body limit and the HTTP metrics see the fast path's requests too
-    app.add_middleware(StatusFastPath)
+    app.add_middleware(FastPath)
     app.add_middleware(BodyLimit, upload_limit=settings.max_upload_bytes)
     app.add_middleware(HttpMetrics, metrics=metrics)
     for module in (parts, plans, coverages, viewpoints, robots, events, operations):

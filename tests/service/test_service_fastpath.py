@@ -174,3 +174,158 @@ def test_overrides_reach_the_status_route(tmp_path: Path) -> None:
 
     asyncio.run(main())
     store.dispose()
+
+
+def _submit_pairs(app: Any, store: SqlJobStore, cases: list[dict[str, Any]],
+                  monkeypatch: pytest.MonkeyPatch) -> list[tuple[httpx.Response, httpx.Response,
+                                                               bool]]:
+    """Each submission by the fast path (or the route it hands over to), then by the route
+    (overrides set); and whether the fast path answered the first."""
+    taken: list[int] = []
+    real_owner = fastpath.get_owner
+
+    async def counting_owner(*args: Any) -> str:
+        taken.append(1)
+        return await real_owner(*args)
+
+    monkeypatch.setattr(fastpath, "get_owner", counting_owner)
+    now = time.time()
+    monkeypatch.setattr(api_common, "time", SimpleNamespace(time=lambda: now))
+    out: list[tuple[httpx.Response, httpx.Response, bool]] = []
+
+    async def main() -> None:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            for case in cases:
+                app.dependency_overrides.clear()
+                before = len(taken)
+                fast = await c.post("/v1/plans", **case)
+                answered = len(taken) > before
+                app.dependency_overrides[get_store] = lambda: store
+                normal = await c.post("/v1/plans", **case)
+                assert len(taken) == before + answered, "the fast path answered with overrides"
+                out.append((fast, normal, answered))
+            app.dependency_overrides.clear()
+
+    asyncio.run(main())
+    return out
+
+
+def _body(part_id: str, **extra: Any) -> dict[str, Any]:
+    return {"part_id": part_id, "target": {"face_id": 1},
+            "workspace": {"min": [-5, -5, -5], "max": [5, 5, 5]}, **extra}
+
+
+def test_submit_fast_path_answers_as_the_route(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """POST /v1/plans: an idempotent resubmission, the 422s of the service's own checks
+    (unknown part, face, workspace, a key reused with another body) and the 429 of
+    the live-jobs quota come from the fast path; bodies FastAPI itself refuses go to the
+    route; every answer is the route's byte for byte."""
+    settings = Settings(data_dir=tmp_path, quota_live_jobs=20).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    part = part_record("")
+    store.add_part(part)
+    app = create_app(settings, store=store, executor=IdleExecutor())
+    js = {"Content-Type": "application/json"}
+    cases: list[dict[str, Any]] = [
+        {"json": _body(part.id), "headers": {"Idempotency-Key": "k1"}},
+        {"json": _body(part.id), "headers": {"Idempotency-Key": "k1"}},  # the same job
+        {"json": _body(part.id, prune_depth=3), "headers": {"Idempotency-Key": "k1"}},  # 422
+        {"json": _body("prt_nope")},  # unknown part: 422
+        {"json": {**_body(part.id), "target": {"face_id": 99}}},  # no such face: 422
+        {"json": _body(part.id, workspace={"min": [1, 1, 1], "max": [0, 0, 0]})},
+        # what FastAPI refuses: the route answers
+        {"json": _body(part.id, camera={"focal_length": -1.0})},
+        {"content": b"{not json", "headers": js},
+        {"json": {"part_id": part.id}},
+        {"json": _body(part.id, color="red")},
+        {"json": [1, 2]},
+        {"content": b"", "headers": js},
+        {"content": b'{"part_id": "x"}', "headers": {"Content-Type": "text/plain"}},
+        {"json": _body(part.id), "headers": {"Idempotency-Key": "k" * 256}},
+        {"json": _body(part.id), "headers": [("Idempotency-Key", "a"), ("Idempotency-Key", "b")]},
+        {"content": b'{"part_id": "x"}', "headers": {"Content-Type": "application/json; x=1"}},
+    ]
+    pairs = _submit_pairs(app, store, cases, monkeypatch)
+    for fast, normal, _ in pairs:
+        _assert_same(fast, normal)
+    assert [a for _, _, a in pairs] == [True] * 6 + [False] * 10
+    assert [f.status_code for f, _, _ in pairs[:6]] == [202, 202, 422, 422, 422, 422]
+    assert pairs[0][0].headers["Location"] == f"/v1/plans/{pairs[0][0].json()['id']}"
+    assert [f.json()["kind"] for f, _, _ in pairs[2:4]] == ["idempotency_conflict",
+                                                           "unknown_part"]
+    # FastAPI takes one of repeated keys: the route's answer, whichever it is
+    assert [f.status_code for f, _, _ in pairs[6:]] == [422] * 8 + [202, 422]
+    # a new job each time without a key: the same answer but for the id and the clock
+    for _ in range(2):
+        pairs = _submit_pairs(app, store, [{"json": _body(part.id)}], monkeypatch)
+        fast, normal, answered = pairs[0]
+        assert answered and fast.status_code == normal.status_code == 202
+        a, b = fast.json(), normal.json()
+        assert a["id"] != b["id"]
+        for doc in (a, b):
+            doc.pop("id"), doc.pop("links"), doc["timings"].pop("created_at")
+        assert a == b
+        assert [k for k, _ in fast.headers.raw] == [k for k, _ in normal.headers.raw]
+    # at the live-jobs quota: 429
+    while store.usage("")["live_jobs"] < 20:
+        _job(store, "", part.id)
+    pairs = _submit_pairs(app, store, [{"json": _body(part.id)}], monkeypatch)
+    fast, normal, answered = pairs[0]
+    assert answered and fast.status_code == 429 and fast.json()["kind"] == "quota_exceeded"
+    _assert_same(fast, normal)
+    # the latency metric counts both answers under the route's template
+    assert app.state.visplan.metrics.registry.get_sample_value(
+        "visplan_http_request_duration_seconds_count",
+        {"method": "POST", "route": "/v1/plans", "status": "202"}) == 2 * 2 + 2 + 2 * 2
+    store.dispose()
+
+
+def test_submit_fast_path_with_keys_and_body_limit(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """401s (missing, invalid key; before the body's 422 too) and a streamed body over the
+    JSON limit (413, found while reading) are the route's."""
+    settings = Settings(data_dir=tmp_path, api_keys=(ALPHA,)).resolved()
+    store = SqlJobStore(settings.database_url)
+    store.create_schema()
+    part = part_record(key_owner(ALPHA))
+    store.add_part(part)
+    app = create_app(settings, store=store, executor=IdleExecutor())
+    big = b'{"part_id": "' + b"x" * (api_common.JSON_BODY_LIMIT + 10) + b'"}'
+
+    async def chunks() -> Any:
+        for i in range(0, len(big), 1 << 20):
+            yield big[i:i + 1 << 20]
+
+    cases: list[dict[str, Any]] = [
+        {"json": _body(part.id), "headers": {"Authorization": f"Bearer {ALPHA}",
+                                             "Idempotency-Key": "a1"}},
+        {"json": _body(part.id), "headers": {"Idempotency-Key": "a1"}},
+        {"json": _body(part.id), "headers": {"Authorization": "Bearer wrong"}},
+        {"json": {"part_id": part.id}, "headers": {}},  # 401 before the body's 422
+        {"content": big, "headers": {"Content-Type": "application/json"}},  # Content-Length
+    ]
+    pairs = _submit_pairs(app, store, cases, monkeypatch)
+    for fast, normal, _ in pairs:
+        _assert_same(fast, normal)
+    assert [f.status_code for f, _, _ in pairs] == [202, 401, 401, 401, 413]
+    assert [a for _, _, a in pairs] == [True, True, True, False, False]
+    # a chunked body over the limit: 413 while the fast path reads it
+    streamed: list[httpx.Response] = []
+
+    async def main() -> None:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            for overrides in (False, True):
+                if overrides:
+                    app.dependency_overrides[get_store] = lambda: store
+                streamed.append(await c.post("/v1/plans", content=chunks(), headers={
+                    "Content-Type": "application/json", "Authorization": f"Bearer {ALPHA}"}))
+            app.dependency_overrides.clear()
+
+    asyncio.run(main())
+    assert streamed[0].status_code == 413
+    _assert_same(streamed[0], streamed[1])
+    store.dispose()

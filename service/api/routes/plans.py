@@ -11,6 +11,8 @@ from service.api.common import (GLB_MEDIA_TYPE, GLB_RESPONSE, INLINE_POLYGON_VER
 from service.api.deps import (ArtifactsDep, ExecutorDep, FinishedPlan, IsolatorDep, OwnedPlan,
                               Owner, SettingsDep, StoreDep, in_child)
 from service.api.jobs import cancel_job, delete_job, list_job_page, submit_job_async
+from service.config import Settings
+from service.executor import Executor
 from service.isolation import Isolator
 from service.models import PlanPage, PlanRequest, PlanResult, PlanState, PlanStatus
 from service.problems import ApiProblem, problem_responses
@@ -103,6 +105,16 @@ async def submit_plan(
 ) -> JSONResponse:
     """Queue the computation of the viewing region. The target and workspace are checked
     now (422 if they cannot be valid); the job then runs in a worker process."""
+    # service.api.fastpath answers it without the router, unless dependencies are overridden
+    return await submit_plan_response(body, owner, idempotency_key, settings=settings,
+                                      store=store, executor=executor, isolator=isolator)
+
+
+async def submit_plan_response(body: PlanRequest, owner: str, idempotency_key: Optional[str],
+                               *, settings: Settings, store: JobStore, executor: Executor,
+                               isolator: Isolator) -> JSONResponse:
+    """The response of ``POST /v1/plans`` (the route's and the fast path's,
+    :mod:`service.api.fastpath`): 202 with the new (or idempotent) job's status."""
     # async: on SQLite the reads and the (small) target's check run on the event loop, only
     # the insert in the threadpool (submit_job_async); a large polygon's check, which runs in
     # a child process, and other databases take the threadpool for all of it
