@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import itertools
 import json
 import secrets
 import sqlite3
@@ -172,6 +173,12 @@ class JobStore(abc.ABC):
         """Queue ``job``. With an idempotency key already used by the owner, return the
         existing job when the request hash matches (created False), else raise
         :class:`IdempotencyConflict`."""
+
+    def try_create_job(self, job: NewJob) -> tuple[JobRecord, bool] | None:
+        """:meth:`create_job` if it needs no waiting (for a lock, the network), as on a
+        caller's event loop; None when it would: try again later, or call
+        :meth:`create_job`. This default never tries."""
+        return None
 
     @abc.abstractmethod
     def find_by_idempotency_key(self, owner: str, key: str) -> JobRecord | None:
@@ -389,6 +396,11 @@ def job_store_metadata(schema: str | None = None) -> sa.MetaData:
     return md
 
 
+#: the columns :meth:`SqlJobStore.create_job` sets (the others start NULL)
+_NEW_JOB_COLUMNS = ("id", "owner", "part_id", "request", "request_hash", "idempotency_key",
+                    "status", "stage", "fraction", "attempts", "lost_attempts", "notes",
+                    "stats", "created_at", "updated_at")
+
 #: a result row by column name: SQLAlchemy's ``row._mapping`` or a raw ``sqlite3.Row``
 _Row = Mapping[str, Any] | sqlite3.Row
 
@@ -403,6 +415,35 @@ def _sqlite_file(url: str) -> str | None:
     if db in ("", ":memory:") or db.startswith("file:"):
         return None
     return db
+
+
+#: the waits (s) between a SQLite writer's attempts at the database's writer lock
+_LOCK_RETRY = (0.0002, 0.0005, 0.001, 0.002)
+
+
+def _begin_immediate(dbapi_conn: Any, timeout: float = 30.0) -> None:
+    """Start a write transaction on a SQLite connection (BEGIN IMMEDIATE), polling for the
+    database's writer lock every 2 ms at most, for up to ``timeout`` seconds.
+
+    SQLite's own busy handler sleeps 1, 2, 5, 10, 15, 20, 25 ... 100 ms between attempts, and
+    a sleeper misses the lock when other writers take it in between: with the workers'
+    writes (each well under a millisecond), an API insert waited up to 100 ms. Polling
+    takes the lock within a millisecond of its release. The busy timeout is off meanwhile
+    (each attempt fails at once) and back on for the transaction.
+    """
+    deadline = time.monotonic() + timeout
+    dbapi_conn.execute("PRAGMA busy_timeout=0")
+    try:
+        for attempt in itertools.count():
+            try:
+                dbapi_conn.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as e:
+                if "locked" not in str(e) or time.monotonic() > deadline:
+                    raise
+            time.sleep(_LOCK_RETRY[min(attempt, len(_LOCK_RETRY) - 1)])
+    finally:
+        dbapi_conn.execute("PRAGMA busy_timeout=30000")
 
 
 def _qualified(table: str, schema: str | None) -> str:
@@ -474,33 +515,53 @@ class SqlJobStore(JobStore):
             "job_key": f"SELECT {jc} FROM {j.name} WHERE owner = ? AND idempotency_key = ?",
             "part": f"SELECT {pc} FROM {p.name} WHERE id = ?",
             "part_owner": f"SELECT {pc} FROM {p.name} WHERE id = ? AND owner = ?",
+            "insert_job": f"INSERT INTO {j.name} ({', '.join(_NEW_JOB_COLUMNS)}) VALUES "
+                          f"({', '.join(':' + c for c in _NEW_JOB_COLUMNS)})",
         }
 
     def _raw_one(self, name: str, params: tuple[Any, ...]) -> sqlite3.Row | None:
         """The first row of raw read ``name`` (:attr:`_raw_sql`) on this thread's read
         connection; only when :attr:`_raw_path` is set."""
+        row: sqlite3.Row | None = self._raw_connection("reader").execute(
+            self._raw_sql[name], params).fetchone()
+        return row
+
+    def _raw_connection(self, role: str) -> sqlite3.Connection:
+        """This thread's raw connection of ``role``: ``reader`` (busy timeout 30 s) or
+        ``writer`` (no busy timeout, no WAL checkpoints), opened on first use."""
         local = self._raw_local
-        conn: sqlite3.Connection | None = getattr(local, "conn", None)
-        if conn is None or local.generation != self._raw_generation:
+        if getattr(local, "generation", None) != self._raw_generation:
+            local.__dict__.clear()
+            local.generation = self._raw_generation
+        conn: sqlite3.Connection | None = getattr(local, role, None)
+        if conn is None:
             assert self._raw_path is not None
             conn = sqlite3.connect(self._raw_path, timeout=30, isolation_level=None,
                                    check_same_thread=False)
             conn.row_factory = sqlite3.Row
-            conn.execute("PRAGMA busy_timeout=30000")
+            if role == "writer":  # and as the engine's connections: no fsync per commit
+                conn.execute("PRAGMA busy_timeout=0")
+                conn.execute("PRAGMA wal_autocheckpoint=0")
+                conn.execute("PRAGMA synchronous=NORMAL")
+            else:
+                conn.execute("PRAGMA busy_timeout=30000")
             with self._raw_lock:
                 self._raw_conns.append(conn)
-                local.conn, local.generation = conn, self._raw_generation
-        row: sqlite3.Row | None = conn.execute(self._raw_sql[name], params).fetchone()
-        return row
+            setattr(local, role, conn)
+        return conn
 
     @contextlib.contextmanager
-    def _begin(self) -> Iterator[sa.Connection]:
-        """A write transaction (``engine.begin()``), one at a time in this process on SQLite."""
+    def _begin(self, immediate: bool = True) -> Iterator[sa.Connection]:
+        """A write transaction (``engine.begin()``), one at a time in this process on SQLite;
+        there it starts with SQLite's writer lock (BEGIN IMMEDIATE, unless not
+        ``immediate``), taken by :func:`_begin_immediate`."""
         if self._write_lock is None:
             with self.engine.begin() as c:
                 yield c
             return
         with self._write_lock, self.engine.begin() as c:
+            if immediate:
+                _begin_immediate(c.connection.dbapi_connection)
             yield c
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -509,7 +570,7 @@ class SqlJobStore(JobStore):
         up to the newest (a database made by ``create_all`` before them is adopted)."""
         from service.migrations import upgrade
 
-        with self._begin() as c:
+        with self._begin(immediate=False) as c:
             if not self.is_sqlite:
                 # one server at a time migrates; the others wait, then find nothing to do
                 c.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _MIGRATION_LOCK})
@@ -522,7 +583,7 @@ class SqlJobStore(JobStore):
         from service.migrations import VERSION_TABLE
 
         self.metadata.drop_all(self.engine)
-        with self._begin() as c:
+        with self._begin(immediate=False) as c:
             if self.schema and not self.is_sqlite:
                 c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{self.schema}" CASCADE'))
             else:
@@ -595,13 +656,60 @@ class SqlJobStore(JobStore):
             updated_at=float(m["updated_at"]), heartbeat_at=m["heartbeat_at"],
             dispatched_at=m["dispatched_at"])
 
-    def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
+    @staticmethod
+    def _new_job_values(job: NewJob) -> dict[str, Any]:
         now = _now()
-        values = dict(id=job.id, owner=job.owner, part_id=job.part_id,
-                      request=json.dumps(job.request, sort_keys=True),
-                      request_hash=job.request_hash, idempotency_key=job.idempotency_key,
-                      status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
-                      notes="[]", stats="{}", created_at=now, updated_at=now)
+        return dict(id=job.id, owner=job.owner, part_id=job.part_id,
+                    request=json.dumps(job.request, sort_keys=True),
+                    request_hash=job.request_hash, idempotency_key=job.idempotency_key,
+                    status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
+                    notes="[]", stats="{}", created_at=now, updated_at=now)
+
+    def try_create_job(self, job: NewJob) -> tuple[JobRecord, bool] | None:
+        # On a SQLite file: the insert on this thread's raw write connection, if SQLite's
+        # writer lock is free at once (BEGIN IMMEDIATE, no busy timeout), else None. The API
+        # calls it on its event loop: the insert and commit take ~0.1 ms, less than the
+        # threadpool round trip of create_job (15 % of a submit). It does not wait for this
+        # process's writer lock (_begin's): a thread holding that one may still be waiting
+        # for the GIL, which the event loop holds, before it takes SQLite's; SQLite's lock
+        # alone orders the writes. The connection never checkpoints the WAL
+        # (wal_autocheckpoint=0), which could take milliseconds; the other connections'
+        # commits do.
+        if self._raw_path is None:
+            return None
+        conn = self._raw_connection("writer")
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError:  # another connection is writing
+            return None
+        try:
+            conn.execute(self._raw_sql["insert_job"], self._new_job_values(job))
+            conn.execute("COMMIT")
+        except sqlite3.IntegrityError:
+            conn.execute("ROLLBACK")
+            if job.idempotency_key is None:  # the id collided
+                raise
+            return self._existing_for(job), False
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        rec = self.get_job(job.id)
+        assert rec is not None
+        return rec, True
+
+    def _existing_for(self, job: NewJob) -> JobRecord:
+        """The job the owner made with ``job``'s idempotency key, whose insert failed on
+        it; :class:`IdempotencyConflict` if that job's request differs."""
+        assert job.idempotency_key is not None
+        existing = self.find_by_idempotency_key(job.owner, job.idempotency_key)
+        if existing is None:  # pragma: no cover - the id collided, not the key
+            raise RuntimeError(f"job {job.id} could not be stored")
+        if existing.request_hash != job.request_hash:
+            raise IdempotencyConflict(existing.id) from None
+        return existing
+
+    def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
+        values = self._new_job_values(job)
         try:
             with self._begin() as c:
                 c.execute(self.jobs.insert(), values)

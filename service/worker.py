@@ -51,20 +51,38 @@ def _die_with_parent() -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+#: the least time (s) between two progress writes of a job in a worker (StoreProgress's
+#: ``min_gap``): every write takes SQLite's one writer lock, which the API's inserts need too;
+#: a 35 ms job reported ten stages, now it writes none between its claim and its end
+PROGRESS_GAP = 0.2
+
+
 class StoreProgress:
     """The planner's progress callback: writes (fraction, stage) into the store, at most every
     ``min_interval`` seconds unless the stage changes; never raises, never goes backwards.
+
+    With ``min_gap``, two writes are at least that far apart whatever the stage: a report
+    that comes sooner is kept and written when the gap is over (by a timer thread), unless a
+    newer one replaces it or :meth:`close` (the job's end) drops it. ``since`` is the
+    monotonic time of the job's last write before this object (its claim).
 
     Planner fractions are mapped into [``lo``, ``hi``] of the job's overall progress.
     """
 
     def __init__(self, store: JobStore, job_id: str, attempt: int, *, lo: float = 0.05,
-                 hi: float = 0.95, min_interval: float = 0.25) -> None:
+                 hi: float = 0.95, min_interval: float = 0.25, min_gap: float = 0.0,
+                 since: float | None = None) -> None:
         self.store, self.job_id, self.attempt = store, job_id, attempt
         self.lo, self.hi, self.min_interval = lo, hi, min_interval
+        self.min_gap = min_gap
         self._last_t = 0.0
         self._last_stage: str | None = None
         self._fraction = 0.0
+        self._lock = threading.Lock()
+        self._written = since if since is not None else -float("inf")  # the last write
+        self._pending: tuple[float, str] | None = None
+        self._timer: threading.Timer | None = None
+        self._closed = False
 
     def report(self, fraction: float, stage: str, *, force: bool = False) -> None:
         """Record overall progress ``fraction`` in [0, 1] at ``stage``."""
@@ -72,16 +90,50 @@ class StoreProgress:
             f = min(max(float(fraction), 0.0), 1.0)
         except (TypeError, ValueError):
             f = self._fraction
-        self._fraction = max(self._fraction, f)
-        now = time.monotonic()
-        stage = str(stage)
-        if not force and stage == self._last_stage and now - self._last_t < self.min_interval:
-            return
-        self._last_t, self._last_stage = now, stage
+        with self._lock:
+            self._fraction = max(self._fraction, f)
+            now = time.monotonic()
+            stage = str(stage)
+            if not force and stage == self._last_stage and now - self._last_t < self.min_interval:
+                return
+            self._last_t, self._last_stage = now, stage
+            wait = self._written + self.min_gap - now
+            if self._closed or wait <= 0:
+                self._pending = None
+                self._written = now
+                write: tuple[float, str] | None = (self._fraction, stage)
+            else:
+                self._pending, write = (self._fraction, stage), None
+                if self._timer is None:
+                    self._timer = threading.Timer(wait, self._flush)
+                    self._timer.daemon = True
+                    self._timer.start()
+        if write is not None:
+            self._write(*write)
+
+    def _flush(self) -> None:
+        """The timer's end: write the report kept back, if any."""
+        with self._lock:
+            self._timer = None
+            pending, self._pending = self._pending, None
+            if pending is None or self._closed:
+                return
+            self._written = time.monotonic()
+        self._write(*pending)
+
+    def _write(self, fraction: float, stage: str) -> None:
         try:
-            self.store.set_progress(self.job_id, self.attempt, self._fraction, stage)
+            self.store.set_progress(self.job_id, self.attempt, fraction, stage)
         except Exception as e:  # progress is best effort; the job goes on
             log.warning("progress write for %s failed: %s", self.job_id, e)
+
+    def close(self) -> None:
+        """The job ended: drop a report kept back (its final state is written next)."""
+        with self._lock:
+            self._closed, self._pending = True, None
+            timer, self._timer = self._timer, None
+        if timer is not None:
+            timer.cancel()
 
     def __call__(self, fraction: float, stage: str) -> None:
         """The ``progress=`` callback of ``planner.plan_visibility``."""
@@ -135,11 +187,18 @@ class JobRunner:
         job = self.store.get_job(job_id)
         if job is None or job.status != RUNNING or job.attempts != attempt:
             return job.status if job is not None else "missing"
-        progress = StoreProgress(self.store, job_id, attempt)
+        # the claim was the job's last write: the first progress write comes PROGRESS_GAP
+        # after it (a short job writes none before its end)
+        claimed = time.monotonic() - max(0.0, time.time() - (job.started_at or time.time()))
+        progress = StoreProgress(self.store, job_id, attempt, min_gap=PROGRESS_GAP,
+                                 since=claimed)
         t0 = time.perf_counter()
         try:
-            progress.report(0.01, "loading part", force=True)
-            stats = self._execute(job.id, job.request, progress, job.started_at)
+            try:
+                progress.report(0.01, "loading part", force=True)
+                stats = self._execute(job.id, job.request, progress, job.started_at)
+            finally:
+                progress.close()
         except VisplanError as e:
             kind = getattr(e, "kind", "invalid")
             self.store.finish(job_id, attempt, FAILED, error_kind=str(kind), error=str(e))

@@ -1,6 +1,5 @@
 """The application factory: :func:`create_app` wires settings, store, executor and the routers."""
 
-import gc
 import logging
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
@@ -53,12 +52,6 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
                           settings.retention_sweep_seconds,
                           orphan_age=max(3600.0, 2 * settings.parse_timeout))
     retention.start()
-    # The objects of the start-up (the planner's and the app's modules, the routes, the
-    # models: 150,000) out of the cyclic garbage collector's view: a full collection then
-    # scans what requests made, instead of pausing every request for 35 ms or more
-    # (the submit load's p99 was such a pause)
-    gc.collect()
-    gc.freeze()
     try:
         yield
     finally:

@@ -4,6 +4,7 @@ they validate and the view they answer with; the job itself is one row of the jo
 run by whichever executor serves the store (``service.worker.JobRunner`` dispatches on the
 stored request's kind)."""
 
+import asyncio
 import hashlib
 import json
 from typing import Callable, Optional, Sequence
@@ -18,6 +19,10 @@ from service.executor import Executor
 from service.problems import ApiProblem
 from service.store import (CANCELED, FAILED, PLAN, RUNNING, SUCCEEDED, IdempotencyConflict,
                            JobRecord, JobStore, NewJob, new_job_id)
+
+
+#: the waits (s) of submit_job_async between its attempts at an insert on the event loop
+_INSERT_RETRY_DELAYS = (0.0, 0.0005, 0.001, 0.002) + (0.004,) * 25
 
 
 def idempotency_conflict(key: str) -> ApiProblem:
@@ -99,6 +104,21 @@ async def submit_job_async(request: dict[str, object], part_id: str, kind: str, 
                                   settings=settings, store=store)
     if isinstance(prepared, JobRecord):
         return prepared
+    # the insert here, on the event loop, as soon as no other writer holds the database
+    # (a worker's write takes a fraction of a millisecond); only after ~0.1 s of writers in
+    # the way does it go to the threadpool, whose connection sleeps in SQLite's busy handler
+    for delay in _INSERT_RETRY_DELAYS:
+        if delay:
+            await asyncio.sleep(delay)
+        try:
+            done = store.try_create_job(prepared)
+        except IdempotencyConflict:
+            raise idempotency_conflict(prepared.idempotency_key or "") from None
+        if done is not None:
+            job, created = done
+            if created:
+                executor.notify()
+            return job
     return await run_in_threadpool(create_submitted, prepared, store, executor)
 
 

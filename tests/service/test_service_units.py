@@ -187,3 +187,39 @@ def test_progress_is_throttled_and_monotonic(tmp_path: Path) -> None:
     assert stages == ["convex regions", "union", "difference"]
     fractions = [f for f, _ in rec.calls]
     assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(0.95)
+
+
+def test_progress_writes_keep_a_gap_and_the_last_report_lands() -> None:
+    """With min_gap, reports sooner than the gap after the last write (the claim, given as
+    ``since``) are kept back; the newest is written when the gap is over; close() drops one
+    still kept back."""
+    class Recorder:
+        def __init__(self) -> None:
+            self.calls: list[tuple[float, str, float]] = []
+
+        def set_progress(self, job_id: str, attempt: int, fraction: float, stage: str) -> bool:
+            self.calls.append((fraction, stage, time.monotonic()))
+            return True
+
+    rec = Recorder()
+    claimed = time.monotonic()
+    p = StoreProgress(rec, "pln_x", 1, min_gap=0.3, since=claimed)  # type: ignore[arg-type]
+    p.report(0.01, "loading part", force=True)
+    p.report(0.03, "building target", force=True)
+    p(0.5, "union")
+    assert rec.calls == []  # within the gap after the claim
+    deadline = time.monotonic() + 5
+    while not rec.calls and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert [(f, s) for f, s, _ in rec.calls] == [(pytest.approx(0.5), "union")]
+    assert rec.calls[0][2] - claimed >= 0.3 - 0.01
+    p(0.9, "difference")  # within the gap after that write: kept back, then dropped
+    p.close()
+    time.sleep(0.5)
+    assert len(rec.calls) == 1
+    # without a gap, each stage is written at once (the throttle above)
+    rec2 = Recorder()
+    q = StoreProgress(rec2, "pln_y", 1)  # type: ignore[arg-type]
+    q.report(0.01, "loading part", force=True)
+    q.report(0.03, "building target", force=True)
+    assert [s for _, s, _ in rec2.calls] == ["loading part", "building target"]
