@@ -5,6 +5,7 @@ PostgreSQL (VISPLAN_DATABASE_URL)."""
 from __future__ import annotations
 
 import os
+import sqlite3
 import threading
 import time
 import uuid
@@ -107,6 +108,41 @@ def test_raw_sqlite_reads_equal_sqlalchemy_reads(tmp_path: Path) -> None:
     assert _sqlite_file(f"{url}?uri=true") is None
     s.dispose()
     ref.dispose()
+
+
+def test_try_create_job_on_sqlite(tmp_path: Path) -> None:
+    """try_create_job stores what create_job would (the same record, the idempotent job, the
+    conflict), and answers None at once while another connection holds the writer lock,
+    which a store write (_begin) then waits for by polling and gets when it is released."""
+    url = f"sqlite:///{tmp_path / 'try.db'}"
+    s = SqlJobStore(url)
+    s.create_schema()
+    done = s.try_create_job(new_job("o", key="k"))
+    assert done is not None
+    job, created = done
+    assert created and job == s.get_job(job.id) and job.status == QUEUED
+    twin, made = s.create_job(new_job("o", key="k2"))
+    assert made
+    own = ("seq", "id", "idempotency_key", "created_at", "updated_at")
+    assert {k: v for k, v in job.__dict__.items() if k not in own} == {
+        k: v for k, v in twin.__dict__.items() if k not in own}
+    again = s.try_create_job(new_job("o", key="k"))
+    assert again is not None and again == (job, False)
+    with pytest.raises(IdempotencyConflict):
+        s.try_create_job(new_job("o", key="k", digest="other"))
+    other = sqlite3.connect(str(tmp_path / "try.db"), isolation_level=None,
+                            check_same_thread=False)
+    other.execute("BEGIN IMMEDIATE")  # another process writing
+    assert s.try_create_job(new_job("o")) is None
+    released = threading.Timer(0.2, other.execute, ("COMMIT",))
+    released.start()
+    t0 = time.monotonic()
+    late, made = s.create_job(new_job("o"))  # polls for the lock
+    assert made and time.monotonic() - t0 >= 0.15
+    released.join()
+    assert s.try_create_job(new_job("o")) is not None
+    other.close()
+    s.dispose()
 
 def test_parts_dedup_and_ownership(store: SqlJobStore) -> None:
     rec = part_record("alice")
