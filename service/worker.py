@@ -26,8 +26,10 @@ from service.store import (COVERAGE, FAILED, PLAN, RUNNING, SUCCEEDED, JobStore,
 
 log = logging.getLogger("visplan.worker")
 
-#: how much lower than the server's a worker process's CPU priority is (``os.nice``)
-WORKER_NICENESS = 5
+#: how much lower than the server's a worker process's CPU priority is (``os.nice``). At 5
+#: (a CFS weight of 335 against the API's 1,024) two planning workers on two cores doubled
+#: the API's submit p99 under 50 connections (130-160 ms); at 10 (weight 110) it was 70-80 ms
+WORKER_NICENESS = 10
 
 
 def _die_with_parent() -> None:
