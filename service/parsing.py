@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from planner.io.files import write_bytes_atomic
 from service import planning
 from service.archives import ZIP_FORMATS, ExpansionLimits, check_zip
-from planner.io.files import write_bytes_atomic
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from service.config import Settings
-from service.store import (COVERAGE, FAILED, PLAN, RUNNING, SUCCEEDED, JobStore, SqlJobStore,
-                           job_kind)
+from service.store import COVERAGE, FAILED, PLAN, RUNNING, SUCCEEDED, JobStore, SqlJobStore, job_kind
 
 log = logging.getLogger("visplan.worker")
 
@@ -158,8 +157,8 @@ class JobRunner:
     def __init__(self, settings: Settings, store: JobStore | None = None, *,
                  union_executor: Any = None,
                  timeouts: tuple[type[BaseException], ...] = ()) -> None:
-        from service.artifacts import ArtifactStore
         from service import planning
+        from service.artifacts import ArtifactStore
 
         self.settings = settings
         self.store = store or SqlJobStore(settings.database_url, settings.database_schema,

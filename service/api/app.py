@@ -12,18 +12,17 @@ from service.api.deps import AppState
 from service.api.fastpath import FastPath
 from service.api.middleware import BodyLimit, HttpMetrics
 from service.api.openapi import install_openapi
-from service.api.routes import (coverages, events, operations, parts, plans, robots,
-                                viewpoints)
+from service.api.routes import coverages, events, operations, parts, plans, robots, viewpoints
 from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.docs import install_docs
-from service.viewer import install_viewer
 from service.executor import Executor, LocalProcessExecutor
 from service.isolation import ChildFailure, Isolator
 from service.metrics import Metrics
 from service.problems import install
 from service.retention import Retention
 from service.store import JobStore, SqlJobStore
+from service.viewer import install_viewer
 
 log = logging.getLogger("visplan.api")
 

@@ -17,9 +17,18 @@ from service.artifacts import ArtifactStore
 from service.config import Settings
 from service.executor import Executor
 from service.problems import ApiProblem
-from service.store import (CANCELED, FAILED, PLAN, RUNNING, SUCCEEDED, IdempotencyConflict,
-                           JobRecord, JobStore, NewJob, new_job_id)
-
+from service.store import (
+    CANCELED,
+    FAILED,
+    PLAN,
+    RUNNING,
+    SUCCEEDED,
+    IdempotencyConflict,
+    JobRecord,
+    JobStore,
+    NewJob,
+    new_job_id,
+)
 
 #: the waits (s) of submit_job_async between its attempts at an insert on the event loop
 _INSERT_RETRY_DELAYS = (0.0, 0.0005, 0.001, 0.002) + (0.004,) * 25

@@ -6,10 +6,18 @@ from fastapi import APIRouter, Body, Header, Query, Response
 from fastapi.responses import FileResponse, JSONResponse
 
 from service import parsing
-from service.api.common import (GLB_MEDIA_TYPE, GLB_RESPONSE, INLINE_POLYGON_VERTICES,
-                                plan_status)
-from service.api.deps import (ArtifactsDep, ExecutorDep, FinishedPlan, IsolatorDep, OwnedPlan,
-                              Owner, SettingsDep, StoreDep, in_child)
+from service.api.common import GLB_MEDIA_TYPE, GLB_RESPONSE, INLINE_POLYGON_VERTICES, plan_status
+from service.api.deps import (
+    ArtifactsDep,
+    ExecutorDep,
+    FinishedPlan,
+    IsolatorDep,
+    OwnedPlan,
+    Owner,
+    SettingsDep,
+    StoreDep,
+    in_child,
+)
 from service.api.jobs import cancel_job, delete_job, list_job_page, submit_job_async
 from service.config import Settings
 from service.executor import Executor
