@@ -15,11 +15,34 @@ ratios.
 
     python benchmarks/bench_service.py [--clients 50] [--requests 10] [--workers 2]
 
-Measured (2 cores, otherwise quiet): status 1,118 req/s (p99 60 ms) against 4,416 for the
-bare async app (0.25); submit 262 req/s, p99 365 ms, against 3,173. In-process profiling
-puts 60 % of a status request in FastAPI's solving of its six nested dependencies and 26 %
-in the store read; the submit tail is the workers' own SQLite writes (claim, progress,
-finish) sharing the one writer lock with the API's.
+Measured on 2 cores shared with another session's CPU-heavy tests and benchmarks (load
+average 1.5-4.4), five runs each of this script, interleaved, 2026-12-15:
+
+- before (commit 79abdc6): status 907-1,382 req/s (p99 42-86 ms), 0.26-0.36 of the bare
+  async app's 3,475-4,284; submit 325-399 req/s, p50 115-145 ms, p99 249-312 ms.
+- after: status 2,602-3,762 req/s (p99 19-36 ms), 0.62-0.86 of the bare app's; submit
+  811-986 req/s, p50 46-53 ms, p99 62, 76, 126, 149, 177 ms. Met in two runs of five: the
+  misses are clumps of ~50 requests (all those in flight) delayed 50-100 ms together on the
+  server (its latency histogram), with no slow store call and no garbage collection then:
+  most likely the API process waiting for a core of the shared machine.
+
+Before, in-process profiling put 60 % of a status request in FastAPI's solving of its six
+nested dependencies and 26 % in the store read (SQLAlchemy's connection checkout and
+execution context, more than the read itself); the sync submit route ran whole submissions
+in 40 threads contending for the GIL, its insert waited in SQLite's busy handler (sleeps of
+1, 2, 5 ... 100 ms, missing the lock the workers took in between: ten progress writes for
+each 35 ms job), and two planning workers at niceness 5 doubled the submit p99 (130-160
+against 70-80 ms at niceness 10, back to back).
+
+What did it (``service/api/fastpath.py`` and the docs' "Fast paths" section): an ASGI
+middleware answers ``GET /v1/plans/{id}`` and ``POST /v1/plans`` with the routes' own
+functions, without FastAPI's routing and dependency solving, whenever no dependency is
+overridden (the routes answer otherwise, byte for byte the same); the store reads a SQLite
+file through a raw sqlite3 connection per thread; the submit inserts on the event loop when
+SQLite's writer lock is free at once, every SQLite writer polls for the lock instead of
+sleeping in the busy handler, and workers write progress at most every 0.2 s; workers run
+at niceness 10 (5 doubled the submit p99); the server freezes its start-up objects out of
+the garbage collector (a full collection of them paused every request 35 ms).
 """
 
 from __future__ import annotations
