@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import itertools
 import json
 import secrets
+import sqlite3
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
@@ -171,6 +173,12 @@ class JobStore(abc.ABC):
         """Queue ``job``. With an idempotency key already used by the owner, return the
         existing job when the request hash matches (created False), else raise
         :class:`IdempotencyConflict`."""
+
+    def try_create_job(self, job: NewJob) -> tuple[JobRecord, bool] | None:
+        """:meth:`create_job` if it needs no waiting (for a lock, the network), as on a
+        caller's event loop; None when it would: try again later, or call
+        :meth:`create_job`. This default never tries."""
+        return None
 
     @abc.abstractmethod
     def find_by_idempotency_key(self, owner: str, key: str) -> JobRecord | None:
@@ -388,6 +396,56 @@ def job_store_metadata(schema: str | None = None) -> sa.MetaData:
     return md
 
 
+#: the columns :meth:`SqlJobStore.create_job` sets (the others start NULL)
+_NEW_JOB_COLUMNS = ("id", "owner", "part_id", "request", "request_hash", "idempotency_key",
+                    "status", "stage", "fraction", "attempts", "lost_attempts", "notes",
+                    "stats", "created_at", "updated_at")
+
+#: a result row by column name: SQLAlchemy's ``row._mapping`` or a raw ``sqlite3.Row``
+_Row = Mapping[str, Any] | sqlite3.Row
+
+
+def _sqlite_file(url: str) -> str | None:
+    """The file of a plain ``sqlite:///path`` URL (None for an in-memory database, a URL
+    with query options, or another driver's)."""
+    u = sa.engine.make_url(url)
+    if u.drivername not in ("sqlite", "sqlite+pysqlite") or u.query:
+        return None
+    db = u.database or ""
+    if db in ("", ":memory:") or db.startswith("file:"):
+        return None
+    return db
+
+
+#: the waits (s) between a SQLite writer's attempts at the database's writer lock
+_LOCK_RETRY = (0.0002, 0.0005, 0.001, 0.002)
+
+
+def _begin_immediate(dbapi_conn: Any, timeout: float = 30.0) -> None:
+    """Start a write transaction on a SQLite connection (BEGIN IMMEDIATE), polling for the
+    database's writer lock every 2 ms at most, for up to ``timeout`` seconds.
+
+    SQLite's own busy handler sleeps 1, 2, 5, 10, 15, 20, 25 ... 100 ms between attempts, and
+    a sleeper misses the lock when other writers take it in between: with the workers'
+    writes (each well under a millisecond), an API insert waited up to 100 ms. Polling
+    takes the lock within a millisecond of its release. The busy timeout is off meanwhile
+    (each attempt fails at once) and back on for the transaction.
+    """
+    deadline = time.monotonic() + timeout
+    dbapi_conn.execute("PRAGMA busy_timeout=0")
+    try:
+        for attempt in itertools.count():
+            try:
+                dbapi_conn.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as e:
+                if "locked" not in str(e) or time.monotonic() > deadline:
+                    raise
+            time.sleep(_LOCK_RETRY[min(attempt, len(_LOCK_RETRY) - 1)])
+    finally:
+        dbapi_conn.execute("PRAGMA busy_timeout=30000")
+
+
 def _qualified(table: str, schema: str | None) -> str:
     return f"{schema}.{table}" if schema else table
 
@@ -432,18 +490,78 @@ class SqlJobStore(JobStore):
         # SQLite has one writer at a time and makes the others sleep and retry (up to 100 ms
         # a time): this process's writers queue on a lock instead
         self._write_lock = threading.Lock() if self.is_sqlite else None
-        j = self.jobs
+        j, p = self.jobs, self.parts
         self._job_by_id = sa.select(j).where(j.c.id == sa.bindparam("id"))
         self._job_by_id_owner = self._job_by_id.where(j.c.owner == sa.bindparam("owner"))
+        self._part_by_id = sa.select(p).where(p.c.id == sa.bindparam("id"))
+        self._part_by_id_owner = self._part_by_id.where(p.c.owner == sa.bindparam("owner"))
+        self._job_by_key = sa.select(j).where(j.c.owner == sa.bindparam("owner"),
+                                              j.c.idempotency_key == sa.bindparam("key"))
+        # The API's most frequent reads (a job or part by id, a job by idempotency key) on
+        # a SQLite file skip SQLAlchemy: a raw sqlite3 connection per thread, in autocommit
+        # (every read sees the last commit, as a pooled connection's would), its statements
+        # prepared once (sqlite3's statement cache). Measured on a status poll: the pooled
+        # connection's checkout and SQLAlchemy's execution context cost more than the read.
+        self._raw_path = _sqlite_file(url) if self.is_sqlite and schema is None else None
+        self._raw_local = threading.local()
+        self._raw_conns: list[sqlite3.Connection] = []
+        self._raw_lock = threading.Lock()
+        self._raw_generation = 0
+        jc = ", ".join(c.name for c in j.columns)
+        pc = ", ".join(c.name for c in p.columns)
+        self._raw_sql = {
+            "job": f"SELECT {jc} FROM {j.name} WHERE id = ?",
+            "job_owner": f"SELECT {jc} FROM {j.name} WHERE id = ? AND owner = ?",
+            "job_key": f"SELECT {jc} FROM {j.name} WHERE owner = ? AND idempotency_key = ?",
+            "part": f"SELECT {pc} FROM {p.name} WHERE id = ?",
+            "part_owner": f"SELECT {pc} FROM {p.name} WHERE id = ? AND owner = ?",
+            "insert_job": f"INSERT INTO {j.name} ({', '.join(_NEW_JOB_COLUMNS)}) VALUES "
+                          f"({', '.join(':' + c for c in _NEW_JOB_COLUMNS)})",
+        }
+
+    def _raw_one(self, name: str, params: tuple[Any, ...]) -> sqlite3.Row | None:
+        """The first row of raw read ``name`` (:attr:`_raw_sql`) on this thread's read
+        connection; only when :attr:`_raw_path` is set."""
+        row: sqlite3.Row | None = self._raw_connection("reader").execute(
+            self._raw_sql[name], params).fetchone()
+        return row
+
+    def _raw_connection(self, role: str) -> sqlite3.Connection:
+        """This thread's raw connection of ``role``: ``reader`` (busy timeout 30 s) or
+        ``writer`` (no busy timeout, no WAL checkpoints), opened on first use."""
+        local = self._raw_local
+        if getattr(local, "generation", None) != self._raw_generation:
+            local.__dict__.clear()
+            local.generation = self._raw_generation
+        conn: sqlite3.Connection | None = getattr(local, role, None)
+        if conn is None:
+            assert self._raw_path is not None
+            conn = sqlite3.connect(self._raw_path, timeout=30, isolation_level=None,
+                                   check_same_thread=False)
+            conn.row_factory = sqlite3.Row
+            if role == "writer":  # and as the engine's connections: no fsync per commit
+                conn.execute("PRAGMA busy_timeout=0")
+                conn.execute("PRAGMA wal_autocheckpoint=0")
+                conn.execute("PRAGMA synchronous=NORMAL")
+            else:
+                conn.execute("PRAGMA busy_timeout=30000")
+            with self._raw_lock:
+                self._raw_conns.append(conn)
+            setattr(local, role, conn)
+        return conn
 
     @contextlib.contextmanager
-    def _begin(self) -> Iterator[sa.Connection]:
-        """A write transaction (``engine.begin()``), one at a time in this process on SQLite."""
+    def _begin(self, immediate: bool = True) -> Iterator[sa.Connection]:
+        """A write transaction (``engine.begin()``), one at a time in this process on SQLite;
+        there it starts with SQLite's writer lock (BEGIN IMMEDIATE, unless not
+        ``immediate``), taken by :func:`_begin_immediate`."""
         if self._write_lock is None:
             with self.engine.begin() as c:
                 yield c
             return
         with self._write_lock, self.engine.begin() as c:
+            if immediate:
+                _begin_immediate(c.connection.dbapi_connection)
             yield c
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -452,7 +570,7 @@ class SqlJobStore(JobStore):
         up to the newest (a database made by ``create_all`` before them is adopted)."""
         from service.migrations import upgrade
 
-        with self._begin() as c:
+        with self._begin(immediate=False) as c:
             if not self.is_sqlite:
                 # one server at a time migrates; the others wait, then find nothing to do
                 c.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _MIGRATION_LOCK})
@@ -465,7 +583,7 @@ class SqlJobStore(JobStore):
         from service.migrations import VERSION_TABLE
 
         self.metadata.drop_all(self.engine)
-        with self._begin() as c:
+        with self._begin(immediate=False) as c:
             if self.schema and not self.is_sqlite:
                 c.execute(sa.text(f'DROP SCHEMA IF EXISTS "{self.schema}" CASCADE'))
             else:
@@ -477,10 +595,18 @@ class SqlJobStore(JobStore):
 
     def dispose(self) -> None:
         self.engine.dispose()
+        with self._raw_lock:
+            conns, self._raw_conns = self._raw_conns, []
+            self._raw_generation += 1  # every thread opens a new read connection
+        for conn in conns:
+            conn.close()
 
     # -- parts -----------------------------------------------------------------------------
     def _part(self, row: Any) -> PartRecord:
-        m = row._mapping
+        return self._part_of(row._mapping)
+
+    @staticmethod
+    def _part_of(m: _Row) -> PartRecord:
         return PartRecord(id=m["id"], owner=m["owner"], sha256=m["sha256"],
                           filename=m["filename"], format=m["format"], units=m["units"],
                           size_bytes=int(m["size_bytes"]), triangle_count=int(m["triangle_count"]),
@@ -502,16 +628,22 @@ class SqlJobStore(JobStore):
             return existing, False
 
     def get_part(self, part_id: str, owner: str | None = None) -> PartRecord | None:
-        q = sa.select(self.parts).where(self.parts.c.id == part_id)
-        if owner is not None:
-            q = q.where(self.parts.c.owner == owner)
+        if self._raw_path is not None:
+            raw = (self._raw_one("part", (part_id,)) if owner is None
+                   else self._raw_one("part_owner", (part_id, owner)))
+            return None if raw is None else self._part_of(raw)
+        q, params = (self._part_by_id, {"id": part_id}) if owner is None else (
+            self._part_by_id_owner, {"id": part_id, "owner": owner})
         with self.engine.connect() as c:
-            row = c.execute(q).first()
+            row = c.execute(q, params).first()
         return None if row is None else self._part(row)
 
     # -- jobs ------------------------------------------------------------------------------
     def _job(self, row: Any) -> JobRecord:
-        m = row._mapping
+        return self._job_of(row._mapping)
+
+    @staticmethod
+    def _job_of(m: _Row) -> JobRecord:
         return JobRecord(
             seq=int(m["seq"]), id=m["id"], owner=m["owner"], part_id=m["part_id"],
             request=json.loads(m["request"]), request_hash=m["request_hash"],
@@ -524,13 +656,60 @@ class SqlJobStore(JobStore):
             updated_at=float(m["updated_at"]), heartbeat_at=m["heartbeat_at"],
             dispatched_at=m["dispatched_at"])
 
-    def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
+    @staticmethod
+    def _new_job_values(job: NewJob) -> dict[str, Any]:
         now = _now()
-        values = dict(id=job.id, owner=job.owner, part_id=job.part_id,
-                      request=json.dumps(job.request, sort_keys=True),
-                      request_hash=job.request_hash, idempotency_key=job.idempotency_key,
-                      status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
-                      notes="[]", stats="{}", created_at=now, updated_at=now)
+        return dict(id=job.id, owner=job.owner, part_id=job.part_id,
+                    request=json.dumps(job.request, sort_keys=True),
+                    request_hash=job.request_hash, idempotency_key=job.idempotency_key,
+                    status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
+                    notes="[]", stats="{}", created_at=now, updated_at=now)
+
+    def try_create_job(self, job: NewJob) -> tuple[JobRecord, bool] | None:
+        # On a SQLite file: the insert on this thread's raw write connection, if SQLite's
+        # writer lock is free at once (BEGIN IMMEDIATE, no busy timeout), else None. The API
+        # calls it on its event loop: the insert and commit take ~0.1 ms, less than the
+        # threadpool round trip of create_job (15 % of a submit). It does not wait for this
+        # process's writer lock (_begin's): a thread holding that one may still be waiting
+        # for the GIL, which the event loop holds, before it takes SQLite's; SQLite's lock
+        # alone orders the writes. The connection never checkpoints the WAL
+        # (wal_autocheckpoint=0), which could take milliseconds; the other connections'
+        # commits do.
+        if self._raw_path is None:
+            return None
+        conn = self._raw_connection("writer")
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError:  # another connection is writing
+            return None
+        try:
+            conn.execute(self._raw_sql["insert_job"], self._new_job_values(job))
+            conn.execute("COMMIT")
+        except sqlite3.IntegrityError:
+            conn.execute("ROLLBACK")
+            if job.idempotency_key is None:  # the id collided
+                raise
+            return self._existing_for(job), False
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        rec = self.get_job(job.id)
+        assert rec is not None
+        return rec, True
+
+    def _existing_for(self, job: NewJob) -> JobRecord:
+        """The job the owner made with ``job``'s idempotency key, whose insert failed on
+        it; :class:`IdempotencyConflict` if that job's request differs."""
+        assert job.idempotency_key is not None
+        existing = self.find_by_idempotency_key(job.owner, job.idempotency_key)
+        if existing is None:  # pragma: no cover - the id collided, not the key
+            raise RuntimeError(f"job {job.id} could not be stored")
+        if existing.request_hash != job.request_hash:
+            raise IdempotencyConflict(existing.id) from None
+        return existing
+
+    def create_job(self, job: NewJob) -> tuple[JobRecord, bool]:
+        values = self._new_job_values(job)
         try:
             with self._begin() as c:
                 c.execute(self.jobs.insert(), values)
@@ -552,15 +731,20 @@ class SqlJobStore(JobStore):
         return rec, True
 
     def find_by_idempotency_key(self, owner: str, key: str) -> JobRecord | None:
-        q = sa.select(self.jobs).where(self.jobs.c.owner == owner,
-                                       self.jobs.c.idempotency_key == key)
+        if self._raw_path is not None:
+            raw = self._raw_one("job_key", (owner, key))
+            return None if raw is None else self._job_of(raw)
         with self.engine.connect() as c:
-            row = c.execute(q).first()
+            row = c.execute(self._job_by_key, {"owner": owner, "key": key}).first()
         return None if row is None else self._job(row)
 
     def get_job(self, job_id: str, owner: str | None = None) -> JobRecord | None:
         # the statements are built once: a status poll is the API's most frequent call, and
         # building the expression (and its cache key) cost more than running it
+        if self._raw_path is not None:
+            raw = (self._raw_one("job", (job_id,)) if owner is None
+                   else self._raw_one("job_owner", (job_id, owner)))
+            return None if raw is None else self._job_of(raw)
         q, params = (self._job_by_id, {"id": job_id}) if owner is None else (
             self._job_by_id_owner, {"id": job_id, "owner": owner})
         with self.engine.connect() as c:
