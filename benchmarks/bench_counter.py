@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-from planner import booleans, region, subdivide  # noqa: E402
+from planner import booleans, pool, region  # noqa: E402
 from planner.polygon import plane_frame  # noqa: E402
 
 MESH = ROOT / "tests" / "data" / "meshes" / "counter.unitsmm.STL"
@@ -71,7 +71,7 @@ def main() -> None:
     e = np.ptp(b, axis=0)
     ws = planner.Workspace(b[0] - 1.5 * e, b[1] + 1.5 * e) if args.workspace == "box1.5" \
         else planner.Workspace.around(part)
-    print(f"cores {subdivide.available_cores()}")
+    print(f"cores {pool.available_cores()}")
     print(f"{'face':>5} {'run':9} {'s':>6} {'union s':>7} {'other s':>7} {'regions':>7} {'unsure':>6} visible volume")
     for rank in args.ranks:
         fid, target = small_target(part, rank)

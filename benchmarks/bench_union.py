@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-from planner import booleans, csg, region, subdivide  # noqa: E402
+from planner import booleans, csg, pool, region, subdivide  # noqa: E402
 from planner.polygon import plane_frame  # noqa: E402
 
 MESHES = ROOT / "tests" / "data" / "meshes"
@@ -193,7 +193,7 @@ def main() -> None:
     ap.add_argument("--no-counter", action="store_true")
     args = ap.parse_args()
     names = args.meshes if args.meshes is not None else (SWEEP[:5] if args.quick else SWEEP)
-    print(f"workers for the cells: {args.workers or subdivide.available_cores()}. Seconds are union + the "
+    print(f"workers for the cells: {args.workers or pool.available_cores()}. Seconds are union + the "
           "difference from the workspace after it. old: k-means clustered union of every region; culled: "
           "regions inside another dropped, then clustered; cells: dropped, then the kd-tree cells; "
           "r.c / r.k: old / culled and old / cells; tri: triangles of each union")

@@ -31,7 +31,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from planner import subdivide
+from planner import pool, subdivide
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
@@ -197,7 +197,7 @@ def _plan(
         bound = wplan.bound
     else:
         regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, sel.jobs, check, report, subdivide.available_cores() if joins.workers is None else joins.workers)
+            ctx, sel.jobs, check, report, pool.available_cores() if joins.workers is None else joins.workers)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -357,7 +357,7 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     grown silhouette faces): the regions, the same grouped by target piece index, their
     count of convex leaves, and the pruning bound (cubic part units). With ``workers`` > 1
     and at least :data:`PARALLEL_MIN_JOBS` job-piece pairs the jobs go in chunks to that
-    many worker processes (``planner.subdivide.worker_pool``; :func:`job_regions` is a pure
+    many worker processes (``planner.pool.worker_pool``; :func:`job_regions` is a pure
     function of picklable input), and the regions come back in the same order."""
     target = ctx.target
     regions: list[Node] = []
@@ -369,18 +369,18 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
             bound += sum(pruned_bound(ctx, job.plane, job.tree, piece) for piece in target.pieces)
     total = max(1, len(jobs) * len(target.pieces))
     done = 0
-    pool = None
-    if workers > 1 and total >= PARALLEL_MIN_JOBS and subdivide.can_start_workers():
-        pool = subdivide.worker_pool(workers)
+    runner = None
+    if workers > 1 and total >= PARALLEL_MIN_JOBS and pool.can_start_workers():
+        runner = pool.worker_pool(workers)
     for j in range(len(target.pieces)):
-        if pool is None:
+        if runner is None:
             chunks = [jobs[s:s + 200] for s in range(0, len(jobs), 200)]
             results: Iterable[list[list[Node]]] = (job_regions(ctx, c, j) for c in chunks)
         else:
             size = max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers)))
             chunks = [jobs[s:s + size] for s in range(0, len(jobs), size)]
             # in order: the regions come out as the sequential loop makes them
-            results = (f.result() for f in [pool.submit(job_regions, ctx, c, j) for c in chunks])
+            results = (f.result() for f in [runner.submit(job_regions, ctx, c, j) for c in chunks])
         for chunk, per_job in zip(chunks, results):
             for nodes in per_job:
                 for node in nodes:

@@ -35,15 +35,14 @@ this process.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import sys
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from typing import Any, Callable, Iterable, Sequence
 
 import manifold3d
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
+
+from planner import pool
 
 #: a cell reached by more regions than this is split further
 LEAF_REGIONS = 24
@@ -492,39 +491,6 @@ def build_cells(pieces: list[Serial], lo: np.ndarray, hi: np.ndarray,
 
 # ------------------------------------------------------------------ running the pieces
 
-_POOL: ProcessPoolExecutor | None = None
-_POOL_SIZE = 0
-
-
-def available_cores() -> int:
-    """How many cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def can_start_workers() -> bool:
-    """Whether this process may start worker processes: not when it is a daemonic process
-    itself (a service worker: multiprocessing refuses it children, and its own server
-    already runs one planning process per core), then plans run here."""
-    return not mp.current_process().daemon
-
-
-def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool of ``workers`` processes, kept for the next calls (``forkserver``
-    where it exists, else ``spawn``: never ``fork``, which would copy this process's
-    threads' locks)."""
-    global _POOL, _POOL_SIZE
-    if _POOL is None or _POOL_SIZE != workers:
-        if _POOL is not None:
-            _POOL.shutdown(wait=False, cancel_futures=True)
-        method = "forkserver" if "forkserver" in mp.get_all_start_methods() and sys.platform != "darwin" else "spawn"
-        _POOL = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
-        _POOL_SIZE = workers
-    return _POOL
-
-
 def _batches(leaves: list[tuple[np.ndarray, np.ndarray, bool, list[Serial]]], n: int
              ) -> list[list[tuple[np.ndarray, np.ndarray, bool, list[Serial]]]]:
     """The leaves in ``n`` batches of about equal work (pieces per cell), heaviest first."""
@@ -564,17 +530,17 @@ def subdivided_union(groups: Iterable[Iterable[Any]], workers: int | None = None
     if stats is not None:
         stats.update(regions=n_regions, cells=len(leaves), cells_full=sum(c[2] for c in cells),
                      cell_regions=sum(len(c[3]) for c in leaves))
-    workers = available_cores() if workers is None else max(1, int(workers))
+    workers = pool.available_cores() if workers is None else max(1, int(workers))
     solids: list[manifold3d.Manifold] = []
-    if executor is None and (workers == 1 or len(pieces) < PARALLEL_MIN_REGIONS or not can_start_workers()):
+    if executor is None and (workers == 1 or len(pieces) < PARALLEL_MIN_REGIONS or not pool.can_start_workers()):
         batches = _batches(leaves, max(1, min(len(leaves), 4 * TASKS_PER_WORKER)))
         for k, batch in enumerate(batches):
             solids.extend(m for c in batch if not (m := cell_solid(*c, tol)).is_empty())
             report((k + 1) / len(batches), "union cells")
     else:
-        pool = executor or worker_pool(workers)
+        runner = executor or pool.worker_pool(workers)
         batches = _batches(leaves, max(1, min(len(leaves), TASKS_PER_WORKER * workers)))
-        futures = {pool.submit(union_cells, b, tol): b for b in batches}
+        futures = {runner.submit(union_cells, b, tol): b for b in batches}
         redone = 0
         for k, fut in enumerate(as_completed(futures)):
             for cell, (v, f, vol) in zip(futures[fut], fut.result()):
