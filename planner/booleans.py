@@ -7,6 +7,8 @@ are in :mod:`planner.csg`.
 from __future__ import annotations
 
 import warnings
+from concurrent.futures import Executor
+from typing import Any, Sequence
 
 import manifold3d
 import numpy as np
@@ -42,29 +44,68 @@ def union(parts: list[manifold3d.Manifold]) -> manifold3d.Manifold:
 UNION_GROUP = 7
 
 
-def union_local(solids: list[manifold3d.Manifold], anchors: np.ndarray) -> manifold3d.Manifold:
+def union_local(solids: Sequence[Any], anchors: np.ndarray,
+                runner: Executor | None = None) -> manifold3d.Manifold:
     """The union of the solids, neighbours first: they are clustered (k-means, a fixed
     seed) by their ``anchors`` (n, 3), one point of each (:func:`planner.csg.union_nodes`
     takes the point where a region leaves its occluder), in groups of about
     :data:`UNION_GROUP`; each group is unioned, then groups of groups (and so on while more
-    than :data:`TOP_GROUPS` are left), then all. On the counter this takes 9-11 s against
-    23 s for one flat union, which pairs far-apart regions whose union is needlessly
-    complex."""
+    than :data:`TOP_GROUPS` are left), then all (:func:`union_levels`). On the counter this
+    takes 9-11 s against 23 s for one flat union, which pairs far-apart regions whose union
+    is needlessly complex.
+
+    A solid is a manifold3d solid or anything with a ``manifold()`` method (a
+    ``planner.csg.Node``). With ``runner`` (a process pool; the solids then picklable) the
+    groups of each level are unioned on its processes, level by level (:func:`_union_groups`,
+    :func:`_union_meshes`), and only the last batch here: the same groups and the same
+    booleans, so the same solid, unless manifold3d tidies a mesh it is handed on (see
+    :func:`from_arrays`); then the union is made again here."""
     if len(solids) <= 2 * UNION_GROUP:
-        return union(solids)
-    groups, centres = clustered(solids, anchors, len(solids) // UNION_GROUP)
-    if len(groups) > 4 * UNION_GROUP:
-        groups, centres = clustered(groups, centres, len(groups) // (2 * UNION_GROUP))
-    while TOP_GROUPS is not None and len(groups) > TOP_GROUPS:
+        return union([_solid(s) for s in solids])
+    levels = union_levels(anchors)
+    if runner is not None and len(levels) >= 2:
+        try:
+            return _union_on(runner, solids, levels)
+        except TidiedMesh:
+            pass
+    items: list[manifold3d.Manifold] = [_solid(s) for s in solids]
+    for level in levels:
+        items = [_eager(union([items[i] for i in idx])) for idx in level]
+    return union(items)
+
+
+def union_levels(anchors: np.ndarray) -> list[list[np.ndarray]]:
+    """The groups :func:`union_local` joins: ``levels[0]`` lists each first-level group's
+    indices into the solids (k-means of ``anchors`` (n, 3) into n / :data:`UNION_GROUP`
+    clusters), ``levels[i]`` each group's indices into the groups of ``levels[i - 1]``
+    (clusters of their centres); the groups of the last level are joined in one batch."""
+    members, centres = _kmeans_groups(anchors, len(anchors) // UNION_GROUP)
+    levels = [members]
+    if len(members) > 4 * UNION_GROUP:
+        members, centres = _kmeans_groups(centres, len(members) // (2 * UNION_GROUP))
+        levels.append(members)
+    while TOP_GROUPS is not None and len(members) > TOP_GROUPS:
         # and on up, about five neighbouring groups at a time, until the last batch is small
-        groups, centres = clustered(groups, centres, max(2, len(groups) // 5))
-    return union(groups)
+        members, centres = _kmeans_groups(centres, max(2, len(members) // 5))
+        levels.append(members)
+    return levels
 
 
-#: evaluate each cluster's union at once (:func:`clustered`) rather than leave manifold3d one
-#: lazy tree of every cluster: it rebalances such a tree and pairs far-apart clusters'
-#: operands (the counter's union 18-19 s lazy against 14-15 s level by level, volumes equal
-#: to 3e-14)
+def _kmeans_groups(points: np.ndarray, k: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """The non-empty clusters of ``k``-means of ``points`` (n, 3), as index arrays in cluster
+    order, and their centres."""
+    with warnings.catch_warnings():
+        # an empty cluster (few points, as in the upper levels) is only skipped below
+        warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
+        centres, label = kmeans2(points, k, seed=1, minit="++")
+    groups = [np.flatnonzero(label == j) for j in range(k)]
+    kept = [j for j, g in enumerate(groups) if len(g)]
+    return [groups[j] for j in kept], centres[kept]
+
+
+#: evaluate each cluster's union at once rather than leave manifold3d one lazy tree of every
+#: cluster: it rebalances such a tree and pairs far-apart clusters' operands (the counter's
+#: union 18-19 s lazy against 14-15 s level by level, volumes equal to 3e-14)
 EAGER_CLUSTERS = True
 #: most groups joined in the last batch of :func:`union_local` (None: two levels of groups,
 #: then one batch of all, as before): on the counter the last batch of 28 groups took
@@ -72,24 +113,75 @@ EAGER_CLUSTERS = True
 TOP_GROUPS: int | None = UNION_GROUP
 
 
-def clustered(solids: list[manifold3d.Manifold], points: np.ndarray,
-              k: int) -> tuple[list[manifold3d.Manifold], np.ndarray]:
-    """Union the solids in ``k`` k-means clusters of their points (n, 3); returns the unions
-    and the cluster centres."""
-    with warnings.catch_warnings():
-        # an empty cluster (few points, as in the upper levels) is only skipped below
-        warnings.filterwarnings("ignore", "One of the clusters is empty", UserWarning)
-        centres, label = kmeans2(points, k, seed=1, minit="++")
-    out, kept = [], []
-    for j in range(k):
-        members = np.flatnonzero(label == j)
-        if len(members):
-            m = union([solids[i] for i in members])
-            if EAGER_CLUSTERS:
-                m.num_tri()  # evaluated now (see EAGER_CLUSTERS)
-            out.append(m)
-            kept.append(j)
-    return out, centres[kept]
+def _solid(s: Any) -> manifold3d.Manifold:
+    return s if isinstance(s, manifold3d.Manifold) else s.manifold()
+
+
+def _eager(m: manifold3d.Manifold) -> manifold3d.Manifold:
+    if EAGER_CLUSTERS:
+        m.num_tri()  # evaluated now (see EAGER_CLUSTERS)
+    return m
+
+
+#: a solid's mesh in transit between processes: vertices (n, 3) float64, triangles (m, 3)
+#: uint64, the solid's volume (cubic part units) and its genus
+MeshArrays = tuple[np.ndarray, np.ndarray, float, int]
+#: largest relative change of volume allowed when a solid is read back (:func:`from_arrays`)
+READ_BACK_VOLUME = 1e-9
+
+
+class TidiedMesh(ValueError):
+    """manifold3d changed a solid's mesh when it was read back (:func:`from_arrays`)."""
+
+
+def to_arrays(m: manifold3d.Manifold) -> MeshArrays:
+    """The solid as arrays that pickle (see :data:`MeshArrays`)."""
+    mesh = m.to_mesh64()
+    return (np.array(mesh.vert_properties, dtype=np.float64, order="C")[:, :3].copy(),
+            np.array(mesh.tri_verts, dtype=np.uint64, order="C"), float(m.volume()), int(m.genus()))
+
+
+def from_arrays(arrays: MeshArrays) -> manifold3d.Manifold:
+    """The solid :func:`to_arrays` gave.
+
+    manifold3d cleans a mesh it is given: it drops degenerate triangles and merges vertices
+    closer than its precision (about 1e-15 of the bounding box). Measured on the counter's
+    union groups, 15 of 26 lost 2-10 of their 500-4,500 triangles, with volumes changed by
+    at most 3e-14 of themselves and the genus kept. That moves the surface by rounding only;
+    the plan's exact point test (``Plan.contains``) reads the regions' half-spaces, not
+    these meshes. A solid whose volume changed by more than :data:`READ_BACK_VOLUME` of
+    itself, or whose genus changed, raises :class:`TidiedMesh`."""
+    v, f, vol, genus = arrays
+    if len(f) == 0:
+        return manifold3d.Manifold()
+    m = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=v, tri_verts=f))
+    if abs(m.volume() - vol) > READ_BACK_VOLUME * abs(vol) or m.genus() != genus:
+        raise TidiedMesh(f"volume {vol!r} genus {genus} read back as {m.volume()!r} genus {m.genus()}")
+    return m
+
+
+def _union_groups(groups: list[list[Any]]) -> MeshArrays:
+    """Worker task: the union of each group of solids (evaluated), then of the groups."""
+    return to_arrays(_eager(union([_eager(union([_solid(s) for s in g])) for g in groups])))
+
+
+def _union_meshes(meshes: list[MeshArrays]) -> MeshArrays:
+    """Worker task: the union of solids sent as arrays (evaluated)."""
+    return to_arrays(_eager(union([from_arrays(a) for a in meshes])))
+
+
+def _union_on(runner: Executor, solids: Sequence[Any], levels: list[list[np.ndarray]]
+              ) -> manifold3d.Manifold:
+    """:func:`union_local`'s groups on ``runner``: the first two levels in one task per
+    second-level group, each further level one task per group; the last batch here."""
+    first, second = levels[0], levels[1]
+    futures = [runner.submit(_union_groups, [[solids[i] for i in first[g]] for g in idx])
+               for idx in second]
+    items = [f.result() for f in futures]
+    for level in levels[2:]:
+        futures = [runner.submit(_union_meshes, [items[i] for i in idx]) for idx in level]
+        items = [f.result() for f in futures]
+    return union([from_arrays(a) for a in items])
 
 
 def concatenate(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:

@@ -7,6 +7,7 @@ meshes of a plan.
 
 from __future__ import annotations
 
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
@@ -150,13 +151,15 @@ def diff_node(a: Node | None, subtract: Iterable[Node | None]) -> Node | None:
     return Node("diff", parts=[a, *bs], lo=a.lo, hi=a.hi)
 
 
-def union_nodes(nodes: list[Node], centre: np.ndarray) -> manifold3d.Manifold:
-    """The union of the nodes' solids, neighbours first (:func:`planner.booleans.union_local`),
-    each anchored at its point nearest ``centre`` (3,): where a region leaves its occluder."""
+def union_nodes(nodes: list[Node], centre: np.ndarray, runner: Executor | None = None
+                ) -> manifold3d.Manifold:
+    """The union of the nodes' solids, neighbours first (:func:`planner.booleans.union_local`,
+    its groups on the processes of ``runner`` when given), each anchored at its point nearest
+    ``centre`` (3,): where a region leaves its occluder."""
     if len(nodes) <= 2 * UNION_GROUP:
         return union([n.manifold() for n in nodes])
     anchors = np.array([anchor(n, centre) for n in nodes])
-    return union_local([n.manifold() for n in nodes], anchors)
+    return union_local(nodes, anchors, runner)
 
 
 def anchor(node: Node, centre: np.ndarray) -> np.ndarray:

@@ -40,11 +40,12 @@ from planner.csg import Node, convex_node, union_nodes
 from planner.errors import PlanError
 from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, jobs_cost, select_faces
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
-from planner.part import Part
+from planner.part import Face, Part
 from planner.plan import Component, Plan
 from planner.silhouette import face_classes
 from planner.target import Target
-from planner.window_regions import ProgressFn, WindowPlan, find_separator, window_plan
+from planner.window_regions import ProgressFn, WindowPlan, find_separator, find_split, window_plan
+from planner.windows import Separator
 from planner.workspace import Workspace
 
 #: relative size (× workspace diagonal) of the plane-side tolerance
@@ -54,6 +55,14 @@ CLIP_HEIGHT = 1e-7
 #: relative thickness (× workspace diagonal) by which silhouette faces are grown (see
 #: :func:`_select_jobs`)
 SEAL = 1e-6
+#: split the workspace by the plane of a face with holes that separates the target from part
+#: of it (``planner.window_regions.find_split``): the far side through the face's windows, the
+#: near side as usual. Exact (the tests compare it with the whole plan and the oracle), but
+#: off: on the plates held over a target with the workspace reaching beside and below them it
+#: was no faster (fixed_top.ply 3.4-3.6 s against 2.9-5.1 s, the 121-hole plate 1.8-2.0 s
+#: against 1.4-1.6 s, plate_holes.STL 0.33 s against 0.25 s, one loaded run): the far
+#: side's windows reach most occluders when the workspace reaches into the plate's level
+SPLIT = False
 #: components with less volume than this fraction of the workspace are slivers
 SLIVER_VOLUME = 1e-9
 #: limit on the number of convex occluded regions of a plan given neither a budget nor
@@ -62,6 +71,9 @@ SLIVER_VOLUME = 1e-9
 DEFAULT_MAX_REGIONS = 4000
 #: fewest job-target piece pairs whose convex regions are made on worker processes
 PARALLEL_MIN_JOBS = 1500
+#: fewest regions (once the contained ones are dropped) whose clustered union runs its groups
+#: on the worker processes (``planner.booleans.union_local``)
+PARALLEL_MIN_UNION = 600
 #: chunks of jobs per worker process
 CHUNKS_PER_WORKER = 4
 
@@ -173,50 +185,34 @@ def _plan(
     ctx = PlanContext.of(target, front, tol, clip, prune_depth)
     timings: dict[str, float] = {}
 
-    report(0.0, "faces")
-    t0 = time.perf_counter()
     all_parts = [part, *occluders]
     # with a separating face the windows do what the silhouette faces would (cut the faces
     # that matter), and they need every occluded region the silhouette plans leave to cell
     # labelling; "pieces" stays the plain union
     found = find_separator(ctx, all_parts) if decomposition == "trees" else None
-    sel = _select_jobs(ctx, all_parts, silhouette=silhouette and prune_depth is None and found is None,
-                       decomposition=decomposition, seal=SEAL * diag)
-    timings["faces"] = time.perf_counter() - t0
-
-    report(0.05, "convex regions")
-    t0 = time.perf_counter()
-    check = _region_limit(max_regions, len(sel.jobs), len(target.pieces), meter, "the convex regions")
-    # a face whose plane separates the target from the workspace splits the problem into its
-    # windows (planner.windows)
-    wplan = None if sel.labelled or found is None else window_plan(ctx, all_parts, sel.jobs, found, check, report)
-    if wplan is not None:
-        regions: list[Node] = []
-        by_piece: dict[int, list[Node]] = {}
-        n_convex = sum(r.count() for r in wplan.regions)
-        bound = wplan.bound
+    split = find_split(ctx, all_parts) if decomposition == "trees" and found is None and SPLIT else None
+    if split is None:
+        sides = [_plan_side(ctx, all_parts, found, silhouette, decomposition, max_regions, meter, joins,
+                            report, 0, 1)]
     else:
-        regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, sel.jobs, check, report, pool.available_cores() if joins.workers is None else joins.workers)
-    timings["convex_regions"] = time.perf_counter() - t0
-
-    report(0.65, "union")
-    t0 = time.perf_counter()
+        # the far side through the windows of the split's face, the near side as usual
+        # (planner.window_regions.find_split): the two meet on the plane only
+        sides = []
+        for k, row in enumerate((split.far, split.near)):
+            side_ctx = PlanContext.of(target, np.vstack([front, row]), tol, clip, prune_depth)
+            side_found = find_separator(side_ctx, all_parts) if k == 0 else None
+            left = None if max_regions is None else max_regions - sum(sd.n_convex for sd in sides)
+            sides.append(_plan_side(side_ctx, all_parts, side_found, silhouette, decomposition, left, meter,
+                                    joins, report, k, 2))
+    for name in ("faces", "convex_regions", "union"):
+        timings[name] = sum(sd.timings[name] for sd in sides)
     front_box = box_manifold(front, tol)
-    extra = [s for _, s in sel.solids]
-    if sel.labelled:
-        extra.extend(low_layer(target, front, tol, clip))
-    if wplan is not None:
-        occluded = union([front_box - wplan.seen, *extra]) ^ front_box
-        front_node = convex_node(np.zeros((0, 4)), front, tol)
-        assert front_node is not None  # a window plan has viewpoints in front of the target
-        regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
-    else:
-        occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
-                                   lambda f, st: report(0.65 + 0.2 * f, st))
-    occluded.volume()  # force evaluation for the timing
-    timings["union"] = time.perf_counter() - t0
-    meter.check("the union")
+    occluded = sides[0].occluded if len(sides) == 1 else union([sd.occluded for sd in sides])
+    sel = _Selection.merged([sd.sel for sd in sides])
+    wplan = next((sd.wplan for sd in sides if sd.wplan is not None), None)
+    regions = [r for sd in sides for r in sd.regions]
+    n_convex = sum(sd.n_convex for sd in sides)
+    bound = sum(sd.bound for sd in sides)
 
     report(0.85, "difference")
     t0 = time.perf_counter()
@@ -232,6 +228,10 @@ def _plan(
     timings["total"] = time.perf_counter() - t_start
     stats = _stats(part, occluders, target, sel, wplan, out, trees, decomposition, n_convex, prune_depth,
                    bound, timings)
+    stats["split"] = None if split is None else {
+        "face": int(split.face.id), "part": all_parts[split.owner].name, "far_fraction": split.far_fraction,
+        "far_regions": sides[0].n_convex, "near_regions": sides[1].n_convex,
+        "far_selection": sides[0].sel.selection, "near_selection": sides[1].sel.selection}
     report(1.0, "done")
     return Plan(
         part=part,
@@ -255,6 +255,78 @@ def _plan(
 
 
 @dataclass
+class _Side:
+    """One side of a plan (the whole workspace, or one side of a split's plane): its faces,
+    its convex regions (CSG nodes for ``Plan.contains``) and its occluded solid, all inside
+    the side's own ``ctx.front``."""
+
+    sel: _Selection
+    wplan: WindowPlan | None
+    regions: list[Node]
+    n_convex: int
+    bound: float
+    occluded: manifold3d.Manifold
+    timings: dict[str, float]
+
+
+def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Separator] | None,
+               silhouette: bool, decomposition: str, max_regions: int | None, meter: Meter,
+               joins: _Joins, progress: ProgressFn, k: int, n: int) -> _Side:
+    """The faces, convex regions and union of the workspace part ``ctx.front``: through the
+    windows of ``found`` when given (``planner.window_regions``), else of every job.
+    Progress goes to ``progress`` as side ``k`` of ``n``."""
+    target, tol, clip, prune_depth = ctx.target, ctx.tol, ctx.clip, ctx.prune_depth
+
+    def report(frac: float, stage: str) -> None:
+        # this side's share of the stages before the difference (0.05 .. 0.85 of the plan)
+        progress(0.05 + (k + (frac - 0.05) / 0.8) * 0.8 / n if frac >= 0.05 else frac, stage)
+
+    timings: dict[str, float] = {}
+    report(0.0 if k == 0 else 0.05, "faces")
+    t0 = time.perf_counter()
+    diag = tol / PLANE_TOL
+    sel = _select_jobs(ctx, parts, silhouette=silhouette and prune_depth is None and found is None,
+                       decomposition=decomposition, seal=SEAL * diag)
+    timings["faces"] = time.perf_counter() - t0
+
+    report(0.05, "convex regions")
+    t0 = time.perf_counter()
+    check = _region_limit(max_regions, len(sel.jobs), len(target.pieces), meter, "the convex regions")
+    # a face whose plane separates the target from the workspace splits the problem into its
+    # windows (planner.windows)
+    wplan = None if sel.labelled or found is None else window_plan(ctx, parts, sel.jobs, found, check, report)
+    if wplan is not None:
+        regions: list[Node] = []
+        by_piece: dict[int, list[Node]] = {}
+        n_convex = sum(r.count() for r in wplan.regions)
+        bound = wplan.bound
+    else:
+        regions, by_piece, n_convex, bound = _convex_regions(
+            ctx, sel.jobs, check, report, pool.available_cores() if joins.workers is None else joins.workers)
+    timings["convex_regions"] = time.perf_counter() - t0
+
+    report(0.65, "union")
+    t0 = time.perf_counter()
+    front_box = box_manifold(ctx.front, tol)
+    extra = [s for _, s in sel.solids]
+    if sel.labelled:
+        extra.extend(low_layer(target, ctx.front, tol, clip))
+    if wplan is not None:
+        occluded = union([front_box - wplan.seen, *extra]) ^ front_box
+        front_node = convex_node(np.zeros((0, 4)), ctx.front, tol)
+        assert front_node is not None  # a window plan has viewpoints in front of the target
+        regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
+    else:
+        occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
+                                   lambda f, st: report(0.65 + 0.2 * f, st))
+    occluded.volume()  # force evaluation for the timing
+    timings["union"] = time.perf_counter() - t0
+    meter.check("the union")
+    return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
+                 timings=timings)
+
+
+@dataclass
 class _Selection:
     """The faces a plan evaluates: its jobs, the solids removed whole, and what was chosen."""
 
@@ -268,6 +340,22 @@ class _Selection:
     faces_kept: int = 0
     culled: int = 0
     warnings: list[str] = field(default_factory=list)
+
+    @classmethod
+    def merged(cls, sels: list[_Selection]) -> _Selection:
+        """The selections of a plan's sides as one (each part's solid once; a part's rule is
+        its last side's)."""
+        if len(sels) == 1:
+            return sels[0]
+        out = cls(labelled=any(s.labelled for s in sels))
+        for s in sels:
+            out.jobs.extend(s.jobs)
+            out.solids.extend(ps for ps in s.solids if all(ps[0] is not q for q, _ in out.solids))
+            out.selection.update(s.selection)
+            out.faces_kept += s.faces_kept
+            out.culled += s.culled
+            out.warnings.extend(w for w in s.warnings if w not in out.warnings)
+        return out
 
 
 def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decomposition: str,
@@ -427,14 +515,19 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     """The occluded region as one solid: the union of every target piece's regions and of
     the ``extra`` solids, clipped to ``front_box``. Regions inside another convex region go
     first (``planner.subdivide.without_contained``); the rest are joined neighbours first
-    (k-means clusters) or cell by cell (``joins``)."""
+    (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them, on the worker
+    processes) or cell by cell (``joins``)."""
     groups = subdivide.without_contained(list(by_piece.values()), tol)
     if joins.executor is not None and sum(len(g) for g in groups) >= max(1, joins.fan_out):
         per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
     elif joins.union == "subdivided":
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
     else:
-        per_piece = [union_nodes(nodes, target.centroid) for nodes in groups if nodes]
+        workers = pool.available_cores() if joins.workers is None else joins.workers
+        runner = None
+        if workers > 1 and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers():
+            runner = pool.worker_pool(workers)
+        per_piece = [union_nodes(nodes, target.centroid, runner) for nodes in groups if nodes]
     occluded = union(per_piece + extra) ^ front_box
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
     # lazy operand that nothing else holds into its parent's batch, which changes the

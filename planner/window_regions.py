@@ -15,10 +15,11 @@ from typing import Any, Callable
 import manifold3d
 import numpy as np
 import shapely
+from scipy.spatial import ConvexHull, QhullError
 
 from planner import windows
 from planner.booleans import to_trimesh, union
-from planner.convex import hull_halfspaces, viewing_halfspaces
+from planner.convex import hull_halfspaces, polytope_vertices, viewing_halfspaces
 from planner.csg import Node, convex_node, diff_node, inter_node, union_node, union_nodes
 from planner.faces import FaceJob, job_vertices
 from planner.occlusion import PlanContext, hole_region, job_region, pruned_bound
@@ -86,6 +87,70 @@ def find_separator(ctx: PlanContext, parts: list[Part]) -> tuple[int, Face, wind
                 if best is None or key > best[0]:
                     best = (key, owner, f, sep)
     return None if best is None else best[1:]
+
+
+@dataclass
+class Split:
+    """A face with holes whose plane has the whole target on one side and only part of the
+    workspace on the other: ``far`` (4,) is the half-space ``n · x <= d`` beyond the plane
+    (away from the target), ``near`` (4,) the one before it."""
+
+    owner: int
+    face: Face
+    far: np.ndarray
+    near: np.ndarray
+    #: fraction of the workspace in front of the target that lies beyond the plane
+    far_fraction: float
+
+
+#: least fraction of the workspace in front of the target beyond a split's plane
+#: (:func:`find_split`): a thinner far side saves nothing
+MIN_FAR_FRACTION = 0.05
+
+
+def find_split(ctx: PlanContext, parts: list[Part]) -> Split | None:
+    """The face with holes whose plane has the whole target more than ``ctx.tol`` on one
+    side and at least :data:`MIN_FAR_FRACTION` of the workspace in front of the target on
+    the other (but not all of it: that is :func:`find_separator`'s), the largest, and of
+    those of about its area the farthest from the target: beyond the last plate its
+    windows' chimneys still reach through it. None when no face does."""
+    tv = np.vstack(ctx.target.pieces)
+    fv = ctx.front_vertices
+    if fv is None:
+        return None
+    whole = _volume(ctx.front, ctx.tol)
+    if whole <= 0:
+        return None
+    found = []
+    for owner, p in enumerate(parts):
+        for f in p.faces:
+            if len(f.loops) < 2:
+                continue
+            for up in (f.normal, -f.normal):
+                ht = (tv - f.centroid) @ up
+                hf = (fv - f.centroid) @ up
+                if ht.max() >= -ctx.tol or hf.max() <= ctx.tol or hf.min() >= -ctx.tol:
+                    continue
+                far = np.concatenate([-up, [-(up @ f.centroid)]])
+                near = np.concatenate([up, [up @ f.centroid]])
+                frac = _volume(np.vstack([ctx.front, far]), ctx.tol) / whole
+                if MIN_FAR_FRACTION <= frac < 1.0:
+                    found.append((f.area, float(-ht.max()), Split(owner, f, far, near, frac)))
+    if not found:
+        return None
+    largest = max(a for a, _, _ in found)
+    return max((c for c in found if c[0] >= 0.99 * largest), key=lambda c: c[1])[2]
+
+
+def _volume(rows: np.ndarray, tol: float) -> float:
+    """Volume of the bounded convex set of half-spaces ``rows`` (q, 4)."""
+    verts = polytope_vertices(rows, tol)
+    if verts is None or len(verts) < 4:
+        return 0.0
+    try:
+        return float(ConvexHull(verts).volume)
+    except QhullError:
+        return 0.0
 
 
 def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],

@@ -12,7 +12,7 @@ import trimesh
 from shapely.geometry import Polygon
 
 import planner
-from planner import scenes, windows
+from planner import region, scenes, windows
 from planner.convex import box_halfspaces, polytope_vertices
 from planner.polygon import plane_frame
 from tests import MESH_DIR
@@ -223,3 +223,60 @@ def test_window_plan_reports_progress_and_refuses_too_many_regions() -> None:
     with pytest.raises(planner.PlanError) as e:
         planner.plan_visibility(part, target, ws, max_regions=5)
     assert e.value.kind == "too_complex"
+
+
+@pytest.fixture
+def split_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Plans split the workspace by a partly separating face (``planner.region.SPLIT``)."""
+    monkeypatch.setattr(region, "SPLIT", True)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_split_by_a_partly_separating_plate_matches_the_whole_plan_and_the_oracle(split_on: None,
+                                                                                   seed: int) -> None:
+    """A random workspace box that reaches beside and below a perforated plate held over a
+    target: the plan split by the plate's plane (far side through the windows, near side as
+    usual) has the whole plan's volume, answers as it does, and agrees with the oracle."""
+    rng = np.random.default_rng(seed)
+    part = planner.load_part(scenes.perforated_plate(3))
+    target = _square_target(rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), 0.15)
+    lo = np.array([rng.uniform(-5, -3), rng.uniform(-5, -3), rng.uniform(0.5, 1.8)])
+    hi = np.array([rng.uniform(3, 5), rng.uniform(3, 5), rng.uniform(4, 7)])
+    ws = planner.Workspace(lo, hi)
+    plan = planner.plan_visibility(part, target, ws)
+    split = plan.stats["split"]
+    assert split is not None and 0.05 <= split["far_fraction"] < 1 and plan.stats["windows"] is not None
+    region.SPLIT = False
+    whole = planner.plan_visibility(part, target, ws)
+    assert whole.stats["split"] is None
+    assert plan.visible_volume == pytest.approx(whole.visible_volume, rel=1e-8, abs=1e-9 * ws.volume)
+    pts = rng.uniform(ws.lo, ws.hi, size=(3000, 3))
+    # and points near the split's plane, where the sides meet
+    plane_z = part.faces[split["face"]].centroid[2]
+    near_plane = pts[:1000].copy()
+    near_plane[:, 2] = plane_z + rng.normal(scale=1e-2, size=1000)
+    pts = np.vstack([pts, near_plane])
+    pts = pts[((pts > ws.lo) & (pts < ws.hi)).all(axis=1)]
+    got = plan.contains(pts)
+    assert (got == whole.contains(pts)).mean() > 0.999
+    truth = oracle_sees(part, target, pts)
+    bad = got != truth
+    if bad.any():
+        d = np.abs(trimesh.proximity.signed_distance(whole.visible_region, pts[bad]))
+        assert d.max() <= 1e-3 * ws.diagonal, pts[bad][d.argmax()].tolist()
+    assert truth.any() and (~truth).any()
+
+
+def test_split_needs_the_target_on_one_side_and_part_of_the_workspace_beyond(split_on: None) -> None:
+    part = planner.load_part(scenes.perforated_plate(3))
+    target = _square_target(0.0, 0.0, 0.15)
+    # wholly above the plate: a full separator, no split
+    plan = planner.plan_visibility(part, target, planner.Workspace([-4, -4, 2.2], [4, 4, 6]))
+    assert plan.stats["split"] is None and plan.stats["windows"] is not None
+    # reaching below the plate: split by the plane farthest from the target (the top, z 2.2)
+    plan = planner.plan_visibility(part, target, planner.Workspace([-4, -4, 1], [4, 4, 6]))
+    assert plan.stats["split"] is not None
+    assert part.faces[plan.stats["split"]["face"]].centroid[2] == pytest.approx(2.2)
+    # a target above the plate (facing up): what lies in front of it is all on its side
+    plan = planner.plan_visibility(part, _square_target(3.8, 0.0, 0.1, z=2.5), planner.Workspace([-4, -4, 0], [4, 4, 6]))
+    assert plan.stats["split"] is None
