@@ -318,7 +318,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
     else:
         occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
-                                   lambda f, st: report(0.65 + 0.2 * f, st))
+                                   lambda f, st: report(0.65 + 0.2 * f, st), on_pool=not sel.labelled)
     occluded.volume()  # force evaluation for the timing
     timings["union"] = time.perf_counter() - t0
     meter.check("the union")
@@ -511,12 +511,19 @@ class _Joins:
 
 def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Manifold],
                     front_box: manifold3d.Manifold, target: Target, tol: float, joins: _Joins,
-                    report: ProgressFn) -> manifold3d.Manifold:
+                    report: ProgressFn, on_pool: bool = True) -> manifold3d.Manifold:
     """The occluded region as one solid: the union of every target piece's regions and of
     the ``extra`` solids, clipped to ``front_box``. Regions inside another convex region go
     first (``planner.subdivide.without_contained``); the rest are joined neighbours first
-    (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them, on the worker
-    processes) or cell by cell (``joins``)."""
+    (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and ``on_pool``, on
+    the worker processes) or cell by cell (``joins``).
+
+    Not on the pool for a plan whose cells are labelled: the groups come back as meshes,
+    which manifold3d cleans of degenerate triangles as it reads them
+    (``planner.booleans.from_arrays``). That moves the surface by rounding only, but the
+    cells are split along the silhouette curves of that surface, and on the counter (face
+    2825) it left one cell unsure, so the plan fell back to its front- and back-facing faces
+    (22,000 regions, 500 s)."""
     groups = subdivide.without_contained(list(by_piece.values()), tol)
     if joins.executor is not None and sum(len(g) for g in groups) >= max(1, joins.fan_out):
         per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
@@ -525,7 +532,7 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     else:
         workers = pool.available_cores() if joins.workers is None else joins.workers
         runner = None
-        if workers > 1 and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers():
+        if on_pool and workers > 1 and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers():
             runner = pool.worker_pool(workers)
         per_piece = [union_nodes(nodes, target.centroid, runner) for nodes in groups if nodes]
     occluded = union(per_piece + extra) ^ front_box

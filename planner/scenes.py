@@ -91,11 +91,15 @@ def perforated_plate(n: int, radius: float = 0.35, pitch: float = 1.0, sides: in
     return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64), process=False)
 
 
-def held_over_target(part: Part, drop: float = 10.0) -> tuple[Target, Workspace]:
+def held_over_target(part: Part, drop: float = 10.0, reach: float = 0.0) -> tuple[Target, Workspace]:
     """A plate held flat over a target: a square target ``drop`` part units below the
     plate, under its top face's first hole and facing the plate (side 0.8 x the hole's
     inradius), and the workspace above the plate (its footprint, half its largest extent
-    high). The target is seen only through the holes: the benchmark's plate scene."""
+    high). The target is seen only through the holes: the benchmark's plate scene.
+
+    With ``reach`` > 0 the workspace also reaches ``reach`` x the plate's largest extent
+    beyond its footprint on every side, and down to ``reach`` x ``drop`` above the target
+    (below the plate's plane): the plate then separates the target from part of it only."""
     b = part.bounds
     ax = int(np.argmin(np.ptp(b, axis=0)))
     up = np.eye(3)[ax]
@@ -107,4 +111,10 @@ def held_over_target(part: Part, drop: float = 10.0) -> tuple[Target, Workspace]
     target = Target.from_polygon(plane_frame(up, c).to_3d(sq) - up * (c @ up - b[0] @ up + drop))
     lo, hi = b[0].copy(), b[1].copy()
     lo[ax], hi[ax] = b[1][ax], b[1][ax] + 0.5 * np.ptp(b, axis=0).max()
+    if reach > 0:
+        grow = reach * np.ptp(b, axis=0).max()
+        for k in range(3):
+            if k != ax:
+                lo[k], hi[k] = b[0][k] - grow, b[1][k] + grow
+        lo[ax] = b[0][ax] - (1.0 - reach) * drop
     return target, Workspace(lo, hi)
