@@ -30,8 +30,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import planner  # noqa: E402
 from bench_planner import baseline  # noqa: E402
+
+import planner  # noqa: E402
 from planner import region, scenes  # noqa: E402
 from tests import oracle  # noqa: E402
 
