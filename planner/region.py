@@ -16,8 +16,14 @@ The stages, each a function here: :func:`_select_jobs` (which faces of each part
 ``planner.faces``), :func:`_convex_regions` (their occluded regions: ``planner.occlusion``,
 on worker processes in chunks of jobs for a large plan, :func:`job_regions`; or the windows
 of a separating face: ``planner.window_regions``), :func:`_occluded_solid`
-(the union), :func:`_components` (the difference, split into components, and the cells of a
-silhouette plan labelled: ``planner.silhouette``), :func:`_stats`.
+(the union, its groups on the worker processes for a large plan), :func:`_components` (the
+difference, split into components, and the cells of a silhouette plan labelled:
+``planner.silhouette``), :func:`_stats`. The first three run per *side*
+(:func:`_plan_side`): the whole workspace, or with :data:`SPLIT` the two sides of the plane
+of a face with holes that has the target on one side and part of the workspace beyond it
+(``planner.window_regions.find_split``): the far side through that face's windows, the near
+side as usual. Each side's regions are clipped to it, so the sides' occluded solids meet
+on the plane only and their union is the plan's.
 """
 
 from __future__ import annotations
@@ -193,7 +199,7 @@ def _plan(
     split = find_split(ctx, all_parts) if decomposition == "trees" and found is None and SPLIT else None
     if split is None:
         sides = [_plan_side(ctx, all_parts, found, silhouette, decomposition, max_regions, meter, joins,
-                            report, 0, 1)]
+                            report, 0, 1, SEAL * diag)]
     else:
         # the far side through the windows of the split's face, the near side as usual
         # (planner.window_regions.find_split): the two meet on the plane only
@@ -203,10 +209,12 @@ def _plan(
             side_found = find_separator(side_ctx, all_parts) if k == 0 else None
             left = None if max_regions is None else max_regions - sum(sd.n_convex for sd in sides)
             sides.append(_plan_side(side_ctx, all_parts, side_found, silhouette, decomposition, left, meter,
-                                    joins, report, k, 2))
+                                    joins, report, k, 2, SEAL * diag))
     for name in ("faces", "convex_regions", "union"):
         timings[name] = sum(sd.timings[name] for sd in sides)
-    front_box = box_manifold(front, tol)
+    # one side: its own box, the very solid its union was clipped to (a new one, evaluated
+    # apart, changes the difference in the last bits and with it the labelled cells)
+    front_box = sides[0].front_box if len(sides) == 1 else box_manifold(front, tol)
     occluded = sides[0].occluded if len(sides) == 1 else union([sd.occluded for sd in sides])
     sel = _Selection.merged([sd.sel for sd in sides])
     wplan = next((sd.wplan for sd in sides if sd.wplan is not None), None)
@@ -266,15 +274,18 @@ class _Side:
     n_convex: int
     bound: float
     occluded: manifold3d.Manifold
+    #: the side's workspace part as a solid (the one its occluded solid was clipped to)
+    front_box: manifold3d.Manifold
     timings: dict[str, float]
 
 
 def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Separator] | None,
                silhouette: bool, decomposition: str, max_regions: int | None, meter: Meter,
-               joins: _Joins, progress: ProgressFn, k: int, n: int) -> _Side:
+               joins: _Joins, progress: ProgressFn, k: int, n: int, seal: float) -> _Side:
     """The faces, convex regions and union of the workspace part ``ctx.front``: through the
     windows of ``found`` when given (``planner.window_regions``), else of every job.
-    Progress goes to ``progress`` as side ``k`` of ``n``."""
+    Progress goes to ``progress`` as side ``k`` of ``n``; ``seal``: the silhouette faces'
+    slab (part units, :func:`_select_jobs`)."""
     target, tol, clip, prune_depth = ctx.target, ctx.tol, ctx.clip, ctx.prune_depth
 
     def report(frac: float, stage: str) -> None:
@@ -284,9 +295,8 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     timings: dict[str, float] = {}
     report(0.0 if k == 0 else 0.05, "faces")
     t0 = time.perf_counter()
-    diag = tol / PLANE_TOL
     sel = _select_jobs(ctx, parts, silhouette=silhouette and prune_depth is None and found is None,
-                       decomposition=decomposition, seal=SEAL * diag)
+                       decomposition=decomposition, seal=seal)
     timings["faces"] = time.perf_counter() - t0
 
     report(0.05, "convex regions")
@@ -309,8 +319,12 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     t0 = time.perf_counter()
     front_box = box_manifold(ctx.front, tol)
     extra = [s for _, s in sel.solids]
-    if sel.labelled:
-        extra.extend(low_layer(target, ctx.front, tol, clip))
+    # the layer above the target plane that Plan.contains counts as not visible: in every
+    # plan's meshes, not only a labelled one's (where it also keeps cells apart), so that
+    # plans of one scene by different face sets have the same volumes (a silhouette plan and
+    # its front-facing fallback differed by 1.6e-5 of the workspace, the layer, on a narrow
+    # target in a wide workspace)
+    extra.extend(low_layer(target, ctx.front, tol, clip))
     if wplan is not None:
         occluded = union([front_box - wplan.seen, *extra]) ^ front_box
         front_node = convex_node(np.zeros((0, 4)), ctx.front, tol)
@@ -323,7 +337,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     timings["union"] = time.perf_counter() - t0
     meter.check("the union")
     return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
-                 timings=timings)
+                 front_box=front_box, timings=timings)
 
 
 @dataclass

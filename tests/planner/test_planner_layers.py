@@ -20,7 +20,7 @@ PLANNER = ROOT / "planner"
 
 #: bottom first; a module may import only modules in earlier layers
 LAYERS: list[list[str]] = [
-    ["errors", "units", "io"],
+    ["errors", "units", "io", "pool"],
     ["budget"],
     ["io.files", "io.mesh", "polygon"],
     ["convex"],
