@@ -78,8 +78,11 @@ DEFAULT_MAX_REGIONS = 4000
 #: fewest job-target piece pairs whose convex regions are made on worker processes
 PARALLEL_MIN_JOBS = 1500
 #: fewest regions (once the contained ones are dropped) whose clustered union runs its groups
-#: on the worker processes (``planner.booleans.union_local``)
-PARALLEL_MIN_UNION = 600
+#: on the worker processes (``planner.booleans.union_local``); None: never. Off: on this
+#: 2-core machine, measured alternately under load, it was no faster (ADIS16480 face 1,
+#: 2,898 regions: 7.3 and 10.7 s against 9.0 and 8.7 s; fixed_top.ply, 1,032 regions: 4.5 and
+#: 3.7 s against 2.9 and 3.6 s): the groups' meshes go out and come back at every level
+PARALLEL_MIN_UNION: int | None = None
 #: chunks of jobs per worker process
 CHUNKS_PER_WORKER = 4
 
@@ -546,7 +549,8 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     else:
         workers = pool.available_cores() if joins.workers is None else joins.workers
         runner = None
-        if on_pool and workers > 1 and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers():
+        if (on_pool and PARALLEL_MIN_UNION is not None and workers > 1
+                and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
             runner = pool.worker_pool(workers)
         per_piece = [union_nodes(nodes, target.centroid, runner) for nodes in groups if nodes]
     occluded = union(per_piece + extra) ^ front_box

@@ -373,3 +373,27 @@ def plan_random_scene_with(scene: rs.Scene, workers: int):
     target = planner.Target.from_polygon(scene.target, holes=scene.target_holes)
     ws = planner.Workspace(scene.lo, scene.hi)
     return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures, workers=workers)
+
+
+def test_clustered_union_on_worker_processes_gives_the_serial_solid(monkeypatch):
+    """``booleans.union_local`` with a process pool unions the same k-means groups on the
+    workers, level by level, and hands meshes back: the solid has the serial one's volume
+    (to the 1e-9 that ``booleans.from_arrays`` allows a mesh read back) and genus."""
+    from planner import booleans, pool
+    from planner.csg import Node
+
+    rng = np.random.default_rng(7)
+    nodes = []
+    for _ in range(320):  # past 4 x 7 groups of 7: at least two levels of groups
+        v = rng.normal(size=(10, 3)) * rng.uniform(0.1, 0.5) + rng.uniform(-4, 4, 3)
+        nodes.append(Node("convex", lo=v.min(axis=0), hi=v.max(axis=0), verts=v))
+    anchors = np.array([n.verts.mean(axis=0) for n in nodes])
+    assert len(booleans.union_levels(anchors)) >= 2
+    serial = booleans.union_local(nodes, anchors)
+    done = []
+    on_pool = booleans._union_on
+    monkeypatch.setattr(booleans, "_union_on", lambda *a: done.append(on_pool(*a)) or done[-1])
+    parallel = booleans.union_local(nodes, anchors, pool.worker_pool(2))
+    assert len(done) == 1  # made on the pool, not made again here after a TidiedMesh
+    assert abs(parallel.volume() - serial.volume()) <= 1e-9 * serial.volume()
+    assert parallel.genus() == serial.genus() and parallel.status() == manifold3d.Error.NoError
