@@ -436,6 +436,24 @@ class WindowStats(BaseModel):
     occluders_reached: int = Field(0, description="Occluders reached through the windows.")
 
 
+class SplitStats(BaseModel):
+    """How a plan split by a partly separating face went (``plan.stats["split"]``;
+    ``planner.window_regions.find_split``)."""
+
+    model_config = ConfigDict(extra="allow")
+    face: int = Field(..., description="The face whose plane split the workspace.")
+    part: str = Field(..., description="The part that face belongs to.")
+    far_fraction: float = Field(..., description="Fraction of the workspace in front of the "
+                                "target that lies beyond the plane.")
+    far_regions: int = Field(..., description="Convex regions of the far side (through the "
+                             "face's windows).")
+    near_regions: int = Field(..., description="Convex regions of the near side.")
+    far_selection: dict[str, str] = Field(default_factory=dict, description="Per part: the "
+                                          "face set used on the far side.")
+    near_selection: dict[str, str] = Field(default_factory=dict, description="Per part: the "
+                                           "face set used on the near side.")
+
+
 class CellsRefined(BaseModel):
     """How the cells whose probes disagreed were resolved (``planner.cells``)."""
 
@@ -459,6 +477,8 @@ class PlanStats(BaseModel):
     faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden.")
     windows: Optional[WindowStats] = Field(None, description="Null unless planned through "
                                            "windows.")
+    split: Optional[SplitStats] = Field(None, description="Null unless the workspace was "
+                                        "split by a partly separating face (off by default).")
     decomposition: Optional[str] = Field(None, description="How occluders were decomposed.")
     tree_faces: Optional[int] = None
     target_pieces: Optional[int] = Field(None, description="Convex pieces of the target.")
