@@ -16,6 +16,7 @@ from scipy.spatial import ConvexHull
 
 import planner
 from planner import subdivide
+from tests import oracle
 from tests import random_scenes as rs
 from tests.planner.test_planner_vs_oracle import check_plan_against_oracle, plan_random_scene
 
@@ -186,6 +187,11 @@ def region_sets(draw) -> list[N]:
 @settings(max_examples=12, **SETTINGS)
 @given(nodes=region_sets(), leaf=st.integers(1, 6))
 def test_subdivided_union_equals_the_plain_union(nodes, leaf):
+    """The kd-tree union has the plain union's volume and shape. The shape is compared by
+    point membership (the oracle's winding number on both meshes), not by boolean
+    differences: manifold3d's difference of two solids whose surfaces coincide can leave a
+    spurious sliver (on one generated set, want - got had 5.8e-4 while the two volumes were
+    equal to 16 digits)."""
     info: dict = {}
     with pytest.MonkeyPatch.context() as m:
         m.setattr(subdivide, "SPLIT_GAIN", 1e9)  # split while more than ``leaf`` regions reach
@@ -197,7 +203,16 @@ def test_subdivided_union_equals_the_plain_union(nodes, leaf):
     hi = np.max([x.hi for x in nodes], axis=0)
     box = float(np.prod(hi - lo))
     assert abs(got.volume() - want.volume()) <= 1e-9 * box, (got.volume(), want.volume(), info)
-    assert (got - want).volume() <= 1e-9 * box and (want - got).volume() <= 1e-9 * box
+    pts = np.random.default_rng(len(nodes)).uniform(lo, hi, size=(3000, 3))
+    inside = []
+    for m in (got, want):
+        mesh = m.to_mesh64()
+        w = oracle.winding_number(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts), pts)
+        inside.append(w)
+    clear = (np.abs(inside[0] - 0.5) > 0.25) & (np.abs(inside[1] - 0.5) > 0.25)
+    assert clear.mean() > 0.99  # points on the surfaces are few
+    differ = clear & ((inside[0] > 0.5) != (inside[1] > 0.5))
+    assert not differ.any(), (pts[differ][:3].tolist(), info)
     if len(nodes) > leaf:
         assert info["cells"] > 1, info  # the tree did split: the test is not of one cell
 
