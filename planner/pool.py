@@ -20,6 +20,8 @@ import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from typing import Iterator
 
 #: how often (s) a worker checks that the planning process is alive
 WATCH_SECONDS = 0.5
@@ -27,6 +29,8 @@ WATCH_SECONDS = 0.5
 _POOL: ProcessPoolExecutor | None = None
 _POOL_SIZE = 0
 _POOL_PID = 0
+#: True in a pool worker (set by its initializer): a worker never starts a pool of its own
+_IN_WORKER = False
 
 
 def available_cores() -> int:
@@ -45,9 +49,6 @@ def can_start_workers() -> bool:
     return not mp.current_process().daemon and not _IN_WORKER
 
 
-_IN_WORKER = False
-
-
 def _watch(parent: int) -> None:
     """Worker initializer: mark the process as a worker, and exit it once ``parent`` (the
     planning process's pid) is gone."""
@@ -59,9 +60,7 @@ def _watch(parent: int) -> None:
             time.sleep(WATCH_SECONDS)
             try:
                 os.kill(parent, 0)
-            except ProcessLookupError:
-                os._exit(70)
-            except PermissionError:  # pragma: no cover - a pid reused by another user
+            except (ProcessLookupError, PermissionError):  # gone (or its pid reused by another user)
                 os._exit(70)
 
     threading.Thread(target=watch, name="visplan-parent-watch", daemon=True).start()
@@ -71,30 +70,22 @@ def _ready() -> int:
     return os.getpid()
 
 
-class _MainHidden:
+@contextmanager
+def _main_hidden() -> Iterator[None]:
     """While active, the main module looks like an interactive session's to multiprocessing
     (no ``__file__``, no ``__spec__``), so new children do not import it again."""
-
-    def __enter__(self) -> None:
-        main = sys.modules.get("__main__")
-        self.saved: dict[str, object] = {}
-        if main is None:
-            return
-        for name in ("__file__", "__spec__"):
-            if name in vars(main):
-                self.saved[name] = vars(main)[name]
-        if "__file__" in self.saved:
-            del main.__file__
-        main.__spec__ = None
-
-    def __exit__(self, *exc: object) -> None:
-        main = sys.modules.get("__main__")
-        if main is None:
-            return
-        for name, value in self.saved.items():
-            setattr(main, name, value)
-        if "__spec__" not in self.saved and hasattr(main, "__spec__"):
-            main.__spec__ = None
+    main = sys.modules.get("__main__")
+    if main is None:
+        yield
+        return
+    names = vars(main)
+    saved: dict[str, object] = {n: names.pop(n) for n in ("__file__", "__spec__") if n in names}
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        names.pop("__spec__", None)
+        names.update(saved)
 
 
 def worker_pool(workers: int) -> ProcessPoolExecutor:
@@ -111,7 +102,7 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
             ctx.set_forkserver_preload([])
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_watch,
                                    initargs=(os.getpid(),))
-        with _MainHidden():
+        with _main_hidden():
             # every worker starts here, not lazily at some later submit: a task each,
             # submitted together, makes the pool start them all
             for fut in [pool.submit(_ready) for _ in range(workers)]:

@@ -315,7 +315,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         bound = wplan.bound
     else:
         regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, sel.jobs, check, report, pool.available_cores() if joins.workers is None else joins.workers)
+            ctx, sel.jobs, check, report, joins.cores)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -525,6 +525,11 @@ class _Joins:
     #: fewest regions that go to ``executor``
     fan_out: int = 0
 
+    @property
+    def cores(self) -> int:
+        """The worker processes a plan's pooled stages use: ``workers``, or every core."""
+        return pool.available_cores() if self.workers is None else self.workers
+
 
 def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Manifold],
                     front_box: manifold3d.Manifold, target: Target, tol: float, joins: _Joins,
@@ -547,11 +552,10 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     elif joins.union == "subdivided":
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
     else:
-        workers = pool.available_cores() if joins.workers is None else joins.workers
         runner = None
-        if (on_pool and PARALLEL_MIN_UNION is not None and workers > 1
+        if (on_pool and PARALLEL_MIN_UNION is not None and joins.cores > 1
                 and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
-            runner = pool.worker_pool(workers)
+            runner = pool.worker_pool(joins.cores)
         per_piece = [union_nodes(nodes, target.centroid, runner) for nodes in groups if nodes]
     occluded = union(per_piece + extra) ^ front_box
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a

@@ -15,12 +15,11 @@ from typing import Any, Callable
 import manifold3d
 import numpy as np
 import shapely
-from scipy.spatial import ConvexHull, QhullError
 
 from planner import windows
 from planner.booleans import to_trimesh, union
-from planner.convex import hull_halfspaces, polytope_vertices, viewing_halfspaces
-from planner.csg import Node, convex_node, diff_node, inter_node, union_node, union_nodes
+from planner.convex import hull_halfspaces, viewing_halfspaces
+from planner.csg import Node, convex_node, convex_volume, diff_node, inter_node, union_node, union_nodes
 from planner.faces import FaceJob, job_vertices
 from planner.occlusion import PlanContext, hole_region, job_region, pruned_bound
 from planner.part import Face, Part
@@ -118,7 +117,7 @@ def find_split(ctx: PlanContext, parts: list[Part]) -> Split | None:
     fv = ctx.front_vertices
     if fv is None:
         return None
-    whole = _volume(ctx.front, ctx.tol)
+    whole = convex_volume(convex_node(np.zeros((0, 4)), ctx.front, ctx.tol))
     if whole <= 0:
         return None
     found = []
@@ -133,24 +132,13 @@ def find_split(ctx: PlanContext, parts: list[Part]) -> Split | None:
                     continue
                 far = np.concatenate([-up, [-(up @ f.centroid)]])
                 near = np.concatenate([up, [up @ f.centroid]])
-                frac = _volume(np.vstack([ctx.front, far]), ctx.tol) / whole
+                frac = convex_volume(convex_node(far[None, :], ctx.front, ctx.tol)) / whole
                 if MIN_FAR_FRACTION <= frac < 1.0:
                     found.append((f.area, float(-ht.max()), Split(owner, f, far, near, frac)))
     if not found:
         return None
     largest = max(a for a, _, _ in found)
     return max((c for c in found if c[0] >= 0.99 * largest), key=lambda c: c[1])[2]
-
-
-def _volume(rows: np.ndarray, tol: float) -> float:
-    """Volume of the bounded convex set of half-spaces ``rows`` (q, 4)."""
-    verts = polytope_vertices(rows, tol)
-    if verts is None or len(verts) < 4:
-        return 0.0
-    try:
-        return float(ConvexHull(verts).volume)
-    except QhullError:
-        return 0.0
 
 
 def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],

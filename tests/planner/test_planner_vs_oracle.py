@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import zlib
 from collections import defaultdict
+from typing import Any
 
 import manifold3d
 import numpy as np
@@ -451,7 +452,9 @@ def test_hand_scene_against_oracle(name):
 
 # ------------------------------------------------------------------ (b) random scenes
 
-def plan_random_scene(scene: rs.Scene, prune_depth: int | None = None):
+def plan_random_scene(scene: rs.Scene, prune_depth: int | None = None, **options: Any):
+    """Plan ``scene`` (its soup as the part, its fixtures as occluders); ``options`` go to
+    ``planner.plan_visibility`` (e.g. ``workers``)."""
     tri = scene.soup.reshape(-1, 3, 3)
     verts = tri.reshape(-1, 3)
     faces = np.arange(len(verts)).reshape(-1, 3)
@@ -463,7 +466,7 @@ def plan_random_scene(scene: rs.Scene, prune_depth: int | None = None):
     target = planner.Target.from_polygon(scene.target, holes=scene.target_holes)
     ws = planner.Workspace(scene.lo, scene.hi)
     return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures,
-                                   prune_depth=prune_depth)
+                                   prune_depth=prune_depth, **options)
 
 
 @settings(max_examples=60, derandomize=True, deadline=None, database=None,

@@ -349,10 +349,10 @@ def test_convex_regions_on_worker_processes_equal_the_plan_made_here(scene, monk
     oracle."""
     from planner import region
 
-    here = plan_random_scene_with(scene, workers=1)
+    here = plan_random_scene(scene, workers=1)
     monkeypatch_module.setattr(region, "PARALLEL_MIN_JOBS", 0)
     try:
-        there = plan_random_scene_with(scene, workers=2)
+        there = plan_random_scene(scene, workers=2)
     finally:
         monkeypatch_module.undo()
     assert there.stats["convex_regions"] == here.stats["convex_regions"]
@@ -372,22 +372,6 @@ def monkeypatch_module():
     yield mp
     mp.undo()
 
-
-def plan_random_scene_with(scene: rs.Scene, workers: int):
-    """plan_random_scene with ``workers`` for the convex regions."""
-    import trimesh
-
-    tri = scene.soup.reshape(-1, 3, 3)
-    verts = tri.reshape(-1, 3)
-    faces = np.arange(len(verts)).reshape(-1, 3)
-    fixtures = [planner.load_part(f.copy()) for f in scene.fixtures]
-    if len(faces):
-        part = planner.load_part(trimesh.Trimesh(verts, faces, process=False))
-    else:
-        part, fixtures = fixtures[0], fixtures[1:]
-    target = planner.Target.from_polygon(scene.target, holes=scene.target_holes)
-    ws = planner.Workspace(scene.lo, scene.hi)
-    return planner.plan_visibility(part, target, workspace=ws, occluders=fixtures, workers=workers)
 
 
 def test_clustered_union_on_worker_processes_gives_the_serial_solid(monkeypatch):

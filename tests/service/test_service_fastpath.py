@@ -10,7 +10,7 @@ import asyncio
 import time
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Awaitable, Callable
 
 import httpx
 import pytest
@@ -36,9 +36,12 @@ def _job(store: SqlJobStore, owner: str, part_id: str, kind: str = "plan") -> st
     return job.id
 
 
-def _responses(app: Any, store: SqlJobStore, requests: list[tuple[str, dict[str, str]]],
-               monkeypatch: pytest.MonkeyPatch) -> list[tuple[httpx.Response, httpx.Response]]:
-    """Each request's response by the fast path, then by the route (overrides set)."""
+def _fast_and_route(app: Any, store: SqlJobStore, calls: list[Any],
+                    send: Callable[[httpx.AsyncClient, Any], Awaitable[httpx.Response]],
+                    monkeypatch: pytest.MonkeyPatch) -> list[tuple[httpx.Response, httpx.Response, int]]:
+    """Each call's response as the app gives it (the fast path, or the route it hands over
+    to), then by the route (overrides set, so the fast path steps aside), and how many times
+    the fast path answered the first (0 or 1); the fast path must not answer the second."""
     taken: list[int] = []
     real_owner = fastpath.get_owner
 
@@ -50,23 +53,37 @@ def _responses(app: Any, store: SqlJobStore, requests: list[tuple[str, dict[str,
     # the same clock for both answers: a live job's timings count up to now
     now = time.time()
     monkeypatch.setattr(api_common, "time", SimpleNamespace(time=lambda: now))
-    out: list[tuple[httpx.Response, httpx.Response]] = []
+    out: list[tuple[httpx.Response, httpx.Response, int]] = []
 
     async def main() -> None:
         transport = httpx.ASGITransport(app=app)
         async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
-            for path, headers in requests:
+            for call in calls:
                 app.dependency_overrides.clear()
                 before = len(taken)
-                fast = await c.get(path, headers=headers)
-                assert len(taken) == before + 1, f"{path}: the fast path did not answer"
+                fast = await send(c, call)
+                answered = len(taken) - before
                 app.dependency_overrides[get_store] = lambda: store  # the same store
-                normal = await c.get(path, headers=headers)
-                assert len(taken) == before + 1, f"{path}: the fast path answered"
-                out.append((fast, normal))
+                normal = await send(c, call)
+                assert len(taken) == before + answered, f"{call}: the fast path answered with overrides"
+                out.append((fast, normal, answered))
             app.dependency_overrides.clear()
 
     asyncio.run(main())
+    return out
+
+
+def _responses(app: Any, store: SqlJobStore, requests: list[tuple[str, dict[str, str]]],
+               monkeypatch: pytest.MonkeyPatch) -> list[tuple[httpx.Response, httpx.Response]]:
+    """Each status request's response by the fast path, then by the route (overrides set)."""
+    def send(c: httpx.AsyncClient, req: tuple[str, dict[str, str]]) -> Awaitable[httpx.Response]:
+        return c.get(req[0], headers=req[1])
+
+    out = []
+    for (path, _), (fast, normal, answered) in zip(requests, _fast_and_route(app, store, requests, send,
+                                                                              monkeypatch)):
+        assert answered == 1, f"{path}: the fast path did not answer"
+        out.append((fast, normal))
     return out
 
 
@@ -181,34 +198,11 @@ def _submit_pairs(app: Any, store: SqlJobStore, cases: list[dict[str, Any]],
                                                                bool]]:
     """Each submission by the fast path (or the route it hands over to), then by the route
     (overrides set); and whether the fast path answered the first."""
-    taken: list[int] = []
-    real_owner = fastpath.get_owner
+    def send(c: httpx.AsyncClient, case: dict[str, Any]) -> Awaitable[httpx.Response]:
+        return c.post("/v1/plans", **case)
 
-    async def counting_owner(*args: Any) -> str:
-        taken.append(1)
-        return await real_owner(*args)
-
-    monkeypatch.setattr(fastpath, "get_owner", counting_owner)
-    now = time.time()
-    monkeypatch.setattr(api_common, "time", SimpleNamespace(time=lambda: now))
-    out: list[tuple[httpx.Response, httpx.Response, bool]] = []
-
-    async def main() -> None:
-        transport = httpx.ASGITransport(app=app)
-        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
-            for case in cases:
-                app.dependency_overrides.clear()
-                before = len(taken)
-                fast = await c.post("/v1/plans", **case)
-                answered = len(taken) > before
-                app.dependency_overrides[get_store] = lambda: store
-                normal = await c.post("/v1/plans", **case)
-                assert len(taken) == before + answered, "the fast path answered with overrides"
-                out.append((fast, normal, answered))
-            app.dependency_overrides.clear()
-
-    asyncio.run(main())
-    return out
+    return [(fast, normal, answered == 1)
+            for fast, normal, answered in _fast_and_route(app, store, cases, send, monkeypatch)]
 
 
 def _body(part_id: str, **extra: Any) -> dict[str, Any]:
