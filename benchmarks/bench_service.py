@@ -26,6 +26,19 @@ average 1.5-4.4), five runs each of this script, interleaved, 2026-12-15:
   server (its latency histogram), with no slow store call and no garbage collection then:
   most likely the API process waiting for a core of the shared machine.
 
+Then (2026-12-21, quiet machine, three runs each): submit p99 was 146 ms (p50 47 ms,
+905 req/s), met by none of three runs. With the workers stopped (SIGSTOP) it was 45-49 ms;
+with two niceness-10 CPU burners instead of them, 62-73 ms: so beyond CPU, the workers'
+store writes were in the way. Measured inside the store, a write transaction held SQLite's
+writer lock 1.5-2 ms at the median and up to 25 ms (a worker at niceness 10 waiting for a
+core, the supervisor thread waiting for the GIL), and a submit that found the lock taken
+yielded and lost a whole turn of the event loop (~50 ms). Now the job's writes are single
+autocommit statements (the lock is held inside one step), the submit's first attempt polls
+the lock for up to 2 ms, and a submit wakes the supervisor only while a worker is free:
+submit p99 52-58 ms (p50 44-49 ms, 966-1,098 req/s) in six runs, status 0.76-0.82 of the
+bare async app's throughput. Without the last change 61-63 ms; with the single statements alone, 61 ms
+but a maximum of 105-131 ms.
+
 Before, in-process profiling put 60 % of a status request in FastAPI's solving of its six
 nested dependencies and 26 % in the store read (SQLAlchemy's connection checkout and
 execution context, more than the read itself); the sync submit route ran whole submissions

@@ -167,7 +167,7 @@ class LocalProcessExecutor(Executor):
 
     def stop(self) -> None:
         self._stopping.set()
-        self.notify()
+        self._wake()
         if self._thread is not None:
             self._thread.join(timeout=30)
             if self._thread.is_alive():
@@ -201,6 +201,16 @@ class LocalProcessExecutor(Executor):
         self._release_lock()
 
     def notify(self) -> None:
+        # Only a worker without a job can take the new one now; a busy worker claims the next
+        # queued job itself when it reports done (each tick ends in _dispatch). Waking the
+        # supervisor on every submit made it compete with the event loop for the GIL:
+        # measured by benchmarks/bench_service.py, the submit p99 at 50 connections was
+        # 61-63 ms with a wake per submit and 52-54 ms without. A slot is free before its
+        # claim, so a job committed after a claim found the queue empty still wakes it.
+        if any(s.job_id is None for s in self._slots):
+            self._wake()
+
+    def _wake(self) -> None:
         try:
             self._wake_w.send(b"x")
         except (BlockingIOError, OSError):
@@ -209,7 +219,7 @@ class LocalProcessExecutor(Executor):
     def cancel(self, job_id: str) -> None:
         with self._lock:
             self._cancels.add(job_id)
-        self.notify()
+        self._wake()
 
     def health(self) -> tuple[bool, str]:
         if self._thread is None or not self._thread.is_alive():

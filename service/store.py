@@ -174,10 +174,10 @@ class JobStore(abc.ABC):
         existing job when the request hash matches (created False), else raise
         :class:`IdempotencyConflict`."""
 
-    def try_create_job(self, job: NewJob) -> tuple[JobRecord, bool] | None:
-        """:meth:`create_job` if it needs no waiting (for a lock, the network), as on a
-        caller's event loop; None when it would: try again later, or call
-        :meth:`create_job`. This default never tries."""
+    def try_create_job(self, job: NewJob, wait: float = 0.0) -> tuple[JobRecord, bool] | None:
+        """:meth:`create_job` if it needs no waiting (for a lock, the network) beyond ``wait``
+        seconds of polling, as on a caller's event loop; None when it would: try again later,
+        or call :meth:`create_job`. This default never tries."""
         return None
 
     @abc.abstractmethod
@@ -419,6 +419,8 @@ def _sqlite_file(url: str) -> str | None:
 
 #: the waits (s) between a SQLite writer's attempts at the database's writer lock
 _LOCK_RETRY = (0.0002, 0.0005, 0.001, 0.002)
+#: the primary key of the artifacts and blobs tables
+_KEY = ("subject", "name")
 
 
 def _begin_immediate(dbapi_conn: Any, timeout: float = 30.0) -> None:
@@ -517,7 +519,18 @@ class SqlJobStore(JobStore):
             "part_owner": f"SELECT {pc} FROM {p.name} WHERE id = ? AND owner = ?",
             "insert_job": f"INSERT INTO {j.name} ({', '.join(_NEW_JOB_COLUMNS)}) VALUES "
                           f"({', '.join(':' + c for c in _NEW_JOB_COLUMNS)})",
+            "oldest_queued": f"SELECT id FROM {j.name} WHERE status = ? ORDER BY seq LIMIT 1",
+            "claim": f"UPDATE {j.name} SET status = ?, attempts = attempts + 1, "
+                     f"stage = 'starting', fraction = 0.0, worker = ?, worker_pid = ?, "
+                     f"started_at = ?, updated_at = ?, heartbeat_at = ? "
+                     f"WHERE id = ? AND status = ?",
         }
+        for t in (self.artifacts, self.blobs):
+            cols = [c.name for c in t.columns]
+            self._raw_sql[f"replace_{t.name}"] = (
+                f"INSERT INTO {t.name} ({', '.join(cols)}) VALUES "
+                f"({', '.join(':' + c for c in cols)}) ON CONFLICT (subject, name) DO UPDATE "
+                f"SET {', '.join(f'{c} = excluded.{c}' for c in cols if c not in _KEY)}")
 
     def _raw_one(self, name: str, params: tuple[Any, ...]) -> sqlite3.Row | None:
         """The first row of raw read ``name`` (:attr:`_raw_sql`) on this thread's read
@@ -525,6 +538,28 @@ class SqlJobStore(JobStore):
         row: sqlite3.Row | None = self._raw_connection("reader").execute(
             self._raw_sql[name], params).fetchone()
         return row
+
+    def _raw_write(self, sql: str, params: Sequence[Any] | dict[str, Any]) -> int:
+        """Run one data-changing statement on this thread's raw write connection, in
+        autocommit, and return its row count; only when :attr:`_raw_path` is set. Polls for
+        SQLite's writer lock as :func:`_begin_immediate` does, for up to 30 s.
+
+        SQLite takes the writer lock, writes and commits inside the statement's one
+        ``sqlite3_step``, which runs without the GIL: the lock is held ~0.1 ms. A
+        transaction through SQLAlchemy held it from BEGIN to COMMIT across Python code,
+        while its thread waited for the GIL or, in a worker at niceness 10, for a core:
+        measured under the service benchmark's submit load, 1.5-2 ms at the median and up
+        to 25 ms, and every submit in that time waited for it (``submit_job_async``)."""
+        conn = self._raw_connection("writer")
+        deadline = time.monotonic() + 30.0
+        for attempt in itertools.count():
+            try:
+                return int(conn.execute(sql, params).rowcount)
+            except sqlite3.OperationalError as e:
+                if "locked" not in str(e) or time.monotonic() > deadline:
+                    raise
+            time.sleep(_LOCK_RETRY[min(attempt, len(_LOCK_RETRY) - 1)])
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def _raw_connection(self, role: str) -> sqlite3.Connection:
         """This thread's raw connection of ``role``: ``reader`` (busy timeout 30 s) or
@@ -665,23 +700,29 @@ class SqlJobStore(JobStore):
                     status=QUEUED, stage="queued", fraction=0.0, attempts=0, lost_attempts=0,
                     notes="[]", stats="{}", created_at=now, updated_at=now)
 
-    def try_create_job(self, job: NewJob) -> tuple[JobRecord, bool] | None:
+    def try_create_job(self, job: NewJob, wait: float = 0.0) -> tuple[JobRecord, bool] | None:
         # On a SQLite file: the insert on this thread's raw write connection, if SQLite's
-        # writer lock is free at once (BEGIN IMMEDIATE, no busy timeout), else None. The API
-        # calls it on its event loop: the insert and commit take ~0.1 ms, less than the
-        # threadpool round trip of create_job (15 % of a submit). It does not wait for this
-        # process's writer lock (_begin's): a thread holding that one may still be waiting
-        # for the GIL, which the event loop holds, before it takes SQLite's; SQLite's lock
-        # alone orders the writes. The connection never checkpoints the WAL
-        # (wal_autocheckpoint=0), which could take milliseconds; the other connections'
-        # commits do.
+        # writer lock is free within ``wait`` s (BEGIN IMMEDIATE polled every 0.1 ms, no busy
+        # timeout), else None. The API calls it on its event loop: the insert and commit take
+        # ~0.1 ms, less than the threadpool round trip of create_job (15 % of a submit). It
+        # does not wait for this process's writer lock (_begin's): a thread holding that one
+        # may still be waiting for the GIL, which the event loop holds, before it takes
+        # SQLite's; SQLite's lock alone orders the writes. The polling sleeps release the
+        # GIL, so such a thread (the executor's supervisor claiming a job) can finish its
+        # transaction. The connection never checkpoints the WAL (wal_autocheckpoint=0),
+        # which could take milliseconds; the other connections' commits do.
         if self._raw_path is None:
             return None
         conn = self._raw_connection("writer")
-        try:
-            conn.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError:  # another connection is writing
-            return None
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+                break
+            except sqlite3.OperationalError:  # another connection is writing
+                if time.monotonic() >= deadline:
+                    return None
+            time.sleep(0.0001)
         try:
             conn.execute(self._raw_sql["insert_job"], self._new_job_values(job))
             conn.execute("COMMIT")
@@ -782,6 +823,18 @@ class SqlJobStore(JobStore):
             return [self._job(r) for r in c.execute(q)]
 
     def claim_next(self, worker: str, worker_pid: int | None) -> JobRecord | None:
+        if self._raw_path is not None:
+            # the oldest queued job, then its claim by a compare-and-set on its status: one
+            # statement each, so the writer lock is held only inside the update's step
+            for _ in range(5):
+                first = self._raw_one("oldest_queued", (QUEUED,))
+                if first is None:
+                    return None
+                now = _now()
+                if self._raw_write(self._raw_sql["claim"], (
+                        RUNNING, worker, worker_pid, now, now, now, first["id"], QUEUED)) == 1:
+                    return self.get_job(first["id"])
+            return None  # pragma: no cover - lost every race; the next tick will try again
         j = self.jobs
         for _ in range(5):
             oldest = (sa.select(sa.func.min(j.c.seq)).where(j.c.status == QUEUED)
@@ -807,6 +860,18 @@ class SqlJobStore(JobStore):
              **values: Any) -> bool:
         j = self.jobs
         values.setdefault("updated_at", _now())
+        if self._raw_path is not None:  # one statement: see _raw_write
+            cols = list(values)
+            unknown = [c for c in cols if c not in j.c]
+            if unknown:
+                raise ValueError(f"no such job columns: {unknown}")
+            sql = (f"UPDATE {j.name} SET {', '.join(f'{c} = ?' for c in cols)} WHERE id = ? "
+                   f"AND status IN ({', '.join('?' * len(from_status))})")
+            params = [values[c] for c in cols] + [job_id, *from_status]
+            if attempt is not None:
+                sql += " AND attempts = ?"
+                params.append(attempt)
+            return self._raw_write(sql, params) == 1
         q = sa.update(j).where(j.c.id == job_id, j.c.status.in_(list(from_status)))
         if attempt is not None:
             q = q.where(j.c.attempts == attempt)
@@ -1046,6 +1111,9 @@ class SqlJobStore(JobStore):
     def _replace(self, table: sa.Table, row: dict[str, Any], what: str) -> None:
         """Put ``row`` in ``table`` (artifacts or blobs, keyed by subject and name) in place
         of the row with its key, retrying when a concurrent writer of that key wins."""
+        if self._raw_path is not None:  # one upsert: see _raw_write
+            self._raw_write(self._raw_sql[f"replace_{table.name}"], row)
+            return
         for _ in range(3):
             try:
                 with self._begin() as c:

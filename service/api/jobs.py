@@ -7,6 +7,7 @@ stored request's kind)."""
 import asyncio
 import hashlib
 import json
+import time
 from typing import Callable, Optional, Sequence
 
 from fastapi.concurrency import run_in_threadpool
@@ -32,6 +33,26 @@ from service.store import (
 
 #: the waits (s) of submit_job_async between its attempts at an insert on the event loop
 _INSERT_RETRY_DELAYS = (0.0, 0.0005, 0.001, 0.002) + (0.004,) * 25
+#: how long (s) the first attempt polls SQLite's writer lock on the event loop before the
+#: request yields. A yield costs the request a whole turn of the loop: with 50 requests in
+#: flight, ~50 ms. A worker's or the supervisor's write holds the lock well under 1 ms.
+_INSERT_SPIN = 0.002
+#: after a spin that did not get the lock, how long (s) the next requests yield at once
+#: instead of spinning, so that a lock held long (a writer descheduled while holding it)
+#: costs the loop one spin, not one per request in flight
+_SPIN_BACKOFF = 0.01
+
+
+class _Spin:
+    """When the last spin for the writer lock failed (``time.monotonic()``), shared by the
+    event loop's submits."""
+
+    failed_at = float("-inf")
+
+    @classmethod
+    def budget(cls) -> float:
+        """Seconds the next first attempt may poll the lock."""
+        return 0.0 if time.monotonic() - cls.failed_at < _SPIN_BACKOFF else _INSERT_SPIN
 
 
 def idempotency_conflict(key: str) -> ApiProblem:
@@ -114,15 +135,21 @@ async def submit_job_async(request: dict[str, object], part_id: str, kind: str, 
     if isinstance(prepared, JobRecord):
         return prepared
     # the insert here, on the event loop, as soon as no other writer holds the database
-    # (a worker's write takes a fraction of a millisecond); only after ~0.1 s of writers in
-    # the way does it go to the threadpool, whose connection sleeps in SQLite's busy handler
+    # (a worker's write takes a fraction of a millisecond: the first attempt polls for it,
+    # up to _INSERT_SPIN); only after ~0.1 s of writers in the way does it go to the
+    # threadpool, whose connection sleeps in SQLite's busy handler
     for delay in _INSERT_RETRY_DELAYS:
+        spin = 0.0
         if delay:
             await asyncio.sleep(delay)
+        else:
+            spin = _Spin.budget()
         try:
-            done = store.try_create_job(prepared)
+            done = store.try_create_job(prepared, wait=spin)
         except IdempotencyConflict:
             raise idempotency_conflict(prepared.idempotency_key or "") from None
+        if done is None and spin:
+            _Spin.failed_at = time.monotonic()
         if done is not None:
             job, created = done
             if created:

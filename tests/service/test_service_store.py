@@ -110,6 +110,93 @@ def test_raw_sqlite_reads_equal_sqlalchemy_reads(tmp_path: Path) -> None:
     ref.dispose()
 
 
+def test_raw_sqlite_writes_equal_sqlalchemy_writes(tmp_path: Path) -> None:
+    """On a SQLite file, the writes the workers and the supervisor make for every job (claim,
+    progress, finish, release, loss, cancel, artifact records) are single statements on a
+    raw connection: the same calls on a store that goes through SQLAlchemy leave the same
+    rows, times aside, in every step."""
+    raw = SqlJobStore(f"sqlite:///{tmp_path / 'raw.db'}")
+    ref = SqlJobStore(f"sqlite:///{tmp_path / 'ref.db'}")
+    ref._raw_path = None
+    assert raw._raw_path is not None
+    times = ("created_at", "updated_at", "started_at", "finished_at", "heartbeat_at")
+
+    def rows(s: SqlJobStore) -> list[dict[str, object]]:
+        with s.engine.connect() as c:
+            jobs = [{k: (v is None if k in times else v) for k, v in r._mapping.items()}
+                    for r in c.execute(sa.select(s.jobs).order_by(s.jobs.c.seq))]
+            arts = [dict(r._mapping) for r in c.execute(
+                sa.select(s.artifacts).order_by(s.artifacts.c.subject, s.artifacts.c.name))]
+        return jobs + arts
+
+    def both(call):  # type: ignore[no-untyped-def]
+        a, b = call(raw), call(ref)
+        if hasattr(a, "__dict__"):
+            a, b = ({k: v for k, v in x.__dict__.items() if k not in times} for x in (a, b))
+        assert a == b
+        assert rows(raw) == rows(ref)
+        return a
+
+    for s in (raw, ref):
+        s.create_schema()
+        for i in range(4):  # the same ids in both stores
+            s.create_job(NewJob(owner="o", part_id="prt_x", request={"i": i},
+                                request_hash=f"h{i}", idempotency_key=f"k{i}", id=f"pln_{i}"))
+    first = both(lambda s: s.claim_next("host:1/0", 11))
+    assert first["id"] == "pln_0" and first["status"] == RUNNING and first["attempts"] == 1
+    both(lambda s: s.claim_next("host:1/1", None))
+    both(lambda s: s.set_progress("pln_0", 1, 0.4, "planning"))
+    assert not both(lambda s: s.set_progress("pln_0", 2, 0.5, "stale attempt"))
+    assert both(lambda s: s.finish("pln_0", 1, SUCCEEDED, stats={"n": 3, "t": 0.5}))
+    assert not both(lambda s: s.finish("pln_0", 1, FAILED, error="again"))  # final already
+    assert both(lambda s: s.release("pln_1", 1, "attempt 1: the server stopped; re-queued"))
+    both(lambda s: s.claim_next("host:1/0", 12))  # pln_1 again, attempt 2
+    assert both(lambda s: s.lose("pln_1", 2, "killed", 5)) == QUEUED
+    assert both(lambda s: s.cancel("pln_3"))["status"] == CANCELED
+    for size in (10, 20):  # a second put replaces the record
+        rec = ArtifactRecord(subject="pln_0", name="result.json", path="pln_0/result.json",
+                             media_type="application/json", size=size, sha256="ab" * 32,
+                             created_at=1.5)
+        both(lambda s: s.put_artifact(rec))
+    both(lambda s: s.get_artifact("pln_0", "result.json"))
+    while both(lambda s: s.claim_next("w", None)) is not None:
+        pass
+    counts = both(lambda s: s.count_by_status())
+    assert {k: n for k, n in counts.items() if n} == {SUCCEEDED: 1, RUNNING: 2, CANCELED: 1}
+    raw.dispose()
+    ref.dispose()
+
+
+def test_raw_sqlite_writes_wait_for_the_writer_lock(tmp_path: Path) -> None:
+    """A raw write (here a worker's finish) polls while another connection holds SQLite's
+    writer lock and lands once it is released; try_create_job(wait=) polls up to its wait
+    and then answers None."""
+    url = f"sqlite:///{tmp_path / 'lock.db'}"
+    s = SqlJobStore(url)
+    s.create_schema()
+    job, _ = s.create_job(new_job("o"))
+    assert s.claim_next("w", None) is not None
+    other = sqlite3.connect(str(tmp_path / "lock.db"), isolation_level=None,
+                            check_same_thread=False)
+    other.execute("BEGIN IMMEDIATE")
+    t0 = time.monotonic()
+    assert s.try_create_job(new_job("o"), wait=0.05) is None
+    assert 0.05 <= time.monotonic() - t0 < 1.0
+    released = threading.Timer(0.2, other.execute, ("COMMIT",))
+    released.start()
+    t0 = time.monotonic()
+    assert s.finish(job.id, 1, SUCCEEDED)
+    assert time.monotonic() - t0 >= 0.15
+    released.join()
+    done = s.get_job(job.id)
+    assert done is not None and done.status == SUCCEEDED
+    other.execute("BEGIN IMMEDIATE")
+    threading.Timer(0.02, other.execute, ("COMMIT",)).start()
+    assert s.try_create_job(new_job("o"), wait=2.0) is not None  # the lock came free in time
+    other.close()
+    s.dispose()
+
+
 def test_try_create_job_on_sqlite(tmp_path: Path) -> None:
     """try_create_job stores what create_job would (the same record, the idempotent job, the
     conflict), and answers None at once while another connection holds the writer lock,

@@ -223,3 +223,87 @@ def test_progress_writes_keep_a_gap_and_the_last_report_lands() -> None:
     q.report(0.01, "loading part", force=True)
     q.report(0.03, "building target", force=True)
     assert [s for _, s, _ in rec2.calls] == ["loading part", "building target"]
+
+
+def test_local_executor_wakes_its_supervisor_only_for_a_free_worker(tmp_path: Path) -> None:
+    """A submit wakes the supervisor only while some worker has no job (a busy worker claims
+    the next queued job when it reports done); stop and cancel always wake it. Not started:
+    no worker process runs."""
+    from service.executor import LocalProcessExecutor
+
+    store = SqlJobStore(f"sqlite:///{tmp_path / 'jobs.db'}")
+    ex = LocalProcessExecutor(store, Settings(data_dir=tmp_path, workers=2).resolved())
+
+    def woken() -> bool:
+        try:
+            return bool(ex._wake_r.recv(4096))
+        except BlockingIOError:
+            return False
+
+    ex.notify()
+    assert woken()
+    for slot in ex._slots:
+        slot.job_id = "pln_busy"
+    ex.notify()
+    assert not woken()
+    ex.cancel("pln_busy")
+    assert woken()
+    ex._slots[1].job_id = None
+    ex.notify()
+    assert woken()
+    store.dispose()
+
+
+def test_a_submit_spins_for_the_writer_lock_unless_a_spin_just_failed(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first insert attempt of a submit on the event loop polls SQLite's writer lock for
+    up to _INSERT_SPIN; for _SPIN_BACKOFF after a spin that did not get it, submits yield at
+    once instead (a long-held lock costs the loop one spin, not one per request)."""
+    from service.api import jobs as api_jobs
+
+    monkeypatch.setattr(api_jobs._Spin, "failed_at", float("-inf"))
+    assert api_jobs._Spin.budget() == api_jobs._INSERT_SPIN > 0
+    api_jobs._Spin.failed_at = time.monotonic()
+    assert api_jobs._Spin.budget() == 0.0
+    api_jobs._Spin.failed_at = time.monotonic() - api_jobs._SPIN_BACKOFF
+    assert api_jobs._Spin.budget() == api_jobs._INSERT_SPIN
+
+
+def test_a_submit_waits_out_a_short_write_without_leaving_the_event_loop(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Another connection (a worker) holds SQLite's writer lock for ~1 ms: the submit gets it
+    by spinning, neither yielding the event loop (a turn of the loop costs a request in a
+    busy server ~50 ms) nor going to the threadpool."""
+    import asyncio
+    import sqlite3
+    import threading
+
+    from service.api import jobs as api_jobs
+    from service.store import PLAN
+
+    def no(what: str):  # type: ignore[no-untyped-def]
+        def refuse(*a: object, **k: object) -> None:
+            raise AssertionError(f"the submit {what}")
+        return refuse
+
+    monkeypatch.setattr(api_jobs._Spin, "failed_at", float("-inf"))
+    monkeypatch.setattr(api_jobs.asyncio, "sleep", no("yielded the event loop"))
+    monkeypatch.setattr(api_jobs, "run_in_threadpool", no("went to the threadpool"))
+    store = SqlJobStore(f"sqlite:///{tmp_path / 'jobs.db'}")
+    store.create_schema()
+    settings = Settings(data_dir=tmp_path).resolved()
+    other = sqlite3.connect(str(tmp_path / "jobs.db"), isolation_level=None,
+                            check_same_thread=False)
+    fake = FakeExecutor()
+    for _ in range(5):
+        other.execute("BEGIN IMMEDIATE")
+        release = threading.Timer(0.001, other.execute, ("COMMIT",))
+        release.start()
+        job = asyncio.run(api_jobs.submit_job_async(
+            {"part_id": "prt_x"}, "prt_x", PLAN, "o", None, lambda: None, inline=True,
+            settings=settings, store=store, executor=fake))
+        release.join()
+        assert store.get_job(job.id) == job
+    assert fake.notified == 5
+    other.close()
+    store.dispose()
