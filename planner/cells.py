@@ -93,9 +93,12 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
             break  # nothing new blocks the probes: they lie in the layer over the target
         added |= faces
         nodes: list[Node] = []
+        # a target with holes as a whole (planner.occlusion's HoledTarget): a region per face
+        # piece rather than per face piece and target piece
+        pieces: list[np.ndarray | None] = [None] if ctx.holed is not None else list(target.pieces)
         for k, fid in sorted(faces):
             for b in face_convex_pieces(parts[k], parts[k].faces[fid]):
-                nodes.extend(n for n in (ctx.occluded(b, piece) for piece in target.pieces) if n is not None)
+                nodes.extend(n for n in (ctx.occluded(b, piece) for piece in pieces) if n is not None)
         if nodes:
             more = union([n.manifold() for n in nodes])
             visible = visible - more

@@ -151,6 +151,38 @@ def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> n
     return np.vstack([rows, beyond_row])
 
 
+def inside_halfspaces(occluder: np.ndarray, hole: np.ndarray, target_normal: np.ndarray, *,
+                      tol: float, clip: float) -> np.ndarray | None:
+    """Half-spaces (q, 4) of ``S(B, H)``: the viewpoints from which the convex occluder ``B``
+    (k, 3) is seen wholly against the convex hole ``H`` (m, 3) of the target, which lies in
+    the target plane (outward unit normal ``target_normal``): every ray from the viewpoint
+    through ``B`` meets the plane inside ``H``, so ``B`` hides nothing of the target there.
+
+    ``B`` is first clipped to ``clip`` in front of the plane, as in
+    :func:`occluded_halfspaces`. The rays through ``B`` meet the plane inside ``H`` exactly
+    when those through ``B``'s vertices do (the central projection of a convex polygon is
+    the hull of its vertices' projections) and the viewpoint lies beyond ``B`` (higher above
+    the plane than its every vertex). The ray from ``p`` through a vertex ``v`` meets the
+    plane on the inner side of an edge of ``H`` exactly when ``p`` lies on the far side from
+    ``H``'s interior of the plane through ``v`` and that edge. Returns None when nothing of
+    ``B`` is left."""
+    h = np.asarray(hole, dtype=np.float64)
+    t_off = float(h[0] @ target_normal)
+    b = clip_polygon(np.asarray(occluder, dtype=np.float64), target_normal, t_off + clip)
+    if len(b) < 3:
+        return None
+    e = (np.roll(h, -1, axis=0) - h)[:, None, :]
+    normals = cross(e, b[None, :, :] - h[:, None, :]).reshape(-1, 3)
+    n, d, ok = _unit_rows(normals, np.repeat(h, len(b), axis=0))
+    n, d = n[ok], d[ok]
+    # orient each plane so that the hole's interior (its centre) is on the outside
+    flip = h.mean(axis=0) @ n.T - d < 0
+    n[flip], d[flip] = -n[flip], -d[flip]
+    top = float((b @ target_normal).max())
+    beyond = np.concatenate([-target_normal, [-top]])[None, :]  # normal · x >= top
+    return np.vstack([np.column_stack([n, d]), beyond])
+
+
 def hull_halfspaces(points: np.ndarray) -> np.ndarray | None:
     """Half-spaces (q, 4) of the convex hull of points (n, 3), or None when the points span
     no volume."""

@@ -6,22 +6,103 @@ hole loops)``, a hole loop lets through ``V(its hull) − ∪ O(its gulfs) − �
 the union of their ``O(B, T)`` (``planner.convex``). :class:`PlanContext` holds what every
 region of a plan shares; :func:`pruned_bound` bounds what pruning gives up;
 :func:`low_layer` is the thin layer above the target plane that counts as not visible.
+
+**The whole of a target with holes at once** (``piece=None``; :class:`HoledTarget`). A
+target ``T = P − ∪ H_k`` (outer polygon ``P``, holes ``H_k``) splits into hundreds of convex
+pieces when its holes are many (a face with 20 round holes: 678), and a plan by pieces
+needs a region per occluder *and piece*. Instead, for a convex occluder ``B``:
+
+    O(B, T) = ∪_j O(B, P_j) − ∪_k S(B, H_k),   S(B, H) = {p : B seen from p lies inside H}
+
+with ``P_j`` the convex pieces of ``P`` alone. Proof: let ``π`` be the set of points of the
+target plane that ``B`` hides from ``p``, a convex set. If ``π`` meets ``P`` but not ``T``,
+then ``π ∩ P`` lies in the holes; ``π`` cannot reach beyond ``P`` (it would cross the
+boundary of ``P``, which no hole touches), so ``π`` lies in the holes, and being connected,
+in one of them. The converse is plain. ``S(B, H)`` is convex for a convex ``H``
+(``planner.convex.inside_halfspaces``); for another hole, ``S(B, H) = S(B, hull H) − ∪_m
+O(B, G_m)`` with ``G_m`` the convex pieces of ``hull(H) − H`` (``B`` seen inside the hull
+and meeting none of its pockets). A face with holes of its own keeps its loop tree: the
+tree's identity ``O(M − W, T) = O(M, T) − V(W, T)`` holds for any connected ``T`` (a sight
+line that meets ``M`` outside ``W`` exists whenever one meets ``M`` and one misses ``W``),
+and ``V(W, T) = V(W, hull T)`` (``W``'s shadow from ``p`` is convex). Holes must lie inside
+``P`` and apart from one another (:func:`holed_target` checks; otherwise the pieces).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import manifold3d
 import numpy as np
+from shapely.geometry import Polygon as ShapelyPolygon
 
 from planner.booleans import box_manifold
-from planner.convex import hull_halfspaces, occluded_halfspaces, polytope_vertices, viewing_halfspaces
+from planner.convex import (
+    hull_halfspaces,
+    inside_halfspaces,
+    occluded_halfspaces,
+    polytope_vertices,
+    viewing_halfspaces,
+)
 from planner.csg import Node, convex_node, convex_volume, diff_node, union_node
 from planner.faces import FaceJob
-from planner.polygon import PlaneFrame
+from planner.polygon import PlaneFrame, convex_pieces, signed_area_2d
 from planner.target import Target
 from planner.trees import ConvexNode, LoopNode, split_material
+
+
+@dataclass(frozen=True)
+class HoledTarget:
+    """A target with holes as the module docstring's identity uses it (part units, 3-D
+    points on the target plane): ``outer`` the convex pieces (k, 3) of its outer polygon
+    alone, ``holes`` each hole's convex hull (k, 3) with the convex pieces of what the hull
+    adds to the hole (none for a convex hole), ``outline`` the target's convex hull (k, 3)."""
+
+    outer: list[np.ndarray]
+    holes: list[tuple[np.ndarray, list[np.ndarray]]]
+    outline: np.ndarray
+
+
+def holed_target(target: Target, tol: float) -> HoledTarget | None:
+    """The target as a :class:`HoledTarget`, or None when it has no holes or a hole that
+    comes within ``tol`` of the outer boundary or of another hole."""
+    if not target.holes:
+        return None
+    frame = target.frame
+    outer2d = frame.to_2d(target.polygon)
+    if signed_area_2d(outer2d) < 0:
+        outer2d = outer2d[::-1]
+    shell = ShapelyPolygon(outer2d)
+    holes2d = [frame.to_2d(h) for h in target.holes]
+    shapes = [ShapelyPolygon(h) for h in holes2d]
+    if not shell.is_valid or not all(h.is_valid for h in shapes):
+        return None
+    inner = shell.buffer(-tol)
+    if not all(inner.contains(h) for h in shapes):
+        return None
+    for i in range(len(shapes)):
+        for k in range(i + 1, len(shapes)):
+            if shapes[i].distance(shapes[k]) <= tol:
+                return None
+    holes: list[tuple[np.ndarray, list[np.ndarray]]] = []
+    for shape in shapes:
+        hull = shape.convex_hull
+        hull2d = np.asarray(hull.exterior.coords)[:-1]
+        if signed_area_2d(hull2d) < 0:
+            hull2d = hull2d[::-1]
+        pockets: list[np.ndarray] = []
+        extra = hull.difference(shape)
+        for g in getattr(extra, "geoms", [extra]):
+            if g.is_empty or g.area <= tol * tol or g.geom_type != "Polygon":
+                continue
+            pockets.extend(convex_pieces(frame, np.asarray(g.exterior.coords)[:-1],
+                                         [np.asarray(r.coords)[:-1] for r in g.interiors]))
+        holes.append((frame.to_3d(hull2d), pockets))
+    outline2d = np.asarray(shell.convex_hull.exterior.coords)[:-1]
+    if signed_area_2d(outline2d) < 0:
+        outline2d = outline2d[::-1]
+    return HoledTarget(outer=convex_pieces(frame, outer2d, []), holes=holes,
+                       outline=frame.to_3d(outline2d))
 
 
 @dataclass
@@ -38,6 +119,9 @@ class PlanContext:
     #: half-spaces (q, 4) of the sight hull: the convex hull of the target and the workspace
     #: in front of it, which holds every sight line
     sight: np.ndarray | None = None
+    #: the target with holes as a whole (the module docstring), None without holes: the
+    #: regions of ``piece=None``
+    holed: HoledTarget | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, target: Target, front: np.ndarray, tol: float, clip: float,
@@ -46,7 +130,7 @@ class PlanContext:
         fv = polytope_vertices(front, tol)
         sight = None if fv is None else hull_halfspaces(np.vstack([fv, *target.pieces]))
         return cls(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth,
-                   front_vertices=fv, sight=sight)
+                   front_vertices=fv, sight=sight, holed=holed_target(target, tol))
 
     def outside_sight(self, points: np.ndarray) -> bool:
         """True when the points (n, 3) lie beyond one plane of the sight hull: nothing
@@ -56,14 +140,32 @@ class PlanContext:
         d = points @ self.sight[:, :3].T - self.sight[:, 3]
         return bool((d > self.tol).all(axis=0).any())
 
-    def occluded(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+    def occluded(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
         """``O(B, T)`` of the convex polygon ``B`` = ``poly3d`` (k, 3) and the convex target
         piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target;
-        None when it is empty or ``B`` lies outside the sight hull."""
+        None when it is empty or ``B`` lies outside the sight hull. ``piece=None``: the
+        whole target with holes (:attr:`holed`; the module docstring)."""
         if self.outside_sight(poly3d):
             return None
+        if piece is None:
+            return self._occluded_holed(poly3d)
         rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
         return convex_node(rows, self.front, self.tol, self.hint(poly3d, piece))
+
+    def _occluded_holed(self, poly3d: np.ndarray) -> Node | None:
+        """``O(B, T) = ∪_j O(B, P_j) − ∪_k S(B, H_k)`` for the target with holes."""
+        holed = self.holed
+        assert holed is not None, "piece=None needs a target with holes"
+        seen = union_node(self.occluded(poly3d, p) for p in holed.outer)
+        if seen is None:
+            return None
+        inside = []
+        for hull, pockets in holed.holes:
+            rows = inside_halfspaces(poly3d, hull, self.target.normal, tol=self.tol, clip=self.clip)
+            s = convex_node(rows, self.front, self.tol)
+            if s is not None:
+                inside.append(diff_node(s, [self.occluded(poly3d, g) for g in pockets]))
+        return diff_node(seen, inside)
 
     def slab(self, poly3d: np.ndarray, grow: float) -> Node | None:
         """The convex polygon grown by ``grow`` in every direction (its Minkowski sum with a
@@ -72,19 +174,27 @@ class PlanContext:
         rows = hull_halfspaces((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3))
         return None if rows is None else convex_node(rows, self.front, self.tol, poly3d.mean(axis=0))
 
-    def viewing(self, poly3d: np.ndarray, piece: np.ndarray) -> Node | None:
+    def viewing(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
         """``V(H, T)`` of the convex window ``H`` = ``poly3d`` (k, 3) and the convex target
-        piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target."""
+        piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target;
+        ``piece=None``: the whole target with holes, seen through ``H`` exactly when its
+        convex hull is."""
+        if piece is None:
+            assert self.holed is not None, "piece=None needs a target with holes"
+            piece = self.holed.outline
         rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
         return convex_node(rows, self.front, self.tol, self.hint(poly3d, piece))
 
-    def hint(self, poly3d: np.ndarray, piece: np.ndarray) -> np.ndarray:
+    def hint(self, poly3d: np.ndarray, piece: np.ndarray | None) -> np.ndarray:
         """A point (3,) likely inside both ``O`` and ``V`` of ``poly3d`` and ``piece``, to
         start the polytope's vertex search from."""
         # points c + s d beyond the polygon's centre c, away from the target's, lie inside
         # both O and V (for small s > 0); take the middle of the stretch of that ray that
         # lies inside the workspace box, or just beyond c when the ray misses the box
         c = poly3d.mean(axis=0)
+        if piece is None:
+            assert self.holed is not None, "piece=None needs a target with holes"
+            piece = self.holed.outline
         d = c - piece.mean(axis=0)
         d = d / max(float(np.linalg.norm(d)), 1e-300)
         lo, hi = -self.front[3:6, 3], self.front[0:3, 3]
@@ -98,7 +208,7 @@ class PlanContext:
         return np.asarray(c + d * 1e4 * self.tol)
 
 
-def material_region(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> Node | None:
+def material_region(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray | None) -> Node | None:
     """O(material loop) = O(convex split of its kept polygon) − ∪ V(kept hole loops)."""
     kept = loop.convex.kept_polygon(ctx.prune_depth)
     mat = union_node(ctx.occluded(p, piece) for p in split_material(frame, kept))
@@ -110,7 +220,7 @@ def material_region(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: 
     return diff_node(mat, holes)
 
 
-def hole_region(ctx: PlanContext, frame: PlaneFrame, hole: LoopNode, piece: np.ndarray) -> Node | None:
+def hole_region(ctx: PlanContext, frame: PlaneFrame, hole: LoopNode, piece: np.ndarray | None) -> Node | None:
     """V(hole loop) = V(hull) − ∪ O(gulfs, which are material) − ∪ O(island loops)."""
     view = ctx.viewing(frame.to_3d(hole.convex.hull), piece)
     if view is None:
@@ -122,8 +232,9 @@ def hole_region(ctx: PlanContext, frame: PlaneFrame, hole: LoopNode, piece: np.n
     return diff_node(view, blockers)
 
 
-def job_region(ctx: PlanContext, job: FaceJob, piece: np.ndarray) -> Node | None:
-    """The occluded region of one job for one convex target piece."""
+def job_region(ctx: PlanContext, job: FaceJob, piece: np.ndarray | None) -> Node | None:
+    """The occluded region of one job for one convex target piece (None: the whole target
+    with holes)."""
     if job.tree is not None:
         return material_region(ctx, job.plane, job.tree, piece)
     return union_node(ctx.occluded(b, piece) for b in job.pieces)

@@ -69,6 +69,9 @@ SEAL = 1e-6
 #: against 1.4-1.6 s, plate_holes.STL 0.33 s against 0.25 s, one loaded run): the far
 #: side's windows reach most occluders when the workspace reaches into the plate's level
 SPLIT = False
+#: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
+#: HoledTarget), rather than a region per occluder and convex target piece
+HOLED = True
 #: components with less volume than this fraction of the workspace are slivers
 SLIVER_VOLUME = 1e-9
 #: limit on the number of convex occluded regions of a plan given neither a budget nor
@@ -239,6 +242,7 @@ def _plan(
     timings["total"] = time.perf_counter() - t_start
     stats = _stats(part, occluders, target, sel, wplan, out, trees, decomposition, n_convex, prune_depth,
                    bound, timings)
+    stats["target_whole"] = any(sd.whole for sd in sides)
     stats["split"] = None if split is None else {
         "face": int(split.face.id), "part": all_parts[split.owner].name, "far_fraction": split.far_fraction,
         "far_regions": sides[0].n_convex, "near_regions": sides[1].n_convex,
@@ -280,6 +284,8 @@ class _Side:
     #: the side's workspace part as a solid (the one its occluded solid was clipped to)
     front_box: manifold3d.Manifold
     timings: dict[str, float]
+    #: the regions were made for the whole target with holes, not per convex piece
+    whole: bool = False
 
 
 def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Separator] | None,
@@ -304,7 +310,11 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
 
     report(0.05, "convex regions")
     t0 = time.perf_counter()
-    check = _region_limit(max_regions, len(sel.jobs), len(target.pieces), meter, "the convex regions")
+    # a target with holes as a whole (planner.occlusion's HoledTarget): a region per
+    # occluder rather than per occluder and target piece
+    whole = ctx.holed is not None and prune_depth is None and HOLED
+    check = _region_limit(max_regions, len(sel.jobs), 1 if whole else len(target.pieces), meter,
+                          "the convex regions")
     # a face whose plane separates the target from the workspace splits the problem into its
     # windows (planner.windows)
     wplan = None if sel.labelled or found is None else window_plan(ctx, parts, sel.jobs, found, check, report)
@@ -315,7 +325,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         bound = wplan.bound
     else:
         regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, sel.jobs, check, report, joins.cores)
+            ctx, sel.jobs, check, report, joins.cores, whole=whole)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -340,7 +350,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     timings["union"] = time.perf_counter() - t0
     meter.check("the union")
     return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
-                 front_box=front_box, timings=timings)
+                 front_box=front_box, timings=timings, whole=whole and wplan is None)
 
 
 @dataclass
@@ -456,11 +466,13 @@ def _region_limit(max_regions: int | None, n_jobs: int, n_pieces: int, meter: Me
 
 
 def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int], None],
-                    report: ProgressFn, workers: int = 1
+                    report: ProgressFn, workers: int = 1, whole: bool = False
                     ) -> tuple[list[Node], dict[int, list[Node]], int, float]:
     """The occluded region of every job for every convex target piece (and the slabs of
     grown silhouette faces): the regions, the same grouped by target piece index, their
-    count of convex leaves, and the pruning bound (cubic part units). With ``workers`` > 1
+    count of convex leaves, and the pruning bound (cubic part units). With ``whole``, for
+    the whole target with holes at once (``planner.occlusion.HoledTarget``), as piece 0.
+    With ``workers`` > 1
     and at least :data:`PARALLEL_MIN_JOBS` job-piece pairs the jobs go in chunks to that
     many worker processes (``planner.pool.worker_pool``; :func:`job_regions` is a pure
     function of picklable input), and the regions come back in the same order."""
@@ -472,12 +484,13 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     for job in jobs:
         if job.tree is not None:
             bound += sum(pruned_bound(ctx, job.plane, job.tree, piece) for piece in target.pieces)
-    total = max(1, len(jobs) * len(target.pieces))
+    pieces: list[int | None] = [None] if whole else list(range(len(target.pieces)))
+    total = max(1, len(jobs) * len(pieces))
     done = 0
     runner = None
     if workers > 1 and total >= PARALLEL_MIN_JOBS and pool.can_start_workers():
         runner = pool.worker_pool(workers)
-    for j in range(len(target.pieces)):
+    for j in pieces:
         if runner is None:
             chunks = [jobs[s:s + 200] for s in range(0, len(jobs), 200)]
             results: Iterable[list[list[Node]]] = (job_regions(ctx, c, j) for c in chunks)
@@ -490,7 +503,7 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
             for nodes in per_job:
                 for node in nodes:
                     regions.append(node)
-                    by_piece.setdefault(j, []).append(node)
+                    by_piece.setdefault(j or 0, []).append(node)
                     n_convex += node.count()
             done += len(chunk)
             check(n_convex)
@@ -498,16 +511,16 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     return regions, by_piece, n_convex, bound
 
 
-def job_regions(ctx: PlanContext, jobs: list[FaceJob], j: int) -> list[list[Node]]:
+def job_regions(ctx: PlanContext, jobs: list[FaceJob], j: int | None) -> list[list[Node]]:
     """For each job, its occluded region for the target piece ``ctx.target.pieces[j]``
-    and, for the first piece, the slabs of a grown silhouette face (``FaceJob.grow``): the
-    non-empty ones, in that order. A pure function of its (picklable) arguments, a unit of
-    work for a worker process."""
-    piece = ctx.target.pieces[j]
+    (``j=None``: for the whole target with holes) and, for the first piece, the slabs of a
+    grown silhouette face (``FaceJob.grow``): the non-empty ones, in that order. A pure
+    function of its (picklable) arguments, a unit of work for a worker process."""
+    piece = None if j is None else ctx.target.pieces[j]
     out = []
     for job in jobs:
         nodes = [job_region(ctx, job, piece)]
-        if job.tree is None and job.grow > 0 and j == 0:
+        if job.tree is None and job.grow > 0 and not j:
             nodes.extend(ctx.slab(b, job.grow) for b in job.pieces)
         out.append([n for n in nodes if n is not None])
     return out

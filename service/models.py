@@ -482,6 +482,9 @@ class PlanStats(BaseModel):
     decomposition: Optional[str] = Field(None, description="How occluders were decomposed.")
     tree_faces: Optional[int] = None
     target_pieces: Optional[int] = Field(None, description="Convex pieces of the target.")
+    target_whole: Optional[bool] = Field(
+        None, description="The occluded regions were made for the whole target with holes, a "
+                          "region per occluder, rather than for each convex piece of it.")
     convex_regions: Optional[int] = None
     solids_removed: Optional[int] = None
     slivers_dropped: Optional[int] = None

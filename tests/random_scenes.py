@@ -12,7 +12,8 @@ Occluder kinds (``Scene.kinds`` records what was drawn):
   ``straddling``  tilted polygon crossing the target plane beside the target
   ``soup``        a few random triangles (not a polygon)
   ``box``         a closed box (fixture) passed as an extra occluder mesh
-Targets: convex, non-convex (star-shaped), either optionally with a convex hole.
+Targets: convex, non-convex (star-shaped), either optionally with a convex hole, or with 1 to
+4 holes, convex or star-shaped (``scenes(holes="several")``).
 """
 
 from __future__ import annotations
@@ -122,6 +123,26 @@ def polygon_with_optional_hole(draw, r_lo=0.3, r_hi=1.0, hole_p=0.5, force_hole=
         hole = draw(convex_polygon_2d(0.5, 1.0))
         hole = hole / np.abs(hole).max() * 0.7 * r_in * frac
         holes.append(hole[::-1])
+    return outer, holes
+
+
+@st.composite
+def polygon_with_holes(draw, r_lo=0.6, r_hi=1.0):
+    """(outer (n, 2) CCW, holes: 1 to 4 disjoint holes (m, 2) CW strictly inside it), the
+    outer polygon convex or star-shaped, each hole convex or star-shaped (non-convex)."""
+    outer = draw(st.one_of(convex_polygon_2d(r_lo, r_hi), star_polygon_2d(r_lo, r_hi)))
+    r_in = _inner_radius(outer)
+    k = draw(st.integers(1, 4))
+    phase = draw(_floats(0, 2 * np.pi))
+    dist = 0.0 if k == 1 else 0.5 * r_in
+    # holes of radius below this stay inside the disk of radius r_in and apart
+    room = 0.8 * r_in if k == 1 else 0.8 * min(0.5 * r_in, dist * np.sin(np.pi / k))
+    holes = []
+    for i in range(k):
+        shape = draw(st.one_of(convex_polygon_2d(0.5, 1.0), star_polygon_2d(0.5, 1.0)))
+        shape = shape / np.linalg.norm(shape, axis=1).max() * room * draw(_floats(0.5, 1.0))
+        a = phase + 2 * np.pi * i / k
+        holes.append((shape + dist * np.array([np.cos(a), np.sin(a)]))[::-1])
     return outer, holes
 
 
@@ -235,9 +256,15 @@ KINDS = ("convex", "nonconvex", "holed", "touching", "straddling", "soup", "box"
 
 
 @st.composite
-def scenes(draw, kinds=KINDS, max_occluders: int = 4, allow_rotation: bool = True) -> Scene:
-    """A random scene: a target, 1..max_occluders occluders, a workspace box around them."""
-    outer, holes = draw(polygon_with_optional_hole(0.6, 1.0, hole_p=0.3))
+def scenes(draw, kinds=KINDS, max_occluders: int = 4, allow_rotation: bool = True,
+           holes: str = "optional") -> Scene:
+    """A random scene: a target, 1..max_occluders occluders, a workspace box around them.
+    ``holes``: the target has a convex hole with probability 0.3 (``"optional"``) or 1 to 4
+    holes, convex or not (``"several"``, :func:`polygon_with_holes`)."""
+    if holes == "several":
+        outer, holes_2d = draw(polygon_with_holes(0.6, 1.0))
+    else:
+        outer, holes_2d = draw(polygon_with_optional_hole(0.6, 1.0, hole_p=0.3))
     chosen = draw(st.lists(st.sampled_from(kinds), min_size=1, max_size=max_occluders))
     soups, fixtures = [], []
     for k in chosen:
@@ -246,13 +273,27 @@ def scenes(draw, kinds=KINDS, max_occluders: int = 4, allow_rotation: bool = Tru
             soups.append(tris)
         if fix is not None:
             fixtures.append(fix)
+    if holes == "several":
+        # small occluders over the holes, some of which a viewpoint sees wholly against a
+        # hole (they hide nothing of the target from there)
+        for h in holes_2d[:draw(st.integers(1, len(holes_2d)))]:
+            centre, size = h.mean(axis=0), float(np.linalg.norm(h - h.mean(axis=0), axis=1).min())
+            poly = draw(convex_polygon_2d(0.2, 0.6)) * size
+            R = _rotation(draw, np.pi / 3)
+            c = np.array([*(centre + size * np.array([draw(_floats(-0.5, 0.5)) for _ in range(2)])),
+                          draw(_floats(0.1, 1.0))])
+            tris = _polygon_triangles(poly, [], R, c)
+            low = tris[..., 2].min()
+            if low < 0.05:
+                tris[..., 2] += 0.05 - low
+            soups.append(tris)
     soup = np.concatenate(soups, axis=0) if soups else np.zeros((0, 3, 3))
     if len(soup) == 0 and not fixtures:
         # every soup triangle was a sliver: fall back to one floating square
         soup = np.array([[[0.5, 0.5, 1.0], [1.5, 0.5, 1.0], [1.5, 1.5, 1.0]],
                          [[0.5, 0.5, 1.0], [1.5, 1.5, 1.0], [0.5, 1.5, 1.0]]])
     target = np.column_stack([outer, np.zeros(len(outer))])
-    t_holes = [np.column_stack([h, np.zeros(len(h))]) for h in holes]
+    t_holes = [np.column_stack([h, np.zeros(len(h))]) for h in holes_2d]
     normal = np.array([0.0, 0.0, 1.0])
 
     R, t = np.eye(3), np.zeros(3)

@@ -482,6 +482,39 @@ def test_random_scenes_against_oracle(scene):
     check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
 
 
+@settings(max_examples=30, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(scene=rs.scenes(holes="several"))
+def test_targets_with_holes_as_a_whole_against_pieces_and_oracle(scene):
+    """A target with 1 to 4 holes (convex or not, in a convex or star-shaped outline) is
+    planned as a whole, a region per occluder (``planner.occlusion.HoledTarget``): the
+    oracle agrees, and so does the plan by convex target pieces (``region.HOLED`` off),
+    point by point away from the boundaries and in volume."""
+    from planner import region
+
+    plan = plan_random_scene(scene)
+    assert plan.stats["target_whole"], "the plan did not take the target as a whole"
+    loops = [scene.target, *scene.target_holes]
+    label = "holed-target scene " + scene.describe()
+    rng = np.random.default_rng(zlib.crc32(scene.describe().encode()))
+    check_plan_against_oracle(plan, loops, scene.normal, scene.all_triangles(), scene.fixtures,
+                              label, rng)
+    check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
+    region.HOLED = False
+    try:
+        ref = plan_random_scene(scene)
+    finally:
+        region.HOLED = True
+    assert not ref.stats["target_whole"]
+    ws = plan.workspace
+    q = rng.uniform(ws.lo, ws.hi, size=(4000, 3))
+    differ = plan.contains(q) != ref.contains(q)
+    if differ.any():
+        near = np.abs(trimesh.proximity.signed_distance(ref.visible_region, q[differ]))
+        assert (near <= 1e-3 * ws.diagonal).all(), f"{label}: whole and pieces differ at {q[differ][near > 1e-3 * ws.diagonal][:3]}"
+    assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
+
+
 # ------------------------------------------------------------------ (c) real parts
 
 def _has_geometry_in_front(mesh, patch, frac=0.01):
