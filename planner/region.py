@@ -41,10 +41,10 @@ from planner import pool, subdivide
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
-from planner.convex import box_halfspaces
+from planner.convex import box_halfspaces, hull_halfspaces
 from planner.csg import Node, convex_node, union_nodes
 from planner.errors import PlanError
-from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, jobs_cost, select_faces
+from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, job_vertices, jobs_cost, select_faces
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
 from planner.part import Face, Part
 from planner.plan import Component, Plan
@@ -69,6 +69,17 @@ SEAL = 1e-6
 #: against 1.4-1.6 s, plate_holes.STL 0.33 s against 0.25 s, one loaded run): the far
 #: side's windows reach most occluders when the workspace reaches into the plate's level
 SPLIT = False
+#: large plans join the regions of their largest faces first and then only the other faces
+#: whose regions can reach what those leave visible (:func:`_first_jobs`, :func:`_reaching`)
+CULL = True
+#: the share of the jobs joined first, and their least number
+CULL_FIRST = 0.1
+CULL_MIN = 100
+#: a round that leaves out less than this share of the remaining jobs ends the rounds: the
+#: rest is joined at once
+CULL_GAIN = 0.2
+#: most components of the visible part whose boxes are tested one by one (:func:`_reaching`)
+CULL_COMPONENTS = 16
 #: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
 #: HoledTarget), rather than a region per occluder and convex target piece
 HOLED = True
@@ -324,8 +335,9 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         n_convex = sum(r.count() for r in wplan.regions)
         bound = wplan.bound
     else:
+        first, rest = _first_jobs(sel.jobs) if not sel.labelled and CULL else (sel.jobs, [])
         regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, sel.jobs, check, report, joins.cores, whole=whole)
+            ctx, first, check, report, joins.cores, whole=whole)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -346,11 +358,73 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     else:
         occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
                                    lambda f, st: report(0.65 + 0.2 * f, st), on_pool=not sel.labelled)
+        # the other jobs in rounds, each less the jobs whose regions cannot reach what the
+        # regions so far leave visible (they lie in the occluded region already); a round
+        # twice the last one, and the rest at once when a round culled little
+        size = len(first)
+        while rest:
+            kept = _reaching(ctx, rest, front_box - occluded)
+            sel.culled_unreaching += len(rest) - len(kept)
+            little = len(kept) > (1 - CULL_GAIN) * len(rest)
+            size *= 2
+            batch, rest = (kept, []) if little else (kept[:size], kept[size:])
+            if not batch:
+                break
+            t1 = time.perf_counter()
+            so_far = n_convex
+            more, more_by_piece, more_convex, more_bound = _convex_regions(
+                ctx, batch, lambda c: check(so_far + c), report, joins.cores, whole=whole)
+            timings["convex_regions"] += time.perf_counter() - t1
+            regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
+            occluded = _occluded_solid(more_by_piece, [occluded], front_box, target, tol, joins,
+                                       lambda f, st: report(0.65 + 0.2 * f, st), on_pool=True)
     occluded.volume()  # force evaluation for the timing
     timings["union"] = time.perf_counter() - t0
     meter.check("the union")
     return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
                  front_box=front_box, timings=timings, whole=whole and wplan is None)
+
+
+def _first_jobs(jobs: list[FaceJob]) -> tuple[list[FaceJob], list[FaceJob]]:
+    """The jobs of a large plan split in two: the largest faces (by the diagonal of their
+    vertices' bounding box; :data:`CULL_FIRST` of them, at least :data:`CULL_MIN`), in their
+    order, whose union is made first, and the rest, largest first. A small plan: all
+    first."""
+    if len(jobs) < 2 * CULL_MIN:
+        return jobs, []
+    size = [float(np.linalg.norm(np.ptp(job_vertices(j), axis=0))) for j in jobs]
+    n_first = max(CULL_MIN, int(CULL_FIRST * len(jobs)))
+    order = sorted(range(len(jobs)), key=lambda i: (-size[i], i))
+    first = set(order[:n_first])
+    return [j for i, j in enumerate(jobs) if i in first], [jobs[i] for i in order[n_first:]]
+
+
+def _reaching(ctx: PlanContext, jobs: list[FaceJob], visible: manifold3d.Manifold) -> list[FaceJob]:
+    """The jobs whose occluded regions may meet ``visible`` (what the regions so far leave
+    visible): none when it is empty, else those with a vertex inside the hull ``K`` of a
+    component's bounding box (of the whole, past :data:`CULL_COMPONENTS` components) and
+    the target's outer polygon. A sight line from a viewpoint in the box to the target lies
+    in ``K``, so a face that blocks one meets ``K``; a face with all its vertices beyond one
+    plane of ``K`` does not."""
+    if visible.is_empty():
+        return []
+    parts = visible.decompose()
+    if len(parts) > CULL_COMPONENTS:
+        parts = [visible]
+    hulls = []
+    for m in parts:
+        b = np.asarray(m.bounding_box(), dtype=np.float64)
+        corners = np.array([[x, y, z] for x in b[0::3] for y in b[1::3] for z in b[2::3]])
+        rows = hull_halfspaces(np.vstack([corners, ctx.target.polygon]))
+        if rows is None:
+            return jobs
+        hulls.append(rows)
+    out = []
+    for job in jobs:
+        v = job_vertices(job)
+        if any(not ((v @ rows[:, :3].T - rows[:, 3]) > ctx.tol).all(axis=0).any() for rows in hulls):
+            out.append(job)
+    return out
 
 
 @dataclass
@@ -366,6 +440,8 @@ class _Selection:
     labelled: bool = False
     faces_kept: int = 0
     culled: int = 0
+    #: jobs left out because their regions could not reach what the first jobs left visible
+    culled_unreaching: int = 0
     warnings: list[str] = field(default_factory=list)
 
     @classmethod
@@ -381,6 +457,7 @@ class _Selection:
             out.selection.update(s.selection)
             out.faces_kept += s.faces_kept
             out.culled += s.culled
+            out.culled_unreaching += s.culled_unreaching
             out.warnings.extend(w for w in s.warnings if w not in out.warnings)
         return out
 
@@ -657,6 +734,7 @@ def _stats(part: Part, occluders: list[Part], target: Target, sel: _Selection, w
         "face_selection": sel.selection,
         "face_jobs": len(sel.jobs),
         "faces_hidden": sel.culled,
+        "faces_unreaching": sel.culled_unreaching,
         "windows": None if wplan is None else {
             "separator_face": wplan.separator_face,
             "windows": len(wplan.regions),

@@ -475,6 +475,9 @@ class PlanStats(BaseModel):
         "back-facing or silhouette).")
     face_jobs: Optional[int] = None
     faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden.")
+    faces_unreaching: Optional[int] = Field(
+        None, description="Face jobs left out because their occluded regions cannot reach what "
+                          "the largest faces' regions left visible.")
     windows: Optional[WindowStats] = Field(None, description="Null unless planned through "
                                            "windows.")
     split: Optional[SplitStats] = Field(None, description="Null unless the workspace was "

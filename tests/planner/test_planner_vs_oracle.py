@@ -515,6 +515,40 @@ def test_targets_with_holes_as_a_whole_against_pieces_and_oracle(scene):
     assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
 
 
+@settings(max_examples=30, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(scene=rs.scenes(max_occluders=6))
+def test_faces_left_out_as_unreaching_change_nothing(scene):
+    """The regions of the largest faces first, then only the faces whose regions can reach
+    what those leave visible (``region.CULL``, here from two faces on): the oracle agrees,
+    and so does the plan of every face, point by point away from the boundaries and in
+    volume."""
+    from planner import region
+
+    saved = region.CULL_MIN
+    region.CULL_MIN = 1
+    try:
+        plan = plan_random_scene(scene)
+    finally:
+        region.CULL_MIN = saved
+    label = "culled scene " + scene.describe()
+    rng = np.random.default_rng(zlib.crc32(scene.describe().encode()))
+    check_plan_against_oracle(plan, [scene.target, *scene.target_holes], scene.normal,
+                              scene.all_triangles(), scene.fixtures, label, rng)
+    region.CULL = False
+    try:
+        ref = plan_random_scene(scene)
+    finally:
+        region.CULL = True
+    ws = plan.workspace
+    q = rng.uniform(ws.lo, ws.hi, size=(4000, 3))
+    differ = plan.contains(q) != ref.contains(q)
+    if differ.any():
+        near = np.abs(trimesh.proximity.signed_distance(ref.visible_region, q[differ]))
+        assert (near <= 1e-3 * ws.diagonal).all(), label
+    assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
+
+
 # ------------------------------------------------------------------ (c) real parts
 
 def _has_geometry_in_front(mesh, patch, frac=0.01):
