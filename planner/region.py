@@ -371,9 +371,9 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
             if not batch:
                 break
             t1 = time.perf_counter()
-            so_far = n_convex
             more, more_by_piece, more_convex, more_bound = _convex_regions(
-                ctx, batch, lambda c: check(so_far + c), report, joins.cores, whole=whole)
+                ctx, batch, lambda c, so_far=n_convex: check(so_far + c), report, joins.cores,
+                whole=whole)
             timings["convex_regions"] += time.perf_counter() - t1
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
             occluded = _occluded_solid(more_by_piece, [occluded], front_box, target, tol, joins,
