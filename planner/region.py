@@ -28,6 +28,7 @@ on the plane only and their union is the plan's.
 
 from __future__ import annotations
 
+import functools
 import time
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
@@ -372,7 +373,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
                 break
             t1 = time.perf_counter()
             more, more_by_piece, more_convex, more_bound = _convex_regions(
-                ctx, batch, lambda c, so_far=n_convex: check(so_far + c), report, joins.cores,
+                ctx, batch, functools.partial(_offset_check, check, n_convex), report, joins.cores,
                 whole=whole)
             timings["convex_regions"] += time.perf_counter() - t1
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
@@ -397,6 +398,11 @@ def _first_jobs(jobs: list[FaceJob]) -> tuple[list[FaceJob], list[FaceJob]]:
     order = sorted(range(len(jobs)), key=lambda i: (-size[i], i))
     first = set(order[:n_first])
     return [j for i, j in enumerate(jobs) if i in first], [jobs[i] for i in order[n_first:]]
+
+
+def _offset_check(check: Callable[[int], None], offset: int, count: int) -> None:
+    """``check(offset + count)``: a later round's count of regions on top of the earlier."""
+    check(offset + count)
 
 
 def _reaching(ctx: PlanContext, jobs: list[FaceJob], visible: manifold3d.Manifold) -> list[FaceJob]:
