@@ -18,7 +18,12 @@ on worker processes in chunks of jobs for a large plan, :func:`job_regions`; or 
 of a separating face: ``planner.window_regions``), :func:`_occluded_solid`
 (the union, its groups on the worker processes for a large plan), :func:`_components` (the
 difference, split into components, and the cells of a silhouette plan labelled:
-``planner.silhouette``), :func:`_stats`. The first three run per *side*
+``planner.silhouette``), :func:`_stats`. A target with holes gets a region per occluder
+rather than per occluder and convex target piece (``planner.occlusion.HoledTarget``). A
+large plan that labels no cells joins its largest faces' regions first, then in rounds only
+the faces that can reach what is still visible (:func:`_first_jobs`, :func:`_reaching`):
+a face left out has its whole region inside the occluded part already. The first three
+run per *side*
 (:func:`_plan_side`): the whole workspace, or with :data:`SPLIT` the two sides of the plane
 of a face with holes that has the target on one side and part of the workspace beyond it
 (``planner.window_regions.find_split``): the far side through that face's windows, the near
