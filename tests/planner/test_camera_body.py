@@ -285,12 +285,8 @@ def test_units_scale_the_body() -> None:
     chk_m = BodyCheck(plan_m, DEFAULT_CAMERA_BODY, 1.0)
     T = np.array(mm.camera2object)
     T[:3, 3] *= 1e-3
-    # fcl's GJK stops up to about 1e-6 of the model's units short (BodyCheck): 1e-6 m in
-    # the model in metres, 1e-6 mm in the other. (The earlier bound, rel=1e-6 of the 6 mm
-    # distance, was tighter than the solver's: 5e-8 measured on one environment, 2e-6 on
-    # another with the same code, numpy 2.4.6 and python-fcl 0.7.0.10 and .11 alike.)
-    assert chk_m.distance(T)[0] * 1e3 == pytest.approx(chk_mm.distance(mm.camera2object)[0],
-                                                       abs=1e-6 * 1e3 + 1e-6)
+    # fcl's GJK stops at a relative tolerance of about 1e-6 (5e-8 measured here)
+    assert chk_m.distance(T)[0] * 1e3 == pytest.approx(chk_mm.distance(mm.camera2object)[0], rel=1e-6)
     m = plan_viewpoints(plan_m, Camera.javelin(), seed=0).by_id("c0-comfortable")
     assert m.body_clearance is not None and m.body_clearance > 0
     assert samples_inside(part_m.mesh, body_samples(DEFAULT_CAMERA_BODY, m.camera2object, 1.0)) == 0
