@@ -63,15 +63,18 @@ class HoledTarget:
     outline: np.ndarray
 
 
+def _ccw(loop2d: np.ndarray) -> np.ndarray:
+    """The 2-D loop (n, 2), counter-clockwise."""
+    return loop2d[::-1] if signed_area_2d(loop2d) < 0 else loop2d
+
+
 def holed_target(target: Target, tol: float) -> HoledTarget | None:
     """The target as a :class:`HoledTarget`, or None when it has no holes or a hole that
     comes within ``tol`` of the outer boundary or of another hole."""
     if not target.holes:
         return None
     frame = target.frame
-    outer2d = frame.to_2d(target.polygon)
-    if signed_area_2d(outer2d) < 0:
-        outer2d = outer2d[::-1]
+    outer2d = _ccw(frame.to_2d(target.polygon))
     shell = ShapelyPolygon(outer2d)
     holes2d = [frame.to_2d(h) for h in target.holes]
     shapes = [ShapelyPolygon(h) for h in holes2d]
@@ -87,9 +90,7 @@ def holed_target(target: Target, tol: float) -> HoledTarget | None:
     holes: list[tuple[np.ndarray, list[np.ndarray]]] = []
     for shape in shapes:
         hull = shape.convex_hull
-        hull2d = np.asarray(hull.exterior.coords)[:-1]
-        if signed_area_2d(hull2d) < 0:
-            hull2d = hull2d[::-1]
+        hull2d = _ccw(np.asarray(hull.exterior.coords)[:-1])
         pockets: list[np.ndarray] = []
         extra = hull.difference(shape)
         for g in getattr(extra, "geoms", [extra]):
@@ -98,9 +99,7 @@ def holed_target(target: Target, tol: float) -> HoledTarget | None:
             pockets.extend(convex_pieces(frame, np.asarray(g.exterior.coords)[:-1],
                                          [np.asarray(r.coords)[:-1] for r in g.interiors]))
         holes.append((frame.to_3d(hull2d), pockets))
-    outline2d = np.asarray(shell.convex_hull.exterior.coords)[:-1]
-    if signed_area_2d(outline2d) < 0:
-        outline2d = outline2d[::-1]
+    outline2d = _ccw(np.asarray(shell.convex_hull.exterior.coords)[:-1])
     return HoledTarget(outer=convex_pieces(frame, outer2d, []), holes=holes,
                        outline=frame.to_3d(outline2d))
 
@@ -179,11 +178,17 @@ class PlanContext:
         piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target;
         ``piece=None``: the whole target with holes, seen through ``H`` exactly when its
         convex hull is."""
-        if piece is None:
-            assert self.holed is not None, "piece=None needs a target with holes"
-            piece = self.holed.outline
+        piece = self._hull_of(piece)
         rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
         return convex_node(rows, self.front, self.tol, self.hint(poly3d, piece))
+
+    def _hull_of(self, piece: np.ndarray | None) -> np.ndarray:
+        """The convex target piece (j, 3) itself, or for ``None`` (the whole target with
+        holes) the target's convex hull."""
+        if piece is not None:
+            return piece
+        assert self.holed is not None, "piece=None needs a target with holes"
+        return self.holed.outline
 
     def hint(self, poly3d: np.ndarray, piece: np.ndarray | None) -> np.ndarray:
         """A point (3,) likely inside both ``O`` and ``V`` of ``poly3d`` and ``piece``, to
@@ -192,10 +197,7 @@ class PlanContext:
         # both O and V (for small s > 0); take the middle of the stretch of that ray that
         # lies inside the workspace box, or just beyond c when the ray misses the box
         c = poly3d.mean(axis=0)
-        if piece is None:
-            assert self.holed is not None, "piece=None needs a target with holes"
-            piece = self.holed.outline
-        d = c - piece.mean(axis=0)
+        d = c - self._hull_of(piece).mean(axis=0)
         d = d / max(float(np.linalg.norm(d)), 1e-300)
         lo, hi = -self.front[3:6, 3], self.front[0:3, 3]
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -19,7 +19,7 @@ import sqlite3
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence, TypeVar
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
@@ -419,8 +419,24 @@ def _sqlite_file(url: str) -> str | None:
 
 #: the waits (s) between a SQLite writer's attempts at the database's writer lock
 _LOCK_RETRY = (0.0002, 0.0005, 0.001, 0.002)
+_T = TypeVar("_T")
 #: the primary key of the artifacts and blobs tables
 _KEY = ("subject", "name")
+
+
+def _retry_locked(run: Callable[[], _T], timeout: float = 30.0) -> _T:
+    """``run()``, called again while it fails on SQLite's writer lock ("database is
+    locked"), after waits of :data:`_LOCK_RETRY` (then its last), for up to ``timeout``
+    seconds; then the error is raised."""
+    deadline = time.monotonic() + timeout
+    for attempt in itertools.count():
+        try:
+            return run()
+        except sqlite3.OperationalError as e:
+            if "locked" not in str(e) or time.monotonic() > deadline:
+                raise
+        time.sleep(_LOCK_RETRY[min(attempt, len(_LOCK_RETRY) - 1)])
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _begin_immediate(dbapi_conn: Any, timeout: float = 30.0) -> None:
@@ -433,17 +449,9 @@ def _begin_immediate(dbapi_conn: Any, timeout: float = 30.0) -> None:
     takes the lock within a millisecond of its release. The busy timeout is off meanwhile
     (each attempt fails at once) and back on for the transaction.
     """
-    deadline = time.monotonic() + timeout
     dbapi_conn.execute("PRAGMA busy_timeout=0")
     try:
-        for attempt in itertools.count():
-            try:
-                dbapi_conn.execute("BEGIN IMMEDIATE")
-                return
-            except sqlite3.OperationalError as e:
-                if "locked" not in str(e) or time.monotonic() > deadline:
-                    raise
-            time.sleep(_LOCK_RETRY[min(attempt, len(_LOCK_RETRY) - 1)])
+        _retry_locked(lambda: dbapi_conn.execute("BEGIN IMMEDIATE"), timeout)
     finally:
         dbapi_conn.execute("PRAGMA busy_timeout=30000")
 
@@ -542,7 +550,7 @@ class SqlJobStore(JobStore):
     def _raw_write(self, sql: str, params: Sequence[Any] | dict[str, Any]) -> int:
         """Run one data-changing statement on this thread's raw write connection, in
         autocommit, and return its row count; only when :attr:`_raw_path` is set. Polls for
-        SQLite's writer lock as :func:`_begin_immediate` does, for up to 30 s.
+        SQLite's writer lock (:func:`_retry_locked`), for up to 30 s.
 
         SQLite takes the writer lock, writes and commits inside the statement's one
         ``sqlite3_step``, which runs without the GIL: the lock is held ~0.1 ms. A
@@ -551,15 +559,7 @@ class SqlJobStore(JobStore):
         measured under the service benchmark's submit load, 1.5-2 ms at the median and up
         to 25 ms, and every submit in that time waited for it (``submit_job_async``)."""
         conn = self._raw_connection("writer")
-        deadline = time.monotonic() + 30.0
-        for attempt in itertools.count():
-            try:
-                return int(conn.execute(sql, params).rowcount)
-            except sqlite3.OperationalError as e:
-                if "locked" not in str(e) or time.monotonic() > deadline:
-                    raise
-            time.sleep(_LOCK_RETRY[min(attempt, len(_LOCK_RETRY) - 1)])
-        raise AssertionError("unreachable")  # pragma: no cover
+        return _retry_locked(lambda: int(conn.execute(sql, params).rowcount))
 
     def _raw_connection(self, role: str) -> sqlite3.Connection:
         """This thread's raw connection of ``role``: ``reader`` (busy timeout 30 s) or

@@ -482,6 +482,20 @@ def test_random_scenes_against_oracle(scene):
     check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
 
 
+def assert_same_plan(plan, ref, label, rng):
+    """``plan`` and ``ref`` (the same scene by another method) agree at 4,000 random
+    workspace points farther than 1e-3 x the diagonal from ``ref``'s boundary, and in
+    visible volume to 1e-7 of the workspace's."""
+    ws = plan.workspace
+    q = rng.uniform(ws.lo, ws.hi, size=(4000, 3))
+    differ = plan.contains(q) != ref.contains(q)
+    if differ.any():
+        near = np.abs(trimesh.proximity.signed_distance(ref.visible_region, q[differ]))
+        assert (near <= 1e-3 * ws.diagonal).all(), \
+            f"{label}: the plans differ at {q[differ][near > 1e-3 * ws.diagonal][:3]}"
+    assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
+
+
 @settings(max_examples=30, derandomize=True, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(scene=rs.scenes(holes="several"))
@@ -506,13 +520,7 @@ def test_targets_with_holes_as_a_whole_against_pieces_and_oracle(scene):
     finally:
         region.HOLED = True
     assert not ref.stats["target_whole"]
-    ws = plan.workspace
-    q = rng.uniform(ws.lo, ws.hi, size=(4000, 3))
-    differ = plan.contains(q) != ref.contains(q)
-    if differ.any():
-        near = np.abs(trimesh.proximity.signed_distance(ref.visible_region, q[differ]))
-        assert (near <= 1e-3 * ws.diagonal).all(), f"{label}: whole and pieces differ at {q[differ][near > 1e-3 * ws.diagonal][:3]}"
-    assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
+    assert_same_plan(plan, ref, label, rng)
 
 
 @settings(max_examples=30, derandomize=True, deadline=None, database=None,
@@ -540,13 +548,7 @@ def test_faces_left_out_as_unreaching_change_nothing(scene):
         ref = plan_random_scene(scene)
     finally:
         region.CULL = True
-    ws = plan.workspace
-    q = rng.uniform(ws.lo, ws.hi, size=(4000, 3))
-    differ = plan.contains(q) != ref.contains(q)
-    if differ.any():
-        near = np.abs(trimesh.proximity.signed_distance(ref.visible_region, q[differ]))
-        assert (near <= 1e-3 * ws.diagonal).all(), label
-    assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
+    assert_same_plan(plan, ref, label, rng)
 
 
 # ------------------------------------------------------------------ (c) real parts
