@@ -10,6 +10,7 @@ material. The regions the jobs occlude are built in :mod:`planner.occlusion`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from scipy.spatial import ConvexHull
@@ -100,12 +101,18 @@ def convex_simple(face: Face) -> bool:
     return is_convex_2d(frame.to_2d(face.loops[0]))
 
 
+#: faces between two calls of :func:`face_jobs`'s ``check``
+CHECK_EVERY = 100
+
+
 def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
-              decomposition: str = "trees") -> list[FaceJob]:
+              decomposition: str = "trees", check: Callable[[], None] | None = None) -> list[FaceJob]:
     """Group the selected faces into evaluation jobs: with ``decomposition="trees"`` a loop
     tree for faces wholly in front of the target (coplanar faces nested in one another's
     holes share one tree); convex pieces from the triangles for the rest (faces that reach
-    the target plane or whose loops pinch), and for every face with ``"pieces"``."""
+    the target plane or whose loops pinch), and for every face with ``"pieces"``.
+    ``check`` (raising to stop, as a plan's budget does) is called every
+    :data:`CHECK_EVERY` faces."""
     v = np.asarray(part.mesh.vertices)
     f = np.asarray(part.mesh.faces)
     heights = v @ target.normal - target.offset
@@ -113,7 +120,9 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
     jobs: list[FaceJob] = []
     # planes holding a face with holes: a convex face there may be an island in a hole
     holed = {plane_key(part, fc) for fc in faces if len(fc.loops) > 1}
-    for face in faces:
+    for i, face in enumerate(faces):
+        if check is not None and i % CHECK_EVERY == CHECK_EVERY - 1:
+            check()
         simple = len(face.triangles) > 1 and convex_simple(face)
         if (decomposition == "trees" and len(face.triangles) > 1 and heights[f[face.triangles]].min() > clip
                 and (not simple or plane_key(part, face) in holed)):
@@ -122,6 +131,8 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
             # a convex face without holes is its own one piece
             pieces = [face.loops[0]] if simple else face_convex_pieces(part, face)
             jobs.append(FaceJob(face_ids=[face.id], pieces=pieces))
+    if check is not None:
+        check()
     trees, rejected = face_loop_trees(part, treeable)
     for face in rejected:
         jobs.append(FaceJob(face_ids=[face.id], pieces=face_convex_pieces(part, face)))

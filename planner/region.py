@@ -322,7 +322,8 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     report(0.0 if k == 0 else 0.05, "faces")
     t0 = time.perf_counter()
     sel = _select_jobs(ctx, parts, silhouette=silhouette and prune_depth is None and found is None,
-                       decomposition=decomposition, seal=seal)
+                       decomposition=decomposition, seal=seal,
+                       check=functools.partial(meter.check, "the face selection"))
     timings["faces"] = time.perf_counter() - t0
 
     report(0.05, "convex regions")
@@ -474,10 +475,11 @@ class _Selection:
 
 
 def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decomposition: str,
-                 seal: float) -> _Selection:
+                 seal: float, check: Callable[[], None] | None = None) -> _Selection:
     """For each part, the cheapest of its candidate face sets (``planner.faces.select_faces``;
     the silhouette set only with ``silhouette``) as face jobs. Silhouette faces not edge-on
-    to the target get a slab ``seal`` (part units) thick around them."""
+    to the target get a slab ``seal`` (part units) thick around them. ``check`` (the plan's
+    budget) is called between the sets and every few faces within one."""
     target, tol, clip, prune_depth = ctx.target, ctx.tol, ctx.clip, ctx.prune_depth
     sel = _Selection()
     for owner, p in enumerate(parts):
@@ -498,21 +500,23 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         for rule, faces in sorted(options.items(), key=lambda kv: len(kv[1])):
             if best is not None and len(faces) > 3 * best[0][0]:
                 continue
+            if check is not None:
+                check()
             if rule == "silhouette":
                 # a thin slab around each face counts as occluded: the occluded and visible
                 # cells that the face's region separates can meet along its edges, where the
                 # region tapers to nothing, and rounding would join them there
                 # (faces edge-on to the target need none: measured on the counter, slabs
                 # around them as well cost 4 s more and changed no answer)
-                cand = face_jobs(p, faces, target, clip, "pieces")
+                cand = face_jobs(p, faces, target, clip, "pieces", check=check)
                 cls = face_classes(p, np.vstack(target.pieces), tol)
                 for job in cand:
                     if cls[job.face_ids[0]] != 0:
                         job.grow = seal
                 hidden = 0
             else:
-                cand, hidden = cull_hidden(face_jobs(p, faces, target, clip, decomposition), target, tol,
-                                           prune_depth)
+                cand, hidden = cull_hidden(face_jobs(p, faces, target, clip, decomposition, check=check),
+                                           target, tol, prune_depth)
             cost = jobs_cost(cand, prune_depth)
             # on a tie, the rule with less to finish: no solid to remove, no cells to label
             key = (cost, RULE_RANK[rule])
@@ -553,6 +557,11 @@ def _region_limit(max_regions: int | None, n_jobs: int, n_pieces: int, meter: Me
     return check
 
 
+#: jobs between two budget checks of :func:`_convex_regions` in this process (about 0.1 s
+#: on the 400-hole plate)
+SEQUENTIAL_CHUNK = 50
+
+
 def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int], None],
                     report: ProgressFn, workers: int = 1, whole: bool = False
                     ) -> tuple[list[Node], dict[int, list[Node]], int, float]:
@@ -580,7 +589,7 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
         runner = pool.worker_pool(workers)
     for j in pieces:
         if runner is None:
-            chunks = [jobs[s:s + 200] for s in range(0, len(jobs), 200)]
+            chunks = [jobs[s:s + SEQUENTIAL_CHUNK] for s in range(0, len(jobs), SEQUENTIAL_CHUNK)]
             results: Iterable[list[list[Node]]] = (job_regions(ctx, c, j) for c in chunks)
         else:
             size = max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers)))

@@ -35,6 +35,7 @@ from typing import cast
 import numpy as np
 import trimesh
 
+from planner.booleans import split_sheets
 from planner.part import Face, Part
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
@@ -189,15 +190,18 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     """The closed cells of a boolean result's boundary ``mesh``: triangles joined across
     edges that exactly two triangles share once coincident vertices are merged, so solids
     that touch only along an edge or at a vertex come out as separate cells, each closed
-    (every edge shared by two of its triangles)."""
+    (every edge shared by two of its triangles, :func:`planner.booleans.split_sheets`)."""
     if len(mesh.faces) == 0:
         return []
     merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
     merged.merge_vertices()  # keeps the triangle order
     groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
                                                 min_len=1)
-    # one group each, appended: every submesh is a single Trimesh
-    return [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
+    # one group each, appended: every submesh is a single Trimesh; a cell that touches
+    # itself along an edge gets that edge's vertices split per sheet
+    cells = [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
+    return [trimesh.Trimesh(*split_sheets(np.asarray(c.vertices), np.asarray(c.faces)), process=False)
+            for c in cells]
 
 
 @dataclass

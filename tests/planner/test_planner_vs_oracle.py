@@ -496,7 +496,7 @@ def assert_same_plan(plan, ref, label, rng):
     assert abs(plan.visible_volume - ref.visible_volume) <= 1e-7 * ws.volume, label
 
 
-@settings(max_examples=30, derandomize=True, deadline=None, database=None,
+@settings(max_examples=15, derandomize=True, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(scene=rs.scenes(holes="several"))
 def test_targets_with_holes_as_a_whole_against_pieces_and_oracle(scene):

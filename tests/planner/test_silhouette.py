@@ -12,6 +12,8 @@ import manifold3d as mf
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import planner
 from planner import region as region_mod
@@ -103,6 +105,57 @@ def test_split_cells_separates_solids_touching_along_an_edge():
     assert len(cells) == 2
     assert sorted(round(c.volume, 9) for c in cells) == [1.0, 1.0]
     assert all(c.is_watertight for c in cells)
+
+
+def _voxel_surface(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The boundary of a set of unit voxels (nx, ny, nz) bool as outward-facing triangles
+    on the grid's vertices, one vertex per grid point: where voxels touch only along an
+    edge, four triangles share it."""
+    nx, ny, nz = occupied.shape
+    grid = np.indices((nx + 1, ny + 1, nz + 1)).reshape(3, -1).T.astype(np.float64)
+    vid = np.arange(len(grid)).reshape(nx + 1, ny + 1, nz + 1)
+    pad = np.pad(occupied, 1)
+    faces = []
+    for axis in range(3):
+        for side in (0, 1):
+            step = np.zeros(3, dtype=int)
+            step[axis] = 1 if side else -1
+            for i, j, k in zip(*np.nonzero(occupied)):
+                if pad[i + 1 + step[0], j + 1 + step[1], k + 1 + step[2]]:
+                    continue
+                c = np.array([i, j, k])
+                c[axis] += side
+                u, w = np.eye(3, dtype=int)[(axis + 1) % 3], np.eye(3, dtype=int)[(axis + 2) % 3]
+                quad = [vid[tuple(c)], vid[tuple(c + u)], vid[tuple(c + u + w)], vid[tuple(c + w)]]
+                if not side:
+                    quad = quad[::-1]
+                faces += [[quad[0], quad[1], quad[2]], [quad[0], quad[2], quad[3]]]
+    return grid, np.array(faces, dtype=np.int64)
+
+
+@settings(max_examples=40, derandomize=True, deadline=None, database=None)
+@given(bits=st.lists(st.booleans(), min_size=32, max_size=32))
+def test_split_sheets_separates_voxels_that_touch_only_along_edges_or_corners(bits):
+    """Random voxel sets (4 x 4 x 2, so no closed cavity) meshed on shared grid vertices:
+    after ``split_sheets`` every edge has exactly two triangles, and the pieces joined by
+    shared vertices are the face-connected voxel clusters (``scipy.ndimage.label``), with
+    their volumes; a wrong pairing around an edge joins two clusters."""
+    from scipy import ndimage
+
+    from planner.booleans import split_sheets
+
+    occupied = np.array(bits).reshape(4, 4, 2)
+    if not occupied.any():
+        return
+    v, f = _voxel_surface(occupied)
+    v2, f2 = split_sheets(v, f)
+    assert np.array_equal(v2[f2], v[f])  # the same triangles, in order
+    mesh = trimesh.Trimesh(v2, f2, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    pieces = mesh.split(only_watertight=False)
+    labels, n = ndimage.label(occupied)
+    expected = sorted(int((labels == i).sum()) for i in range(1, n + 1))
+    assert sorted(round(float(p.volume), 9) for p in pieces) == expected
 
 
 @pytest.fixture(scope="module")
