@@ -64,22 +64,20 @@ def split_sheets(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
         return vertices, faces
     order = np.argsort(inv, kind="stable")
     starts = np.concatenate([[0], np.cumsum(counts)])
-    fixed: list[tuple[int, int]] = []
+    two = starts[:-1][counts == 2]
+    fixed = np.stack([order[two], order[two + 1]], axis=1)
     shared: list[tuple[np.ndarray, np.ndarray]] = []  # (forward, backward) ids in angle order
     shift: list[int] = []
-    for e in range(len(counts)):
-        ids = order[starts[e]:starts[e + 1]]
-        if len(ids) == 2:
-            fixed.append((int(ids[0]), int(ids[1])))
-        elif len(ids) > 2:
-            fwd, bwd, r = _around_edge(vertices, faces, ids)
-            if len(fwd) == len(bwd):
-                shared.append((fwd, bwd))
-                shift.append(r)
+    for e in np.nonzero(counts > 2)[0]:
+        fwd, bwd, r = _around_edge(vertices, faces, order[starts[e]:starts[e + 1]])
+        if len(fwd) == len(bwd):
+            shared.append((fwd, bwd))
+            shift.append(r)
     new_vertices, new_faces = vertices, faces
     for _ in range(8):
-        pairs = fixed + [(int(f[i]), int(bk[(i + r) % len(bk)])) for (f, bk), r in zip(shared, shift)
-                         for i in range(len(f))]
+        more = [(int(f[i]), int(bk[(i + r) % len(bk)])) for (f, bk), r in zip(shared, shift)
+                for i in range(len(f))]
+        pairs = np.vstack([fixed, np.asarray(more, dtype=np.int64).reshape(-1, 2)])
         new_vertices, new_faces = _split_fans(vertices, faces, pairs)
         crowded = _crowded_edges(new_faces, [f[0] for f, _ in shared])
         if not crowded:
@@ -98,13 +96,16 @@ def _around_edge(vertices: np.ndarray, faces: np.ndarray, ids: np.ndarray) -> tu
     u = faces[t, k]
     p = np.asarray(vertices[u[0]], dtype=np.float64)
     q = np.asarray(vertices[faces[t[0], (k[0] + 1) % 3]], dtype=np.float64)
-    axis = (q - p) / np.linalg.norm(q - p)
+    forward = u == u[0]
+    length = float(np.linalg.norm(q - p))
+    if not length > 0:  # an edge of zero length: no angles, any pairing of opposite runs
+        return ids[forward], ids[~forward], 0
+    axis = (q - p) / length
     ref = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
     ref /= np.linalg.norm(ref)
     third = np.asarray(vertices, dtype=np.float64)[faces[t, (k + 2) % 3]] - p
     angle = np.arctan2(third @ np.cross(axis, ref), third @ ref)
     s = np.argsort(angle, kind="stable")
-    forward = u == u[0]
     fwd, bwd = ids[s][forward[s]], ids[s][~forward[s]]
     n = len(s)
     if len(fwd) != len(bwd) or not all(forward[s[i]] != forward[s[(i + 1) % n]] for i in range(n)):
@@ -121,12 +122,12 @@ def _around_edge(vertices: np.ndarray, faces: np.ndarray, ids: np.ndarray) -> tu
     return fwd, bwd, 1 % k_ if ahead[s[1]] else 0
 
 
-def _split_fans(vertices: np.ndarray, faces: np.ndarray, pairs: list[tuple[int, int]]
+def _split_fans(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """One vertex per fan: corners (3 t + k) of a vertex joined across the paired directed
-    edges ``pairs`` (i runs u -> v, j runs v -> u)."""
+    edges ``pairs`` (q, 2) (i runs u -> v, j runs v -> u)."""
     m = len(faces)
-    p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    p = pairs
     ti, ki, tj, kj = p[:, 0] // 3, p[:, 0] % 3, p[:, 1] // 3, p[:, 1] % 3
     # corner ki of ti (u) meets corner kj + 1 of tj; corner ki + 1 of ti (v) meets kj of tj
     rows = np.concatenate([3 * ti + ki, 3 * ti + (ki + 1) % 3])
