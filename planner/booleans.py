@@ -12,12 +12,11 @@ from typing import Any, Sequence
 
 import manifold3d
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 import trimesh
 from scipy.cluster.vq import kmeans2
 
 from planner.convex import polytope_vertices
+from planner.sheets import split_sheets
 
 
 def manifold_hull(vertices: np.ndarray) -> manifold3d.Manifold:
@@ -36,116 +35,6 @@ def to_trimesh(m: manifold3d.Manifold) -> trimesh.Trimesh:
     v, f = split_sheets(v, f)
     return trimesh.Trimesh(v, f, process=False)
 
-
-def split_sheets(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The closed, consistently oriented surface (``vertices`` (n, 3), ``faces`` (m, 3)
-    indices) with its vertices split where sheets of the solid touch, so that every edge is
-    shared by exactly two triangles: (vertices (n', 3) with n' >= n, faces (m, 3), the same
-    triangles in the same order).
-
-    A solid may touch itself along an edge (two lobes of a viewing region meeting on a
-    workspace face): manifold3d's mesh then has four (or 2k) triangles on one edge, which
-    no 2-manifold mesh format accepts. The triangles on such an edge are paired, each one
-    running along it with one running the other way; corners of a vertex joined across
-    paired edges form a fan, and each fan gets its own copy of the vertex. Around the edge,
-    the triangles are first paired across the solid's inside (the wedge a triangle's normal
-    points away from), which keeps the lobes apart. Where the fans of both ends of the edge
-    still hold both pairs (the lobes meet around the ends too, so each end's link is one
-    curve through the edge twice), the next pairing in angle splits them (it smooths the
-    double point of both links), and the fans are found again. A surface with no such edge
-    comes back unchanged (the same arrays)."""
-    faces = np.asarray(faces, dtype=np.int64)
-    # directed edges: triangle t's edge k runs faces[t, k] -> faces[t, (k + 1) % 3], id 3 t + k
-    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
-    und = np.sort(np.stack([a, b], axis=1), axis=1)
-    _, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    if (counts == 2).all():
-        return vertices, faces
-    order = np.argsort(inv, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    two = starts[:-1][counts == 2]
-    fixed = np.stack([order[two], order[two + 1]], axis=1)
-    shared: list[tuple[np.ndarray, np.ndarray]] = []  # (forward, backward) ids in angle order
-    shift: list[int] = []
-    for e in np.nonzero(counts > 2)[0]:
-        fwd, bwd, r = _around_edge(vertices, faces, order[starts[e]:starts[e + 1]])
-        if len(fwd) == len(bwd):
-            shared.append((fwd, bwd))
-            shift.append(r)
-    new_vertices, new_faces = vertices, faces
-    for _ in range(8):
-        more = [(int(f[i]), int(bk[(i + r) % len(bk)])) for (f, bk), r in zip(shared, shift)
-                for i in range(len(f))]
-        pairs = np.vstack([fixed, np.asarray(more, dtype=np.int64).reshape(-1, 2)])
-        new_vertices, new_faces = _split_fans(vertices, faces, pairs)
-        crowded = _crowded_edges(new_faces, [f[0] for f, _ in shared])
-        if not crowded:
-            break
-        for i in crowded:
-            shift[i] = (shift[i] + 1) % len(shared[i][1])
-    return new_vertices, new_faces
-
-
-def _around_edge(vertices: np.ndarray, faces: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """The directed edges ``ids`` (3 t + k, more than two) on one mesh edge: those running
-    one way and those running the other, each sorted by the angle of their triangle's third
-    vertex about the edge, and the shift ``r`` that pairs forward ``i`` with backward
-    ``i + r`` across the solid's inside (0 when rounding leaves that unclear)."""
-    t, k = ids // 3, ids % 3
-    u = faces[t, k]
-    p = np.asarray(vertices[u[0]], dtype=np.float64)
-    q = np.asarray(vertices[faces[t[0], (k[0] + 1) % 3]], dtype=np.float64)
-    forward = u == u[0]
-    length = float(np.linalg.norm(q - p))
-    if not length > 0:  # an edge of zero length: no angles, any pairing of opposite runs
-        return ids[forward], ids[~forward], 0
-    axis = (q - p) / length
-    ref = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    ref /= np.linalg.norm(ref)
-    third = np.asarray(vertices, dtype=np.float64)[faces[t, (k + 2) % 3]] - p
-    angle = np.arctan2(third @ np.cross(axis, ref), third @ ref)
-    s = np.argsort(angle, kind="stable")
-    fwd, bwd = ids[s][forward[s]], ids[s][~forward[s]]
-    n = len(s)
-    if len(fwd) != len(bwd) or not all(forward[s[i]] != forward[s[(i + 1) % n]] for i in range(n)):
-        return fwd, bwd, 0
-    tri = np.asarray(vertices, dtype=np.float64)[faces[t]]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    # its inside is the wedge ahead of it (in increasing angle)
-    ahead = np.einsum("ij,ij->i", normal, np.cross(axis, third)) < 0
-    # alternating in angle: forward i sits between backward i - 1 and i when a forward one
-    # comes first, between backward i and i + 1 otherwise
-    k_ = len(bwd)
-    if forward[s[0]]:
-        return fwd, bwd, 0 if ahead[s[0]] else k_ - 1
-    return fwd, bwd, 1 % k_ if ahead[s[1]] else 0
-
-
-def _split_fans(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """One vertex per fan: corners (3 t + k) of a vertex joined across the paired directed
-    edges ``pairs`` (q, 2) (i runs u -> v, j runs v -> u)."""
-    m = len(faces)
-    p = pairs
-    ti, ki, tj, kj = p[:, 0] // 3, p[:, 0] % 3, p[:, 1] // 3, p[:, 1] % 3
-    # corner ki of ti (u) meets corner kj + 1 of tj; corner ki + 1 of ti (v) meets kj of tj
-    rows = np.concatenate([3 * ti + ki, 3 * ti + (ki + 1) % 3])
-    cols = np.concatenate([3 * tj + (kj + 1) % 3, 3 * tj + kj])
-    graph = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
-    _, group = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    first = np.full(group.max() + 1, -1, dtype=np.int64)
-    first[group[::-1]] = np.arange(3 * m)[::-1]  # the first corner of each fan
-    return np.asarray(vertices)[faces.ravel()[first]], group.reshape(m, 3).astype(np.int64)
-
-
-def _crowded_edges(faces: np.ndarray, probes: list[int]) -> list[int]:
-    """Which of the directed edges ``probes`` (3 t + k) still lie on an edge of more than
-    two triangles of ``faces``: their positions in ``probes``."""
-    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
-    und = np.sort(np.stack([a, b], axis=1), axis=1)
-    _, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    return [i for i, d in enumerate(probes) if counts[inv.ravel()[d]] > 2]
 
 def union(parts: list[manifold3d.Manifold]) -> manifold3d.Manifold:
     """The union of the solids in one batch (empty for none)."""

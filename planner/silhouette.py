@@ -35,8 +35,8 @@ from typing import cast
 import numpy as np
 import trimesh
 
-from planner.booleans import split_sheets
 from planner.part import Face, Part
+from planner.sheets import split_sheets
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
 PROBES = 12
@@ -190,7 +190,7 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     """The closed cells of a boolean result's boundary ``mesh``: triangles joined across
     edges that exactly two triangles share once coincident vertices are merged, so solids
     that touch only along an edge or at a vertex come out as separate cells, each closed
-    (every edge shared by two of its triangles, :func:`planner.booleans.split_sheets`)."""
+    (every edge shared by two of its triangles, :func:`planner.sheets.split_sheets`)."""
     if len(mesh.faces) == 0:
         return []
     merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)

@@ -22,7 +22,7 @@ PLANNER = ROOT / "planner"
 LAYERS: list[list[str]] = [
     ["errors", "units", "io", "pool"],
     ["budget"],
-    ["io.files", "io.mesh", "polygon"],
+    ["io.files", "io.mesh", "polygon", "sheets"],
     ["convex"],
     ["part"],
     ["target", "workspace", "trees", "silhouette", "windows"],

@@ -142,7 +142,7 @@ def test_split_sheets_separates_voxels_that_touch_only_along_edges_or_corners(bi
     their volumes; a wrong pairing around an edge joins two clusters."""
     from scipy import ndimage
 
-    from planner.booleans import split_sheets
+    from planner.sheets import split_sheets
 
     occupied = np.array(bits).reshape(4, 4, 2)
     if not occupied.any():
