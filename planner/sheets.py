@@ -31,15 +31,9 @@ def split_sheets(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     double point of both links), and the fans are found again. A surface with no such edge
     comes back unchanged (the same arrays)."""
     faces = np.asarray(faces, dtype=np.int64)
-    # directed edges: triangle t's edge k runs faces[t, k] -> faces[t, (k + 1) % 3], id 3 t + k
-    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
-    und = np.sort(np.stack([a, b], axis=1), axis=1)
-    _, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    order, starts, counts = edge_groups(faces)
     if (counts == 2).all():
         return vertices, faces
-    order = np.argsort(inv, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(counts)])
     two = starts[:-1][counts == 2]
     fixed = np.stack([order[two], order[two + 1]], axis=1)
     shared: list[tuple[np.ndarray, np.ndarray]] = []  # (forward, backward) ids in angle order
@@ -115,10 +109,24 @@ def _split_fans(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray
     return np.asarray(vertices)[faces.ravel()[first]], group.reshape(m, 3).astype(np.int64)
 
 
+def edge_groups(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The directed edges of ``faces`` (m, 3) grouped by the edge they lie on: ``order``
+    (3 m,) directed-edge ids (3 t + k: triangle t's edge k runs ``faces[t, k]`` ->
+    ``faces[t, (k + 1) % 3]``) sorted by edge, ``starts`` (e + 1,) where each edge's ids
+    begin in ``order`` (and the end), ``counts`` (e,) the triangles on each edge."""
+    faces = np.asarray(faces, dtype=np.int64)
+    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    key = np.minimum(a, b) * (int(faces.max(initial=0)) + 1) + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    starts = np.concatenate([[0], np.flatnonzero(sk[1:] != sk[:-1]) + 1, [len(sk)]])
+    return order, starts, np.diff(starts)
+
+
 def _crowded_edges(faces: np.ndarray, probes: list[int]) -> list[int]:
     """Which of the directed edges ``probes`` (3 t + k) still lie on an edge of more than
     two triangles of ``faces``: their positions in ``probes``."""
-    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
-    und = np.sort(np.stack([a, b], axis=1), axis=1)
-    _, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    return [i for i, d in enumerate(probes) if counts[inv.ravel()[d]] > 2]
+    order, starts, counts = edge_groups(faces)
+    edge_of = np.empty(len(order), dtype=np.int64)
+    edge_of[order] = np.repeat(np.arange(len(counts)), counts)
+    return [i for i, d in enumerate(probes) if counts[edge_of[d]] > 2]

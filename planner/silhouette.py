@@ -36,7 +36,7 @@ import numpy as np
 import trimesh
 
 from planner.part import Face, Part
-from planner.sheets import split_sheets
+from planner.sheets import edge_groups, split_sheets
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
 PROBES = 12
@@ -197,11 +197,20 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     merged.merge_vertices()  # keeps the triangle order
     groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
                                                 min_len=1)
-    # one group each, appended: every submesh is a single Trimesh; a cell that touches
-    # itself along an edge gets that edge's vertices split per sheet
+    # one group each, appended: every submesh is a single Trimesh; a cell with more than two
+    # of its triangles on one edge (it touches itself there) gets that edge's vertices split
+    # per sheet
+    group_of = np.empty(len(merged.faces), dtype=np.int64)
+    for i, g in enumerate(groups):
+        group_of[g] = i
+    order, starts, counts = edge_groups(np.asarray(merged.faces))
+    touching: set[int] = set()
+    for e in np.flatnonzero(counts > 2):
+        owners = group_of[order[starts[e]:starts[e + 1]] // 3]
+        touching.update(int(g) for g, c in zip(*np.unique(owners, return_counts=True)) if c > 2)
     cells = [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
     return [trimesh.Trimesh(*split_sheets(np.asarray(c.vertices), np.asarray(c.faces)), process=False)
-            for c in cells]
+            if i in touching else c for i, c in enumerate(cells)]
 
 
 @dataclass

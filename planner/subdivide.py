@@ -262,19 +262,29 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float) -> np
         return out
     lo = np.array([p.min(axis=0) for p in points])
     hi = np.array([p.max(axis=0) for p in points])
+    every = np.vstack(points)
+    count = np.array([len(p) for p in points])
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
     for s in range(1, n, 512):  # blocks of a, to bound the (n, block) arrays
         a_idx = np.arange(s, min(n, s + 512))
+        m = int(a_idx[-1])  # the holders b < a: rows 0 .. m - 1
         # candidate pairs by bounding boxes: b's box holds a's, and b comes before a
-        holds = ((lo[None, a_idx, :] >= lo[:, None, :] - tol)
-                 & (hi[None, a_idx, :] <= hi[:, None, :] + tol)).all(axis=2)
-        holds &= np.arange(n)[:, None] < a_idx[None, :]
-        for k in np.flatnonzero(holds.any(axis=0)):
-            a = a_idx[k]
-            for b in np.flatnonzero(holds[:, k]):
-                e = eqs[b]
-                if (points[a] @ e[:, :3].T - e[:, 3] <= tol).all():
-                    out[a] = True
-                    break
+        holds = np.ones((m, len(a_idx)), dtype=bool)
+        for ax in range(3):
+            holds &= lo[None, a_idx, ax] >= lo[:m, None, ax] - tol
+            holds &= hi[None, a_idx, ax] <= hi[:m, None, ax] + tol
+        holds &= np.arange(m)[:, None] < a_idx[None, :]
+        # one holder b at a time, against all its candidates' points at once
+        for b in np.flatnonzero(holds.any(axis=1)):
+            cand = a_idx[holds[b] & ~out[a_idx]]
+            if not len(cand):
+                continue
+            k = count[cand]
+            start = np.concatenate([[0], np.cumsum(k)[:-1]])
+            idx = np.repeat(first[cand] - start, k) + np.arange(int(k.sum()))
+            e = eqs[b]
+            inside = (every[idx] @ e[:, :3].T - e[:, 3] <= tol).all(axis=1)
+            out[cand[np.logical_and.reduceat(inside, start)]] = True
     return out
 
 
