@@ -36,7 +36,7 @@ import numpy as np
 import trimesh
 
 from planner.part import Face, Part
-from planner.sheets import edge_groups, split_sheets
+from planner.sheets import split_sheets
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
 PROBES = 12
@@ -187,30 +187,26 @@ def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np
 
 
 def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
-    """The closed cells of a boolean result's boundary ``mesh``: triangles joined across
-    edges that exactly two triangles share once coincident vertices are merged, so solids
-    that touch only along an edge or at a vertex come out as separate cells, each closed
-    (every edge shared by two of its triangles, :func:`planner.sheets.split_sheets`)."""
+    """The closed cells of a boolean result's boundary ``mesh``, each closed (every edge
+    shared by two of its triangles).
+
+    Coincident vertices are merged first (trimesh's rounding, about 1e-8 part units), so a
+    thin film the booleans leave between two cells collapses onto an edge; triangles that
+    collapse with it (two corners on one vertex) go. Where more than two triangles then
+    share an edge (cells meeting along it), they are paired sheet by sheet
+    (:func:`planner.sheets.split_sheets`), keeping the cells on either side of the edge
+    apart; cells are the triangles joined across the edges."""
     if len(mesh.faces) == 0:
         return []
     merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
     merged.merge_vertices()  # keeps the triangle order
-    groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
+    f = np.asarray(merged.faces)
+    proper = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
+    sheeted = trimesh.Trimesh(*split_sheets(np.asarray(merged.vertices), f[proper]), process=False)
+    groups = trimesh.graph.connected_components(sheeted.face_adjacency, nodes=np.arange(len(sheeted.faces)),
                                                 min_len=1)
-    # one group each, appended: every submesh is a single Trimesh; a cell with more than two
-    # of its triangles on one edge (it touches itself there) gets that edge's vertices split
-    # per sheet
-    group_of = np.empty(len(merged.faces), dtype=np.int64)
-    for i, g in enumerate(groups):
-        group_of[g] = i
-    order, starts, counts = edge_groups(np.asarray(merged.faces))
-    touching: set[int] = set()
-    for e in np.flatnonzero(counts > 2):
-        owners = group_of[order[starts[e]:starts[e + 1]] // 3]
-        touching.update(int(g) for g, c in zip(*np.unique(owners, return_counts=True)) if c > 2)
-    cells = [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
-    return [trimesh.Trimesh(*split_sheets(np.asarray(c.vertices), np.asarray(c.faces)), process=False)
-            if i in touching else c for i, c in enumerate(cells)]
+    # one group each, appended: every submesh is a single Trimesh
+    return [cast(trimesh.Trimesh, sheeted.submesh([g], append=True)) for g in groups]
 
 
 @dataclass
