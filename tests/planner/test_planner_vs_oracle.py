@@ -12,6 +12,7 @@ and the volumes partition the workspace's front half-space box.
 
 from __future__ import annotations
 
+import json
 import zlib
 from collections import defaultdict
 from typing import Any
@@ -23,7 +24,7 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 
 import planner
-from tests import oracle
+from tests import ROOT, oracle
 from tests import random_scenes as rs
 
 #: viewpoints this close to the region boundary (x workspace diagonal) may disagree
@@ -479,6 +480,28 @@ def test_random_scenes_against_oracle(scene):
     rng = np.random.default_rng(zlib.crc32(scene.describe().encode()))
     check_plan_against_oracle(plan, loops, scene.normal, scene.all_triangles(), scene.fixtures,
                               label, rng)
+    check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
+
+
+CLOSED_MESH_SCENES = json.loads((ROOT / "tests" / "data" / "scenes" / "closed_meshes.json").read_text())
+
+
+@pytest.mark.parametrize("name", sorted(CLOSED_MESH_SCENES))
+def test_found_scenes_give_closed_meshes(name):
+    """Scenes the random search found (exact floats, tests/data/scenes/closed_meshes.json,
+    with why each failed), checked as ``test_random_scenes_against_oracle`` checks: the
+    viewing region touches itself along an edge, or cells meet in a film that the merge of
+    coincident vertices collapses, and every mesh must still be closed."""
+    d = CLOSED_MESH_SCENES[name]
+    scene = rs.Scene(target=np.array(d["target"]), target_holes=[np.array(h) for h in d["holes"]],
+                     normal=np.array(d["normal"]), soup=np.array(d["soup"]).reshape(-1, 3, 3),
+                     fixtures=[trimesh.Trimesh(f["vertices"], f["faces"], process=False) for f in d["fixtures"]],
+                     lo=np.array(d["lo"]), hi=np.array(d["hi"]), kinds=d["kinds"])
+    plan = plan_random_scene(scene)
+    label = f"{name} ({d['why']})"
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    check_plan_against_oracle(plan, [scene.target, *scene.target_holes], scene.normal, scene.all_triangles(),
+                              scene.fixtures, label, rng)
     check_meshes_and_volumes(plan, scene.normal, scene.target[0], scene.fixtures, label, rng)
 
 

@@ -158,6 +158,27 @@ def test_split_sheets_separates_voxels_that_touch_only_along_edges_or_corners(bi
     assert sorted(round(float(p.volume), 9) for p in pieces) == expected
 
 
+@settings(max_examples=30, derandomize=True, deadline=None, database=None)
+@given(bits=st.lists(st.booleans(), min_size=32, max_size=32), seed=st.integers(0, 2**16))
+def test_split_cells_gives_closed_cells_from_coincident_copies(bits, seed):
+    """The same voxel surfaces with every triangle on its own vertex copies, moved by 1e-11
+    (less than the merge's rounding): ``split_cells`` merges them back, pairs the triangles
+    where voxels meet along an edge, and gives closed cells, the face-connected clusters."""
+    from scipy import ndimage
+
+    occupied = np.array(bits).reshape(4, 4, 2)
+    if not occupied.any():
+        return
+    v, f = _voxel_surface(occupied)
+    rng = np.random.default_rng(seed)
+    soup = v[f].reshape(-1, 3) + rng.uniform(-1e-11, 1e-11, size=(3 * len(f), 3))
+    cells = split_cells(trimesh.Trimesh(soup, np.arange(len(soup)).reshape(-1, 3), process=False))
+    assert all(c.is_watertight and c.is_winding_consistent for c in cells)
+    labels, n = ndimage.label(occupied)
+    expected = sorted(int((labels == i).sum()) for i in range(1, n + 1))
+    assert sorted(round(float(c.volume), 6) for c in cells) == expected
+
+
 @pytest.fixture(scope="module")
 def counter_stud():
     """One threaded stud of the real counter (with 1 mm of its plate), the 10 mm target on
