@@ -130,3 +130,44 @@ def _crowded_edges(faces: np.ndarray, probes: list[int]) -> list[int]:
     edge_of = np.empty(len(order), dtype=np.int64)
     edge_of[order] = np.repeat(np.arange(len(counts)), counts)
     return [i for i, d in enumerate(probes) if counts[edge_of[d]] > 2]
+
+
+def close_holes(faces: np.ndarray) -> np.ndarray:
+    """``faces`` (m, 3) with the holes of the surface filled: triangles (m', 3), m' >= m, the
+    given ones first. A hole is a loop of edges that one triangle each runs along (in the
+    loop's direction) and none the other way; it is filled by a fan of triangles running
+    the other way, from the loop's first vertex, so the surface stays consistently oriented.
+    Meant for films: a cell of a boolean result whose triangles on a collapsed film went to
+    the film (:func:`planner.silhouette.split_cells`) keeps a hole of about no area there."""
+    faces = np.asarray(faces, dtype=np.int64)
+    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    n = int(faces.max(initial=0)) + 1
+    key, back = a * n + b, b * n + a
+    fwd, cnt = np.unique(key, return_counts=True)
+    rev, rcnt = np.unique(back, return_counts=True)
+    # directed edges run more often one way than the other: the surplus is the boundary
+    surplus = dict(zip(fwd.tolist(), cnt.tolist()))
+    for k, c in zip(rev.tolist(), rcnt.tolist()):
+        surplus[k] = surplus.get(k, 0) - c
+    out: dict[int, list[int]] = {}
+    for k, c in surplus.items():
+        for _ in range(max(c, 0)):
+            out.setdefault(k // n, []).append(k % n)
+    added: list[list[int]] = []
+    while out:
+        start = next(iter(out))
+        loop = [start]
+        while True:
+            nxt = out[loop[-1]].pop()
+            if not out[loop[-1]]:
+                del out[loop[-1]]
+            if nxt == start:
+                break
+            loop.append(nxt)
+            if loop[-1] not in out:  # an open chain (not a hole's loop): leave it
+                loop = []
+                break
+        added.extend([loop[0], loop[i + 1], loop[i]] for i in range(1, len(loop) - 1))
+    if not added:
+        return faces
+    return np.vstack([faces, np.asarray(added, dtype=np.int64)])

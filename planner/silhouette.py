@@ -36,7 +36,7 @@ import numpy as np
 import trimesh
 
 from planner.part import Face, Part
-from planner.sheets import split_sheets
+from planner.sheets import close_holes, split_sheets
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
 PROBES = 12
@@ -191,22 +191,28 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     shared by two of its triangles).
 
     Coincident vertices are merged first (trimesh's rounding, about 1e-8 part units), so a
-    thin film the booleans leave between two cells collapses onto an edge; triangles that
-    collapse with it (two corners on one vertex) go. Where more than two triangles then
-    share an edge (cells meeting along it), they are paired sheet by sheet
-    (:func:`planner.sheets.split_sheets`), keeping the cells on either side of the edge
-    apart; cells are the triangles joined across the edges."""
+    thin film the booleans leave between two cells collapses onto edges. Cells are the
+    triangles joined across edges that exactly two triangles share, so cells that meet only
+    along an edge, at a vertex or across a collapsed film come apart (the labels of the
+    silhouette plans rest on this). A cell that is not closed then is made so: the hole
+    its film's triangles leave is filled (:func:`planner.sheets.close_holes`), and an edge
+    where it meets itself gets its vertices split sheet by sheet
+    (:func:`planner.sheets.split_sheets`)."""
     if len(mesh.faces) == 0:
         return []
     merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
     merged.merge_vertices()  # keeps the triangle order
-    f = np.asarray(merged.faces)
-    proper = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
-    sheeted = trimesh.Trimesh(*split_sheets(np.asarray(merged.vertices), f[proper]), process=False)
-    groups = trimesh.graph.connected_components(sheeted.face_adjacency, nodes=np.arange(len(sheeted.faces)),
+    groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
                                                 min_len=1)
     # one group each, appended: every submesh is a single Trimesh
-    return [cast(trimesh.Trimesh, sheeted.submesh([g], append=True)) for g in groups]
+    cells = [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
+    out = []
+    for c in cells:
+        if not c.is_watertight:  # a hole where its film went, or an edge it meets itself on
+            v = np.asarray(c.vertices)
+            c = trimesh.Trimesh(*split_sheets(v, close_holes(np.asarray(c.faces))), process=False)
+        out.append(c)
+    return out
 
 
 @dataclass

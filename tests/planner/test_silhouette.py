@@ -179,6 +179,35 @@ def test_split_cells_gives_closed_cells_from_coincident_copies(bits, seed):
     assert sorted(round(float(c.volume), 6) for c in cells) == expected
 
 
+@settings(max_examples=30, derandomize=True, deadline=None, database=None)
+@given(bits=st.lists(st.booleans(), min_size=32, max_size=32), seed=st.integers(0, 2**16))
+def test_close_holes_fills_removed_triangles_the_same_way_round(bits, seed):
+    """Voxel surfaces less a few triangles that share no vertex: ``close_holes`` puts each
+    back the way it ran (the surface closed and consistently oriented, its volume kept)."""
+    from planner.sheets import close_holes
+
+    occupied = np.array(bits).reshape(4, 4, 2)
+    if not occupied.any():
+        return
+    v, f = _voxel_surface(occupied)
+    rng = np.random.default_rng(seed)
+    used: set[int] = set()
+    gone = []
+    for t in rng.permutation(len(f))[:8]:
+        if used.isdisjoint(f[t].tolist()):
+            gone.append(t)
+            used.update(f[t].tolist())
+    kept = np.delete(f, gone, axis=0)
+    closed = close_holes(kept)
+    assert np.array_equal(closed[:len(kept)], kept)
+    assert len(closed) == len(f)
+    # closed and consistently oriented: each directed edge is matched by one running back
+    # (where voxels meet along an edge, four triangles share it)
+    run = np.stack([closed.ravel(), closed[:, [1, 2, 0]].ravel()], axis=1)
+    assert sorted(map(tuple, run.tolist())) == sorted(map(tuple, run[:, ::-1].tolist()))
+    assert abs(trimesh.Trimesh(v, closed, process=False).volume - occupied.sum()) <= 1e-9
+
+
 @pytest.fixture(scope="module")
 def counter_stud():
     """One threaded stud of the real counter (with 1 mm of its plate), the 10 mm target on
