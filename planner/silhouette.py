@@ -36,7 +36,7 @@ import numpy as np
 import trimesh
 
 from planner.part import Face, Part
-from planner.sheets import close_holes, split_sheets
+from planner.sheets import close_holes, edge_groups, split_sheets
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
 PROBES = 12
@@ -204,15 +204,19 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     merged.merge_vertices()  # keeps the triangle order
     groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
                                                 min_len=1)
+    # the cells not closed: some edge holds other than two of their triangles (a hole where
+    # their film went, or an edge they meet themselves on)
+    group_of = np.empty(len(merged.faces), dtype=np.int64)
+    for i, g in enumerate(groups):
+        group_of[g] = i
+    order, starts, counts = edge_groups(np.asarray(merged.faces))
+    key = np.repeat(np.arange(len(counts)), counts) * len(groups) + group_of[order // 3]
+    uniq, per = np.unique(key, return_counts=True)
+    open_cells = set((uniq[per != 2] % len(groups)).tolist())
     # one group each, appended: every submesh is a single Trimesh
     cells = [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
-    out = []
-    for c in cells:
-        if not c.is_watertight:  # a hole where its film went, or an edge it meets itself on
-            v = np.asarray(c.vertices)
-            c = trimesh.Trimesh(*split_sheets(v, close_holes(np.asarray(c.faces))), process=False)
-        out.append(c)
-    return out
+    return [trimesh.Trimesh(*split_sheets(np.asarray(c.vertices), close_holes(np.asarray(c.faces))), process=False)
+            if i in open_cells else c for i, c in enumerate(cells)]
 
 
 @dataclass
