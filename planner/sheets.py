@@ -1,9 +1,10 @@
-"""Closed surfaces whose sheets touch: a solid's boundary mesh with its vertices split so
-that every edge is shared by exactly two triangles (what 2-manifold mesh formats, glTF
-readers and ``trimesh.Trimesh.is_watertight`` expect).
+"""Closed meshes from boolean results: every edge shared by exactly two triangles (what
+2-manifold mesh formats, glTF readers and ``trimesh.Trimesh.is_watertight`` expect).
 
 A boolean result may touch itself along an edge or at a vertex; manifold3d's mesh then has
 one vertex where two sheets meet. :func:`split_sheets` gives each sheet its own copies.
+A cell cut from a result along a collapsed film keeps a hole there; :func:`close_holes`
+fills it.
 """
 
 from __future__ import annotations
@@ -97,8 +98,7 @@ def _split_fans(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray
     """One vertex per fan: corners (3 t + k) of a vertex joined across the paired directed
     edges ``pairs`` (q, 2) (i runs u -> v, j runs v -> u)."""
     m = len(faces)
-    p = pairs
-    ti, ki, tj, kj = p[:, 0] // 3, p[:, 0] % 3, p[:, 1] // 3, p[:, 1] % 3
+    ti, ki, tj, kj = pairs[:, 0] // 3, pairs[:, 0] % 3, pairs[:, 1] // 3, pairs[:, 1] % 3
     # corner ki of ti (u) meets corner kj + 1 of tj; corner ki + 1 of ti (v) meets kj of tj
     rows = np.concatenate([3 * ti + ki, 3 * ti + (ki + 1) % 3])
     cols = np.concatenate([3 * tj + (kj + 1) % 3, 3 * tj + kj])
@@ -142,17 +142,12 @@ def close_holes(faces: np.ndarray) -> np.ndarray:
     faces = np.asarray(faces, dtype=np.int64)
     a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
     n = int(faces.max(initial=0)) + 1
-    key, back = a * n + b, b * n + a
-    fwd, cnt = np.unique(key, return_counts=True)
-    rev, rcnt = np.unique(back, return_counts=True)
-    # directed edges run more often one way than the other: the surplus is the boundary
-    surplus = dict(zip(fwd.tolist(), cnt.tolist()))
-    for k, c in zip(rev.tolist(), rcnt.tolist()):
-        surplus[k] = surplus.get(k, 0) - c
+    # directed edges that run more often one way than the other: the surplus is the boundary
+    keys, inv = np.unique(np.concatenate([a * n + b, b * n + a]), return_inverse=True)
+    surplus = np.bincount(inv.ravel(), weights=np.repeat([1.0, -1.0], len(a))).round().astype(np.int64)
     out: dict[int, list[int]] = {}
-    for k, c in surplus.items():
-        for _ in range(max(c, 0)):
-            out.setdefault(k // n, []).append(k % n)
+    for k, c in zip(keys[surplus > 0].tolist(), surplus[surplus > 0].tolist()):
+        out.setdefault(k // n, []).extend([k % n] * c)
     added: list[list[int]] = []
     while out:
         start = next(iter(out))

@@ -133,62 +133,59 @@ def _voxel_surface(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return grid, np.array(faces, dtype=np.int64)
 
 
+#: non-empty sets of voxels in a 4 x 4 x 2 grid (two layers: no closed cavity)
+VOXEL_SETS = st.lists(st.booleans(), min_size=32, max_size=32).filter(any).map(
+    lambda bits: np.array(bits).reshape(4, 4, 2))
+
+
+def _cluster_volumes(occupied: np.ndarray) -> list[int]:
+    """The sizes of the face-connected clusters of ``occupied`` voxels (``scipy.ndimage``),
+    sorted: the volumes the closed cells of its surface must have."""
+    from scipy import ndimage
+
+    labels, n = ndimage.label(occupied)
+    return sorted(int((labels == i).sum()) for i in range(1, n + 1))
+
+
 @settings(max_examples=40, derandomize=True, deadline=None, database=None)
-@given(bits=st.lists(st.booleans(), min_size=32, max_size=32))
-def test_split_sheets_separates_voxels_that_touch_only_along_edges_or_corners(bits):
+@given(occupied=VOXEL_SETS)
+def test_split_sheets_separates_voxels_that_touch_only_along_edges_or_corners(occupied):
     """Random voxel sets (4 x 4 x 2, so no closed cavity) meshed on shared grid vertices:
     after ``split_sheets`` every edge has exactly two triangles, and the pieces joined by
     shared vertices are the face-connected voxel clusters (``scipy.ndimage.label``), with
     their volumes; a wrong pairing around an edge joins two clusters."""
-    from scipy import ndimage
-
     from planner.sheets import split_sheets
 
-    occupied = np.array(bits).reshape(4, 4, 2)
-    if not occupied.any():
-        return
     v, f = _voxel_surface(occupied)
     v2, f2 = split_sheets(v, f)
     assert np.array_equal(v2[f2], v[f])  # the same triangles, in order
     mesh = trimesh.Trimesh(v2, f2, process=False)
     assert mesh.is_watertight and mesh.is_winding_consistent
     pieces = mesh.split(only_watertight=False)
-    labels, n = ndimage.label(occupied)
-    expected = sorted(int((labels == i).sum()) for i in range(1, n + 1))
-    assert sorted(round(float(p.volume), 9) for p in pieces) == expected
+    assert sorted(round(float(p.volume), 9) for p in pieces) == _cluster_volumes(occupied)
 
 
 @settings(max_examples=30, derandomize=True, deadline=None, database=None)
-@given(bits=st.lists(st.booleans(), min_size=32, max_size=32), seed=st.integers(0, 2**16))
-def test_split_cells_gives_closed_cells_from_coincident_copies(bits, seed):
+@given(occupied=VOXEL_SETS, seed=st.integers(0, 2**16))
+def test_split_cells_gives_closed_cells_from_coincident_copies(occupied, seed):
     """The same voxel surfaces with every triangle on its own vertex copies, moved by 1e-11
     (less than the merge's rounding): ``split_cells`` merges them back, pairs the triangles
     where voxels meet along an edge, and gives closed cells, the face-connected clusters."""
-    from scipy import ndimage
-
-    occupied = np.array(bits).reshape(4, 4, 2)
-    if not occupied.any():
-        return
     v, f = _voxel_surface(occupied)
     rng = np.random.default_rng(seed)
     soup = v[f].reshape(-1, 3) + rng.uniform(-1e-11, 1e-11, size=(3 * len(f), 3))
     cells = split_cells(trimesh.Trimesh(soup, np.arange(len(soup)).reshape(-1, 3), process=False))
     assert all(c.is_watertight and c.is_winding_consistent for c in cells)
-    labels, n = ndimage.label(occupied)
-    expected = sorted(int((labels == i).sum()) for i in range(1, n + 1))
-    assert sorted(round(float(c.volume), 6) for c in cells) == expected
+    assert sorted(round(float(c.volume), 6) for c in cells) == _cluster_volumes(occupied)
 
 
 @settings(max_examples=30, derandomize=True, deadline=None, database=None)
-@given(bits=st.lists(st.booleans(), min_size=32, max_size=32), seed=st.integers(0, 2**16))
-def test_close_holes_fills_removed_triangles_the_same_way_round(bits, seed):
+@given(occupied=VOXEL_SETS, seed=st.integers(0, 2**16))
+def test_close_holes_fills_removed_triangles_the_same_way_round(occupied, seed):
     """Voxel surfaces less a few triangles that share no vertex: ``close_holes`` puts each
     back the way it ran (the surface closed and consistently oriented, its volume kept)."""
     from planner.sheets import close_holes
 
-    occupied = np.array(bits).reshape(4, 4, 2)
-    if not occupied.any():
-        return
     v, f = _voxel_surface(occupied)
     rng = np.random.default_rng(seed)
     used: set[int] = set()
