@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import manifold3d
 import numpy as np
@@ -17,6 +17,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from planner.booleans import UNION_GROUP, manifold_hull, union, union_local
 from planner.convex import polytope_vertices
+from planner.subdivide import clip_solid, serialise
 
 
 @dataclass
@@ -205,3 +206,93 @@ def convex_volume(node: Node | None) -> float:
         return float(ConvexHull(node.verts).volume)
     except QhullError:
         return 0.0
+
+
+def union_leaves(nodes: Iterable[Node]) -> list[Node]:
+    """The nodes with every union node replaced by its parts, recursively: the same union,
+    as the convex leaves and the differences and intersections it holds."""
+    out: list[Node] = []
+    stack = list(nodes)[::-1]
+    while stack:
+        n = stack.pop()
+        if n.op == "union":
+            stack.extend(n.parts[::-1])
+        else:
+            out.append(n)
+    return out
+
+
+#: the first batch of regions :func:`union_shrinking` joins whole; each later batch is twice
+#: the last
+SHRINK_FIRST = 256
+#: most viewing-region components whose boxes clip a batch one by one (past it: one box of
+#: all of them)
+SHRINK_BOXES = 32
+#: margin (× the front box's diagonal) by which a component's box is grown before it clips
+SHRINK_MARGIN = 1e-6
+#: boxes holding more than this share of the front box's volume do not clip (the regions
+#: that meet one are joined whole)
+SHRINK_CLIP_SHARE = 0.5
+
+
+def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_box: manifold3d.Manifold,
+                    centre: np.ndarray, check: Callable[[], None] | None = None) -> manifold3d.Manifold:
+    """``(start ∪ nodes) ∩ front_box``, at a cost that follows what is left visible rather
+    than the regions' arrangement.
+
+    What is left visible, ``front_box`` less the union so far, is kept, not the union: the
+    union's leaves (:func:`union_leaves`) are taken in batches, largest bounding box first;
+    the first (:data:`SHRINK_FIRST`, unless ``start`` is given) is joined whole
+    (:func:`union_nodes`), and each later one, twice the last, is clipped to the boxes of
+    the visible components (a box per component, grown by :data:`SHRINK_MARGIN`; a region is
+    clipped exactly, ``planner.subdivide.clip_solid``) and subtracted; a region that meets
+    no box is left out. Outside those boxes nothing is visible, so the clipped regions remove
+    exactly what the whole ones would. Once nothing is left visible the other regions are
+    not looked at. A large face behind a target that it hides (``box_sides.STEP``, its third
+    face whole: 11,089 regions of 20 faces that leave nothing visible) costs about its first
+    batches. ``check()`` is called between batches (a plan's budget)."""
+    leaves = union_leaves(nodes)
+    size = np.array([float(np.prod(n.hi - n.lo)) for n in leaves])
+    order = sorted(range(len(leaves)), key=lambda i: (-size[i], i))
+    leaves = [leaves[i] for i in order]
+    box = np.asarray(front_box.bounding_box(), dtype=np.float64)
+    margin = SHRINK_MARGIN * float(np.linalg.norm(box[3:] - box[:3]))
+    front_volume = float(np.prod(box[3:] - box[:3]))
+    done, batch = 0, SHRINK_FIRST
+    if start is None:
+        done = min(batch, len(leaves))
+        vis = front_box - union_nodes(leaves[:done], centre)
+        batch *= 2
+    else:
+        vis = front_box - start
+    while done < len(leaves):
+        if check is not None:
+            check()
+        part = leaves[done:done + batch]
+        done += len(part)
+        batch *= 2
+        comps = vis.decompose()
+        if not comps:
+            break
+        bounds = np.array([c.bounding_box() for c in comps], dtype=np.float64)
+        if len(bounds) > SHRINK_BOXES:
+            bounds = np.concatenate([bounds[:, :3].min(axis=0), bounds[:, 3:].max(axis=0)])[None]
+        boxes = [(b[:3] - margin, b[3:] + margin) for b in bounds]
+        # boxes that fill most of the front box would cut the regions for nothing
+        whole = sum(float(np.prod(hi - lo)) for lo, hi in boxes) > SHRINK_CLIP_SHARE * front_volume
+        pieces: list[Node] = []
+        clipped: list[manifold3d.Manifold] = []
+        for n in part:
+            meets = [(lo, hi) for lo, hi in boxes if np.all(n.lo < hi) and np.all(n.hi > lo)]
+            if meets and whole:
+                pieces.append(n)
+                continue
+            for lo, hi in meets:
+                s = serialise(n)
+                if s is not None and not (m := clip_solid(s, lo, hi)).is_empty():
+                    clipped.append(m)
+        if pieces or clipped:
+            cut = union_nodes(pieces, centre) if pieces else manifold3d.Manifold()
+            vis = vis - union([cut, *clipped])
+            vis.volume()  # evaluated now: the next batch's boxes are read from it
+    return front_box - vis

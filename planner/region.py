@@ -43,12 +43,12 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from planner import pool, subdivide
+from planner import csg, pool, subdivide
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
 from planner.convex import box_halfspaces, hull_halfspaces
-from planner.csg import Node, convex_node, union_nodes
+from planner.csg import Node, convex_node, union_leaves, union_nodes, union_shrinking
 from planner.errors import PlanError
 from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, job_vertices, jobs_cost, select_faces
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
@@ -86,6 +86,9 @@ CULL_MIN = 100
 CULL_GAIN = 0.2
 #: most components of the visible part whose boxes are tested one by one (:func:`_reaching`)
 CULL_COMPONENTS = 16
+#: a plan whose cells are not labelled joins its regions in batches clipped to what the
+#: batches before leave visible (``planner.csg.union_shrinking``)
+SHRINK = True
 #: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
 #: HoledTarget), rather than a region per occluder and convex target piece
 HOLED = True
@@ -383,8 +386,9 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
                 whole=whole)
             timings["convex_regions"] += time.perf_counter() - t1
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
-            occluded = _occluded_solid(more_by_piece, [occluded], front_box, target, tol, joins,
-                                       lambda f, st: report(0.65 + 0.2 * f, st), on_pool=True)
+            occluded = _occluded_solid(more_by_piece, [], front_box, target, tol, joins,
+                                       lambda f, st: report(0.65 + 0.2 * f, st), on_pool=True,
+                                       start=occluded, check=lambda: meter.check("the union"))
     occluded.volume()  # force evaluation for the timing
     timings["union"] = time.perf_counter() - t0
     meter.check("the union")
@@ -643,12 +647,16 @@ class _Joins:
 
 def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Manifold],
                     front_box: manifold3d.Manifold, target: Target, tol: float, joins: _Joins,
-                    report: ProgressFn, on_pool: bool = True) -> manifold3d.Manifold:
+                    report: ProgressFn, on_pool: bool = True, start: manifold3d.Manifold | None = None,
+                    check: Callable[[], None] | None = None) -> manifold3d.Manifold:
     """The occluded region as one solid: the union of every target piece's regions and of
     the ``extra`` solids, clipped to ``front_box``. Regions inside another convex region go
     first (``planner.subdivide.without_contained``); the rest are joined neighbours first
     (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and ``on_pool``, on
-    the worker processes) or cell by cell (``joins``).
+    the worker processes) or cell by cell (``joins``). A plan whose cells are not labelled
+    (``on_pool``) joins them in batches clipped to what is left visible
+    (:func:`planner.csg.union_shrinking`, with :data:`SHRINK`), on top of ``start`` (the
+    occluded region of the rounds before).
 
     Not on the pool for a plan whose cells are labelled: the groups come back as meshes,
     which manifold3d cleans of degenerate triangles as it reads them
@@ -661,13 +669,18 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
         per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
     elif joins.union == "subdivided":
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
+    elif SHRINK and on_pool and (start is not None or len(union_leaves(n for g in groups for n in g)) > csg.SHRINK_FIRST):
+        # (a union of one batch is made as before, per target piece)
+        nodes = [n for g in groups for n in g]
+        per_piece = [union_shrinking(nodes, start, front_box, target.centroid, check)] if nodes else []
+        start = None
     else:
         runner = None
         if (on_pool and PARALLEL_MIN_UNION is not None and joins.cores > 1
                 and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
             runner = pool.worker_pool(joins.cores)
         per_piece = [union_nodes(nodes, target.centroid, runner) for nodes in groups if nodes]
-    occluded = union(per_piece + extra) ^ front_box
+    occluded = union(per_piece + extra + ([] if start is None else [start])) ^ front_box
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
     # lazy operand that nothing else holds into its parent's batch, which changes the
     # result in the last bits (and the meshes' triangles) against evaluating it on its own
