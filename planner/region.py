@@ -672,7 +672,7 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     elif SHRINK and on_pool and (start is not None or len(union_leaves(n for g in groups for n in g)) > csg.SHRINK_FIRST):
         # (a union of one batch is made as before, per target piece)
         nodes = [n for g in groups for n in g]
-        per_piece = [union_shrinking(nodes, start, front_box, target.centroid, check)] if nodes else []
+        per_piece = [union_shrinking(nodes, start, front_box, target.centroid, check)]
         start = None
     else:
         runner = None

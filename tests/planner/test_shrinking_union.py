@@ -208,3 +208,14 @@ def test_real_arrangements_shrinking_against_plain_union_and_oracle(data, mesh_d
                               min_checked=300)
     assert plan.stats["cells_uncertain"] == 0, label
     assert_same_plan(plan, ref, label, rng)
+
+
+def test_a_later_round_without_regions_keeps_the_occluded_region_so_far():
+    """A culling round whose faces give no region (all empty in the front box) returns the
+    occluded region of the rounds before, not less."""
+    front = _front_box()
+    start = box_manifold(box_halfspaces([-1.0, -1.0, 0.0], [0.0, 1.0, 1.0]), TOL)
+    target = planner.Target.from_polygon([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0]])
+    got = region._occluded_solid({}, [], front, target, TOL, region._Joins(), lambda f, s: None,
+                                 on_pool=True, start=start)
+    assert got.volume() == pytest.approx(start.volume(), rel=1e-12)
