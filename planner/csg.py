@@ -287,8 +287,8 @@ def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_
             if meets and whole:
                 pieces.append(n)
                 continue
+            s = serialise(n) if meets else None
             for lo, hi in meets:
-                s = serialise(n)
                 if s is not None and not (m := clip_solid(s, lo, hi)).is_empty():
                     clipped.append(m)
         if pieces or clipped:

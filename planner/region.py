@@ -665,21 +665,20 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     2825) it left one cell unsure, so the plan fell back to its front- and back-facing faces
     (22,000 regions, 500 s)."""
     groups = subdivide.without_contained(list(by_piece.values()), tol)
-    if joins.executor is not None and sum(len(g) for g in groups) >= max(1, joins.fan_out):
+    nodes = [n for g in groups for n in g]
+    if joins.executor is not None and len(nodes) >= max(1, joins.fan_out):
         per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
     elif joins.union == "subdivided":
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
-    elif SHRINK and on_pool and (start is not None or len(union_leaves(n for g in groups for n in g)) > csg.SHRINK_FIRST):
-        # (a union of one batch is made as before, per target piece)
-        nodes = [n for g in groups for n in g]
-        per_piece = [union_shrinking(nodes, start, front_box, target.centroid, check)]
-        start = None
+    elif SHRINK and on_pool and (start is not None or len(union_leaves(nodes)) > csg.SHRINK_FIRST):
+        # (a union of one batch is made as before, per target piece); the result holds ``start``
+        per_piece, start = [union_shrinking(nodes, start, front_box, target.centroid, check)], None
     else:
         runner = None
         if (on_pool and PARALLEL_MIN_UNION is not None and joins.cores > 1
-                and sum(len(g) for g in groups) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
+                and len(nodes) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
             runner = pool.worker_pool(joins.cores)
-        per_piece = [union_nodes(nodes, target.centroid, runner) for nodes in groups if nodes]
+        per_piece = [union_nodes(g, target.centroid, runner) for g in groups if g]
     occluded = union(per_piece + extra + ([] if start is None else [start])) ^ front_box
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
     # lazy operand that nothing else holds into its parent's batch, which changes the
