@@ -8,9 +8,37 @@ from collections.abc import Sequence
 import manifold3d
 import numpy as np
 import trimesh
+from shapely.geometry import Polygon
 
 import planner
-from tests import oracle
+from planner.polygon import plane_frame
+from tests import MESH_DIR, oracle
+
+_PARTS: dict[str, planner.Part] = {}
+
+
+def real_part(name: str) -> planner.Part:
+    """The part of ``tests/data/meshes/<name>``, loaded once per test run."""
+    if name not in _PARTS:
+        _PARTS[name] = planner.load_part(MESH_DIR / name)
+    return _PARTS[name]
+
+
+def triangle_in_face(face: planner.Face, ext: float, angle: float) -> np.ndarray:
+    """A small triangle (3, 3) inside the planar ``face``: about the face's representative
+    point, turned by ``angle`` (radians), at most 0.05 × ``ext`` (the part's extent, part
+    units) across, shrunk until the face holds it."""
+    fr = plane_frame(face.normal, face.centroid)
+    poly = Polygon(fr.to_2d(face.loops[0]), [fr.to_2d(h) for h in face.loops[1:]])
+    c = np.array(poly.representative_point().coords[0])
+    r = min(0.05 * ext, 0.5 * float(np.sqrt(poly.area)))
+
+    def tri(r: float) -> np.ndarray:
+        return c + r * np.array([[np.cos(angle + a), np.sin(angle + a)] for a in (0, 2.1, 4.2)])
+
+    while not poly.contains(Polygon(tri(r))):  # shrink toward the point inside the face
+        r *= 0.6
+    return fr.to_3d(tri(r))
 
 
 def oracle_sees(parts: planner.Part | Sequence[planner.Part], target: planner.Target,

@@ -19,13 +19,11 @@ import pytest
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from shapely.geometry import Polygon
 
 import planner
-from planner.polygon import plane_frame
 from planner.silhouette import blocking_triangles, occluded_points
-from tests import MESH_DIR, oracle
-from tests.planner.helpers import manifold_mesh, oracle_sees
+from tests import oracle
+from tests.planner.helpers import manifold_mesh, oracle_sees, real_part, triangle_in_face
 
 
 @pytest.fixture(scope="module")
@@ -138,40 +136,24 @@ def _assert_labelled_and_exact(plan, part, target, ws, seed, label):
 
 SWEEP_MESHES = ["angle_block.STL", "idler_riser.STL", "round.stl", "plate_holes.STL", "busted.STL",
                 "fandisk.obj", "octagonal_pocket.stl", "featuretype.STL"]
-_PARTS: dict[str, planner.Part] = {}
-
-
-def _part(name: str) -> planner.Part:
-    if name not in _PARTS:
-        _PARTS[name] = planner.load_part(MESH_DIR / name)
-    return _PARTS[name]
-
-
 @st.composite
 def arrangements(draw):
     """A mesh, a small triangle target inside one of its planar faces (the face drawn among
     those that some of the part stands in front of) and a workspace box around the part,
     each side drawn between 0.2 and 1.5 extents away."""
     name = draw(st.sampled_from(SWEEP_MESHES))
-    part = _part(name)
+    part = real_part(name)
     v = np.asarray(part.mesh.vertices)
     ext = float(np.ptp(part.bounds, axis=0).max())
     faces = [f for f in sorted(part.faces, key=lambda f: -f.area)[:40]
              if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
     face = draw(st.sampled_from(faces))
-    fr = plane_frame(face.normal, face.centroid)
-    poly = Polygon(fr.to_2d(face.loops[0]), [fr.to_2d(h) for h in face.loops[1:]])
-    c = np.array(poly.representative_point().coords[0])
-    r = min(0.05 * ext, 0.5 * float(np.sqrt(poly.area)))
     angle = draw(st.floats(0, 2 * np.pi))
-    tri2 = c + r * np.array([[np.cos(angle + a), np.sin(angle + a)] for a in (0, 2.1, 4.2)])
-    while not poly.contains(Polygon(tri2)):  # shrink toward the point inside the face
-        r *= 0.6
-        tri2 = c + r * np.array([[np.cos(angle + a), np.sin(angle + a)] for a in (0, 2.1, 4.2)])
+    target = planner.Target.from_polygon(triangle_in_face(face, ext, angle))
     margins = np.array(draw(st.lists(st.floats(0.2, 1.5), min_size=6, max_size=6))) * ext
     b = part.bounds
     ws = planner.Workspace(b[0] - margins[:3], b[1] + margins[3:])
-    return name, part, face.id, planner.Target.from_polygon(fr.to_3d(tri2)), ws
+    return name, part, face.id, target, ws
 
 
 @pytest.mark.slow

@@ -16,17 +16,20 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from shapely.geometry import Polygon
 
 import planner
 from planner import csg, region
 from planner.booleans import box_manifold, union
 from planner.convex import box_halfspaces, hull_halfspaces
-from planner.polygon import plane_frame
 from tests import oracle
 from tests import random_scenes as rs
-from tests.planner.test_planner_vs_oracle import (assert_same_plan, check_meshes_and_volumes,
-                                                  check_plan_against_oracle, plan_random_scene)
+from tests.planner.helpers import real_part, triangle_in_face
+from tests.planner.test_planner_vs_oracle import (
+    assert_same_plan,
+    check_meshes_and_volumes,
+    check_plan_against_oracle,
+    plan_random_scene,
+)
 
 SETTINGS = dict(deadline=None, database=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
@@ -155,18 +158,15 @@ def test_random_scenes_shrinking_against_plain_union_and_oracle(scene):
 
 REAL_MESHES = ["angle_block.STL", "idler_riser.STL", "octagonal_pocket.stl", "1002_tray_bottom.STL",
                "featuretype.STL"]
-_PARTS: dict[str, planner.Part] = {}
 
 
 @st.composite
-def real_arrangements(draw, mesh_dir):
+def real_arrangements(draw):
     """A real part, a target on one of its largest faces with part of the mesh in front of
     it (the whole face, or a small triangle inside it), and a workspace box around the part,
     each side 0.2-1.5 extents away."""
     name = draw(st.sampled_from(REAL_MESHES))
-    if name not in _PARTS:
-        _PARTS[name] = planner.load_part(mesh_dir / name)
-    part = _PARTS[name]
+    part = real_part(name)
     v = np.asarray(part.mesh.vertices)
     ext = float(np.ptp(part.bounds, axis=0).max())
     faces = [f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))[:30]
@@ -176,16 +176,7 @@ def real_arrangements(draw, mesh_dir):
     if draw(st.booleans()):
         target = planner.Target.from_face(part, face.id)
     else:
-        fr = plane_frame(face.normal, face.centroid)
-        poly = Polygon(fr.to_2d(face.loops[0]), [fr.to_2d(h) for h in face.loops[1:]])
-        c = np.array(poly.representative_point().coords[0])
-        r = min(0.05 * ext, 0.5 * float(np.sqrt(poly.area)))
-        a = draw(st.floats(0, 2 * np.pi))
-        tri = c + r * np.array([[np.cos(a + k), np.sin(a + k)] for k in (0, 2.1, 4.2)])
-        while not poly.contains(Polygon(tri)):
-            r *= 0.6
-            tri = c + r * np.array([[np.cos(a + k), np.sin(a + k)] for k in (0, 2.1, 4.2)])
-        target = planner.Target.from_polygon(fr.to_3d(tri))
+        target = planner.Target.from_polygon(triangle_in_face(face, ext, draw(st.floats(0, 2 * np.pi))))
     margins = np.array(draw(st.lists(st.floats(0.2, 1.5), min_size=6, max_size=6))) * ext
     ws = planner.Workspace(part.bounds[0] - margins[:3], part.bounds[1] + margins[3:])
     return name, part, face.id, target, ws
@@ -194,8 +185,8 @@ def real_arrangements(draw, mesh_dir):
 @pytest.mark.slow
 @settings(max_examples=int(os.environ.get("VISPLAN_SHRINK_EXAMPLES", "6")), **SETTINGS)
 @given(data=st.data())
-def test_real_arrangements_shrinking_against_plain_union_and_oracle(data, mesh_dir):
-    name, part, face_id, target, ws = data.draw(real_arrangements(mesh_dir))
+def test_real_arrangements_shrinking_against_plain_union_and_oracle(data):
+    name, part, face_id, target, ws = data.draw(real_arrangements())
 
     def make():
         return planner.plan_visibility(part, target, ws, max_regions=10**6)
