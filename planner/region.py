@@ -367,7 +367,8 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
     else:
         occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
-                                   lambda f, st: report(0.65 + 0.2 * f, st), on_pool=not sel.labelled)
+                                   lambda f, st: report(0.65 + 0.2 * f, st), on_pool=not sel.labelled,
+                                   check=lambda: meter.check("the union"))
         # the other jobs in rounds, each less the jobs whose regions cannot reach what the
         # regions so far leave visible (they lie in the occluded region already); a round
         # twice the last one, and the rest at once when a round culled little

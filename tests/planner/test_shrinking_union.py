@@ -39,6 +39,7 @@ SETTINGS = dict(deadline=None, database=None, derandomize=True,
 def _both(make):
     """(shrinking plan, plain plan): ``make()`` with clipping forced, then with SHRINK off."""
     with pytest.MonkeyPatch.context() as m:
+        m.setattr(region, "SHRINK", True)
         m.setattr(csg, "SHRINK_FIRST", 1)
         m.setattr(csg, "SHRINK_CLIP_SHARE", 2.0)
         plan = make()
@@ -201,9 +202,10 @@ def test_real_arrangements_shrinking_against_plain_union_and_oracle(data):
     assert_same_plan(plan, ref, label, rng)
 
 
-def test_a_later_round_without_regions_keeps_the_occluded_region_so_far():
+def test_a_later_round_without_regions_keeps_the_occluded_region_so_far(monkeypatch):
     """A culling round whose faces give no region (all empty in the front box) returns the
     occluded region of the rounds before, not less."""
+    monkeypatch.setattr(region, "SHRINK", True)
     front = _front_box()
     start = box_manifold(box_halfspaces([-1.0, -1.0, 0.0], [0.0, 1.0, 1.0]), TOL)
     target = planner.Target.from_polygon([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0]])
