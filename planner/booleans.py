@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import warnings
 from concurrent.futures import Executor
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import manifold3d
 import numpy as np
@@ -47,8 +47,8 @@ def union(parts: list[manifold3d.Manifold]) -> manifold3d.Manifold:
 UNION_GROUP = 7
 
 
-def union_local(solids: Sequence[Any], anchors: np.ndarray,
-                runner: Executor | None = None) -> manifold3d.Manifold:
+def union_local(solids: Sequence[Any], anchors: np.ndarray, runner: Executor | None = None,
+                check: Callable[[], None] | None = None) -> manifold3d.Manifold:
     """The union of the solids, neighbours first: they are clustered (k-means, a fixed
     seed) by their ``anchors`` (n, 3), one point of each (:func:`planner.csg.union_nodes`
     takes the point where a region leaves its occluder), in groups of about
@@ -62,18 +62,33 @@ def union_local(solids: Sequence[Any], anchors: np.ndarray,
     groups of each level are unioned on its processes, level by level (:func:`_union_groups`,
     :func:`_union_meshes`), and only the last batch here: the same groups and the same
     booleans, so the same solid, unless manifold3d tidies a mesh it is handed on (see
-    :func:`from_arrays`); then the union is made again here."""
+    :func:`from_arrays`); then the union is made again here.
+
+    ``check()`` (a plan's budget: it raises to stop) is called before each solid is made
+    and each group's union here, and as each task's result comes in from ``runner``; it
+    changes nothing else."""
     if len(solids) <= 2 * UNION_GROUP:
         return union([_solid(s) for s in solids])
     levels = union_levels(anchors)
     if runner is not None and len(levels) >= 2:
         try:
-            return _union_on(runner, solids, levels)
+            return _union_on(runner, solids, levels, check)
         except TidiedMesh:
             pass
-    items: list[manifold3d.Manifold] = [_solid(s) for s in solids]
+    items: list[manifold3d.Manifold] = []
+    for s in solids:
+        if check is not None:
+            check()
+        items.append(_solid(s, check))
     for level in levels:
-        items = [_eager(union([items[i] for i in idx])) for idx in level]
+        joined = []
+        for idx in level:
+            if check is not None:
+                check()
+            joined.append(_eager(union([items[i] for i in idx])))
+        items = joined
+    if check is not None:
+        check()
     return union(items)
 
 
@@ -116,8 +131,8 @@ EAGER_CLUSTERS = True
 TOP_GROUPS: int | None = UNION_GROUP
 
 
-def _solid(s: Any) -> manifold3d.Manifold:
-    return s if isinstance(s, manifold3d.Manifold) else s.manifold()
+def _solid(s: Any, check: Callable[[], None] | None = None) -> manifold3d.Manifold:
+    return s if isinstance(s, manifold3d.Manifold) else s.manifold(check)
 
 
 def _eager(m: manifold3d.Manifold) -> manifold3d.Manifold:
@@ -173,18 +188,34 @@ def _union_meshes(meshes: list[MeshArrays]) -> MeshArrays:
     return to_arrays(_eager(union([from_arrays(a) for a in meshes])))
 
 
-def _union_on(runner: Executor, solids: Sequence[Any], levels: list[list[np.ndarray]]
-              ) -> manifold3d.Manifold:
+def _union_on(runner: Executor, solids: Sequence[Any], levels: list[list[np.ndarray]],
+              check: Callable[[], None] | None = None) -> manifold3d.Manifold:
     """:func:`union_local`'s groups on ``runner``: the first two levels in one task per
-    second-level group, each further level one task per group; the last batch here."""
+    second-level group, each further level one task per group; the last batch here.
+    ``check()`` is called as each task's result comes in (the tasks not started are
+    cancelled when it raises)."""
     first, second = levels[0], levels[1]
     futures = [runner.submit(_union_groups, [[solids[i] for i in first[g]] for g in idx])
                for idx in second]
-    items = [f.result() for f in futures]
+    items = _results(futures, check)
     for level in levels[2:]:
         futures = [runner.submit(_union_meshes, [items[i] for i in idx]) for idx in level]
-        items = [f.result() for f in futures]
+        items = _results(futures, check)
     return union([from_arrays(a) for a in items])
+
+
+def _results(futures: list[Any], check: Callable[[], None] | None) -> list[MeshArrays]:
+    out = []
+    try:
+        for f in futures:
+            out.append(f.result())
+            if check is not None:
+                check()
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return out
 
 
 def concatenate(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:

@@ -41,20 +41,21 @@ class Node:
         """Number of convex leaves."""
         return 1 if self.op == "convex" else sum(p.count() for p in self.parts)
 
-    def manifold(self) -> manifold3d.Manifold:
-        """The region as a manifold3d solid."""
+    def manifold(self, check: Callable[[], None] | None = None) -> manifold3d.Manifold:
+        """The region as a manifold3d solid; ``check()`` (a plan's budget) is called between
+        the unions of a large difference's subtracted parts."""
         if self.op == "convex":
             assert self.verts is not None  # a convex node always has its vertices
             return manifold_hull(self.verts)
         if self.op == "union":
-            return union([p.manifold() for p in self.parts])
+            return union([p.manifold(check) for p in self.parts])
         if self.op == "inter":
-            return manifold3d.Manifold.batch_boolean([p.manifold() for p in self.parts],
+            return manifold3d.Manifold.batch_boolean([p.manifold(check) for p in self.parts],
                                                      manifold3d.OpType.Intersect)
         rest = self.parts[1:]
         if len(rest) > 2 * UNION_GROUP:
-            return self.parts[0].manifold() - union_nodes(rest, 0.5 * (self.lo + self.hi))
-        return self.parts[0].manifold() - union([p.manifold() for p in rest])
+            return self.parts[0].manifold(check) - union_nodes(rest, 0.5 * (self.lo + self.hi), check=check)
+        return self.parts[0].manifold(check) - union([p.manifold(check) for p in rest])
 
     def holds(self, pts: np.ndarray, tol: float, inclusive: bool = True) -> np.ndarray:
         """(n,) bool: points (n, 3) in the region; on its boundary (within ``tol``) they count
@@ -152,15 +153,15 @@ def diff_node(a: Node | None, subtract: Iterable[Node | None]) -> Node | None:
     return Node("diff", parts=[a, *bs], lo=a.lo, hi=a.hi)
 
 
-def union_nodes(nodes: list[Node], centre: np.ndarray, runner: Executor | None = None
-                ) -> manifold3d.Manifold:
+def union_nodes(nodes: list[Node], centre: np.ndarray, runner: Executor | None = None,
+                check: Callable[[], None] | None = None) -> manifold3d.Manifold:
     """The union of the nodes' solids, neighbours first (:func:`planner.booleans.union_local`,
-    its groups on the processes of ``runner`` when given), each anchored at its point nearest
-    ``centre`` (3,): where a region leaves its occluder."""
+    its groups on the processes of ``runner`` when given, ``check()`` between them), each
+    anchored at its point nearest ``centre`` (3,): where a region leaves its occluder."""
     if len(nodes) <= 2 * UNION_GROUP:
         return union([n.manifold() for n in nodes])
     anchors = np.array([anchor(n, centre) for n in nodes])
-    return union_local(nodes, anchors, runner)
+    return union_local(nodes, anchors, runner, check)
 
 
 def anchor(node: Node, centre: np.ndarray) -> np.ndarray:
@@ -261,7 +262,7 @@ def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_
     done, batch = 0, SHRINK_FIRST
     if start is None:
         done = min(batch, len(leaves))
-        vis = front_box - union_nodes(leaves[:done], centre)
+        vis = front_box - union_nodes(leaves[:done], centre, check=check)
         batch *= 2
     else:
         vis = front_box - start
@@ -292,7 +293,7 @@ def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_
                 if s is not None and not (m := clip_solid(s, lo, hi)).is_empty():
                     clipped.append(m)
         if pieces or clipped:
-            cut = union_nodes(pieces, centre) if pieces else manifold3d.Manifold()
+            cut = union_nodes(pieces, centre, check=check) if pieces else manifold3d.Manifold()
             vis = vis - union([cut, *clipped])
             vis.volume()  # evaluated now: the next batch's boxes are read from it
     return front_box - vis

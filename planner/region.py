@@ -374,6 +374,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         # twice the last one, and the rest at once when a round culled little
         size = len(first)
         while rest:
+            meter.check("the union")
             kept = _reaching(ctx, rest, front_box - occluded)
             sel.culled_unreaching += len(rest) - len(kept)
             little = len(kept) > (1 - CULL_GAIN) * len(rest)
@@ -679,7 +680,7 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
         if (on_pool and PARALLEL_MIN_UNION is not None and joins.cores > 1
                 and len(nodes) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
             runner = pool.worker_pool(joins.cores)
-        per_piece = [union_nodes(g, target.centroid, runner) for g in groups if g]
+        per_piece = [union_nodes(g, target.centroid, runner, check) for g in groups if g]
     occluded = union(per_piece + extra + ([] if start is None else [start])) ^ front_box
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
     # lazy operand that nothing else holds into its parent's batch, which changes the

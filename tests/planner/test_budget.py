@@ -4,6 +4,9 @@ regions than the old cap of 4,000 is no longer refused."""
 
 from __future__ import annotations
 
+from typing import Callable
+
+import numpy as np
 import pytest
 
 import planner
@@ -69,3 +72,63 @@ def test_cli_time_budget_exits_2_with_too_complex(tmp_path, capsys: pytest.Captu
     assert rc == 2
     err = capsys.readouterr().err
     assert "too_complex" in err and "time budget" in err
+
+
+class _Stop(Exception):
+    pass
+
+
+def _union_nodes_for_checks() -> tuple[list, np.ndarray]:
+    """60 random boxes in the unit cube, and one box less 20 others (a difference large
+    enough to be joined neighbours first itself): the union's solids, groups and levels."""
+    from planner import csg
+    from planner.convex import box_halfspaces
+
+    rng = np.random.default_rng(3)
+    front = box_halfspaces(np.zeros(3), np.ones(3))
+
+    def box(lo: np.ndarray, size: np.ndarray) -> csg.Node:
+        n = csg.convex_node(box_halfspaces(lo, lo + size), front, 1e-9)
+        assert n is not None
+        return n
+
+    nodes = [box(rng.uniform(0, 0.8, 3), rng.uniform(0.05, 0.2, 3)) for _ in range(60)]
+    big = box(np.full(3, 0.1), np.full(3, 0.8))
+    holes = [box(rng.uniform(0.1, 0.8, 3), np.full(3, 0.05)) for _ in range(20)]
+    nodes.append(csg.Node("diff", parts=[big, *holes], lo=big.lo, hi=big.hi))
+    return nodes, np.full(3, 0.5)
+
+
+def test_the_union_checks_the_budget_between_its_groups_and_inside_a_large_difference() -> None:
+    """``union_nodes`` calls ``check()`` before each solid, each group's union and the large
+    difference's own groups (so a plan stops within one group of its budget, not after the
+    whole union: the service's grace is 2 s), and the checks change nothing: the same
+    volume to the last bit; a check that raises stops the union."""
+    from planner import booleans, csg
+
+    nodes, centre = _union_nodes_for_checks()
+    calls = []
+    checked = csg.union_nodes(nodes, centre, check=lambda: calls.append(1)).volume()
+    assert checked == csg.union_nodes(nodes, centre).volume() > 0
+    groups = sum(len(level) for level in booleans.union_levels(
+        np.array([csg.anchor(n, centre) for n in nodes])))
+    inner = sum(len(level) for level in booleans.union_levels(
+        np.array([csg.anchor(n, 0.5 * (nodes[-1].lo + nodes[-1].hi)) for n in nodes[-1].parts[1:]])))
+    # every solid, every group, the last batch; and inside the difference its 20 solids,
+    # its groups and its last batch
+    assert len(calls) == len(nodes) + groups + 1 + 20 + inner + 1
+    for k in (1, len(nodes), len(calls) - 1):
+        with pytest.raises(_Stop):
+            csg.union_nodes(nodes, centre, check=_stop_at(k))
+
+
+def _stop_at(k: int) -> Callable[[], None]:
+    """A check that raises on its ``k``-th call."""
+    n = [0]
+
+    def check() -> None:
+        n[0] += 1
+        if n[0] == k:
+            raise _Stop
+
+    return check

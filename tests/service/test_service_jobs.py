@@ -241,10 +241,10 @@ def test_plan_past_its_time_budget_fails_too_complex_with_the_stage(tmp_path: Pa
     ext = float(np.ptp(b, axis=0).max())
     ws = {"min": [b[0][0] - 0.3 * ext, b[0][1] - 0.3 * ext, float(target.polygon[:, 2].min()) + 0.5],
           "max": [b[1][0] + 0.3 * ext, b[1][1] + 0.3 * ext, b[1][2] + 0.5 * ext]}
-    # a 4 s limit: the budget runs out in the faces or the convex regions (both checked
-    # between their pieces), long before the union; the kill would come at 6 s. The worker
-    # reads the part within the limit (1.3 s here, quiet): with a 1 s limit (kill at 3 s) a
-    # loaded CI machine killed the job before the planner's first check
+    # a 4 s limit: the budget (3.8 s less the 1.3 s the worker takes to read the part here)
+    # runs out in the culling rounds' unions, which check it before each region's solid and
+    # each group's union (at most 0.8 s apart here); the kill would come at 6 s. With a 1 s
+    # limit (kill at 3 s) a loaded CI machine killed the job before the planner's first check
     with ServerProcess(tmp_path / "data", workers=1, env={"VISPLAN_JOB_TIMEOUT": "4"}) as srv, \
             httpx.Client(base_url=srv.url, timeout=30) as http:
         plate = upload(http, bytes(mesh.export(file_type="stl")), name="plate.stl")
