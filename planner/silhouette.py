@@ -270,9 +270,10 @@ def cell_key(cell: trimesh.Trimesh) -> tuple[float, ...]:
 def interior_points(mesh: trimesh.Trimesh, count: int = 3, probes: int = 0, depth: float = 0.0,
                     seed: int = 0) -> np.ndarray:
     """Points (c, 3) inside the closed ``mesh``, found along the inward normals of its
-    triangles (float64 ray tests): from each of its ``count`` largest triangles, halfway to the
-    next surface the ray meets; from ``probes`` randomly chosen ones, ``depth`` in (or halfway,
-    when the next surface is nearer). Empty when the mesh has no faces."""
+    triangles (float64 ray tests, :func:`nearest_hits`): from each of its ``count`` largest
+    triangles, halfway to the next surface the ray meets; from ``probes`` randomly chosen
+    ones, ``depth`` in (or halfway, when the next surface is nearer). Empty when the mesh has
+    no faces."""
     if len(mesh.faces) == 0:
         return np.zeros((0, 3))
     rng = np.random.default_rng(seed)
@@ -281,18 +282,73 @@ def interior_points(mesh: trimesh.Trimesh, count: int = 3, probes: int = 0, dept
     order = np.concatenate([big, rand])
     origins = mesh.triangles_center[order]
     dirs = -mesh.face_normals[order]
-    hit = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
-    with np.errstate(divide="ignore", invalid="ignore"):  # sliver triangles of boolean results
-        locs, rays, tris = hit.intersects_location(origins + dirs * 1e-9 * mesh.scale, dirs,
-                                                   multiple_hits=True)
+    dist = nearest_hits(origins, dirs, np.asarray(mesh.triangles, dtype=np.float64), order,
+                        1e-9 * mesh.scale)
     out = []
     for r in range(len(order)):
-        sel = (rays == r) & (tris != order[r])
-        if not sel.any():
-            continue
-        d = np.linalg.norm(locs[sel] - origins[r], axis=1)
-        d = d[d > 0]
-        if len(d):
-            step = 0.5 * d.min() if r < len(big) else min(depth, 0.5 * d.min())
+        if np.isfinite(dist[r]):
+            step = 0.5 * dist[r] if r < len(big) else min(depth, 0.5 * dist[r])
             out.append(origins[r] + dirs[r] * step)
     return np.array(out).reshape(-1, 3)
+
+
+#: barycentric slack of :func:`nearest_hits`: a ray through a shared edge or vertex meets
+#: the triangles on both sides
+HIT_SLACK = 1e-9
+
+
+def nearest_hits(origins: np.ndarray, dirs: np.ndarray, triangles: np.ndarray, skip: np.ndarray,
+                 beyond: float) -> np.ndarray:
+    """(r,) distance (part units) along each ray, from ``origins`` (r, 3) along the unit
+    ``dirs`` (r, 3), to the nearest of the ``triangles`` (m, 3, 3) it crosses farther than
+    ``beyond``, leaving out triangle ``skip[i]`` (the ray's own) for ray ``i``; ``inf`` where
+    it crosses none. A cell's probes are a few rays, for which a spatial index costs more to
+    build than it saves: every triangle is projected along each ray (one matrix product) and
+    those whose projected bounds hold the ray's are tested exactly (Moller-Trumbore,
+    float64)."""
+    r = len(origins)
+    out = np.full(r, np.inf)
+    if r == 0 or len(triangles) == 0:
+        return out
+    # two unit vectors across each ray: a triangle the ray crosses holds the ray's point in
+    # the bounds of its projection on them
+    a = np.cross(dirs, np.where(np.abs(dirs[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # a zero direction (the normal of a collapsed triangle) gives NaN: that ray holds
+        # no triangle's bounds and crosses nothing
+        a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(dirs, a)
+    across = np.concatenate([a, b]).T  # (3, 2r)
+    at = (origins[:, None, :] * np.stack([a, b], axis=1)).sum(axis=2).T.ravel()  # (2r,)
+    pad = 1e-9 * (1.0 + float(np.abs(triangles).max()))
+    pairs: list[tuple[np.ndarray, np.ndarray]] = []
+    step = max(1, 2_000_000 // (6 * r))
+    for s in range(0, len(triangles), step):
+        proj = (triangles[s:s + step].reshape(-1, 3) @ across).reshape(-1, 3, 2 * r)
+        held = (proj.min(axis=1) <= at + pad) & (proj.max(axis=1) >= at - pad)  # (k, 2r)
+        tri, ray = np.nonzero(held[:, :r] & held[:, r:])
+        pairs.append((tri + s, ray))
+    tri = np.concatenate([p[0] for p in pairs])
+    ray = np.concatenate([p[1] for p in pairs])
+    keep = tri != skip[ray]
+    tri, ray = tri[keep], ray[keep]
+    if len(tri) == 0:
+        return out
+    t3 = triangles[tri]
+    v0 = t3[:, 0]
+    e1 = t3[:, 1] - v0
+    e2 = t3[:, 2] - v0
+    o, d = origins[ray], dirs[ray]
+    with np.errstate(divide="ignore", invalid="ignore"):  # sliver triangles of boolean results
+        pv = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        inv = 1.0 / det
+        tv = o - v0
+        u = np.einsum("ij,ij->i", tv, pv) * inv
+        qv = np.cross(tv, e1)
+        v = np.einsum("ij,ij->i", d, qv) * inv
+        t = np.einsum("ij,ij->i", e2, qv) * inv
+        hit = ((det != 0) & (u >= -HIT_SLACK) & (v >= -HIT_SLACK) & (u + v <= 1 + HIT_SLACK)
+               & (t > beyond))
+    np.minimum.at(out, ray[hit], t[hit])
+    return out

@@ -281,3 +281,62 @@ def test_a_cell_joined_to_a_pocket_is_refined_not_replanned() -> None:
     pts = rng.uniform(ws.lo, ws.hi, size=(3000, 3))
     pts = pts[(pts[:, 2] > 1e-3) & (oracle.winding_number(verts, np.asarray(box.faces), pts) < 0.5)]
     _assert_agrees(plan, part, target, ws, pts, 1e-3)
+
+
+@settings(max_examples=12, derandomize=True, deadline=None, database=None)
+@given(name=st.sampled_from(["angle_block.STL", "fixed_top.ply", "octagonal_pocket.stl", "idler_riser.STL"]),
+       seed=st.integers(0, 2**16))
+def test_nearest_hits_matches_trimesh_ray_casting(name: str, seed: int) -> None:
+    """``nearest_hits`` (every triangle projected along the ray, then tested exactly) against
+    trimesh's ray casting through its spatial index (other code): from the centres of random
+    triangles of a real part inward, as the cells' probes go, and from random points in
+    random directions; the nearest crossing farther than a hair, the ray's own triangle left
+    out, agrees to 1e-9 of the part's size, and rays that cross nothing agree too."""
+    from planner.silhouette import nearest_hits
+
+    mesh = trimesh.load(MESH_DIR / name, force="mesh", process=False)
+    rng = np.random.default_rng(seed)
+    own = rng.choice(len(mesh.faces), size=8, replace=False)
+    origins = np.vstack([mesh.triangles_center[own],
+                         rng.uniform(*mesh.bounds, size=(8, 3))])
+    free = rng.normal(size=(8, 3))
+    dirs = np.vstack([-mesh.face_normals[own], free / np.linalg.norm(free, axis=1, keepdims=True)])
+    skip = np.concatenate([own, np.full(8, -1)])
+    beyond = 1e-9 * mesh.scale
+    got = nearest_hits(origins, dirs, np.asarray(mesh.triangles, dtype=np.float64), skip, beyond)
+    caster = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        locs, rays, tris = caster.intersects_location(origins, dirs, multiple_hits=True)
+    for r in range(len(origins)):
+        sel = (rays == r) & (tris != skip[r])
+        t = ((locs[sel] - origins[r]) @ dirs[r])
+        t = t[t > beyond]
+        want = t.min() if len(t) else np.inf
+        assert got[r] == pytest.approx(want, abs=1e-9 * mesh.scale), (r, got[r], want)
+
+
+def test_interior_points_lie_inside_their_cell() -> None:
+    """The cells' probe points (``interior_points``) of real parts are inside the part by the
+    oracle's winding number: three deep ones and twelve just inside boundary triangles."""
+    from planner.silhouette import interior_points
+
+    for name in ("angle_block.STL", "octagonal_pocket.stl", "idler_riser.STL"):
+        mesh = trimesh.load(MESH_DIR / name, force="mesh")
+        pts = interior_points(mesh, probes=12, depth=1e-3 * mesh.scale, seed=1)
+        assert len(pts) == 15, name
+        assert oracle.inside_mesh(mesh, pts).all(), name
+
+
+def test_nearest_hits_of_a_zero_direction_is_none() -> None:
+    """The inward normal of a collapsed triangle is zero: its ray meets nothing (no point is
+    made from it), without a warning; the other rays are unaffected."""
+    import warnings
+
+    from planner.silhouette import nearest_hits
+
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = nearest_hits(np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
+                           np.asarray(box.triangles, dtype=np.float64), np.array([-1, -1]), 1e-9)
+    assert got[0] == np.inf and got[1] == pytest.approx(1.0)
