@@ -422,12 +422,16 @@ def test_retention_sweeps_old_plans_and_parts(tmp_path: Path, fig9_stl: bytes,
         assert c.get(f"/v1/plans/{plan}").status_code == 200  # young enough
         assert artifact_dir(srv, plan).is_dir() and artifact_dir(srv, part).is_dir()
         deadline = time.monotonic() + 60
+        # a sweep deletes the records first, then the files, then logs: a GET can answer 404
+        # while the folder is still being removed (CI saw it), so all three are waited for
         while c.get(f"/v1/plans/{plan}").status_code != 404 or \
-                c.get(f"/v1/parts/{part}").status_code != 404:
-            assert time.monotonic() < deadline, "retention did not remove the plan and part"
+                c.get(f"/v1/parts/{part}").status_code != 404 or \
+                artifact_dir(srv, plan).exists() or artifact_dir(srv, part).exists() or \
+                "retention removed" not in srv.log():
+            assert time.monotonic() < deadline, (
+                "retention did not remove the plan and part, records and files: "
+                f"{artifact_dir(srv, plan).exists()=} {artifact_dir(srv, part).exists()=}")
             time.sleep(0.25)
-        assert not artifact_dir(srv, plan).exists() and not artifact_dir(srv, part).exists()
-        assert "retention removed" in srv.log()
 
 
 def test_large_polygon_is_validated_in_a_child(http: httpx.Client, fig9_stl: bytes) -> None:
