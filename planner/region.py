@@ -76,7 +76,10 @@ SEAL = 1e-6
 #: side's windows reach most occluders when the workspace reaches into the plate's level
 SPLIT = False
 #: large plans join the regions of their largest faces first and then only the other faces
-#: whose regions can reach what those leave visible (:func:`_first_jobs`, :func:`_reaching`)
+#: whose regions can reach what those leave visible (:func:`_first_jobs`, :func:`_reaching`).
+#: Not a plan whose cells are labelled: there the regions are walls between cells, and
+#: culled on counter face 169 they left a 70,000 mm³ occluded pocket open to the visible cell
+#: (22 of 20,000 sampled viewpoints of it occluded by the oracle, up to 2 mm inside)
 CULL = True
 #: the share of the jobs joined first, and their least number
 CULL_FIRST = 0.1
@@ -87,7 +90,9 @@ CULL_GAIN = 0.2
 #: most components of the visible part whose boxes are tested one by one (:func:`_reaching`)
 CULL_COMPONENTS = 16
 #: a plan whose cells are not labelled joins its regions in batches clipped to what the
-#: batches before leave visible (``planner.csg.union_shrinking``)
+#: batches before leave visible (``planner.csg.union_shrinking``). Not a labelled plan: what
+#: is left is every cell, occluded ones too, and counter face 2825's union took 74.8 s so
+#: against 6.3 s neighbours first (same volume to 6e-11)
 SHRINK = True
 #: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
 #: HoledTarget), rather than a region per occluder and convex target piece
