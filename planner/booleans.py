@@ -68,28 +68,30 @@ def union_local(solids: Sequence[Any], anchors: np.ndarray, runner: Executor | N
     and each group's union here, and as each task's result comes in from ``runner``; it
     changes nothing else."""
     if len(solids) <= 2 * UNION_GROUP:
-        return union([_solid(s) for s in solids])
+        return union([_solid(s, check) for s in solids])
     levels = union_levels(anchors)
     if runner is not None and len(levels) >= 2:
         try:
             return _union_on(runner, solids, levels, check)
         except TidiedMesh:
             pass
+    tick = check if check is not None else _no_check
     items: list[manifold3d.Manifold] = []
     for s in solids:
-        if check is not None:
-            check()
+        tick()
         items.append(_solid(s, check))
     for level in levels:
         joined = []
         for idx in level:
-            if check is not None:
-                check()
+            tick()
             joined.append(_eager(union([items[i] for i in idx])))
         items = joined
-    if check is not None:
-        check()
+    tick()
     return union(items)
+
+
+def _no_check() -> None:
+    """The check of a union that has no budget."""
 
 
 def union_levels(anchors: np.ndarray) -> list[list[np.ndarray]]:
@@ -205,12 +207,12 @@ def _union_on(runner: Executor, solids: Sequence[Any], levels: list[list[np.ndar
 
 
 def _results(futures: list[Any], check: Callable[[], None] | None) -> list[MeshArrays]:
+    tick = check if check is not None else _no_check
     out = []
     try:
         for f in futures:
             out.append(f.result())
-            if check is not None:
-                check()
+            tick()
     except BaseException:
         for f in futures:
             f.cancel()

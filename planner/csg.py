@@ -159,7 +159,7 @@ def union_nodes(nodes: list[Node], centre: np.ndarray, runner: Executor | None =
     its groups on the processes of ``runner`` when given, ``check()`` between them), each
     anchored at its point nearest ``centre`` (3,): where a region leaves its occluder."""
     if len(nodes) <= 2 * UNION_GROUP:
-        return union([n.manifold() for n in nodes])
+        return union([n.manifold(check) for n in nodes])
     anchors = np.array([anchor(n, centre) for n in nodes])
     return union_local(nodes, anchors, runner, check)
 

@@ -357,6 +357,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
 
     report(0.65, "union")
     t0 = time.perf_counter()
+    union_check = functools.partial(meter.check, "the union")
     front_box = box_manifold(ctx.front, tol)
     extra = [s for _, s in sel.solids]
     # the layer above the target plane that Plan.contains counts as not visible: in every
@@ -373,13 +374,13 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     else:
         occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
                                    lambda f, st: report(0.65 + 0.2 * f, st), on_pool=not sel.labelled,
-                                   check=lambda: meter.check("the union"))
+                                   check=union_check)
         # the other jobs in rounds, each less the jobs whose regions cannot reach what the
         # regions so far leave visible (they lie in the occluded region already); a round
         # twice the last one, and the rest at once when a round culled little
         size = len(first)
         while rest:
-            meter.check("the union")
+            union_check()
             kept = _reaching(ctx, rest, front_box - occluded)
             sel.culled_unreaching += len(rest) - len(kept)
             little = len(kept) > (1 - CULL_GAIN) * len(rest)
@@ -395,10 +396,10 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
             occluded = _occluded_solid(more_by_piece, [], front_box, target, tol, joins,
                                        lambda f, st: report(0.65 + 0.2 * f, st), on_pool=True,
-                                       start=occluded, check=lambda: meter.check("the union"))
+                                       start=occluded, check=union_check)
     occluded.volume()  # force evaluation for the timing
     timings["union"] = time.perf_counter() - t0
-    meter.check("the union")
+    union_check()
     return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
                  front_box=front_box, timings=timings, whole=whole and wplan is None)
 

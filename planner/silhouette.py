@@ -319,7 +319,7 @@ def nearest_hits(origins: np.ndarray, dirs: np.ndarray, triangles: np.ndarray, s
         a /= np.linalg.norm(a, axis=1, keepdims=True)
     b = np.cross(dirs, a)
     across = np.concatenate([a, b]).T  # (3, 2r)
-    at = (origins[:, None, :] * np.stack([a, b], axis=1)).sum(axis=2).T.ravel()  # (2r,)
+    at = np.concatenate([(origins * a).sum(axis=1), (origins * b).sum(axis=1)])  # (2r,)
     pad = 1e-9 * (1.0 + float(np.abs(triangles).max()))
     pairs: list[tuple[np.ndarray, np.ndarray]] = []
     step = max(1, 2_000_000 // (6 * r))
