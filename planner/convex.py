@@ -199,20 +199,31 @@ def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.vstack([np.column_stack([eye, hi]), np.column_stack([-eye, -np.asarray(lo)])])
 
 
+#: least depth (× the plane tolerance) of a hint that Qhull starts from in
+#: :func:`polytope_vertices`: nearer a plane, its dual point is far out and the intersection
+#: loses digits
+HINT_DEPTH = 1e3
+
+
 def polytope_vertices(rows: np.ndarray, tol: float, hint: np.ndarray | None = None) -> np.ndarray | None:
     """Vertices (k, 3) of the bounded polytope ``{x : n · x <= d}`` given by ``rows`` (q, 4),
     or None when it is empty or has no volume. Rows must include a bounding box.
 
-    ``hint`` is a point that is probably well inside; when it is (by more than 1e3 × ``tol``)
-    Qhull intersects the half-spaces around it directly, else an interior point is found
-    first (by enumerating plane triples for few rows, by a linear programme for many).
+    ``hint`` is a point (3,) that is probably well inside, or candidates (h, 3) of which the
+    deepest is taken; when it is inside by more than :data:`HINT_DEPTH` × ``tol`` Qhull
+    intersects the half-spaces around it directly, else an interior point is found first
+    (by enumerating plane triples for few rows, by a linear programme for many).
     """
-    if hint is not None and (rows[:, :3] @ hint - rows[:, 3]).max() < -1e3 * tol:
-        try:
-            hs = HalfspaceIntersection(np.column_stack([rows[:, :3], -rows[:, 3]]), hint)
-            return np.asarray(hs.intersections)
-        except QhullError:
-            pass
+    if hint is not None:
+        cand = np.atleast_2d(np.asarray(hint, dtype=np.float64))
+        depth = (cand @ rows[:, :3].T - rows[:, 3]).max(axis=1)
+        best = int(np.argmin(depth))
+        if depth[best] < -HINT_DEPTH * tol:
+            try:
+                hs = HalfspaceIntersection(np.column_stack([rows[:, :3], -rows[:, 3]]), cand[best])
+                return np.asarray(hs.intersections)
+            except QhullError:
+                pass
     q = len(rows)
     if q <= 40:
         trip = _triples(q)

@@ -116,6 +116,49 @@ def convex_node(rows: np.ndarray | None, front: np.ndarray, tol: float,
     return Node("convex", rows=rows, verts=verts, lo=verts.min(axis=0), hi=verts.max(axis=0))
 
 
+def hull_node(points: np.ndarray, front: np.ndarray, tol: float) -> Node | None:
+    """The convex hull of points (n, 3) as a convex node, clipped to ``front`` (the workspace
+    in front of the target); None when nothing with volume is left.
+
+    The clipped hull's vertices are found from the points, not by intersecting half-spaces
+    as :func:`convex_node` does (for a thin hull, a silhouette face's slab
+    ``planner.occlusion.PlanContext.slab``, that search would enumerate every triple of its
+    planes): for each plane of ``front`` that the points cross, the points inside and the
+    plane's crossings of the segments from each of them to each point outside. The hull of
+    those is the hull clipped to the plane: each of its vertices on the plane lies on an
+    edge of the hull from a vertex inside to one outside. Points within ``tol`` of a plane
+    of ``front`` are moved onto it, as :func:`convex_node` moves its vertices."""
+    try:
+        hull = ConvexHull(np.asarray(points, dtype=np.float64))
+    except QhullError:
+        return None
+    rows = np.column_stack([hull.equations[:, :3], -hull.equations[:, 3]])
+    pts = hull.points[hull.vertices]
+    for n, d in zip(front[:, :3], front[:, 3]):
+        r = pts @ n - d
+        if r.max() < -tol:
+            continue
+        inside = r <= 0
+        if inside.sum() < 1:
+            return None
+        a, b = pts[inside & (r < 0)], pts[r > 0]
+        ra, rb = r[inside & (r < 0)], r[r > 0]
+        t = ra[:, None] / (ra[:, None] - rb[None, :])  # (i, o), in (0, 1)
+        cross = a[:, None, :] + t[:, :, None] * (b[None, :, :] - a[:, None, :])
+        pts = np.vstack([pts[inside], cross.reshape(-1, 3)])
+        r = pts @ n - d
+        on = np.abs(r) <= tol
+        pts[on] -= r[on, None] * n
+    try:
+        clipped = ConvexHull(pts)
+    except QhullError:
+        return None  # flat: no volume
+    if clipped.volume <= tol**3:
+        return None
+    verts = clipped.points[clipped.vertices]
+    return Node("convex", rows=np.vstack([rows, front]), verts=verts, lo=verts.min(axis=0), hi=verts.max(axis=0))
+
+
 def union_node(nodes: Iterable[Node | None]) -> Node | None:
     """The union of the non-empty nodes, or None."""
     parts = [n for n in nodes if n is not None]

@@ -44,7 +44,7 @@ from planner.convex import (
     polytope_vertices,
     viewing_halfspaces,
 )
-from planner.csg import Node, convex_node, convex_volume, diff_node, union_node
+from planner.csg import Node, convex_node, convex_volume, diff_node, hull_node, union_node
 from planner.faces import FaceJob
 from planner.polygon import PlaneFrame, convex_pieces, signed_area_2d
 from planner.target import Target
@@ -170,8 +170,7 @@ class PlanContext:
         """The convex polygon grown by ``grow`` in every direction (its Minkowski sum with a
         cube of half-side ``grow``), clipped to the workspace in front of the target."""
         corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
-        rows = hull_halfspaces((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3))
-        return None if rows is None else convex_node(rows, self.front, self.tol, poly3d.mean(axis=0))
+        return hull_node((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3), self.front, self.tol)
 
     def viewing(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
         """``V(H, T)`` of the convex window ``H`` = ``poly3d`` (k, 3) and the convex target
@@ -191,12 +190,19 @@ class PlanContext:
         return self.holed.outline
 
     def hint(self, poly3d: np.ndarray, piece: np.ndarray | None) -> np.ndarray:
-        """A point (3,) likely inside both ``O`` and ``V`` of ``poly3d`` and ``piece``, to
-        start the polytope's vertex search from."""
+        """Points (h, 3) likely inside ``O`` or ``V`` of ``poly3d`` and ``piece``, from which
+        the polytope's vertex search starts at the deepest
+        (``planner.convex.polytope_vertices``)."""
         # points c + s d beyond the polygon's centre c, away from the target's, lie inside
-        # both O and V (for small s > 0); take the middle of the stretch of that ray that
-        # lies inside the workspace box, or just beyond c when the ray misses the box
-        c = poly3d.mean(axis=0)
+        # both O and V (for small s > 0): V is deepest near c, O (a cone from the target
+        # through the polygon) far from it, and for a polygon nearly edge-on to the target
+        # (a silhouette face) only far from it; so points at distances growing tenfold from
+        # 1e4 tol up to the middle of the stretch of the ray inside the workspace box (or
+        # one just beyond c when the ray misses the box). c is the centre of the polygon's
+        # part in front of the target plane, the only part that occludes
+        top = self.target.offset + self.clip
+        ahead = poly3d[poly3d @ self.target.normal >= top]
+        c = (ahead if len(ahead) else poly3d).mean(axis=0)
         d = c - self._hull_of(piece).mean(axis=0)
         d = d / max(float(np.linalg.norm(d)), 1e-300)
         lo, hi = -self.front[3:6, 3], self.front[0:3, 3]
@@ -205,9 +211,12 @@ class PlanContext:
         s0 = np.nanmax(np.minimum(t1, t2))
         s1 = np.nanmin(np.maximum(t1, t2))
         s0 = max(s0, 0.0)
+        first = 1e4 * self.tol
         if np.isfinite(s0) and np.isfinite(s1) and s1 > s0:
-            return np.asarray(c + d * min(s0 + 1e4 * self.tol, 0.5 * (s0 + s1)))
-        return np.asarray(c + d * 1e4 * self.tol)
+            mid = 0.5 * (s0 + s1)
+            steps = [s0 + first * 10.0**k for k in range(12) if s0 + first * 10.0**k < mid] + [mid]
+            return c + d * np.asarray(steps)[:, None]
+        return (c + d * first)[None, :]
 
 
 def material_region(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray | None) -> Node | None:

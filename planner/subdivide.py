@@ -327,8 +327,17 @@ def without_contained(groups: Sequence[Sequence[Any]], tol: float) -> list[list[
     eqs = []
     known = [p for i in usable if (p := pts[i]) is not None]
     for i, p in zip(usable, known):
-        piece = convex_piece(p) if flat[i][1].op == "convex" else None
-        eqs.append(never if piece is None else piece[4])
+        node = flat[i][1]
+        if node.op != "convex":
+            eqs.append(never)
+        elif (rows := getattr(node, "rows", None)) is not None:
+            # the node's own half-spaces, made unit (``tol`` is a distance): the same set
+            # as its hull's facets, without a hull per node (about 0.3 ms each)
+            rows = np.asarray(rows, dtype=np.float64)
+            eqs.append(rows / np.linalg.norm(rows[:, :3], axis=1)[:, None])
+        else:
+            piece = convex_piece(p)
+            eqs.append(never if piece is None else piece[4])
     gone = contained(known, eqs, tol)
     drop = {usable[k] for k in np.flatnonzero(gone)}
     for i, (g, n) in enumerate(flat):

@@ -285,8 +285,10 @@ def test_units_scale_the_body() -> None:
     chk_m = BodyCheck(plan_m, DEFAULT_CAMERA_BODY, 1.0)
     T = np.array(mm.camera2object)
     T[:3, 3] *= 1e-3
-    # fcl's GJK stops at a relative tolerance of about 1e-6 (5e-8 measured here)
-    assert chk_m.distance(T)[0] * 1e3 == pytest.approx(chk_mm.distance(mm.camera2object)[0], rel=1e-6)
+    # fcl's GJK stops about 1e-6 of the model's units short (BodyCheck's docstring): 1e-6 m
+    # in the metre model, 1e-6 mm in the other, so they agree to 1e-3 + 1e-6 mm (at an earlier
+    # comfortable view they agreed to 3e-7 mm, at this one to 1.8e-5 mm)
+    assert chk_m.distance(T)[0] * 1e3 == pytest.approx(chk_mm.distance(mm.camera2object)[0], abs=1e-3 + 1e-6)
     m = plan_viewpoints(plan_m, Camera.javelin(), seed=0).by_id("c0-comfortable")
     assert m.body_clearance is not None and m.body_clearance > 0
     assert samples_inside(part_m.mesh, body_samples(DEFAULT_CAMERA_BODY, m.camera2object, 1.0)) == 0

@@ -256,11 +256,14 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
 
 
-def test_a_cell_joined_to_a_pocket_is_refined_not_replanned() -> None:
+def test_a_lone_box_over_a_wider_target_is_labelled_not_replanned() -> None:
     """A lone box over a wider target (a case the random scenes found): its silhouette
-    faces leave the umbra pocket joined to the visible cell, the probes catch it, and the
-    regions of the faces blocking them split the pocket off (``planner.cells``): no
-    re-planning with the front/back-facing faces, no unsure cell, and the oracle agrees."""
+    faces once left the umbra pocket joined to the visible cell along the slabs' corners
+    (their vertices were found by intersecting the slabs' planes), and the refinement
+    split it off (``planner.cells``; that path is forced in
+    ``tests/planner/test_cell_refinement.py``). Now the slabs keep their hulls' own vertices
+    (``planner.csg.hull_node``); either way: no re-planning with the front/back-facing
+    faces, no unsure cell, and the oracle agrees."""
     xy = np.array([[0.01330604439758689, -0.15989208862618362], [-0.15334316995143724, -0.047205964157069666],
                    [0.15334316995143724, 0.047205964157069666], [-0.01330604439758689, 0.15989208862618362]])
     verts = np.array([[x, y, z] for x, y in xy for z in (0.3994140625, 0.6005859375)])
@@ -274,7 +277,6 @@ def test_a_cell_joined_to_a_pocket_is_refined_not_replanned() -> None:
     part = planner.load_part(box)
     plan = planner.plan_visibility(part, target, ws)
     assert plan.stats["face_selection"][part.name] == "silhouette"
-    assert plan.stats["cells_refined"]["rounds"] >= 1 and plan.stats["cells_refined"]["faces_added"] >= 1
     assert plan.stats["silhouette_fallback"] == 0 and plan.stats["cells_uncertain"] == 0
     assert not any("made again" in w or "could not be labelled" in w for w in plan.warnings)
     rng = np.random.default_rng(2)
