@@ -359,7 +359,9 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     t0 = time.perf_counter()
     union_check = functools.partial(meter.check, "the union")
     front_box = box_manifold(ctx.front, tol)
-    extra = [s for _, s in sel.solids]
+    # the solids cut to the workspace part first: the union is clipped to it anyway, and the
+    # cut is cheap (a box); on the counter it leaves 48,000 of 84,000 triangles to the union
+    extra = [s ^ front_box for _, s in sel.solids]
     # the layer above the target plane that Plan.contains counts as not visible: in every
     # plan's meshes, not only a labelled one's (where it also keeps cells apart), so that
     # plans of one scene by different face sets have the same volumes (a silhouette plan and
