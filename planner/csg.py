@@ -149,6 +149,12 @@ def hull_node(points: np.ndarray, front: np.ndarray, tol: float) -> Node | None:
         r = pts @ n - d
         on = np.abs(r) <= tol
         pts[on] -= r[on, None] * n
+        try:
+            # only the clipped hull's vertices go on to the next plane (the crossings of
+            # every pair would multiply plane by plane)
+            pts = pts[ConvexHull(pts).vertices]
+        except QhullError:
+            return None  # flat: no volume
     try:
         clipped = ConvexHull(pts)
     except QhullError:
