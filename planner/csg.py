@@ -133,13 +133,13 @@ def hull_node(points: np.ndarray, front: np.ndarray, tol: float) -> Node | None:
     except QhullError:
         return None
     rows = np.column_stack([hull.equations[:, :3], -hull.equations[:, 3]])
-    pts = hull.points[hull.vertices]
     for n, d in zip(front[:, :3], front[:, 3]):
+        pts = hull.points[hull.vertices]
         r = pts @ n - d
         if r.max() < -tol:
             continue
         inside = r <= 0
-        if inside.sum() < 1:
+        if not inside.any():
             return None
         a, b = pts[inside & (r < 0)], pts[r > 0]
         ra, rb = r[inside & (r < 0)], r[r > 0]
@@ -150,18 +150,14 @@ def hull_node(points: np.ndarray, front: np.ndarray, tol: float) -> Node | None:
         on = np.abs(r) <= tol
         pts[on] -= r[on, None] * n
         try:
-            # only the clipped hull's vertices go on to the next plane (the crossings of
-            # every pair would multiply plane by plane)
-            pts = pts[ConvexHull(pts).vertices]
+            # the next plane cuts this hull's vertices only (the crossings of every pair
+            # would multiply plane by plane)
+            hull = ConvexHull(pts)
         except QhullError:
             return None  # flat: no volume
-    try:
-        clipped = ConvexHull(pts)
-    except QhullError:
-        return None  # flat: no volume
-    if clipped.volume <= tol**3:
+    if hull.volume <= tol**3:
         return None
-    verts = clipped.points[clipped.vertices]
+    verts = hull.points[hull.vertices]
     return Node("convex", rows=np.vstack([rows, front]), verts=verts, lo=verts.min(axis=0), hi=verts.max(axis=0))
 
 

@@ -214,8 +214,8 @@ class PlanContext:
         first = 1e4 * self.tol
         if np.isfinite(s0) and np.isfinite(s1) and s1 > s0:
             mid = 0.5 * (s0 + s1)
-            steps = [s0 + first * 10.0**k for k in range(12) if s0 + first * 10.0**k < mid] + [mid]
-            return c + d * np.asarray(steps)[:, None]
+            steps = s0 + first * 10.0 ** np.arange(12)
+            return c + d * np.append(steps[steps < mid], mid)[:, None]
         return (c + d * first)[None, :]
 
 
