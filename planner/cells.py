@@ -28,12 +28,13 @@ from dataclasses import dataclass
 
 import manifold3d
 import numpy as np
+import trimesh
 
 from planner.booleans import to_trimesh, union
 from planner.csg import Node
 from planner.occlusion import PlanContext
 from planner.part import Part, face_convex_pieces
-from planner.silhouette import PROBES, Labels, blocking_triangles, label_cells, split_cells
+from planner.silhouette import PROBES, CellGroups, Labels, blocking_triangles, label_cells
 
 #: rounds of refinement of the cells whose probes disagree
 REFINE_ROUNDS = 8
@@ -69,16 +70,25 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
     tri_face = np.concatenate([p.triangle_face for p in parts])
     target = ctx.target
     known: dict[tuple[float, ...], bool] = {}
+    # the cells made so far (None: a sliver), by CellGroups.key
+    made: dict[tuple[float, ...], trimesh.Trimesh | None] = {}
     added: set[tuple[int, int]] = set()
     regions: list[Node] = []
     rounds = 0
     while True:
         if check is not None:
             check(f"labelling the cells (round {rounds})")
-        cells = split_cells(to_trimesh(visible))
-        n_cells = len(cells)
-        with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of empty cells
-            cells = [c for c in cells if c.volume > min_vol]
+        groups = CellGroups.of(to_trimesh(visible))
+        n_cells = len(groups)
+        cells: list[trimesh.Trimesh] = []
+        for i in range(n_cells):
+            key = groups.key(i)
+            if key not in made:  # a cell the last round's boolean left alone is made once
+                new = groups.mesh(i)
+                with np.errstate(divide="ignore", invalid="ignore"):  # trimesh's mass properties of empty cells
+                    made[key] = new if new.volume > min_vol else None
+            if (cell := made[key]) is not None:
+                cells.append(cell)
         labels = label_cells(cells, tris, target.pieces, target.normal, target.offset, ctx.clip, depth=depth,
                              probes=PROBES if rounds == 0 else REFINE_PROBES, seed=rounds, known=known)
         if not labels.unsure or rounds == REFINE_ROUNDS:

@@ -198,25 +198,57 @@ def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     its film's triangles leave is filled (:func:`planner.sheets.close_holes`), and an edge
     where it meets itself gets its vertices split sheet by sheet
     (:func:`planner.sheets.split_sheets`)."""
-    if len(mesh.faces) == 0:
-        return []
-    merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
-    merged.merge_vertices()  # keeps the triangle order
-    groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
-                                                min_len=1)
-    # the cells not closed: some edge holds other than two of their triangles (a hole where
-    # their film went, or an edge they meet themselves on)
-    group_of = np.empty(len(merged.faces), dtype=np.int64)
-    for i, g in enumerate(groups):
-        group_of[g] = i
-    order, starts, counts = edge_groups(np.asarray(merged.faces))
-    key = np.repeat(np.arange(len(counts)), counts) * len(groups) + group_of[order // 3]
-    uniq, per = np.unique(key, return_counts=True)
-    open_cells = set((uniq[per != 2] % len(groups)).tolist())
-    # one group each, appended: every submesh is a single Trimesh
-    cells = [cast(trimesh.Trimesh, merged.submesh([g], append=True)) for g in groups]
-    return [trimesh.Trimesh(*split_sheets(np.asarray(c.vertices), close_holes(np.asarray(c.faces))), process=False)
-            if i in open_cells else c for i, c in enumerate(cells)]
+    groups = CellGroups.of(mesh)
+    return [groups.mesh(i) for i in range(len(groups))]
+
+
+@dataclass
+class CellGroups:
+    """The cells of :func:`split_cells` before they are made meshes: the ``merged`` mesh
+    (coincident vertices merged), each cell's triangles of it (``groups``) and the cells
+    not closed as they are (``open``). A refinement (``planner.cells``) makes meshes only
+    of the cells it has not seen before (:meth:`key`)."""
+
+    merged: trimesh.Trimesh
+    groups: list[np.ndarray]
+    open: set[int]
+
+    @classmethod
+    def of(cls, mesh: trimesh.Trimesh) -> CellGroups:
+        """The cells of the boolean result's boundary ``mesh`` (see :func:`split_cells`)."""
+        if len(mesh.faces) == 0:
+            return cls(merged=mesh, groups=[], open=set())
+        merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
+        merged.merge_vertices()  # keeps the triangle order
+        groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
+                                                    min_len=1)
+        # the cells not closed: some edge holds other than two of their triangles (a hole where
+        # their film went, or an edge they meet themselves on)
+        group_of = np.empty(len(merged.faces), dtype=np.int64)
+        for i, g in enumerate(groups):
+            group_of[g] = i
+        order, starts, counts = edge_groups(np.asarray(merged.faces))
+        key = np.repeat(np.arange(len(counts)), counts) * len(groups) + group_of[order // 3]
+        uniq, per = np.unique(key, return_counts=True)
+        return cls(merged=merged, groups=list(groups), open=set((uniq[per != 2] % len(groups)).tolist()))
+
+    def __len__(self) -> int:
+        return len(self.groups)
+
+    def key(self, i: int) -> tuple[float, ...]:
+        """Cell ``i``'s identity across refinements: its triangle count and the bounds of its
+        triangles (a cell that a refinement's boolean did not touch keeps its triangles)."""
+        corners = np.asarray(self.merged.vertices)[np.asarray(self.merged.faces)[self.groups[i]].ravel()]
+        return (float(len(self.groups[i])), *corners.min(axis=0).tolist(), *corners.max(axis=0).tolist())
+
+    def mesh(self, i: int) -> trimesh.Trimesh:
+        """Cell ``i`` as a closed mesh."""
+        # one group, appended: every submesh is a single Trimesh
+        c = cast(trimesh.Trimesh, self.merged.submesh([self.groups[i]], append=True))
+        if i in self.open:
+            return trimesh.Trimesh(*split_sheets(np.asarray(c.vertices), close_holes(np.asarray(c.faces))),
+                                   process=False)
+        return c
 
 
 @dataclass

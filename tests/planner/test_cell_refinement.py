@@ -109,6 +109,49 @@ def test_cells_without_silhouette_faces_are_refined_to_the_exact_answer(studs, m
     assert false_visible == 0
 
 
+def test_refinement_makes_each_unchanged_cell_once_and_labels_it_as_afresh(studs, monkeypatch):
+    """A refinement round makes meshes only of the cells its boolean changed (keyed by
+    ``CellGroups.key``); with every cell made afresh each round the plan's cells, labels and
+    volumes are the same. A hollow box counted occluded below the target (added to the
+    region's low layer) makes a second cell, visible, that the rounds leave alone."""
+    from planner import region, silhouette
+
+    part, target, ws = studs
+    _patch_users(monkeypatch, "silhouette_faces", lambda *a, **k: [])
+    shell = mf.Manifold.cube([6, 6, 6]).translate([-3, -3, -31]) - mf.Manifold.cube([4, 4, 4]).translate([-2, -2, -30])
+    real_layer = region.low_layer
+    monkeypatch.setattr(region, "low_layer", lambda *a, **k: [*real_layer(*a, **k), shell])
+    made, per_round = [], []
+    real_mesh, real_of = silhouette.CellGroups.mesh, silhouette.CellGroups.of.__func__
+
+    def counting(self, i):
+        made.append(i)
+        return real_mesh(self, i)
+
+    def grouping(cls, mesh):
+        groups = real_of(cls, mesh)
+        per_round.append(len(groups))
+        return groups
+
+    monkeypatch.setattr(silhouette.CellGroups, "mesh", counting)
+    monkeypatch.setattr(silhouette.CellGroups, "of", classmethod(grouping))
+    cached = planner.plan_visibility(part, target, ws)
+    rounds = cached.stats["cells_refined"]["rounds"]
+    assert rounds >= 1 and len(per_round) == rounds + 1
+    assert [round(c.volume, 6) for c in cached.components[1:]] == [64.0]  # the hollow box's inside
+    # after the first round only the one cell the refinement carves is made again
+    assert len(made) == per_round[0] + rounds
+    made.clear()
+    fresh_key = iter(range(10**9))
+    monkeypatch.setattr(silhouette.CellGroups, "key", lambda self, i: (float(next(fresh_key)),))
+    fresh = planner.plan_visibility(part, target, ws)
+    assert fresh.stats["cells_refined"] == cached.stats["cells_refined"]
+    assert len(made) == sum(per_round[rounds + 1:]) > per_round[0] + rounds
+    assert [c.volume for c in fresh.components] == [c.volume for c in cached.components]
+    assert fresh.visible_volume == cached.visible_volume
+    assert len(fresh.occluded_region.faces) == len(cached.occluded_region.faces)
+
+
 def _patch_users(monkeypatch, name, value):
     """Replace ``name`` in every loaded planner module that imported it by name."""
     import sys
