@@ -34,7 +34,7 @@ from planner.booleans import to_trimesh, union
 from planner.csg import Node
 from planner.occlusion import PlanContext
 from planner.part import Part, face_convex_pieces
-from planner.silhouette import PROBES, CellGroups, Labels, blocking_triangles, label_cells
+from planner.silhouette import PROBES, CellGroups, Labels, TriangleBoxes, blocking_triangles, label_cells
 
 #: rounds of refinement of the cells whose probes disagree
 REFINE_ROUNDS = 8
@@ -68,6 +68,7 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
     tris = np.vstack([np.asarray(p.mesh.triangles, dtype=np.float64) for p in parts])
     owner = np.concatenate([np.full(len(p.mesh.faces), k) for k, p in enumerate(parts)])
     tri_face = np.concatenate([p.triangle_face for p in parts])
+    boxes = TriangleBoxes.of(tris)
     target = ctx.target
     known: dict[tuple[float, ...], bool] = {}
     # the cells made so far (None: a sliver), by CellGroups.key
@@ -90,13 +91,15 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
             if (cell := made[key]) is not None:
                 cells.append(cell)
         labels = label_cells(cells, tris, target.pieces, target.normal, target.offset, ctx.clip, depth=depth,
-                             probes=PROBES if rounds == 0 else REFINE_PROBES, seed=rounds, known=known)
+                             probes=PROBES if rounds == 0 else REFINE_PROBES, seed=rounds, known=known,
+                             boxes=boxes)
         if not labels.unsure or rounds == REFINE_ROUNDS:
             break
         faces: set[tuple[int, int]] = set()
         for _, bad in labels.unsure:
             for q in bad:
-                hit = blocking_triangles(q, tris, target.pieces, target.normal, target.offset, ctx.clip)
+                hit = blocking_triangles(q, tris, target.pieces, target.normal, target.offset, ctx.clip,
+                                         boxes=boxes)
                 faces.update(zip(owner[hit].tolist(), tri_face[hit].tolist()))
         faces -= added
         if not faces:

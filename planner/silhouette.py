@@ -91,7 +91,8 @@ def applicable(part: Part) -> bool:
 
 
 def occluded_points(points: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray],
-                    normal: np.ndarray, offset: float, clip: float) -> np.ndarray:
+                    normal: np.ndarray, offset: float, clip: float,
+                    boxes: TriangleBoxes | None = None) -> np.ndarray:
     """(n,) bool: which viewpoints (n, 3) do not see every convex target piece (j, 3) whole
     past the occluding triangles (m, 3, 3), counting only what lies more than ``clip`` in front
     of the target plane ``normal · x = offset``.
@@ -99,42 +100,121 @@ def occluded_points(points: np.ndarray, triangles: np.ndarray, pieces: list[np.n
     Exact up to rounding: for each piece the viewing pyramid, cut at height ``clip``, is
     tested against every triangle by the separating-axis theorem (faces of both, and the cross
     products of their edges). Points within ``2 clip`` of the target plane count as occluded.
+    ``boxes``: the triangles' :class:`TriangleBoxes`, when the caller has them.
     """
     tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
-    bounds = tri.min(axis=1), tri.max(axis=1)  # once for all the points
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if boxes is None and len(pts) > 1:
+        boxes = TriangleBoxes.of(tri)  # once for all the points
     return np.array([float(p @ normal - offset) <= 2.0 * clip
-                     or bool(len(_blockers(p, tri, bounds, pieces, normal, offset, clip, first=True)))
+                     or bool(len(_blockers(p, tri, boxes, pieces, normal, offset, clip, first=True)))
                      for p in pts], dtype=bool)
 
 
 def blocking_triangles(point: np.ndarray, triangles: np.ndarray, pieces: list[np.ndarray],
-                       normal: np.ndarray, offset: float, clip: float) -> np.ndarray:
+                       normal: np.ndarray, offset: float, clip: float,
+                       boxes: TriangleBoxes | None = None) -> np.ndarray:
     """Indices (b,) of the occluding triangles (m, 3, 3) that meet the viewing pyramid of
     ``point`` (3,) and some convex target piece, cut ``clip`` above the target plane (the
     test of :func:`occluded_points`). Empty when ``point`` sees the whole target; a point
     within ``2 clip`` of the target plane is blocked by nothing here (it counts as occluded
-    by its height alone)."""
+    by its height alone). ``boxes``: the triangles' :class:`TriangleBoxes`, when the caller
+    has them."""
     p = np.asarray(point, dtype=np.float64).reshape(3)
     if float(p @ normal - offset) <= 2.0 * clip:
         return np.zeros(0, dtype=np.int64)
     tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
-    return _blockers(p, tri, (tri.min(axis=1), tri.max(axis=1)), pieces, normal, offset, clip, first=False)
+    return _blockers(p, tri, boxes, pieces, normal, offset, clip, first=False)
 
 
-def _blockers(p: np.ndarray, tri: np.ndarray, bounds: tuple[np.ndarray, np.ndarray], pieces: list[np.ndarray],
+#: triangles per block of :class:`TriangleBoxes`
+BOX_BLOCK = 32
+
+
+@dataclass(frozen=True)
+class TriangleBoxes:
+    """The bounding boxes of triangles (m, 3, 3), in blocks of :data:`BOX_BLOCK` spatial
+    neighbours (by the Morton order of their centroids), each block with the box of its
+    triangles: a box query reads the blocks' boxes, then the triangles of the blocks it
+    meets, not every triangle (the probes of a cell are tested against every triangle of
+    the part, 84,000 on the counter)."""
+
+    #: triangle indices in block order (m,)
+    order: np.ndarray
+    #: the triangles' boxes in block order (m, 3) each
+    lo: np.ndarray
+    hi: np.ndarray
+    #: the blocks' boxes (b, 3) each
+    block_lo: np.ndarray
+    block_hi: np.ndarray
+
+    @classmethod
+    def of(cls, tri: np.ndarray) -> TriangleBoxes:
+        """The boxes of the triangles ``tri`` (m, 3, 3)."""
+        lo, hi = tri.min(axis=1), tri.max(axis=1)
+        m = len(tri)
+        if m:
+            c = 0.5 * (lo + hi)
+            span = np.maximum(np.ptp(c, axis=0), 1e-300)
+            q = np.minimum(((c - c.min(axis=0)) / span * 1023.0).astype(np.int64), 1023)
+            code = np.zeros(m, dtype=np.int64)
+            for bit in range(10):
+                for axis in range(3):
+                    code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+            order = np.argsort(code, kind="stable")
+        else:
+            order = np.zeros(0, dtype=np.int64)
+        lo, hi = lo[order], hi[order]
+        starts = np.arange(0, m, BOX_BLOCK)
+        if m:
+            block_lo, block_hi = np.minimum.reduceat(lo, starts, axis=0), np.maximum.reduceat(hi, starts, axis=0)
+        else:
+            block_lo = block_hi = np.zeros((0, 3))
+        return cls(order=order, lo=lo, hi=hi, block_lo=block_lo, block_hi=block_hi)
+
+    def meeting(self, lo: np.ndarray, hi: np.ndarray, axes: np.ndarray | None = None,
+                a_lo: np.ndarray | None = None, a_hi: np.ndarray | None = None) -> np.ndarray:
+        """Indices (k,), ascending, of the triangles whose boxes meet the box ``lo``..``hi``
+        (3,) each (touching counts) and, with ``axes`` (a, 3), the slabs ``a_lo <= axes · x
+        <= a_hi`` (a,) each: a convex body's extent along its own face normals, so that a
+        long thin body (a grazing viewing pyramid) leaves out the blocks that its box holds
+        and it misses."""
+        def keep(b_lo: np.ndarray, b_hi: np.ndarray) -> np.ndarray:
+            inside = ((b_hi >= lo) & (b_lo <= hi)).all(axis=1)
+            if axes is not None and inside.any():
+                at = np.flatnonzero(inside)
+                c, h = 0.5 * (b_lo[at] + b_hi[at]), 0.5 * (b_hi[at] - b_lo[at])
+                mid, reach = c @ axes.T, h @ np.abs(axes).T  # (n, a): each box's range on each axis
+                inside[at] = ((mid + reach >= a_lo) & (mid - reach <= a_hi)).all(axis=1)
+            return inside
+
+        blocks = np.flatnonzero(keep(self.block_lo, self.block_hi))
+        if not len(blocks):
+            return np.zeros(0, dtype=np.int64)
+        idx = (blocks[:, None] * BOX_BLOCK + np.arange(BOX_BLOCK)).ravel()
+        idx = idx[idx < len(self.order)]
+        return np.sort(self.order[idx[keep(self.lo[idx], self.hi[idx])]])
+
+
+def _blockers(p: np.ndarray, tri: np.ndarray, boxes: TriangleBoxes | None, pieces: list[np.ndarray],
               normal: np.ndarray, offset: float, clip: float, first: bool) -> np.ndarray:
-    """Indices of the triangles (m, 3, 3), with their ``bounds`` (lo, hi) (m, 3), that meet
-    the pyramid of ``p`` (more than ``2 clip`` above the target plane); with ``first`` only
-    up to the first chunk holding a hit (the answer to "is ``p`` occluded" only)."""
+    """Indices of the triangles (m, 3, 3), with their ``boxes`` (None: their bounds read
+    here), that meet the pyramid of ``p`` (more than ``2 clip`` above the target plane); with
+    ``first`` only up to the first chunk holding a hit (the answer to "is ``p`` occluded"
+    only)."""
     hp = float(p @ normal - offset)
-    tri_lo, tri_hi = bounds
+    tri_lo, tri_hi = (tri.min(axis=1), tri.max(axis=1)) if boxes is None else (None, None)
     found: list[np.ndarray] = []
     for piece in pieces:
         base = piece + (clip / hp) * (p - piece)  # the pyramid's section at height clip
         verts = np.vstack([base, p])
         lo, hi = verts.min(axis=0), verts.max(axis=0)
-        near = np.flatnonzero(((tri_hi >= lo) & (tri_lo <= hi)).all(axis=1))
+        if boxes is not None:
+            axes = _pyramid_faces(base, p)
+            proj = verts @ axes.T
+            near = boxes.meeting(lo, hi, axes, proj.min(axis=0), proj.max(axis=0))
+        else:
+            near = np.flatnonzero(((tri_hi >= lo) & (tri_lo <= hi)).all(axis=1))
         if not len(near):
             continue
         t = tri[near]
@@ -147,6 +227,13 @@ def _blockers(p: np.ndarray, tri: np.ndarray, bounds: tuple[np.ndarray, np.ndarr
     return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
 
 
+def _pyramid_faces(base: np.ndarray, apex: np.ndarray) -> np.ndarray:
+    """The face normals (k+1, 3) of the pyramid (apex (3,), convex base (k, 3)): its base's
+    and its k sides' (not unit length)."""
+    base_e = np.roll(base, -1, axis=0) - base
+    return np.vstack([np.cross(base_e[0], base_e[1]), np.cross(base - apex, base_e)])
+
+
 def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np.ndarray,
                   tri_n: np.ndarray, first: bool = False) -> np.ndarray:
     """Indices of the triangles (m, 3, 3) that meet the pyramid (apex (3,), convex base
@@ -156,8 +243,7 @@ def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np
     base_e = np.roll(base, -1, axis=0) - base
     side_e = base - apex
     edges = np.vstack([base_e, side_e])  # (2k, 3)
-    # the pyramid's face normals: its base and its k sides
-    faces = np.vstack([np.cross(base_e[0], base_e[1]), np.cross(side_e, base_e)])
+    faces = _pyramid_faces(base, apex)
     # cheap first: the triangles wholly beyond one of the pyramid's face planes are separated
     # on that axis already (the same test as below, on k + 1 of its axes)
     fv = verts @ faces.T  # (k+1 vertices, k+1 faces)
@@ -265,14 +351,16 @@ class Labels:
 def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: list[np.ndarray],
                 normal: np.ndarray, offset: float, clip: float, depth: float,
                 probes: int = PROBES, seed: int = 0,
-                known: dict[tuple[float, ...], bool] | None = None) -> Labels:
+                known: dict[tuple[float, ...], bool] | None = None,
+                boxes: TriangleBoxes | None = None) -> Labels:
     """Split the cells left open by silhouette faces into visible and occluded ones by the
     exact test (:func:`occluded_points`) of points inside each: three deep ones, and
     ``probes`` just (``depth``) inside randomly chosen boundary triangles (``seed``), which
     would catch an occluded pocket joined to a visible cell by rounding. A cell whose points
     disagree, or that yields no interior point, is ``unsure``. ``known`` maps
     :func:`cell_key` to the label of cells labelled before (the cells a refinement left
-    unchanged); it is updated with the new labels."""
+    unchanged); it is updated with the new labels. ``boxes``: the triangles'
+    :class:`TriangleBoxes`, when the caller has them."""
     out = Labels()
     for cell in cells:
         key = cell_key(cell)
@@ -280,7 +368,7 @@ def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: lis
             (out.occluded if known[key] else out.visible).append(cell)
             continue
         pts = interior_points(cell, probes=probes, depth=depth, seed=seed)
-        votes = occluded_points(pts, triangles, pieces, normal, offset, clip)
+        votes = occluded_points(pts, triangles, pieces, normal, offset, clip, boxes=boxes)
         if len(pts) and not votes.any():
             out.visible.append(cell)
         elif len(pts) and votes.all():
