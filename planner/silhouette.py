@@ -180,7 +180,7 @@ class TriangleBoxes:
         long thin body (a grazing viewing pyramid) leaves out the blocks that its box holds
         and it misses."""
         def keep(b_lo: np.ndarray, b_hi: np.ndarray) -> np.ndarray:
-            inside = ((b_hi >= lo) & (b_lo <= hi)).all(axis=1)
+            inside = np.asarray(((b_hi >= lo) & (b_lo <= hi)).all(axis=1))
             if axes is not None and inside.any():
                 at = np.flatnonzero(inside)
                 c, h = 0.5 * (b_lo[at] + b_hi[at]), 0.5 * (b_hi[at] - b_lo[at])
