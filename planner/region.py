@@ -359,15 +359,17 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     t0 = time.perf_counter()
     union_check = functools.partial(meter.check, "the union")
     front_box = box_manifold(ctx.front, tol)
-    # the solids cut to the workspace part first: the union is clipped to it anyway, and the
-    # cut is cheap (a box); on the counter it leaves 48,000 of 84,000 triangles to the union
-    extra = [s ^ front_box for _, s in sel.solids]
+    # the solids cut to the workspace part first (grown a little, as the regions are:
+    # PlanContext.reach): the union is clipped to it anyway, and the cut is cheap (a box); on
+    # the counter it leaves 48,000 of 84,000 triangles to the union
+    reach_box = box_manifold(ctx.bounds, tol)
+    extra = [s ^ reach_box for _, s in sel.solids]
     # the layer above the target plane that Plan.contains counts as not visible: in every
     # plan's meshes, not only a labelled one's (where it also keeps cells apart), so that
     # plans of one scene by different face sets have the same volumes (a silhouette plan and
     # its front-facing fallback differed by 1.6e-5 of the workspace, the layer, on a narrow
     # target in a wide workspace)
-    extra.extend(low_layer(target, ctx.front, tol, clip))
+    extra.extend(low_layer(target, ctx.bounds, tol, clip))
     if wplan is not None:
         occluded = union([front_box - wplan.seen, *extra]) ^ front_box
         front_node = convex_node(np.zeros((0, 4)), ctx.front, tol)
