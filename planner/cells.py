@@ -2,21 +2,36 @@
 
 ``planner.silhouette`` proves that each cell of ``workspace − Ω`` (``Ω``: the solid and the
 occluded regions of its silhouette faces) is wholly visible or wholly occluded, so exact
-probes inside a cell label it. In floating point an occluded pocket can still be joined to a
-visible cell (rounding leaves a channel where ``Ω``'s pieces meet only along a curve); its
-probes then disagree. Such a cell is resolved here, not guessed:
+probes inside a cell label it. That holds for the meshes only where the booleans keep apart
+what the argument keeps apart:
 
-* every probe ``q`` found occluded is blocked by some triangles (found exactly by
-  :func:`planner.silhouette.blocking_triangles`); ``q`` lies in ``O(F)`` for each face ``F``
-  holding one, and ``O(F)`` is occluded exactly (every point of it has a sight line through
-  ``F``);
-* so removing ``∪ O(F)`` from the viewing region removes occluded points only, and ``Ω``
-  only grows, which keeps the cell argument (every boundary point of the occluded region
-  still lies in ``Ω``);
-* the cells are split again and the changed ones probed again with fresh probes, up to
-  :data:`REFINE_ROUNDS` times. Only faces that block a probe are added, never the whole
-  part; on the counter's underside four rounds and 302 of its 77,319 faces resolved the one
-  unsure cell of a 7 mm target.
+* **The workspace's walls.** A region clipped to the workspace would end on a wall a few
+  ulps off it (its vertices there are intersections of other planes), and ``workspace − Ω``
+  would keep a film, 1e-8 part units thick, between the region's end and the wall; the film
+  runs along the wall and joins every cell that reaches it. So the regions are clipped to a
+  box a little larger than the workspace (``planner.occlusion.PlanContext.reach``): they
+  cross the walls, the difference cuts them there, and a cell ends on a wall only where the
+  workspace itself does. Before, on the counter (``benchmarks/bench_refine.py``, face 169),
+  such a film joined a 3,200 mm³ occluded sheet 1–11 mm over the target plane to the visible
+  cell: the default probes found it after 7 rounds, other seeds after 15 rounds or never
+  (an unsure cell, or the sheet counted visible). Now every seed labels every cell at once.
+* **The target plane.** The low layer (``planner.occlusion.low_layer``) fills the layer over
+  the target plane that counts as not visible, so films left along the floor lie inside it.
+* **Where regions meet only along a curve** (the shadow of a silhouette edge, where a
+  region tapers to nothing), rounding can still leave a channel. ``planner.region`` grows
+  the silhouette faces' regions by a slab; and a cell whose probes disagree is resolved
+  here, not guessed:
+
+  - every probe ``q`` found occluded is blocked by some triangles (found exactly by
+    :func:`planner.silhouette.blocking_triangles`); ``q`` lies in ``O(F)`` for each face
+    ``F`` holding one, and ``O(F)`` is occluded exactly (every point of it has a sight line
+    through ``F``);
+  - so removing ``∪ O(F)`` from the viewing region removes occluded points only, and ``Ω``
+    only grows, which keeps the cell argument (every boundary point of the occluded region
+    still lies in ``Ω``);
+  - the cells are split again and the changed ones probed again with fresh probes, up to
+    :data:`REFINE_ROUNDS` times. Only faces that block a probe are added, never the whole
+    part.
 
 A cell still unsure after that (none in the test sweeps) is counted occluded and reported.
 """

@@ -87,7 +87,8 @@ def test_cells_without_silhouette_faces_are_refined_to_the_exact_answer(studs, m
     assert exact.stats["face_selection"][part.name] != "silhouette" or exact.stats["cells_uncertain"] == 0
 
     _patch_users(monkeypatch, "silhouette_faces", lambda *a, **k: [])
-    plan = planner.plan_visibility(part, target, ws)
+    budget = planner.Budget(seconds=600)  # no region cap (5,367 regions)
+    plan = planner.plan_visibility(part, target, ws, budget=budget)
     assert plan.stats["face_selection"][part.name] == "silhouette"
     assert plan.stats["occluding_faces"] == 0
     assert plan.stats["cells_refined"]["rounds"] >= 1
@@ -246,3 +247,84 @@ def test_random_stud_plates_leave_no_cell_unlabelled(case):
     label = f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()} stats {plan.stats['cells_refined']}"
     assert target.normal[2] < -0.99
     _assert_labelled_and_exact(plan, part, target, ws, 7, label)
+
+
+# -- the workspace's walls ---------------------------------------------------------------
+
+def _wall_films(plan) -> int:
+    """Triangles of the plan's viewing region that lie on a wall of its workspace box and
+    face into the box: the inner sheet of a film the booleans left along the wall (the
+    region's own boundary there faces out)."""
+    mesh, ws = plan.visible_region, plan.workspace
+    if not len(mesh.faces):
+        return 0
+    tri, normals = np.asarray(mesh.triangles), np.asarray(mesh.face_normals)
+    count = 0
+    for axis in range(3):
+        for wall, out in ((ws.lo[axis], -1.0), (ws.hi[axis], 1.0)):
+            on = np.abs(tri[:, :, axis] - wall).max(axis=1) <= 1e-9 * ws.diagonal
+            count += int(np.count_nonzero(on & (normals[:, axis] * out < -0.99)))
+    return count
+
+
+def test_occluded_regions_cross_the_workspace_walls(studs):
+    """A face's occluded region that reaches a wall of the workspace ends beyond it, by
+    ``planner.occlusion.REACH`` x the diagonal, not on it (where it would end a few ulps
+    off the wall and leave a film); the viewing region stays inside the workspace."""
+    from planner import occlusion
+    from planner.convex import box_halfspaces
+
+    part, target, ws = studs
+    front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
+    ctx = occlusion.PlanContext.of(target, front, 1e-9 * ws.diagonal, 1e-7 * ws.diagonal, None)
+    # the underside of the larger box, 12 below the target: its shadow reaches the floor
+    face = np.array([[8.0, -15.0, -12.0], [8.0, 15.0, -12.0], [18.0, 15.0, -12.0], [18.0, -15.0, -12.0]])
+    node = ctx.occluded(face, target.pieces[0])
+    assert node is not None
+    margin = occlusion.REACH * ws.diagonal
+    assert node.lo[2] == pytest.approx(ws.lo[2] - margin, rel=0, abs=1e-6 * margin)
+    plan = planner.plan_visibility(part, target, ws)
+    assert np.all(plan.visible_region.bounds[0] >= ws.lo) and np.all(plan.visible_region.bounds[1] <= ws.hi)
+
+
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "6")), derandomize=True, deadline=None,
+          database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=stud_plates())
+def test_viewing_regions_leave_no_film_on_the_workspace_walls(case):
+    """Random stud plates and workspaces: no triangle of the viewing region lies on a wall
+    facing in. Regions clipped to the workspace itself left 20-174 such triangles on each
+    of these scenes; on the counter such films joined an occluded sheet to a visible cell."""
+    part, target, ws = case
+    plan = planner.plan_visibility(part, target, ws)
+    assert _wall_films(plan) == 0, f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()}"
+
+
+@pytest.mark.slow
+def test_counter_cells_are_labelled_without_refinement():
+    """The counter (84,000 triangles) with a small target on its second largest recessed face
+    (``benchmarks/bench_counter.py`` rank 1): every cell the silhouette faces leave is
+    labelled by its first probes, whatever their seed (the films along the workspace walls
+    once joined an occluded sheet to a visible cell: 7 refinement rounds with the default
+    seed, an unsure cell or a 3,200 mm^3 false-visible sheet with others), and the plan
+    agrees with the oracle."""
+    from planner import cells
+
+    part = real_part("counter.unitsmm.STL")
+    b = np.asarray(part.bounds)
+    e = np.ptp(b, axis=0)
+    ws = planner.Workspace(b[0] - 1.5 * e, b[1] + 1.5 * e)
+    target = planner.Target.from_polygon(triangle_in_face(part.faces[169], float(e.max()), 0.3))
+    budget = planner.Budget(seconds=600)  # no region cap (5,367 regions)
+    plan = planner.plan_visibility(part, target, ws, budget=budget)
+    assert plan.stats["face_selection"][part.name] == "silhouette"
+    assert plan.stats["cells_refined"] == {"rounds": 0, "faces_added": 0}
+    assert _wall_films(plan) == 0
+    _assert_labelled_and_exact(plan, part, target, ws, 169, "counter face 169")
+    real = cells.label_cells
+    for offset in (100,):  # the probes of another seed
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(cells, "label_cells", lambda *a, seed=0, _o=offset, **k: real(*a, seed=seed + _o, **k))
+            other = planner.plan_visibility(part, target, ws, budget=budget)
+        assert other.stats["cells_refined"] == {"rounds": 0, "faces_added": 0}
+        assert other.visible_volume == pytest.approx(plan.visible_volume, rel=1e-12)
