@@ -12,6 +12,10 @@ and, where it differs by more than 1e-9 from the first offset's plan's, the volu
 difference (manifold3d) with the independent oracle's verdict (``tests/oracle.py``) on points
 sampled in its pieces: how many are visible, and how many of those each plan contains. Exact
 labels give one visible volume for every seed. Not a test: nothing is asserted.
+
+With the occluded regions clipped to the workspace itself (before ``PlanContext.reach``),
+offset 100 left a cell unsure after 8 rounds (visible volume 0) and, given 24 rounds, a
+3,261 mm^3 sheet counted visible; now every offset needs 0 rounds and gives one volume.
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ what the argument keeps apart:
   workspace itself does. Before, on the counter (``benchmarks/bench_refine.py``, face 169),
   such a film joined a 3,200 mm³ occluded sheet 1–11 mm over the target plane to the visible
   cell: the default probes found it after 7 rounds, other seeds after 15 rounds or never
-  (an unsure cell, or the sheet counted visible). Now every seed labels every cell at once.
+  (an unsure cell, or the sheet counted visible). Now each of the four seeds tried labels
+  every cell at once (0 rounds, one visible volume).
 * **The target plane.** The low layer (``planner.occlusion.low_layer``) fills the layer over
   the target plane that counts as not visible, so films left along the floor lie inside it.
 * **Where regions meet only along a curve** (the shadow of a silhouette edge, where a

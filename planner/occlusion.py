@@ -169,8 +169,9 @@ class PlanContext:
     def occluded(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
         """``O(B, T)`` of the convex polygon ``B`` = ``poly3d`` (k, 3) and the convex target
         piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target
-        (grown a little beyond its walls, :attr:`reach`); None when it is empty or ``B`` lies outside the sight hull. ``piece=None``: the
-        whole target with holes (:attr:`holed`; the module docstring)."""
+        (grown a little beyond its walls, :attr:`reach`); None when it is empty or ``B``
+        lies outside the sight hull. ``piece=None``: the whole target with holes
+        (:attr:`holed`; the module docstring)."""
         if self.outside_sight(poly3d):
             return None
         if piece is None:
