@@ -4,8 +4,9 @@ On every mesh in ``tests/data/meshes/``: targets on the three largest *recessed*
 (faces with some of the part in front of them), each as a small triangle inside the face and
 as the whole face, with two workspaces: ``Workspace.around(part)`` and a box 1.5 × the
 part's extents around it (the part's bounding box grown by 1.5 extents on every side).
-Each case runs in its own child process (so its wall time and peak memory are its own, and
-a case past ``--timeout`` is stopped) and is checked against the independent oracle
+Each case runs in its own child process (so its wall time and peak memory are its own) with
+a time budget of ``--timeout`` seconds for the plan (``planner.Budget``: a plan past it is
+refused, ``too_complex``), and is checked against the independent oracle
 (``tests/oracle.py``) at viewpoints drawn uniformly in the workspace: a disagreement counts
 when the viewpoint lies farther than 1e-3 × the workspace diagonal from the region's
 boundary.
@@ -41,6 +42,7 @@ import planner
 from planner.polygon import plane_frame
 
 path, face_rank, kind, ws_kind, n_pts = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
+budget = planner.Budget(seconds=float(sys.argv[6]))
 part = planner.load_part(path)
 v = np.asarray(part.mesh.vertices)
 ext = float(np.ptp(part.bounds, axis=0).max())
@@ -69,7 +71,7 @@ else:
 out = {"face": face.id, "target_size": target.size}
 t0 = time.perf_counter()
 try:
-    plan = planner.plan_visibility(part, target, ws, max_regions=10**7)
+    plan = planner.plan_visibility(part, target, ws, max_regions=10**7, budget=budget)
 except planner.PlanError as exc:
     out.update(seconds=time.perf_counter() - t0, refused=f"{exc.kind}: {exc}")
     print(json.dumps(out)); sys.exit(0)
@@ -101,13 +103,20 @@ print(json.dumps(out))
 """
 
 
+#: seconds a case's child is given beyond the plan's budget, for the oracle's check (400
+#: viewpoints against the counter's 84,000 triangles take about a minute)
+CHECK_S = 600.0
+
+
 def run_case(mesh: Path, rank: int, kind: str, ws_kind: str, timeout: float, n_pts: int) -> dict:
+    """One case in a child process: the plan with a budget of ``timeout`` s, then its check."""
     t0 = time.perf_counter()
     try:
-        res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), str(rank), kind, ws_kind, str(n_pts)],
-                             capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+        res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), str(rank), kind, ws_kind, str(n_pts),
+                              str(timeout)],
+                             capture_output=True, text=True, timeout=timeout + CHECK_S, cwd=ROOT)
     except subprocess.TimeoutExpired:
-        return {"timeout": timeout, "wall": time.perf_counter() - t0}
+        return {"timeout": timeout + CHECK_S, "wall": time.perf_counter() - t0}
     lines = [ln for ln in res.stdout.strip().splitlines() if ln.startswith("{")]
     if res.returncode != 0 or not lines:
         return {"error": (res.stderr.strip().splitlines() or ["no output"])[-1], "wall": time.perf_counter() - t0}
@@ -119,7 +128,7 @@ def run_case(mesh: Path, rank: int, kind: str, ws_kind: str, timeout: float, n_p
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", nargs="*", help="file names in tests/data/meshes (default: all)")
-    ap.add_argument("--timeout", type=float, default=120.0, help="seconds per case before it is stopped")
+    ap.add_argument("--timeout", type=float, default=120.0, help="each plan's time budget (s)")
     ap.add_argument("--points", type=int, default=400, help="oracle viewpoints per case")
     ap.add_argument("--quick", action="store_true", help="one face, small targets, the 1.5 x box only")
     args = ap.parse_args()
