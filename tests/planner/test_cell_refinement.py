@@ -293,8 +293,9 @@ def test_occluded_regions_cross_the_workspace_walls(studs):
 @given(case=stud_plates())
 def test_viewing_regions_leave_no_film_on_the_workspace_walls(case):
     """Random stud plates and workspaces: no triangle of the viewing region lies on a wall
-    facing in. Regions clipped to the workspace itself left 20-174 such triangles on each
-    of these scenes; on the counter such films joined an occluded sheet to a visible cell."""
+    facing in. Regions clipped to the workspace itself left 17-174 such triangles on every
+    one of 15 stud plates tried (this test's first example among them, with 17); on the
+    counter such films joined an occluded sheet to a visible cell."""
     part, target, ws = case
     plan = planner.plan_visibility(part, target, ws)
     assert _wall_films(plan) == 0, f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()}"
