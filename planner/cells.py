@@ -16,8 +16,11 @@ what the argument keeps apart:
   cell: the default probes found it after 7 rounds, other seeds after 15 rounds or never
   (an unsure cell, or the sheet counted visible). Now each of the four seeds tried labels
   every cell at once (0 rounds, one visible volume).
-* **The target plane.** The low layer (``planner.occlusion.low_layer``) fills the layer over
-  the target plane that counts as not visible, so films left along the floor lie inside it.
+* **The target plane.** The regions still end on it, not beyond it. The low layer
+  (``planner.occlusion.low_layer``) fills the layer over it that counts as not visible, but
+  that layer ends on the plane too: where a workspace wall lies in the target plane, a film
+  can remain there (seen once, one triangle, on a stud plate whose workspace's top is the
+  target plane); the probes and the refinement below are what label such cells.
 * **Where regions meet only along a curve** (the shadow of a silhouette edge, where a
   region tapers to nothing), rounding can still leave a channel. ``planner.region`` grows
   the silhouette faces' regions by a slab; and a cell whose probes disagree is resolved

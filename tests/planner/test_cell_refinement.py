@@ -254,14 +254,19 @@ def test_random_stud_plates_leave_no_cell_unlabelled(case):
 def _wall_films(plan) -> int:
     """Triangles of the plan's viewing region that lie on a wall of its workspace box and
     face into the box: the inner sheet of a film the booleans left along the wall (the
-    region's own boundary there faces out)."""
-    mesh, ws = plan.visible_region, plan.workspace
+    region's own boundary there faces out). A wall in the target plane is not counted: the
+    regions end on that plane, not beyond it (``planner.occlusion.PlanContext.reach``)."""
+    mesh, ws, target = plan.visible_region, plan.workspace, plan.target
     if not len(mesh.faces):
         return 0
     tri, normals = np.asarray(mesh.triangles), np.asarray(mesh.face_normals)
     count = 0
     for axis in range(3):
         for wall, out in ((ws.lo[axis], -1.0), (ws.hi[axis], 1.0)):
+            point = np.zeros(3)
+            point[axis] = wall
+            if abs(abs(target.normal[axis]) - 1.0) < 1e-12 and abs(point @ target.normal - target.offset) < 1e-12:
+                continue
             on = np.abs(tri[:, :, axis] - wall).max(axis=1) <= 1e-9 * ws.diagonal
             count += int(np.count_nonzero(on & (normals[:, axis] * out < -0.99)))
     return count
@@ -293,8 +298,8 @@ def test_occluded_regions_cross_the_workspace_walls(studs):
 @given(case=stud_plates())
 def test_viewing_regions_leave_no_film_on_the_workspace_walls(case):
     """Random stud plates and workspaces: no triangle of the viewing region lies on a wall
-    facing in. Regions clipped to the workspace itself left 17-174 such triangles on every
-    one of 15 stud plates tried (this test's first example among them, with 17); on the
+    facing in (the walls off the target plane; the workspace's top lies in it here). Regions
+    clipped to the workspace itself left such films on every stud plate tried; on the
     counter such films joined an occluded sheet to a visible cell."""
     part, target, ws = case
     plan = planner.plan_visibility(part, target, ws)
