@@ -5,22 +5,21 @@ occluded regions of its silhouette faces) is wholly visible or wholly occluded, 
 probes inside a cell label it. That holds for the meshes only where the booleans keep apart
 what the argument keeps apart:
 
-* **The workspace's walls.** A region clipped to the workspace would end on a wall a few
-  ulps off it (its vertices there are intersections of other planes), and ``workspace − Ω``
-  would keep a film, 1e-8 part units thick, between the region's end and the wall; the film
-  runs along the wall and joins every cell that reaches it. So the regions are clipped to a
-  box a little larger than the workspace (``planner.occlusion.PlanContext.reach``): they
-  cross the walls, the difference cuts them there, and a cell ends on a wall only where the
-  workspace itself does. Before, on the counter (``benchmarks/bench_refine.py``, face 169),
-  such a film joined a 3,200 mm³ occluded sheet 1–11 mm over the target plane to the visible
-  cell: the default probes found it after 7 rounds, other seeds after 15 rounds or never
-  (an unsure cell, or the sheet counted visible). Now each of the four seeds tried labels
-  every cell at once (0 rounds, one visible volume).
-* **The target plane.** The regions still end on it, not beyond it. The low layer
-  (``planner.occlusion.low_layer``) fills the layer over it that counts as not visible, but
-  that layer ends on the plane too: where a workspace wall lies in the target plane, a film
-  can remain there (seen once, one triangle, on a stud plate whose workspace's top is the
-  target plane); the probes and the refinement below are what label such cells.
+* **The workspace's walls and the target plane.** A region clipped to the workspace would
+  end on a wall a few ulps off it (its vertices there are intersections of other planes),
+  and ``workspace − Ω`` would keep a film, 1e-8 part units thick, between the region's end
+  and the wall; the film runs along the wall and joins every cell that reaches it. So the
+  regions and the low layer over the target plane (``planner.occlusion.low_layer``) are
+  clipped to a box a little larger than the workspace, its walls and the target plane
+  moved out (``planner.occlusion.PlanContext.reach``): they cross the walls, and their
+  union is cut there only by the difference itself (``planner.region``), never clipped to
+  the workspace on the way (a union clipped after one round of faces and joined to the
+  next left such films too). A cell then ends on a wall only where the workspace itself
+  does. Before, on the counter (``benchmarks/bench_refine.py``, face 169), such a film
+  joined a 3,200 mm³ occluded sheet 1–11 mm over the target plane to the visible cell: the
+  default probes found it after 7 rounds, other seeds after 15 rounds or never (an unsure
+  cell, or the sheet counted visible). Now each of the four seeds tried labels every cell
+  at once (0 rounds, one visible volume).
 * **Where regions meet only along a curve** (the shadow of a silhouette edge, where a
   region tapers to nothing), rounding can still leave a channel. ``planner.region`` grows
   the silhouette faces' regions by a slab; and a cell whose probes disagree is resolved

@@ -104,17 +104,19 @@ def holed_target(target: Target, tol: float) -> HoledTarget | None:
                        outline=frame.to_3d(outline2d))
 
 
-#: how far (× the workspace box's diagonal) :attr:`PlanContext.reach` grows the box
+#: how far (× the workspace box's diagonal) :attr:`PlanContext.reach` moves the walls and
+#: the target plane out
 REACH = 1e-5
 
 
 def grown_box(front: np.ndarray) -> np.ndarray:
-    """``front`` (q, 4), whose first six rows are a box (``planner.convex.box_halfspaces``),
-    with the box grown by :data:`REACH` × its diagonal on every side; the other rows as they
+    """``front`` (q, 4), whose first six rows are a box (``planner.convex.box_halfspaces``)
+    and whose seventh is the target plane's front half-space, with those seven planes moved
+    out by :data:`REACH` × the box's diagonal; any other rows (a split's plane) as they
     are."""
     out = np.array(front, dtype=np.float64)
     diag = float(np.linalg.norm(front[0:3, 3] + front[3:6, 3]))
-    out[0:6, 3] += REACH * diag
+    out[0:7, 3] += REACH * diag * np.linalg.norm(out[0:7, :3], axis=1)
     return out
 
 
@@ -127,6 +129,14 @@ class PlanContext:
     tol: float
     clip: float
     prune_depth: int | None
+    #: half-spaces (q, 4) that the regions are clipped to: :func:`grown_box` of ``front``,
+    #: its walls and the target plane moved out by :data:`REACH` × the box's diagonal. A
+    #: region clipped to the workspace ends on its walls, a few ulps off them (its vertices
+    #: are intersections of other planes), and the difference ``workspace − regions`` then
+    #: leaves films 1e-8 part units thick along the walls; a film joins an occluded cell to
+    #: a visible one, so no exact probe of the cell can tell them apart (the counter, face
+    #: 169: a 3,200 mm³ sheet counted visible). Regions that cross the walls leave none.
+    reach: np.ndarray = field(repr=False)
     #: vertices (k, 3) of the workspace in front of the target (None when it is empty)
     front_vertices: np.ndarray | None = None
     #: half-spaces (q, 4) of the sight hull: the convex hull of the target and the workspace
@@ -135,14 +145,6 @@ class PlanContext:
     #: the target with holes as a whole (the module docstring), None without holes: the
     #: regions of ``piece=None``
     holed: HoledTarget | None = field(default=None, repr=False)
-    #: half-spaces (q, 4) that the regions are clipped to: ``front`` with its box grown by
-    #: :data:`REACH` × the box's diagonal on every side (None: ``front`` itself). A region
-    #: clipped to the workspace ends on its walls, a few ulps off them (its vertices are
-    #: intersections of other planes), and the difference ``workspace − regions`` then
-    #: leaves films 1e-8 part units thick along the walls; a film joins an occluded cell to a
-    #: visible one, so no exact probe of the cell can tell them apart (the counter, face 169:
-    #: a 3,200 mm³ sheet counted visible). Regions that cross the walls leave none.
-    reach: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, target: Target, front: np.ndarray, tol: float, clip: float,
@@ -151,12 +153,7 @@ class PlanContext:
         fv = polytope_vertices(front, tol)
         sight = None if fv is None else hull_halfspaces(np.vstack([fv, *target.pieces]))
         return cls(target=target, front=front, tol=tol, clip=clip, prune_depth=prune_depth,
-                   front_vertices=fv, sight=sight, holed=holed_target(target, tol), reach=grown_box(front))
-
-    @property
-    def bounds(self) -> np.ndarray:
-        """The half-spaces (q, 4) the regions are clipped to (:attr:`reach`)."""
-        return self.front if self.reach is None else self.reach
+                   reach=grown_box(front), front_vertices=fv, sight=sight, holed=holed_target(target, tol))
 
     def outside_sight(self, points: np.ndarray) -> bool:
         """True when the points (n, 3) lie beyond one plane of the sight hull: nothing
@@ -177,7 +174,7 @@ class PlanContext:
         if piece is None:
             return self._occluded_holed(poly3d)
         rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
-        return convex_node(rows, self.bounds, self.tol, self.hint(poly3d, piece))
+        return convex_node(rows, self.reach, self.tol, self.hint(poly3d, piece))
 
     def _occluded_holed(self, poly3d: np.ndarray) -> Node | None:
         """``O(B, T) = ∪_j O(B, P_j) − ∪_k S(B, H_k)`` for the target with holes."""
@@ -189,7 +186,7 @@ class PlanContext:
         inside = []
         for hull, pockets in holed.holes:
             rows = inside_halfspaces(poly3d, hull, self.target.normal, tol=self.tol, clip=self.clip)
-            s = convex_node(rows, self.bounds, self.tol)
+            s = convex_node(rows, self.reach, self.tol)
             if s is not None:
                 inside.append(diff_node(s, [self.occluded(poly3d, g) for g in pockets]))
         return diff_node(seen, inside)
@@ -199,16 +196,16 @@ class PlanContext:
         cube of half-side ``grow``), clipped to the workspace in front of the target
         (:attr:`reach`)."""
         corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
-        return hull_node((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3), self.bounds, self.tol)
+        return hull_node((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3), self.reach, self.tol)
 
     def viewing(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
         """``V(H, T)`` of the convex window ``H`` = ``poly3d`` (k, 3) and the convex target
         piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target
-        (grown a little beyond its walls, :attr:`reach`); ``piece=None``: the whole target with holes, seen through ``H`` exactly when its
-        convex hull is."""
+        (grown a little beyond its walls, :attr:`reach`); ``piece=None``: the whole target
+        with holes, seen through ``H`` exactly when its convex hull is."""
         piece = self._hull_of(piece)
         rows = viewing_halfspaces(poly3d, piece, tol=self.tol)
-        return convex_node(rows, self.bounds, self.tol, self.hint(poly3d, piece))
+        return convex_node(rows, self.reach, self.tol, self.hint(poly3d, piece))
 
     def _hull_of(self, piece: np.ndarray | None) -> np.ndarray:
         """The convex target piece (j, 3) itself, or for ``None`` (the whole target with
@@ -287,7 +284,7 @@ def pruned_bound(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.
     k = ctx.prune_depth
     if k is None:
         return 0.0
-    ctx = replace(ctx, reach=None)  # volumes inside the workspace only
+    ctx = replace(ctx, reach=ctx.front)  # volumes inside the workspace only
     total = 0.0
 
     def gulfs(node: ConvexNode) -> None:

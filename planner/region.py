@@ -243,9 +243,8 @@ def _plan(
                                     joins, report, k, 2, SEAL * diag))
     for name in ("faces", "convex_regions", "union"):
         timings[name] = sum(sd.timings[name] for sd in sides)
-    # one side: its own box, the very solid its union was clipped to (a new one, evaluated
-    # apart, changes the difference in the last bits and with it the labelled cells)
     front_box = sides[0].front_box if len(sides) == 1 else box_manifold(front, tol)
+    # (it reaches a little beyond the workspace: the difference cuts it at the walls)
     occluded = sides[0].occluded if len(sides) == 1 else union([sd.occluded for sd in sides])
     sel = _Selection.merged([sd.sel for sd in sides])
     wplan = next((sd.wplan for sd in sides if sd.wplan is not None), None)
@@ -255,7 +254,7 @@ def _plan(
 
     report(0.85, "difference")
     t0 = time.perf_counter()
-    out = _components(front_box - occluded, occluded, sel.labelled, ctx, [part, *occluders],
+    out = _components(front_box - occluded, occluded, front_box, sel.labelled, ctx, [part, *occluders],
                       SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report, meter)
     sel.warnings.extend(out.notes)
     timings["difference"] = time.perf_counter() - t0
@@ -298,7 +297,7 @@ def _plan(
 class _Side:
     """One side of a plan (the whole workspace, or one side of a split's plane): its faces,
     its convex regions (CSG nodes for ``Plan.contains``) and its occluded solid, all inside
-    the side's own ``ctx.front``."""
+    the side's own ``ctx.reach`` (``ctx.front`` grown a little)."""
 
     sel: _Selection
     wplan: WindowPlan | None
@@ -306,7 +305,7 @@ class _Side:
     n_convex: int
     bound: float
     occluded: manifold3d.Manifold
-    #: the side's workspace part as a solid (the one its occluded solid was clipped to)
+    #: the side's workspace part (``ctx.front``) as a solid
     front_box: manifold3d.Manifold
     timings: dict[str, float]
     #: the regions were made for the whole target with holes, not per convex piece
@@ -359,24 +358,27 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     t0 = time.perf_counter()
     union_check = functools.partial(meter.check, "the union")
     front_box = box_manifold(ctx.front, tol)
-    # the solids cut to the workspace part first (grown a little, as the regions are:
-    # PlanContext.reach): the union is clipped to it anyway, and the cut is cheap (a box); on
-    # the counter it leaves 48,000 of 84,000 triangles to the union
-    reach_box = box_manifold(ctx.bounds, tol)
+    # the occluded solid is made in the box the regions are clipped to (PlanContext.reach),
+    # a little beyond the workspace's walls and the target plane, and only the difference
+    # with the workspace (in _plan) cuts it there: a solid clipped to the workspace itself
+    # ends a few ulps off its walls, and the workspace less it keeps films along them
+    reach_box = box_manifold(ctx.reach, tol)
+    # the solids cut to that box first: cheap (a box), and on the counter it leaves 48,000 of
+    # 84,000 triangles to the union
     extra = [s ^ reach_box for _, s in sel.solids]
     # the layer above the target plane that Plan.contains counts as not visible: in every
     # plan's meshes, not only a labelled one's (where it also keeps cells apart), so that
     # plans of one scene by different face sets have the same volumes (a silhouette plan and
     # its front-facing fallback differed by 1.6e-5 of the workspace, the layer, on a narrow
     # target in a wide workspace)
-    extra.extend(low_layer(target, ctx.bounds, tol, clip))
+    extra.extend(low_layer(target, ctx.reach, tol, clip))
     if wplan is not None:
-        occluded = union([front_box - wplan.seen, *extra]) ^ front_box
+        occluded = union([reach_box - wplan.seen, *extra])
         front_node = convex_node(np.zeros((0, 4)), ctx.front, tol)
         assert front_node is not None  # a window plan has viewpoints in front of the target
         regions = [Node("diff", parts=[front_node, *wplan.regions], lo=front_node.lo, hi=front_node.hi)]
     else:
-        occluded = _occluded_solid(by_piece, extra, front_box, target, tol, joins,
+        occluded = _occluded_solid(by_piece, extra, reach_box, target, tol, joins,
                                    lambda f, st: report(0.65 + 0.2 * f, st), on_pool=not sel.labelled,
                                    check=union_check)
         # the other jobs in rounds, each less the jobs whose regions cannot reach what the
@@ -398,7 +400,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
                 whole=whole)
             timings["convex_regions"] += time.perf_counter() - t1
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
-            occluded = _occluded_solid(more_by_piece, [], front_box, target, tol, joins,
+            occluded = _occluded_solid(more_by_piece, [], reach_box, target, tol, joins,
                                        lambda f, st: report(0.65 + 0.2 * f, st), on_pool=True,
                                        start=occluded, check=union_check)
     occluded.volume()  # force evaluation for the timing
@@ -658,11 +660,11 @@ class _Joins:
 
 
 def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Manifold],
-                    front_box: manifold3d.Manifold, target: Target, tol: float, joins: _Joins,
+                    box: manifold3d.Manifold, target: Target, tol: float, joins: _Joins,
                     report: ProgressFn, on_pool: bool = True, start: manifold3d.Manifold | None = None,
                     check: Callable[[], None] | None = None) -> manifold3d.Manifold:
     """The occluded region as one solid: the union of every target piece's regions and of
-    the ``extra`` solids, clipped to ``front_box``. Regions inside another convex region go
+    the ``extra`` solids, all of which lie in ``box`` (``PlanContext.reach``). Regions inside another convex region go
     first (``planner.subdivide.without_contained``); the rest are joined neighbours first
     (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and ``on_pool``, on
     the worker processes) or cell by cell (``joins``). A plan whose cells are not labelled
@@ -684,14 +686,14 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
     elif SHRINK and on_pool and (start is not None or len(union_leaves(nodes)) > csg.SHRINK_FIRST):
         # (a union of one batch is made as before, per target piece); the result holds ``start``
-        per_piece, start = [union_shrinking(nodes, start, front_box, target.centroid, check)], None
+        per_piece, start = [union_shrinking(nodes, start, box, target.centroid, check)], None
     else:
         runner = None
         if (on_pool and PARALLEL_MIN_UNION is not None and joins.cores > 1
                 and len(nodes) >= PARALLEL_MIN_UNION and pool.can_start_workers()):
             runner = pool.worker_pool(joins.cores)
         per_piece = [union_nodes(g, target.centroid, runner, check) for g in groups if g]
-    occluded = union(per_piece + extra + ([] if start is None else [start])) ^ front_box
+    occluded = union(per_piece + extra + ([] if start is None else [start]))
     # evaluated while ``per_piece`` still holds the per-piece unions: manifold3d folds a
     # lazy operand that nothing else holds into its parent's batch, which changes the
     # result in the last bits (and the meshes' triangles) against evaluating it on its own
@@ -716,13 +718,14 @@ class _Components:
     refinement: dict[str, int] = field(default_factory=dict)
 
 
-def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, labelled: bool,
-                ctx: PlanContext, parts: list[Part], min_vol: float, depth: float,
-                report: ProgressFn, meter: Meter) -> _Components:
+def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold,
+                front_box: manifold3d.Manifold, labelled: bool, ctx: PlanContext, parts: list[Part],
+                min_vol: float, depth: float, report: ProgressFn, meter: Meter) -> _Components:
     """Split the viewing region ``visible`` into components, dropping slivers below
     ``min_vol`` (cubic part units). With ``labelled`` the cells the silhouette faces leave
     are labelled by an exact test against the triangles of ``parts`` (probes ``depth`` part
-    units inside each cell) and the occluded ones join the occluded region."""
+    units inside each cell) and the occluded ones join the occluded region. ``occluded``
+    may reach beyond the workspace ``front_box``; its mesh is clipped to it."""
     filled: list[trimesh.Trimesh] = []
     notes: list[str] = []
     added: list[Node] = []
@@ -761,7 +764,7 @@ def _components(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, lab
         visible_mesh = to_trimesh(visible)
     # the occluded cells touch the occluded solid only on its boundary: concatenating them
     # gives the same closed surfaces as a union, without another boolean pass
-    occluded_mesh = concatenate([to_trimesh(occluded), *filled])
+    occluded_mesh = concatenate([to_trimesh(occluded ^ front_box), *filled])
     return _Components(visible_mesh=visible_mesh, occluded_mesh=occluded_mesh, components=components,
                        filled=filled, n_parts=n_parts, notes=list(notes), regions=added,
                        refinement=refinement)

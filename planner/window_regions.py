@@ -223,12 +223,12 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
         hint = ctx.hint(stages[-1].loop, pieces[0]) if stages else None
         if rows and all(n is not None and n.op == "convex" for n in views):
             own = [n.rows for n in views if n is not None and n.rows is not None]  # all of them here
-            view = convex_node(np.vstack(own + rows), ctx.front, ctx.tol, hint)
+            view = convex_node(np.vstack(own + rows), ctx.reach, ctx.tol, hint)
         else:
-            view = inter_node(views + ([convex_node(np.vstack(rows), ctx.front, ctx.tol, hint)] if rows else []))
+            view = inter_node(views + ([convex_node(np.vstack(rows), ctx.reach, ctx.tol, hint)] if rows else []))
         window(view, hole.polygon, stages, False)
     kept = root.convex.kept_polygon(prune)
-    front_node = convex_node(np.zeros((0, 4)), ctx.front, ctx.tol)
+    front_node = convex_node(np.zeros((0, 4)), ctx.reach, ctx.tol)
     outer = [union_node(ctx.occluded(p, piece) for p in split_material(frame, kept)) for piece in pieces]
     window(diff_node(front_node, outer), kept, [], True)
     # volume given up by pruning: the separator's filled holes, and the filled holes of the

@@ -212,13 +212,26 @@ def test_random_faces_and_workspaces_leave_no_cell_unlabelled(case):
     _assert_labelled_and_exact(plan, part, target, ws, face_id, label)
 
 
+def stud_plate(studs, angle, radius, lo, hi):
+    """A plate 80 x 80 x 5 on z = 0 with studs hanging below it, each ``(x, y, r0, r1, h,
+    sides)`` (a frustum from radius ``r0`` at the plate to ``r1`` at ``z = -h``), a triangle
+    target of circumradius ``radius`` at ``angle`` on the underside (facing down), and the
+    workspace ``lo``..``hi`` below."""
+    solid = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
+    for x, y, r0, r1, h, n in studs:
+        solid = solid + mf.Manifold.cylinder(h, r1, r0, n).translate([x, y, -h])
+    part = planner.load_part(manifold_mesh(solid, single=True))
+    tri = np.array([[radius * np.cos(angle + k), radius * np.sin(angle + k), 0.0] for k in (0.0, -2.1, -4.2)])
+    target = planner.Target.from_polygon(tri)  # clockwise seen from above: facing down
+    return part, target, planner.Workspace(lo, hi)
+
+
 @st.composite
 def stud_plates(draw):
     """A plate with 1-4 finely tessellated studs (cylinders or frustums, 48-96 sides) hanging
     below it at random places, a small triangle target on the underside and a random
     workspace below: the silhouette face set wins on such parts, so their cells get labelled."""
-    plate = mf.Manifold.cube([80, 80, 5]).translate([-40, -40, 0])
-    solid = plate
+    studs = []
     for _ in range(draw(st.integers(1, 4))):
         x, y = draw(st.floats(-30, 30)), draw(st.floats(-30, 30))
         if np.hypot(x, y) < 8:
@@ -226,15 +239,12 @@ def stud_plates(draw):
         r0, r1 = draw(st.floats(1.5, 5.0)), draw(st.floats(1.0, 5.0))
         h = draw(st.floats(3.0, 25.0))
         n = draw(st.sampled_from([48, 64, 96]))
-        solid = solid + mf.Manifold.cylinder(h, r1, r0, n).translate([x, y, -h])
-    part = planner.load_part(manifold_mesh(solid, single=True))
+        studs.append((x, y, r0, r1, h, n))
     a = draw(st.floats(0, 2 * np.pi))
     r = draw(st.floats(1.0, 4.0))
-    tri = np.array([[r * np.cos(a + k), r * np.sin(a + k), 0.0] for k in (0.0, -2.1, -4.2)])
-    target = planner.Target.from_polygon(tri)  # clockwise seen from above: facing down
     lo = [-draw(st.floats(30, 70)), -draw(st.floats(30, 70)), -draw(st.floats(15, 50))]
     hi = [draw(st.floats(30, 70)), draw(st.floats(30, 70)), 0.0]
-    return part, target, planner.Workspace(lo, hi)
+    return stud_plate(studs, a, r, lo, hi)
 
 
 @pytest.mark.slow
@@ -252,30 +262,28 @@ def test_random_stud_plates_leave_no_cell_unlabelled(case):
 # -- the workspace's walls ---------------------------------------------------------------
 
 def _wall_films(plan) -> int:
-    """Triangles of the plan's viewing region that lie on a wall of its workspace box and
-    face into the box: the inner sheet of a film the booleans left along the wall (the
-    region's own boundary there faces out). A wall in the target plane is not counted: the
-    regions end on that plane, not beyond it (``planner.occlusion.PlanContext.reach``)."""
-    mesh, ws, target = plan.visible_region, plan.workspace, plan.target
+    """Triangles of the plan's viewing region that lie on a wall of its workspace box (the
+    target plane's included) and face into the box: the inner sheet of a film the booleans
+    left along the wall (the region's own boundary there faces out). Triangles of area below
+    1e-12 x the diagonal squared are not counted: slivers whose normal rounding decides."""
+    mesh, ws = plan.visible_region, plan.workspace
     if not len(mesh.faces):
         return 0
     tri, normals = np.asarray(mesh.triangles), np.asarray(mesh.face_normals)
+    big = np.asarray(mesh.area_faces) > 1e-12 * ws.diagonal**2
     count = 0
     for axis in range(3):
         for wall, out in ((ws.lo[axis], -1.0), (ws.hi[axis], 1.0)):
-            point = np.zeros(3)
-            point[axis] = wall
-            if abs(abs(target.normal[axis]) - 1.0) < 1e-12 and abs(point @ target.normal - target.offset) < 1e-12:
-                continue
             on = np.abs(tri[:, :, axis] - wall).max(axis=1) <= 1e-9 * ws.diagonal
-            count += int(np.count_nonzero(on & (normals[:, axis] * out < -0.99)))
+            count += int(np.count_nonzero(on & big & (normals[:, axis] * out < -0.99)))
     return count
 
 
 def test_occluded_regions_cross_the_workspace_walls(studs):
     """A face's occluded region that reaches a wall of the workspace ends beyond it, by
     ``planner.occlusion.REACH`` x the diagonal, not on it (where it would end a few ulps
-    off the wall and leave a film); the viewing region stays inside the workspace."""
+    off the wall and leave a film), and so does the low layer at the target plane; the
+    viewing region stays inside the workspace."""
     from planner import occlusion
     from planner.convex import box_halfspaces
 
@@ -288,8 +296,28 @@ def test_occluded_regions_cross_the_workspace_walls(studs):
     assert node is not None
     margin = occlusion.REACH * ws.diagonal
     assert node.lo[2] == pytest.approx(ws.lo[2] - margin, rel=0, abs=1e-6 * margin)
+    # the low layer over the target plane (z = 0 here, the workspace's top) reaches behind it
+    layer = occlusion.low_layer(target, ctx.reach, ctx.tol, ctx.clip)
+    top = max(float(np.asarray(m.bounding_box())[5]) for m in layer)
+    assert top == pytest.approx(margin, rel=0, abs=1e-6 * margin)
     plan = planner.plan_visibility(part, target, ws)
     assert np.all(plan.visible_region.bounds[0] >= ws.lo) and np.all(plan.visible_region.bounds[1] <= ws.hi)
+
+
+def test_occluded_solid_is_cut_at_the_walls_only_by_the_difference():
+    """A front-facing plan on a stud plate whose occluded regions run through the x-max wall,
+    joined in rounds (``planner.region._first_jobs``: the largest faces first, then the
+    rest on top): no film on any wall. With the occluded solid clipped to the workspace
+    after each round, the next round's union ended a few ulps off the walls, and this plan
+    kept 2 film triangles of 17 mm^2 on that wall (none with the rounds off)."""
+    studs = [(28.29, 0.0, 2.25, 4.11, 6.95, 96), (-19.84, 0.0, 3.46, 3.63, 6.4, 64),
+             (0.0, 24.4, 1.9, 1.82, 24.37, 64), (15.37, 4.58, 1.95, 1.14, 3.0, 96)]
+    part, target, ws = stud_plate(studs, 0.01, 4.0, [-31.89, -60.0, -16.0], [32.94, 70.0, 0.0])
+    plan = planner.plan_visibility(part, target, ws)
+    assert plan.stats["face_selection"][part.name] == "front-facing"
+    assert _wall_films(plan) == 0
+    occluded = np.asarray(plan.occluded_region.bounds)
+    assert np.all(occluded[0] >= ws.lo) and np.all(occluded[1] <= ws.hi)
 
 
 @pytest.mark.slow
@@ -298,9 +326,9 @@ def test_occluded_regions_cross_the_workspace_walls(studs):
 @given(case=stud_plates())
 def test_viewing_regions_leave_no_film_on_the_workspace_walls(case):
     """Random stud plates and workspaces: no triangle of the viewing region lies on a wall
-    facing in (the walls off the target plane; the workspace's top lies in it here). Regions
-    clipped to the workspace itself left such films on every stud plate tried; on the
-    counter such films joined an occluded sheet to a visible cell."""
+    facing in, the workspace's top (in the target plane) included. Regions clipped to the
+    workspace itself left such films on every stud plate tried; on the counter such films
+    joined an occluded sheet to a visible cell."""
     part, target, ws = case
     plan = planner.plan_visibility(part, target, ws)
     assert _wall_films(plan) == 0, f"target {np.round(target.polygon, 6).tolist()} ws {ws.to_dict()}"
