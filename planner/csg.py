@@ -268,8 +268,8 @@ def union_leaves(nodes: Iterable[Node]) -> list[Node]:
     return out
 
 
-#: the first batch of regions :func:`union_shrinking` joins whole; each later batch is twice
-#: the last
+#: convex regions in the first batch that :func:`union_shrinking` joins whole; each later
+#: batch holds twice as many as the last
 SHRINK_FIRST = 256
 #: most viewing-region components whose boxes clip a batch one by one (past it: one box of
 #: all of them)
@@ -287,8 +287,10 @@ def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_
     than the regions' arrangement.
 
     What is left visible, ``front_box`` less the union so far, is kept, not the union: the
-    union's leaves (:func:`union_leaves`) are taken in batches, largest bounding box first;
-    the first (:data:`SHRINK_FIRST`, unless ``start`` is given) is joined whole
+    union's leaves (:func:`union_leaves`) are taken in batches, largest bounding box first,
+    each batch as many leaves as hold its count of convex regions (a leaf that is a
+    difference holds many: a target with holes as a whole); the first
+    (:data:`SHRINK_FIRST` regions, unless ``start`` is given) is joined whole
     (:func:`union_nodes`), and each later one, twice the last, is clipped to the boxes of
     the visible components (a box per component, grown by :data:`SHRINK_MARGIN`; a region is
     clipped exactly, ``planner.subdivide.clip_solid``) and subtracted; a region that meets
@@ -301,12 +303,21 @@ def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_
     size = np.array([float(np.prod(n.hi - n.lo)) for n in leaves])
     order = sorted(range(len(leaves)), key=lambda i: (-size[i], i))
     leaves = [leaves[i] for i in order]
+    # the convex regions held by the leaves so far, in that order
+    held = np.cumsum([n.count() for n in leaves])
+
+    def upto(done: int, regions: int) -> int:
+        """The end of the batch from leaf ``done`` that holds ``regions`` convex regions (at
+        least one leaf)."""
+        before = int(held[done - 1]) if done else 0
+        return min(len(leaves), max(done + 1, int(np.searchsorted(held, before + regions, side="right"))))
+
     box = np.asarray(front_box.bounding_box(), dtype=np.float64)
     margin = SHRINK_MARGIN * float(np.linalg.norm(box[3:] - box[:3]))
     front_volume = float(np.prod(box[3:] - box[:3]))
     done, batch = 0, SHRINK_FIRST
     if start is None:
-        done = min(batch, len(leaves))
+        done = upto(0, batch)
         vis = front_box - union_nodes(leaves[:done], centre, check=check)
         batch *= 2
     else:
@@ -314,7 +325,7 @@ def union_shrinking(nodes: list[Node], start: manifold3d.Manifold | None, front_
     while done < len(leaves):
         if check is not None:
             check()
-        part = leaves[done:done + batch]
+        part = leaves[done:upto(done, batch)]
         done += len(part)
         batch *= 2
         comps = vis.decompose()

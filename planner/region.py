@@ -48,7 +48,7 @@ from planner.booleans import box_manifold, concatenate, solid_manifold, to_trime
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
 from planner.convex import box_halfspaces, hull_halfspaces
-from planner.csg import Node, convex_node, union_leaves, union_nodes, union_shrinking
+from planner.csg import Node, convex_node, union_nodes, union_shrinking
 from planner.errors import PlanError
 from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, job_vertices, jobs_cost, select_faces
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
@@ -81,7 +81,8 @@ SPLIT = False
 #: culled on counter face 169 they left a 70,000 mm³ occluded pocket open to the visible cell
 #: (22 of 20,000 sampled viewpoints of it occluded by the oracle, up to 2 mm inside)
 CULL = True
-#: the share of the jobs joined first, and their least number
+#: the share of the jobs' convex regions joined first, and their least number (a job's
+#: regions estimated as its convex pieces times the target's: :func:`_first_jobs`)
 CULL_FIRST = 0.1
 CULL_MIN = 100
 #: a round that leaves out less than this share of the remaining jobs ends the rounds: the
@@ -349,7 +350,8 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         n_convex = sum(r.count() for r in wplan.regions)
         bound = wplan.bound
     else:
-        first, rest = _first_jobs(sel.jobs) if not sel.labelled and CULL else (sel.jobs, [])
+        first, rest = _first_jobs(sel.jobs, _target_regions(ctx, whole)) if not sel.labelled and CULL \
+            else (sel.jobs, [])
         regions, by_piece, n_convex, bound = _convex_regions(
             ctx, first, check, report, joins.cores, whole=whole)
     timings["convex_regions"] = time.perf_counter() - t0
@@ -410,16 +412,33 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
                  front_box=front_box, timings=timings, whole=whole and wplan is None)
 
 
-def _first_jobs(jobs: list[FaceJob]) -> tuple[list[FaceJob], list[FaceJob]]:
+def _target_regions(ctx: PlanContext, whole: bool) -> int:
+    """Convex regions one convex occluding polygon gives: one per convex target piece, or
+    with ``whole`` (the target with holes at once, ``planner.occlusion.HoledTarget``) one
+    per piece of its outer polygon, hole hull and pocket."""
+    if whole and ctx.holed is not None:
+        return len(ctx.holed.outer) + sum(1 + len(pockets) for _, pockets in ctx.holed.holes)
+    return len(ctx.target.pieces)
+
+
+def _first_jobs(jobs: list[FaceJob], per_piece: int = 1) -> tuple[list[FaceJob], list[FaceJob]]:
     """The jobs of a large plan split in two: the largest faces (by the diagonal of their
-    vertices' bounding box; :data:`CULL_FIRST` of them, at least :data:`CULL_MIN`), in their
-    order, whose union is made first, and the rest, largest first. A small plan: all
-    first."""
-    if len(jobs) < 2 * CULL_MIN:
+    vertices' bounding box), in their order, whose union is made first, and the rest,
+    largest first. The first hold :data:`CULL_FIRST` of the plan's convex regions, at least
+    :data:`CULL_MIN`, a job's regions estimated as its convex pieces (one for a loop tree)
+    times ``per_piece`` (:func:`_target_regions`). A small plan: all first.
+
+    Counted in regions, not jobs: on ``featuretype.STEP``'s largest recessed face, whole
+    (ten holes, 84 regions per occluding polygon), 124 jobs made 10,412 regions, all built
+    (11 s) for a viewing region that the largest of them leave empty."""
+    weight = np.array([max(1, len(j.pieces)) * max(1, per_piece) for j in jobs])
+    total = int(weight.sum())
+    if total < 2 * CULL_MIN:
         return jobs, []
     size = [float(np.linalg.norm(np.ptp(job_vertices(j), axis=0))) for j in jobs]
-    n_first = max(CULL_MIN, int(CULL_FIRST * len(jobs)))
     order = sorted(range(len(jobs)), key=lambda i: (-size[i], i))
+    held = np.cumsum(weight[order])
+    n_first = min(len(jobs), int(np.searchsorted(held, max(CULL_MIN, int(CULL_FIRST * total)))) + 1)
     first = set(order[:n_first])
     return [j for i, j in enumerate(jobs) if i in first], [jobs[i] for i in order[n_first:]]
 
@@ -684,7 +703,7 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
         per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
     elif joins.union == "subdivided":
         per_piece = [subdivide.subdivided_union(groups, workers=joins.workers, progress=report)]
-    elif SHRINK and on_pool and (start is not None or len(union_leaves(nodes)) > csg.SHRINK_FIRST):
+    elif SHRINK and on_pool and (start is not None or sum(n.count() for n in nodes) > csg.SHRINK_FIRST):
         # (a union of one batch is made as before, per target piece); the result holds ``start``
         per_piece, start = [union_shrinking(nodes, start, box, target.centroid, check)], None
     else:

@@ -121,6 +121,36 @@ def test_nothing_left_visible_stops_the_batches(monkeypatch):
     assert (got ^ front).volume() == pytest.approx(front.volume(), rel=1e-12)
 
 
+def test_batches_count_convex_regions_not_leaves(monkeypatch):
+    """A batch holds ``SHRINK_FIRST`` convex regions, however they are grouped: a leaf that
+    is a difference of five (a target with holes as a whole gives such leaves, each of
+    dozens) fills a first batch of four by itself, and when it leaves nothing visible the
+    small leaves after it are never joined (before, the first batch was four leaves: on
+    ``featuretype.STEP``'s largest recessed face, whole, 124 leaves of 10,412 regions were
+    all joined at once, 35 s, for an empty viewing region)."""
+    front = _front_box()
+    fr = box_halfspaces(*FRONT)
+    cover = csg.convex_node(box_halfspaces(FRONT[0] - 1, FRONT[1] + 1), fr, TOL)
+    # four small boxes taken out of the cover, and a patch (with the cover's bounds) that fills them again
+    holes = [csg.convex_node(box_halfspaces([x, -0.9, 0.1], [x + 0.1, -0.8, 0.2]), fr, TOL)
+             for x in (-0.9, -0.5, 0.1, 0.5)]
+    patch = csg.convex_node(box_halfspaces([-0.95, -0.95, 0.05], [0.65, -0.75, 0.25]), fr, TOL)
+    holed = csg.diff_node(cover, holes)
+    assert holed is not None and holed.count() == 5
+    rng = np.random.default_rng(5)
+    small = [n for n in (csg.convex_node(hull_halfspaces(rng.uniform(-0.3, 0.3, size=(6, 3)) + [0, 0, 0.5]), fr,
+                                         TOL) for _ in range(6)) if n is not None]
+    batches = []
+    real = csg.union_nodes
+    monkeypatch.setattr(csg, "union_nodes", lambda nodes, *a, **k: batches.append(len(nodes)) or real(nodes, *a, **k))
+    monkeypatch.setattr(csg, "SHRINK_FIRST", 4)
+    monkeypatch.setattr(csg, "SHRINK_CLIP_SHARE", 2.0)
+    got = csg.union_shrinking([holed, patch, *small], None, front, np.zeros(3)) ^ front
+    # the holed cover alone; then the patch (and the small leaves, which meet no visible box)
+    assert batches[0] == 1
+    assert got.volume() == pytest.approx(front.volume(), rel=1e-12)
+
+
 def test_later_batches_are_clipped_to_the_visible_boxes(monkeypatch):
     """Two slabs leave a gap visible; every later region is clipped to the gap's box, and
     one that misses the box is never clipped."""
@@ -212,3 +242,31 @@ def test_a_later_round_without_regions_keeps_the_occluded_region_so_far(monkeypa
     got = region._occluded_solid({}, [], front, target, TOL, region._Joins(), lambda f, s: None,
                                  on_pool=True, start=start)
     assert got.volume() == pytest.approx(start.volume(), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_a_hidden_target_with_holes_costs_its_largest_faces_only():
+    """``featuretype.STEP``, its largest recessed face whole (ten holes), ``Workspace.around``:
+    no viewpoint sees all of it. The regions of the largest faces, counted in convex regions
+    (``region._first_jobs``), already leave nothing visible, so the other faces are left out
+    as unreaching and their regions never made: under a fifth of the regions of the plan
+    that makes every face's (10,412 of them once, and 47 s). The same empty viewing region,
+    and the oracle agrees."""
+    part = real_part("featuretype.STEP")
+    v = np.asarray(part.mesh.vertices)
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    face = next(f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))
+                if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01)
+    assert len(face.loops) == 11
+    target = planner.Target.from_face(part, face.id)
+    ws = planner.Workspace.around(part)
+    plan = planner.plan_visibility(part, target, ws, max_regions=10**6)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(region, "CULL", False)
+        ref = planner.plan_visibility(part, target, ws, max_regions=10**6)
+    assert plan.stats["target_whole"] and plan.stats["faces_unreaching"] > 0
+    assert plan.stats["convex_regions"] < 0.2 * ref.stats["convex_regions"]
+    assert plan.visible_volume == ref.visible_volume == 0.0
+    label = f"featuretype.STEP face {face.id} whole"
+    check_plan_against_oracle(plan, [target.polygon, *target.holes], target.normal, np.asarray(part.mesh.triangles),
+                              [part.mesh], label, np.random.default_rng(face.id), min_checked=300)
