@@ -100,6 +100,7 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
         groups = CellGroups.of(to_trimesh(visible))
         n_cells = len(groups)
         cells: list[trimesh.Trimesh] = []
+        keys: list[tuple[float, ...]] = []
         for i in range(n_cells):
             key = groups.key(i)
             if key not in made:  # a cell the last round's boolean left alone is made once
@@ -108,9 +109,10 @@ def label_refined(ctx: PlanContext, parts: list[Part], visible: manifold3d.Manif
                     made[key] = new if new.volume > min_vol else None
             if (cell := made[key]) is not None:
                 cells.append(cell)
+                keys.append(key)
         labels = label_cells(cells, tris, target.pieces, target.normal, target.offset, ctx.clip, depth=depth,
                              probes=PROBES if rounds == 0 else REFINE_PROBES, seed=rounds, known=known,
-                             boxes=boxes)
+                             keys=keys, boxes=boxes)
         if not labels.unsure or rounds == REFINE_ROUNDS:
             break
         faces: set[tuple[int, int]] = set()

@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components
 
 from planner.errors import PartError
 from planner.io.mesh import read_mesh
-from planner.polygon import merge_convex, plane_frame, signed_area_2d
+from planner.polygon import merge_convex, partition_2d, plane_frame, signed_area_2d
 
 #: default limit on the number of triangles of a part (configurable per call)
 DEFAULT_MAX_TRIANGLES = 500_000
@@ -286,8 +286,12 @@ def _face_loops(v: np.ndarray, f: np.ndarray, normal: np.ndarray, centroid: np.n
 
 
 def face_convex_pieces(part: Part, face: Face) -> list[np.ndarray]:
-    """Convex pieces (each (k, 3), counter-clockwise from the front) of a face, from its own
-    triangles merged by Hertel–Mehlhorn: valid even when the face's loops pinch."""
+    """Convex pieces (each (k, 3), counter-clockwise from the front) of a face: its own
+    triangles merged by Hertel–Mehlhorn (valid even when the face's loops pinch), or, when
+    that gives more pieces and the loops make a valid polygon, a partition of the loops
+    themselves (``planner.polygon.partition_2d``; a CAD tessellation's slivers merge badly:
+    ``fandisk.obj``'s largest recessed face, 27 pieces from its triangles, 12 from its
+    loop)."""
     v = np.asarray(part.mesh.vertices)
     tri = np.asarray(part.mesh.faces)[face.triangles]
     if len(tri) == 1:
@@ -300,4 +304,28 @@ def face_convex_pieces(part: Part, face: Face) -> list[np.ndarray]:
     ccw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
            - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) > 0
     local[~ccw] = local[~ccw][:, ::-1]
-    return [v[used[cyc]] for cyc in merge_convex(pts2d, local)]
+    own = [v[used[cyc]] for cyc in merge_convex(pts2d, local)]
+    if len(own) <= 2 or not face.loops:
+        return own
+    # the loops in 2-D, the outer counter-clockwise and the holes clockwise, with their 3-D points
+    rings3d = []
+    for k, loop in enumerate(face.loops):
+        loop = np.asarray(loop, dtype=np.float64)
+        if (signed_area_2d(frame.to_2d(loop)) > 0) != (k == 0):
+            loop = loop[::-1]
+        rings3d.append(loop)
+    rings2d = [frame.to_2d(r) for r in rings3d]
+    try:
+        _, cycles = partition_2d(rings2d[0], rings2d[1:])
+    except ValueError:  # a ring shapely cannot read (fewer than 3 distinct points)
+        return own
+    if not cycles or len(cycles) >= len(own):
+        return own
+    # the pieces must cover the face: their area is the face's (a polygon shapely mends
+    # differently, or triangles lost to rounding, would not)
+    area = sum(abs(signed_area_2d(frame.to_2d(c))) for c in own)
+    pts3d = np.vstack(rings3d)
+    pieces = [pts3d[cyc] for cyc in cycles]
+    if abs(sum(abs(signed_area_2d(frame.to_2d(c))) for c in pieces) - area) > 1e-9 * area:
+        return own
+    return pieces

@@ -172,17 +172,63 @@ def merge_convex(verts2d: np.ndarray, triangles: np.ndarray) -> list[list[int]]:
     return list(polys.values())
 
 
+def delaunay_2d(outer: np.ndarray, holes: list[np.ndarray]) -> np.ndarray | None:
+    """The constrained Delaunay triangulation of a valid 2-D polygon with holes (GEOS, through
+    shapely), as :func:`triangulate_2d` gives its triangles: (m, 3) counter-clockwise indices
+    into ``vstack([outer] + holes)``. None when shapely does not take the polygon as valid
+    or a triangle has a corner that is not one of its vertices."""
+    rings = [outer] + list(holes)
+    verts = np.vstack(rings).astype(np.float64)
+    poly = ShapelyPolygon(outer, holes)
+    if not poly.is_valid:
+        return None
+    index = {(float(x), float(y)): i for i, (x, y) in enumerate(verts)}
+    tris = []
+    for t in getattr(shapely.constrained_delaunay_triangles(poly), "geoms", []):
+        corners = [index.get((float(x), float(y))) for x, y in np.asarray(t.exterior.coords)[:3]]
+        if any(c is None for c in corners):
+            return None
+        tris.append(corners)
+    if not tris:
+        return None
+    tri = np.asarray(tris, dtype=np.int64)
+    p = verts[tri]
+    area = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (
+        p[:, 2, 0] - p[:, 0, 0]
+    )
+    tri[area < 0] = tri[area < 0][:, ::-1]
+    return tri[np.abs(area) > 0]
+
+
+def partition_2d(outer: np.ndarray, holes: list[np.ndarray]) -> tuple[np.ndarray, list[list[int]]]:
+    """Convex pieces of a 2-D polygon with holes (``outer`` counter-clockwise, ``holes``
+    clockwise): the stacked vertices (n, 2) and each piece's counter-clockwise index cycle
+    into them. Of the Hertel–Mehlhorn merges of two triangulations, ear clipping
+    (:func:`triangulate_2d`) and constrained Delaunay (:func:`delaunay_2d`), the one with
+    fewer pieces: every target piece and every occluding piece multiplies the regions of a
+    plan, and ear clipping's slivers merge badly (``fandisk.obj``'s largest recessed face, 37
+    vertices: 20 pieces, 12 from the Delaunay triangles)."""
+    verts = np.vstack([outer] + list(holes)).astype(np.float64)
+    best = merge_convex(verts, triangulate_2d(outer, holes))
+    cdt = delaunay_2d(outer, holes)
+    if cdt is not None and len(cdt):
+        other = merge_convex(verts, cdt)
+        if len(other) < len(best):
+            best = other
+    return verts, best
+
+
 def convex_pieces(frame: PlaneFrame, outer2d: np.ndarray, holes2d: list[np.ndarray]) -> list[np.ndarray]:
-    """Split a planar polygon with holes into convex pieces, each a CCW (k, 3) loop in 3-D."""
+    """Split a planar polygon with holes into convex pieces (:func:`partition_2d`), each a
+    CCW (k, 3) loop in 3-D."""
     outer2d = np.asarray(outer2d, dtype=np.float64)
     if signed_area_2d(outer2d) < 0:
         outer2d = outer2d[::-1]
     holes2d = [h[::-1] if signed_area_2d(h) > 0 else h for h in map(np.asarray, holes2d)]
     if not holes2d and is_convex_2d(outer2d):
         return [frame.to_3d(outer2d)]
-    tri = triangulate_2d(outer2d, holes2d)
-    verts = np.vstack([outer2d] + holes2d)
-    return [frame.to_3d(verts[cyc]) for cyc in merge_convex(verts, tri)]
+    verts, cycles = partition_2d(outer2d, holes2d)
+    return [frame.to_3d(verts[cyc]) for cyc in cycles]
 
 
 def validate_polygon(

@@ -151,26 +151,23 @@ class TriangleBoxes:
     @classmethod
     def of(cls, tri: np.ndarray) -> TriangleBoxes:
         """The boxes of the triangles ``tri`` (m, 3, 3)."""
-        lo, hi = tri.min(axis=1), tri.max(axis=1)
         m = len(tri)
-        if m:
-            c = 0.5 * (lo + hi)
-            span = np.maximum(np.ptp(c, axis=0), 1e-300)
-            q = np.minimum(((c - c.min(axis=0)) / span * 1023.0).astype(np.int64), 1023)
-            code = np.zeros(m, dtype=np.int64)
-            for bit in range(10):
-                for axis in range(3):
-                    code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
-            order = np.argsort(code, kind="stable")
-        else:
-            order = np.zeros(0, dtype=np.int64)
+        if not m:
+            none = np.zeros((0, 3))
+            return cls(order=np.zeros(0, dtype=np.int64), lo=none, hi=none, block_lo=none, block_hi=none)
+        lo, hi = tri.min(axis=1), tri.max(axis=1)
+        c = 0.5 * (lo + hi)
+        span = np.maximum(np.ptp(c, axis=0), 1e-300)
+        q = np.minimum(((c - c.min(axis=0)) / span * 1023.0).astype(np.int64), 1023)
+        code = np.zeros(m, dtype=np.int64)
+        for bit in range(10):
+            for axis in range(3):
+                code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+        order = np.argsort(code, kind="stable")
         lo, hi = lo[order], hi[order]
         starts = np.arange(0, m, BOX_BLOCK)
-        if m:
-            block_lo, block_hi = np.minimum.reduceat(lo, starts, axis=0), np.maximum.reduceat(hi, starts, axis=0)
-        else:
-            block_lo = block_hi = np.zeros((0, 3))
-        return cls(order=order, lo=lo, hi=hi, block_lo=block_lo, block_hi=block_hi)
+        return cls(order=order, lo=lo, hi=hi, block_lo=np.minimum.reduceat(lo, starts, axis=0),
+                   block_hi=np.maximum.reduceat(hi, starts, axis=0))
 
     def meeting(self, lo: np.ndarray, hi: np.ndarray, axes: np.ndarray | None = None,
                 a_lo: np.ndarray | None = None, a_hi: np.ndarray | None = None) -> np.ndarray:
@@ -209,17 +206,17 @@ def _blockers(p: np.ndarray, tri: np.ndarray, boxes: TriangleBoxes | None, piece
         base = piece + (clip / hp) * (p - piece)  # the pyramid's section at height clip
         verts = np.vstack([base, p])
         lo, hi = verts.min(axis=0), verts.max(axis=0)
+        faces = _pyramid_faces(base, p)
         if boxes is not None:
-            axes = _pyramid_faces(base, p)
-            proj = verts @ axes.T
-            near = boxes.meeting(lo, hi, axes, proj.min(axis=0), proj.max(axis=0))
+            proj = verts @ faces.T
+            near = boxes.meeting(lo, hi, faces, proj.min(axis=0), proj.max(axis=0))
         else:
             near = np.flatnonzero(((tri_hi >= lo) & (tri_lo <= hi)).all(axis=1))
         if not len(near):
             continue
         t = tri[near]
         t_e = np.roll(t, -1, axis=1) - t  # (m, 3, 3) edges
-        hits = near[_pyramid_hits(base, p, t, t_e, np.cross(t_e[:, 0], t_e[:, 1]), first)]
+        hits = near[_pyramid_hits(base, p, t, t_e, np.cross(t_e[:, 0], t_e[:, 1]), first, faces)]
         if len(hits):
             found.append(hits)
             if first:
@@ -235,15 +232,17 @@ def _pyramid_faces(base: np.ndarray, apex: np.ndarray) -> np.ndarray:
 
 
 def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np.ndarray,
-                  tri_n: np.ndarray, first: bool = False) -> np.ndarray:
+                  tri_n: np.ndarray, first: bool = False, faces: np.ndarray | None = None) -> np.ndarray:
     """Indices of the triangles (m, 3, 3) that meet the pyramid (apex (3,), convex base
-    (k, 3)); with ``first``, only those of the first chunk of :data:`_CHUNK` that has any."""
+    (k, 3)); with ``first``, only those of the first chunk of :data:`_CHUNK` that has any.
+    ``faces``: the pyramid's :func:`_pyramid_faces`, when the caller has them."""
     k = len(base)
     verts = np.vstack([base, apex])  # (k+1, 3)
     base_e = np.roll(base, -1, axis=0) - base
     side_e = base - apex
     edges = np.vstack([base_e, side_e])  # (2k, 3)
-    faces = _pyramid_faces(base, apex)
+    if faces is None:
+        faces = _pyramid_faces(base, apex)
     # cheap first: the triangles wholly beyond one of the pyramid's face planes are separated
     # on that axis already (the same test as below, on k + 1 of its axes)
     fv = verts @ faces.T  # (k+1 vertices, k+1 faces)
@@ -352,18 +351,21 @@ def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: lis
                 normal: np.ndarray, offset: float, clip: float, depth: float,
                 probes: int = PROBES, seed: int = 0,
                 known: dict[tuple[float, ...], bool] | None = None,
+                keys: list[tuple[float, ...]] | None = None,
                 boxes: TriangleBoxes | None = None) -> Labels:
     """Split the cells left open by silhouette faces into visible and occluded ones by the
     exact test (:func:`occluded_points`) of points inside each: three deep ones, and
     ``probes`` just (``depth``) inside randomly chosen boundary triangles (``seed``), which
     would catch an occluded pocket joined to a visible cell by rounding. A cell whose points
-    disagree, or that yields no interior point, is ``unsure``. ``known`` maps
-    :func:`cell_key` to the label of cells labelled before (the cells a refinement left
-    unchanged); it is updated with the new labels. ``boxes``: the triangles'
-    :class:`TriangleBoxes`, when the caller has them."""
+    disagree, or that yields no interior point, is ``unsure``. ``known`` maps a cell's key
+    (``keys[i]`` for ``cells[i]``: :meth:`CellGroups.key`) to the label of cells labelled
+    before (the cells a refinement left unchanged); it is updated with the new labels.
+    ``boxes``: the triangles' :class:`TriangleBoxes`, when the caller has them."""
+    if known is not None and (keys is None or len(keys) != len(cells)):
+        raise ValueError("known labels need one key per cell")
     out = Labels()
-    for cell in cells:
-        key = cell_key(cell)
+    for i, cell in enumerate(cells):
+        key = keys[i] if keys is not None else None
         if known is not None and key in known:
             (out.occluded if known[key] else out.visible).append(cell)
             continue
@@ -376,15 +378,9 @@ def label_cells(cells: list[trimesh.Trimesh], triangles: np.ndarray, pieces: lis
         else:
             out.unsure.append((cell, pts[votes]))
             continue
-        if known is not None:
+        if known is not None and key is not None:
             known[key] = bool(votes.all())
     return out
-
-
-def cell_key(cell: trimesh.Trimesh) -> tuple[float, ...]:
-    """A cell's identity across refinements: its triangle count and bounds (a cell that a
-    refinement's boolean did not touch keeps its triangles)."""
-    return (float(len(cell.faces)), *np.asarray(cell.bounds, dtype=np.float64).ravel().tolist())
 
 
 def interior_points(mesh: trimesh.Trimesh, count: int = 3, probes: int = 0, depth: float = 0.0,
