@@ -111,6 +111,12 @@ def triangulate_2d(outer: np.ndarray, holes: list[np.ndarray]) -> np.ndarray:
     verts = np.vstack(rings).astype(np.float64)
     ends = np.cumsum([len(r) for r in rings]).astype(np.uint32)
     tri = np.asarray(mapbox_earcut.triangulate_float64(verts, ends), dtype=np.int64).reshape(-1, 3)
+    return _ccw_triangles(verts, tri)
+
+
+def _ccw_triangles(verts: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """The triangles (m, 3) of indices into ``verts`` (n, 2), each turned counter-clockwise,
+    less those of zero area."""
     if len(tri) == 0:
         return tri
     p = verts[tri]
@@ -191,13 +197,7 @@ def delaunay_2d(outer: np.ndarray, holes: list[np.ndarray]) -> np.ndarray | None
         tris.append(corners)
     if not tris:
         return None
-    tri = np.asarray(tris, dtype=np.int64)
-    p = verts[tri]
-    area = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (
-        p[:, 2, 0] - p[:, 0, 0]
-    )
-    tri[area < 0] = tri[area < 0][:, ::-1]
-    return tri[np.abs(area) > 0]
+    return _ccw_triangles(verts, np.asarray(tris, dtype=np.int64))
 
 
 def partition_2d(outer: np.ndarray, holes: list[np.ndarray]) -> tuple[np.ndarray, list[list[int]]]:

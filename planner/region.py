@@ -421,7 +421,7 @@ def _target_regions(ctx: PlanContext, whole: bool) -> int:
     return len(ctx.target.pieces)
 
 
-def _first_jobs(jobs: list[FaceJob], per_piece: int = 1) -> tuple[list[FaceJob], list[FaceJob]]:
+def _first_jobs(jobs: list[FaceJob], per_piece: int) -> tuple[list[FaceJob], list[FaceJob]]:
     """The jobs of a large plan split in two: the largest faces (by the diagonal of their
     vertices' bounding box), in their order, whose union is made first, and the rest,
     largest first. The first hold :data:`CULL_FIRST` of the plan's convex regions, at least
@@ -431,7 +431,7 @@ def _first_jobs(jobs: list[FaceJob], per_piece: int = 1) -> tuple[list[FaceJob],
     Counted in regions, not jobs: on ``featuretype.STEP``'s largest recessed face, whole
     (ten holes, 84 regions per occluding polygon), 124 jobs made 10,412 regions, all built
     (11 s) for a viewing region that the largest of them leave empty."""
-    weight = np.array([max(1, len(j.pieces)) * max(1, per_piece) for j in jobs])
+    weight = np.array([max(1, len(j.pieces)) * per_piece for j in jobs])
     total = int(weight.sum())
     if total < 2 * CULL_MIN:
         return jobs, []
@@ -683,11 +683,12 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
                     report: ProgressFn, on_pool: bool = True, start: manifold3d.Manifold | None = None,
                     check: Callable[[], None] | None = None) -> manifold3d.Manifold:
     """The occluded region as one solid: the union of every target piece's regions and of
-    the ``extra`` solids, all of which lie in ``box`` (``PlanContext.reach``). Regions inside another convex region go
-    first (``planner.subdivide.without_contained``); the rest are joined neighbours first
-    (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and ``on_pool``, on
-    the worker processes) or cell by cell (``joins``). A plan whose cells are not labelled
-    (``on_pool``) joins them in batches clipped to what is left visible
+    the ``extra`` solids, all of which lie in ``box`` (``PlanContext.reach``; not clipped to
+    the workspace here: ``_plan``'s difference cuts it). Regions inside another convex
+    region go first (``planner.subdivide.without_contained``); the rest are joined
+    neighbours first (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and
+    ``on_pool``, on the worker processes) or cell by cell (``joins``). A plan whose cells
+    are not labelled (``on_pool``) joins them in batches clipped to what is left visible
     (:func:`planner.csg.union_shrinking`, with :data:`SHRINK`), on top of ``start`` (the
     occluded region of the rounds before).
 
