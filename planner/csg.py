@@ -27,7 +27,8 @@ class Node:
     ``op`` is ``"convex"`` (``rows`` (q, 4), ``verts`` (k, 3) its polytope's vertices),
     ``"union"`` or ``"inter"`` (intersection) of ``parts``, or ``"diff"``: ``parts[0]`` minus
     the union of ``parts[1:]``.
-    ``lo``, ``hi`` (3,) bound the region.
+    ``lo``, ``hi`` (3,) bound the region. ``seal``: the region is a silhouette face's slab
+    (``planner.occlusion.PlanContext.slab``), which lies along the part's surface.
     """
 
     op: str
@@ -36,6 +37,7 @@ class Node:
     rows: np.ndarray | None = None
     verts: np.ndarray | None = None
     parts: list[Node] = field(default_factory=list)
+    seal: bool = False
 
     def count(self) -> int:
         """Number of convex leaves."""

@@ -194,9 +194,12 @@ class PlanContext:
     def slab(self, poly3d: np.ndarray, grow: float) -> Node | None:
         """The convex polygon grown by ``grow`` in every direction (its Minkowski sum with a
         cube of half-side ``grow``), clipped to the workspace in front of the target
-        (:attr:`reach`)."""
+        (:attr:`reach`), marked ``seal``."""
         corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
-        return hull_node((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3), self.reach, self.tol)
+        node = hull_node((poly3d[:, None, :] + grow * corners[None, :, :]).reshape(-1, 3), self.reach, self.tol)
+        if node is not None:
+            node.seal = True
+        return node
 
     def viewing(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
         """``V(H, T)`` of the convex window ``H`` = ``poly3d`` (k, 3) and the convex target

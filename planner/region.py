@@ -95,6 +95,12 @@ CULL_COMPONENTS = 16
 #: is left is every cell, occluded ones too, and counter face 2825's union took 74.8 s so
 #: against 6.3 s neighbours first (same volume to 6e-11)
 SHRINK = True
+#: join the silhouette faces' slabs with the part's solid, not with the occluded regions: a
+#: slab lies along the part's surface, so the slabs and the solid make one union of thin
+#: pieces near that surface, and each region then meets one solid rather than the slabs of
+#: its neighbours. Counter face 169: of 2,764 regions left to join 1,126 are slabs; the
+#: union took 7.7 s against 13.3 s, the same visible volume to 1e-15 of itself
+SEAL_WITH_SOLID = True
 #: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
 #: HoledTarget), rather than a region per occluder and convex target piece
 HOLED = True
@@ -685,8 +691,9 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     """The occluded region as one solid: the union of every target piece's regions and of
     the ``extra`` solids, all of which lie in ``box`` (``PlanContext.reach``; not clipped to
     the workspace here: ``_plan``'s difference cuts it). Regions inside another convex
-    region go first (``planner.subdivide.without_contained``); the rest are joined
-    neighbours first (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and
+    region go first (``planner.subdivide.without_contained``); the silhouette faces' slabs
+    left (``Node.seal``) are joined with the ``extra`` solids (with :data:`SEAL_WITH_SOLID`);
+    the rest are joined neighbours first (k-means clusters; with at least :data:`PARALLEL_MIN_UNION` of them and
     ``on_pool``, on the worker processes) or cell by cell (``joins``). A plan whose cells
     are not labelled (``on_pool``) joins them in batches clipped to what is left visible
     (:func:`planner.csg.union_shrinking`, with :data:`SHRINK`), on top of ``start`` (the
@@ -699,6 +706,12 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     2825) it left one cell unsure, so the plan fell back to its front- and back-facing faces
     (22,000 regions, 500 s)."""
     groups = subdivide.without_contained(list(by_piece.values()), tol)
+    if SEAL_WITH_SOLID and extra and any(n.seal for g in groups for n in g):
+        slabs = [n for g in groups for n in g if n.seal]
+        groups = [[n for n in g if not n.seal] for g in groups]
+        sealed = union([*extra, union_nodes(slabs, target.centroid, check=check)])
+        sealed.num_tri()  # evaluated on its own (as measured), not folded into the last batch
+        extra = [sealed]
     nodes = [n for g in groups for n in g]
     if joins.executor is not None and len(nodes) >= max(1, joins.fan_out):
         per_piece = [subdivide.subdivided_union(groups, executor=joins.executor, progress=report)]
