@@ -55,20 +55,12 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     removed and every component the faces leave open is labelled by an exact test). The
     caller picks the cheapest.
     """
-    v = np.asarray(part.mesh.vertices)
-    f = np.asarray(part.mesh.faces)
-    heights = v @ target.normal - target.offset
+    faces = part.faces
     tv = np.vstack(target.pieces)
-    front, back, every = [], [], []
-    for face in part.faces:
-        if heights[f[face.triangles]].max() <= clip:
-            continue
-        every.append(face)
-        s = (tv - face.centroid) @ face.normal
-        if s.max() > tol:
-            front.append(face)
-        if s.min() < -tol:
-            back.append(face)
+    reach, s_max, s_min = _face_sides(part, target, tv)
+    every = [faces[i] for i in np.flatnonzero(reach > clip)]
+    front = [faces[i] for i in np.flatnonzero((reach > clip) & (s_max > tol))]
+    back = [faces[i] for i in np.flatnonzero((reach > clip) & (s_min < -tol))]
     if not part.watertight:
         return {"all": every}
     options = {"front-facing": front, "back-facing": back}
@@ -78,6 +70,35 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
 
 
 RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
+
+#: faces whose signed distances to the target's vertices are computed at once
+#: (:func:`_face_sides`: an array of them by the target's vertices)
+SIDES_CHUNK = 8192
+
+
+def _face_sides(part: Part, target: Target, tv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each face of the part, in order (f,): the greatest height of its vertices above
+    the target plane (part units), and the greatest and least signed distance of the
+    target's vertices ``tv`` (t, 3) from the face's plane (positive on its outer side). As
+    arrays rather than a loop over faces: the counter's 77,000 faces took about 1 s so."""
+    faces = part.faces
+    f = np.asarray(part.mesh.faces)
+    heights = np.asarray(part.mesh.vertices) @ target.normal - target.offset
+    tri_height = heights[f].max(axis=1)
+    counts = np.array([len(face.triangles) for face in faces])
+    order = np.concatenate([face.triangles for face in faces]) if faces else np.zeros(0, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    reach = np.maximum.reduceat(tri_height[order], starts) if len(faces) else np.zeros(0)
+    normals = np.array([face.normal for face in faces], dtype=np.float64).reshape(-1, 3)
+    centroids = np.array([face.centroid for face in faces], dtype=np.float64).reshape(-1, 3)
+    s_max = np.empty(len(faces))
+    s_min = np.empty(len(faces))
+    for k in range(0, len(faces), SIDES_CHUNK):
+        n, c = normals[k:k + SIDES_CHUNK], centroids[k:k + SIDES_CHUNK]
+        s = tv @ n.T - (c * n).sum(axis=1)  # (t, chunk)
+        s_max[k:k + SIDES_CHUNK] = s.max(axis=0)
+        s_min[k:k + SIDES_CHUNK] = s.min(axis=0)
+    return reach, s_max, s_min
 
 
 def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:

@@ -21,7 +21,7 @@ from planner.faces import select_faces
 from planner.region import CLIP_HEIGHT, PLANE_TOL
 from planner.silhouette import occluded_points, silhouette_faces, split_cells
 from tests import MESH_DIR, oracle
-from tests.planner.helpers import manifold_mesh, oracle_sees
+from tests.planner.helpers import manifold_mesh, oracle_sees, real_part
 
 
 @pytest.fixture(scope="module")
@@ -342,3 +342,38 @@ def test_nearest_hits_of_a_zero_direction_is_none() -> None:
         got = nearest_hits(np.zeros((2, 3)), np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
                            np.asarray(box.triangles, dtype=np.float64), np.array([-1, -1]), 1e-9)
     assert got[0] == np.inf and got[1] == pytest.approx(1.0)
+
+
+@settings(max_examples=16, derandomize=True, deadline=None, database=None)
+@given(name=st.sampled_from(["ADIS16480.STL", "fandisk.obj", "idler_riser.STL", "busted.STL", "round.stl",
+                             "featuretype.STL"]),
+       rank=st.integers(0, 5), size=st.floats(0.01, 0.3), up=st.booleans())
+def test_selected_faces_are_those_the_rule_names(name: str, rank: int, size: float, up: bool) -> None:
+    """``select_faces``' front- and back-facing sets (worked out for every face at once) are
+    the faces its docstring names, tested here face by face: those reaching more than
+    ``clip`` in front of the target plane, with some target vertex more than ``tol`` in
+    front of (behind) the face's plane. A triangle target on one of a real part's largest
+    faces, ``size`` × the face's root area across, facing out of the face or (``up``
+    False) into it."""
+    part = real_part(name)
+    face = sorted(part.faces, key=lambda f: (-f.area, f.id))[rank]
+    frame = planner.polygon.plane_frame(face.normal if up else -face.normal, face.centroid)
+    r = size * np.sqrt(face.area)
+    target = planner.Target.from_polygon(frame.to_3d(r * np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]])))
+    diag = float(np.linalg.norm(np.ptp(part.bounds, axis=0)))
+    tol, clip = PLANE_TOL * diag, CLIP_HEIGHT * diag
+    got = select_faces(part, target, tol, clip, silhouette=False)
+    v, f = np.asarray(part.mesh.vertices), np.asarray(part.mesh.faces)
+    tv = np.vstack(target.pieces)
+    front, back, every = [], [], []
+    for fc in part.faces:
+        if (v[f[fc.triangles]] @ target.normal - target.offset).max() <= clip:
+            continue
+        every.append(fc.id)
+        s = (tv - fc.centroid) @ fc.normal
+        if s.max() > tol:
+            front.append(fc.id)
+        if s.min() < -tol:
+            back.append(fc.id)
+    want = {"front-facing": front, "back-facing": back} if part.watertight else {"all": every}
+    assert {k: [fc.id for fc in fs] for k, fs in got.items()} == want
