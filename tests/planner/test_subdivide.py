@@ -163,6 +163,42 @@ def test_contained_regions_go_and_the_union_stays(data):
     assert [len(g) for g in kept] == [sum(id(x) in kept_ids for x in g) for g in groups]
 
 
+@settings(max_examples=20, **SETTINGS)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 300))
+def test_contained_is_the_pairwise_rule(seed, n):
+    """``contained`` drops exactly the sets that the rule names, checked pair by pair: ``a``
+    goes when all its points lie within ``tol`` inside the facets of some ``b < a``. The sets
+    are random hulls of a few sizes, many of them nested and many with nested boxes only (the
+    first point decides most of those, as in a plan), equal sets (one goes only by
+    ``tol``), and some holders that hold no point (a CSG node's)."""
+    rng = np.random.default_rng(seed)
+    tol = 1e-9
+    centres = rng.uniform(0, 10, (n, 3))
+    sizes = rng.choice([0.3, 1.0, 4.0, 12.0], n)
+    points = []
+    for c, r in zip(centres, sizes):
+        q = c + r * rng.normal(size=(int(rng.integers(4, 14)), 3))
+        points.append(q[ConvexHull(q).vertices])
+    for i in range(3, n, 11):  # equal sets (their points in another order): one of each goes
+        j = int(rng.integers(0, i))
+        points[i] = rng.permutation(points[j])
+    eqs = []
+    for i, q in enumerate(points):
+        if i % 17 == 5:
+            eqs.append(np.array([[0.0, 0.0, 0.0, -1.0]]))  # holds nothing (a CSG node)
+        else:
+            h = ConvexHull(q).equations  # unit normals: n · x + d <= 0 inside
+            eqs.append(np.column_stack([h[:, :3], -h[:, 3]]))
+    order = sorted(range(n), key=lambda i: -float(np.prod(np.ptp(points[i], axis=0))))
+    points = [points[i] for i in order]
+    eqs = [eqs[i] for i in order]
+    want = np.array([any(((points[a] @ eqs[b][:, :3].T - eqs[b][:, 3]) <= tol).all() for b in range(a))
+                     for a in range(n)])
+    got = subdivide.contained(points, eqs, tol)
+    assert want.any() or n < 50, "the draw nests no set: the test would not test the dropping"
+    assert np.array_equal(got, want), (np.flatnonzero(got != want), int(want.sum()))
+
+
 @st.composite
 def region_sets(draw) -> list[N]:
     """Random convex regions, and CSG nodes over them (unions, intersections, differences)."""
