@@ -89,13 +89,11 @@ def _face_sides(part: Part, target: Target, tv: np.ndarray) -> tuple[np.ndarray,
     order = np.concatenate([face.triangles for face in faces]) if faces else np.zeros(0, dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     reach = np.maximum.reduceat(tri_height[order], starts) if len(faces) else np.zeros(0)
-    normals = np.array([face.normal for face in faces], dtype=np.float64).reshape(-1, 3)
-    centroids = np.array([face.centroid for face in faces], dtype=np.float64).reshape(-1, 3)
+    normals, offsets = part.face_normals, part.face_offsets
     s_max = np.empty(len(faces))
     s_min = np.empty(len(faces))
     for k in range(0, len(faces), SIDES_CHUNK):
-        n, c = normals[k:k + SIDES_CHUNK], centroids[k:k + SIDES_CHUNK]
-        s = tv @ n.T - (c * n).sum(axis=1)  # (t, chunk)
+        s = tv @ normals[k:k + SIDES_CHUNK].T - offsets[k:k + SIDES_CHUNK]  # (t, chunk)
         s_max[k:k + SIDES_CHUNK] = s.max(axis=0)
         s_min[k:k + SIDES_CHUNK] = s.min(axis=0)
     return reach, s_max, s_min

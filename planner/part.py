@@ -108,6 +108,18 @@ class Part:
         return self._faces
 
     @cached_property
+    def face_normals(self) -> np.ndarray:
+        """(n_faces, 3) float64: the faces' outward unit normals, in id order."""
+        return np.array([f.normal for f in self.faces], dtype=np.float64).reshape(-1, 3)
+
+    @cached_property
+    def face_offsets(self) -> np.ndarray:
+        """(n_faces,) float64: the faces' plane offsets ``normal · centroid`` (part units),
+        in id order; a plan reads them for every face (the counter has 77,000)."""
+        centroids = np.array([f.centroid for f in self.faces], dtype=np.float64).reshape(-1, 3)
+        return (self.face_normals * centroids).sum(axis=1)
+
+    @cached_property
     def triangle_face(self) -> np.ndarray:
         """(n_triangles,) int64: the face id of each mesh triangle."""
         out = np.empty(len(self.mesh.faces), dtype=np.int64)

@@ -47,9 +47,7 @@ _CHUNK = 4096
 def face_classes(part: Part, target_vertices: np.ndarray, tol: float) -> np.ndarray:
     """(n_faces,) int8: 1 where the face's plane has every target vertex (k, 3) strictly in
     front (more than ``tol``), -1 where strictly behind, 0 otherwise."""
-    normals = np.array([f.normal for f in part.faces])
-    offsets = np.array([f.offset for f in part.faces])
-    s = target_vertices @ normals.T - offsets  # (k, n_faces)
+    s = target_vertices @ part.face_normals.T - part.face_offsets  # (k, n_faces)
     return np.where(s.min(axis=0) > tol, 1, np.where(s.max(axis=0) < -tol, -1, 0)).astype(np.int8)
 
 

@@ -19,7 +19,7 @@ import planner
 from planner import region as region_mod
 from planner.faces import select_faces
 from planner.region import CLIP_HEIGHT, PLANE_TOL
-from planner.silhouette import occluded_points, silhouette_faces, split_cells
+from planner.silhouette import face_classes, occluded_points, silhouette_faces, split_cells
 from tests import MESH_DIR, oracle
 from tests.planner.helpers import manifold_mesh, oracle_sees, real_part
 
@@ -377,3 +377,27 @@ def test_selected_faces_are_those_the_rule_names(name: str, rank: int, size: flo
             back.append(fc.id)
     want = {"front-facing": front, "back-facing": back} if part.watertight else {"all": every}
     assert {k: [fc.id for fc in fs] for k, fs in got.items()} == want
+
+
+@settings(max_examples=12, derandomize=True, deadline=None, database=None)
+@given(name=st.sampled_from(["ADIS16480.STL", "fandisk.obj", "round.stl", "featuretype.STL"]),
+       rank=st.integers(0, 5), size=st.floats(0.01, 0.3), up=st.booleans())
+def test_face_classes_are_those_of_each_face(name: str, rank: int, size: float, up: bool) -> None:
+    """``face_classes`` (every face at once, from the part's cached normal and offset
+    arrays) gives each face the class its docstring names, tested face by face from the
+    face's own normal and centroid: 1 with every target vertex more than ``tol`` in front of
+    the face's plane, -1 with every one more than ``tol`` behind it, 0 otherwise. Targets as
+    in the test above, and one on the face's own plane (all 0 there)."""
+    part = real_part(name)
+    face = sorted(part.faces, key=lambda f: (-f.area, f.id))[rank]
+    frame = planner.polygon.plane_frame(face.normal if up else -face.normal, face.centroid)
+    r = size * np.sqrt(face.area)
+    tv = frame.to_3d(r * np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]]))
+    tol = PLANE_TOL * float(np.linalg.norm(np.ptp(part.bounds, axis=0)))
+    got = face_classes(part, tv, tol)
+    want = []
+    for fc in part.faces:
+        s = (tv - fc.centroid) @ fc.normal
+        want.append(1 if s.min() > tol else -1 if s.max() < -tol else 0)
+    assert got.tolist() == want
+    assert got[face.id] == 0
