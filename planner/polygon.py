@@ -142,14 +142,17 @@ def merge_convex(verts2d: np.ndarray, triangles: np.ndarray) -> list[list[int]]:
             edge_owner[(cyc[k], cyc[(k + 1) % 3])] = pid
     scale = max(float(np.ptp(verts2d, axis=0).max()), 1e-300)
     tol = 1e-12 * scale * scale
+    xy = np.asarray(verts2d, dtype=np.float64).tolist()  # Python floats: the same arithmetic, faster per vertex
 
     def convex_at(prev: int, cur: int, nxt: int) -> bool:
-        a, b, c = verts2d[prev], verts2d[cur], verts2d[nxt]
+        a, b, c = xy[prev], xy[cur], xy[nxt]
         return (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]) >= -tol
 
-    # longest diagonals first tends to give fewer pieces
-    diagonals = [(a, b) for (a, b) in edge_owner if (b, a) in edge_owner and a < b]
-    diagonals.sort(key=lambda e: -float(np.sum((verts2d[e[0]] - verts2d[e[1]]) ** 2)))
+    # longest diagonals first tends to give fewer pieces (a stable order: ties as found)
+    found = [(a, b) for (a, b) in edge_owner if (b, a) in edge_owner and a < b]
+    ends = np.array(found, dtype=np.int64).reshape(-1, 2)
+    length2 = ((verts2d[ends[:, 0]] - verts2d[ends[:, 1]]) ** 2).sum(axis=1)
+    diagonals = [found[k] for k in np.argsort(-length2, kind="stable")]
     for a, b in diagonals:
         p1 = edge_owner.get((a, b))
         p2 = edge_owner.get((b, a))
