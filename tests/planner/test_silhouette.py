@@ -88,6 +88,34 @@ def test_silhouette_plan_agrees_with_the_oracle(ribbed):
     assert plan.visible_region.is_watertight
 
 
+def test_slabs_joined_with_the_solid_give_the_same_plan(ribbed, monkeypatch):
+    """``SEAL_WITH_SOLID`` joins the silhouette faces' slabs with the part's solid before the
+    regions' union instead of among the regions: the same occluded region, so the same
+    visible volume to 1e-12 of itself (measured 2e-16; the slabs alone are 1e-9 of it, so
+    a join that lost them fails), no unsure cell, and the oracle's answer; the branch is
+    taken (slabs reach the union)."""
+    part, target, ws = ribbed
+    seen: list[int] = []
+    inner = region_mod.subdivide.without_contained
+
+    def spy(groups, tol):
+        out = inner(groups, tol)
+        seen.append(sum(n.seal for g in out for n in g))
+        return out
+
+    monkeypatch.setattr(region_mod.subdivide, "without_contained", spy)
+    plans = {}
+    for joined in (True, False):
+        monkeypatch.setattr(region_mod, "SEAL_WITH_SOLID", joined)
+        plans[joined] = planner.plan_visibility(part, target, ws)
+        assert plans[joined].stats["face_selection"][part.name] == "silhouette"
+        assert plans[joined].stats["cells_uncertain"] == 0
+    assert seen and all(k > 0 for k in seen), seen
+    a, b = plans[True].visible_volume, plans[False].visible_volume
+    assert abs(a - b) <= 1e-12 * b, (a, b)
+    _assert_agrees(plans[True], part, target, ws, _shadow_points(part, target, ws, 1500, seed=3), 0.05)
+
+
 def test_occluded_points_matches_the_oracle(ribbed):
     part, target, ws = ribbed
     pts = _shadow_points(part, target, ws, 600, seed=5)
