@@ -71,7 +71,7 @@ def _ready() -> int:
 
 
 @contextmanager
-def _main_hidden() -> Iterator[None]:
+def main_hidden() -> Iterator[None]:
     """While active, the main module looks like an interactive session's to multiprocessing
     (no ``__file__``, no ``__spec__``), so new children do not import it again."""
     main = sys.modules.get("__main__")
@@ -102,7 +102,7 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
             ctx.set_forkserver_preload([])
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_watch,
                                    initargs=(os.getpid(),))
-        with _main_hidden():
+        with main_hidden():
             # every worker starts here, not lazily at some later submit: a task each,
             # submitted together, makes the pool start them all
             for fut in [pool.submit(_ready) for _ in range(workers)]:

@@ -271,6 +271,70 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+#: a plan given ``--time-budget`` runs in a child process, stopped this many seconds past the
+#: budget (counted from the child's start, which takes about 1 s) if it is still running
+#: then: the plan checks its budget between its operations, but one manifold3d boolean
+#: cannot be interrupted (on the counter's whole face one ran 160 s past a 240 s budget)
+HARD_WALL_GRACE_S = 5.0
+
+
+def _plan(part: Any, target: Any, ws: Any, occluders: list[Any], prune_depth: int | None,
+          seconds: float | None, memory_bytes: int | None, quiet: bool) -> Any:
+    """``planner.plan_visibility`` with the command line's budget and progress on stderr."""
+    import planner
+
+    return planner.plan_visibility(part, target, workspace=ws, occluders=occluders, prune_depth=prune_depth,
+                                   progress=_stderr_progress(quiet),
+                                   budget=planner.Budget(seconds=seconds, memory_bytes=memory_bytes))
+
+
+def _plan_without_parts(*args: Any) -> Any:
+    """:func:`_plan` in a child process: the plan comes back without its part and occluders,
+    which the caller has (the counter's part alone pickles to 39 MiB, 4 s there and back)."""
+    plan = _plan(*args)
+    plan.part, plan.occluders = None, []
+    return plan
+
+
+def run_within(seconds: float, func: Callable[..., Any], *args: Any) -> Any:
+    """``func(*args)`` in a child process that is killed ``seconds`` + :data:`HARD_WALL_GRACE_S`
+    after it starts: its result, or ``PlanError(kind="too_complex")`` when it is stopped; a
+    ``VisplanError`` it raises comes back with its kind and message. The child is forked from
+    this process when it has no other thread (the command line), else by a fork server (then
+    ``func`` and its arguments must be picklable)."""
+    import threading
+    from multiprocessing import resource_tracker
+
+    from planner.errors import PlanError, VisplanError
+    from planner.pool import main_hidden
+    from service.isolation import ChildFailure, Isolator
+
+    limit = seconds + HARD_WALL_GRACE_S
+    # multiprocessing's resource tracker (started here, before any child) with its stderr to
+    # /dev/null: a child killed at the wall leaves its worker pool's semaphores to the
+    # tracker, which removes them and would print a leak warning for each
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            resource_tracker.ensure_running()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    method = "fork" if threading.active_count() == 1 else "forkserver"
+    try:
+        with main_hidden():  # a fork server's child does not import the caller's script again
+            return Isolator(0, limit, concurrency=1, daemon=False, method=method).run(func, *args)
+    except ChildFailure as exc:
+        if exc.reason == "timeout":
+            raise PlanError(f"the plan passed its time budget of {seconds:.4g} s inside one operation that "
+                            f"cannot be interrupted and was stopped at {limit:.4g} s; choose a smaller target "
+                            "or workspace, a prune depth, or give it more time", kind="too_complex") from None
+        if exc.kind is not None:
+            raise VisplanError(exc.message, kind=exc.kind) from None
+        raise
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     import planner
 
@@ -281,11 +345,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         target = planner.Target.from_polygon(args.target_polygon)
     ws = planner.Workspace(args.workspace[:3], args.workspace[3:]) if args.workspace else None
     occluders = [planner.load_part(p) for p in args.occluder]
-    budget = planner.Budget(seconds=args.time_budget,
-                            memory_bytes=None if args.memory_budget is None else int(args.memory_budget * 2**20))
-    plan = planner.plan_visibility(part, target, workspace=ws, occluders=occluders,
-                                   prune_depth=args.prune_depth,
-                                   progress=_stderr_progress(args.quiet), budget=budget)
+    memory = None if args.memory_budget is None else int(args.memory_budget * 2**20)
+    planner.Budget(seconds=args.time_budget, memory_bytes=memory)  # a bad budget is refused here
+    call = (part, target, ws, occluders, args.prune_depth, args.time_budget, memory, args.quiet)
+    if args.time_budget is None:
+        plan = _plan(*call)
+    else:
+        plan = run_within(args.time_budget, _plan_without_parts, *call)
+        plan.part, plan.occluders = part, occluders
     source = {"part": os.path.abspath(args.part), "units": args.units,
               "occluders": [os.path.abspath(p) for p in args.occluder],
               "target_face": args.target_face, "target_polygon": args.target_polygon}
@@ -446,7 +513,8 @@ def _add_planner_commands(sub: "argparse._SubParsersAction[argparse.ArgumentPars
                    help="extra occluder mesh file (fixtures); may repeat")
     p.add_argument("--prune-depth", type=int, default=None, help="conservative pruning depth")
     p.add_argument("--time-budget", type=float, default=None, metavar="S",
-                   help="stop with a too_complex error past this many seconds (default: none)")
+                   help="stop with a too_complex error past this many seconds, at most "
+                        f"{HARD_WALL_GRACE_S:g} s later (default: none)")
     p.add_argument("--memory-budget", type=float, default=None, metavar="MIB",
                    help="stop with a too_complex error past this resident memory (default: none)")
     p.add_argument("--units", help="units of the part's coordinates, e.g. mm")

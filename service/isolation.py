@@ -107,12 +107,20 @@ def _child(conn: Connection, memory_bytes: int, func: Callable[..., Any],
 
 class Isolator:
     """Runs functions of :mod:`service.parsing` in child processes, at most ``concurrency``
-    at a time, each with ``memory_bytes`` of address space beyond its start-up size and
-    ``timeout`` seconds."""
+    at a time, each with ``memory_bytes`` of address space beyond its start-up size (0: no
+    limit) and ``timeout`` seconds. The children are daemonic unless ``daemon`` is False: a
+    daemonic process may start no processes of its own, so a plan run in one uses one core
+    (the command line's plan under a time budget is not daemonic: ``service.cli``). They are
+    forked by the fork server, or with ``method="fork"`` from this process itself (only
+    for a process without threads: the child then shares what this one has loaded, and
+    ``func``'s arguments are not pickled)."""
 
-    def __init__(self, memory_bytes: int, timeout: float, concurrency: int = 2) -> None:
+    def __init__(self, memory_bytes: int, timeout: float, concurrency: int = 2, daemon: bool = True,
+                 method: str = "forkserver") -> None:
         self.memory_bytes = int(memory_bytes)
         self.timeout = float(timeout)
+        self.daemon = daemon
+        self._ctx: Any = _ctx if method == "forkserver" else multiprocessing.get_context(method)
         self._slots = threading.BoundedSemaphore(max(1, concurrency))
 
     def warm(self) -> None:
@@ -128,9 +136,9 @@ class Isolator:
             return self._run(func, args, limit)
 
     def _run(self, func: Callable[..., Any], args: tuple[Any, ...], limit: float) -> Any:
-        recv, send = _ctx.Pipe(duplex=False)
-        p = _ctx.Process(target=_child, args=(send, self.memory_bytes, func, args),
-                         name="visplan-parse", daemon=True)
+        recv, send = self._ctx.Pipe(duplex=False)
+        p = self._ctx.Process(target=_child, args=(send, self.memory_bytes, func, args),
+                         name="visplan-parse", daemon=self.daemon)
         t0 = time.monotonic()
         try:
             p.start()

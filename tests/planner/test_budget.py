@@ -4,6 +4,7 @@ regions than the old cap of 4,000 is no longer refused."""
 
 from __future__ import annotations
 
+import os
 from typing import Callable
 
 import numpy as np
@@ -132,3 +133,76 @@ def _stop_at(k: int) -> Callable[[], None]:
             raise _Stop
 
     return check
+
+
+def _descendants() -> dict[int, tuple[int, str]]:
+    """This process's live descendants (not zombies): pid -> (parent pid, command line),
+    from /proc."""
+    parent: dict[int, int] = {}
+    state: dict[int, str] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            state[int(d)], parent[int(d)] = fields[0], int(fields[1])
+    out: dict[int, tuple[int, str]] = {}
+    for pid in parent:
+        p = pid
+        while p in parent and p != os.getpid() and p > 1:
+            p = parent[p]
+        if p == os.getpid() and pid != p and state[pid] != "Z":
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    out[pid] = parent[pid], f.read().replace(b"\0", b" ").decode()
+            except OSError:
+                pass
+    return out
+
+
+def test_cli_budget_stops_what_does_not_check_it() -> None:
+    """Under a time budget the command line runs the plan in a child process and kills it
+    ``HARD_WALL_GRACE_S`` past the budget: here the child runs ``time.sleep(60)``, a call
+    that, like one manifold3d boolean, never looks at the budget. It is stopped with a
+    ``too_complex`` error, in time, and leaves no process behind but the fork server that
+    starts such children (and multiprocessing's resource tracker)."""
+    import time
+
+    from service import cli
+
+    before = set(_descendants())
+    t0 = time.monotonic()
+    with pytest.raises(planner.PlanError) as e:
+        cli.run_within(1.0, time.sleep, 60)
+    took = time.monotonic() - t0
+    assert e.value.kind == "too_complex" and "time budget of 1 s" in str(e.value)
+    assert 1.0 + cli.HARD_WALL_GRACE_S <= took < 1.0 + cli.HARD_WALL_GRACE_S + 10, took
+    time.sleep(0.5)
+    # the fork server and multiprocessing's resource tracker are our children; the children
+    # the fork server forks (the plan's) are our grandchildren
+    left = {pid: cmd for pid, (ppid, cmd) in _descendants().items()
+            if pid not in before and not (ppid == os.getpid() and "from multiprocessing." in cmd)}
+    assert not left, left
+
+
+def test_cli_plan_under_a_budget_writes_its_outputs(tmp_path) -> None:
+    """A plan that fits its budget comes back from the child process whole: the command
+    line writes the glTF and the JSON, with the volume the plan has in this process."""
+    import json
+
+    from service.cli import main
+
+    path = tmp_path / "figure9.stl"
+    scenes.figure9_mesh().export(path)
+    part, target, ws = scenes.figure9()
+    face = scenes.figure9_target_face(part)
+    out, js = tmp_path / "plan.glb", tmp_path / "plan.json"
+    ws_arg = ",".join(str(float(x)) for x in [*ws.lo, *ws.hi])
+    rc = main(["plan", str(path), "--target-face", str(face), f"--workspace={ws_arg}",
+               "--time-budget", "600", "--quiet", "--out", str(out), "--json", str(js)])
+    assert rc == 0 and out.stat().st_size > 0
+    here = planner.plan_visibility(planner.load_part(path), planner.Target.from_face(planner.load_part(path), face), ws)
+    got = json.loads(js.read_text())["regions"]["visible"]["volume"]
+    assert abs(got - here.visible_volume) <= 1e-9 * here.visible_volume, (got, here.visible_volume)
