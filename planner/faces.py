@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from planner.convex import viewing_halfspaces
-from planner.part import Face, Part, face_convex_pieces
+from planner.part import Face, Part, face_convex_pieces, face_heights, face_sides
 from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame
 from planner.silhouette import applicable, silhouette_faces
 from planner.target import Target
@@ -57,7 +57,8 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     """
     faces = part.faces
     tv = np.vstack(target.pieces)
-    reach, s_max, s_min = _face_sides(part, target, tv)
+    reach = face_heights(part, target.normal, target.offset)[1]
+    s_min, s_max = face_sides(part, tv)
     every = [faces[i] for i in np.flatnonzero(reach > clip)]
     front = [faces[i] for i in np.flatnonzero((reach > clip) & (s_max > tol))]
     back = [faces[i] for i in np.flatnonzero((reach > clip) & (s_min < -tol))]
@@ -70,34 +71,6 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
 
 
 RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
-
-#: faces whose signed distances to the target's vertices are computed at once
-#: (:func:`_face_sides`: an array of them by the target's vertices)
-SIDES_CHUNK = 8192
-
-
-def _face_sides(part: Part, target: Target, tv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each face of the part, in order (f,): the greatest height of its vertices above
-    the target plane (part units), and the greatest and least signed distance of the
-    target's vertices ``tv`` (t, 3) from the face's plane (positive on its outer side). As
-    arrays rather than a loop over faces: the counter's 77,000 faces took about 1 s so."""
-    faces = part.faces
-    f = np.asarray(part.mesh.faces)
-    heights = np.asarray(part.mesh.vertices) @ target.normal - target.offset
-    tri_height = heights[f].max(axis=1)
-    counts = np.array([len(face.triangles) for face in faces])
-    order = np.concatenate([face.triangles for face in faces]) if faces else np.zeros(0, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    reach = np.maximum.reduceat(tri_height[order], starts) if len(faces) else np.zeros(0)
-    normals, offsets = part.face_normals, part.face_offsets
-    s_max = np.empty(len(faces))
-    s_min = np.empty(len(faces))
-    for k in range(0, len(faces), SIDES_CHUNK):
-        s = tv @ normals[k:k + SIDES_CHUNK].T - offsets[k:k + SIDES_CHUNK]  # (t, chunk)
-        s_max[k:k + SIDES_CHUNK] = s.max(axis=0)
-        s_min[k:k + SIDES_CHUNK] = s.min(axis=0)
-    return reach, s_max, s_min
-
 
 def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:
     """Rough number of convex regions the jobs will need."""

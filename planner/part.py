@@ -128,6 +128,38 @@ class Part:
         return out
 
 
+#: elements (target vertices x faces) of one block of :func:`face_sides` (bounds its arrays
+#: for a target of many vertices: a whole face with holes can have thousands)
+SIDES_BLOCK = 1 << 22
+
+
+def face_heights(part: Part, normal: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the greatest height (n_faces,) of each face's vertices above the plane
+    ``normal · x = offset`` (part units), faces in id order."""
+    tf = part.triangle_face
+    heights = np.asarray(part.mesh.vertices) @ normal - offset
+    tri_h = heights[np.asarray(part.mesh.faces)]
+    lo = np.full(len(part.faces), np.inf)
+    hi = np.full(len(part.faces), -np.inf)
+    np.minimum.at(lo, tf, tri_h.min(axis=1))
+    np.maximum.at(hi, tf, tri_h.max(axis=1))
+    return lo, hi
+
+
+def face_sides(part: Part, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the greatest signed distance (n_faces,) of the ``points`` (k, 3) from
+    each face's plane (positive on its outer side; part units), faces in id order."""
+    normals, offsets = part.face_normals, part.face_offsets
+    s_min = np.empty(len(offsets))
+    s_max = np.empty(len(offsets))
+    step = max(1, SIDES_BLOCK // max(1, len(points)))
+    for k in range(0, len(offsets), step):
+        s = points @ normals[k:k + step].T - offsets[k:k + step]  # (k, block)
+        s_min[k:k + step] = s.min(axis=0)
+        s_max[k:k + step] = s.max(axis=0)
+    return s_min, s_max
+
+
 def load_part(
     source: str | os.PathLike[str] | bytes | BinaryIO | trimesh.Trimesh | trimesh.Scene,
     *,

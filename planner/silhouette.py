@@ -35,7 +35,7 @@ from typing import cast
 import numpy as np
 import trimesh
 
-from planner.part import Face, Part
+from planner.part import Face, Part, face_heights, face_sides
 from planner.sheets import close_holes, edge_groups, split_sheets
 
 #: boundary triangles of each cell probed just inside by :func:`label_cells`
@@ -47,8 +47,8 @@ _CHUNK = 4096
 def face_classes(part: Part, target_vertices: np.ndarray, tol: float) -> np.ndarray:
     """(n_faces,) int8: 1 where the face's plane has every target vertex (k, 3) strictly in
     front (more than ``tol``), -1 where strictly behind, 0 otherwise."""
-    s = target_vertices @ part.face_normals.T - part.face_offsets  # (k, n_faces)
-    return np.where(s.min(axis=0) > tol, 1, np.where(s.max(axis=0) < -tol, -1, 0)).astype(np.int8)
+    s_min, s_max = face_sides(part, target_vertices)
+    return np.where(s_min > tol, 1, np.where(s_max < -tol, -1, 0)).astype(np.int8)
 
 
 def silhouette_faces(part: Part, target_vertices: np.ndarray, normal: np.ndarray, offset: float,
@@ -59,12 +59,7 @@ def silhouette_faces(part: Part, target_vertices: np.ndarray, normal: np.ndarray
     mesh = part.mesh
     tf = part.triangle_face
     n_faces = len(part.faces)
-    heights = np.asarray(mesh.vertices) @ normal - offset
-    tri_h = heights[np.asarray(mesh.faces)]
-    hi = np.full(n_faces, -np.inf)
-    lo = np.full(n_faces, np.inf)
-    np.maximum.at(hi, tf, tri_h.max(axis=1))
-    np.minimum.at(lo, tf, tri_h.min(axis=1))
+    lo, hi = face_heights(part, normal, offset)
     front = hi > clip
     crossing = front & (lo <= clip)
     cls = face_classes(part, target_vertices, tol)

@@ -372,6 +372,16 @@ def test_nearest_hits_of_a_zero_direction_is_none() -> None:
     assert got[0] == np.inf and got[1] == pytest.approx(1.0)
 
 
+def _triangle_on_face(part: planner.Part, rank: int, size: float, up: bool) -> tuple[planner.part.Face, np.ndarray]:
+    """The ``rank``-th largest face of ``part`` and a triangle (3, 3) on it, ``size`` × the
+    face's root area across, counter-clockwise seen along the face's normal (``up``) or
+    against it."""
+    face = sorted(part.faces, key=lambda f: (-f.area, f.id))[rank]
+    frame = planner.polygon.plane_frame(face.normal if up else -face.normal, face.centroid)
+    r = size * np.sqrt(face.area)
+    return face, frame.to_3d(r * np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]]))
+
+
 @settings(max_examples=16, derandomize=True, deadline=None, database=None)
 @given(name=st.sampled_from(["ADIS16480.STL", "fandisk.obj", "idler_riser.STL", "busted.STL", "round.stl",
                              "featuretype.STL"]),
@@ -384,10 +394,8 @@ def test_selected_faces_are_those_the_rule_names(name: str, rank: int, size: flo
     faces, ``size`` × the face's root area across, facing out of the face or (``up``
     False) into it."""
     part = real_part(name)
-    face = sorted(part.faces, key=lambda f: (-f.area, f.id))[rank]
-    frame = planner.polygon.plane_frame(face.normal if up else -face.normal, face.centroid)
-    r = size * np.sqrt(face.area)
-    target = planner.Target.from_polygon(frame.to_3d(r * np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]])))
+    _, corners = _triangle_on_face(part, rank, size, up)
+    target = planner.Target.from_polygon(corners)
     diag = float(np.linalg.norm(np.ptp(part.bounds, axis=0)))
     tol, clip = PLANE_TOL * diag, CLIP_HEIGHT * diag
     got = select_faces(part, target, tol, clip, silhouette=False)
@@ -415,14 +423,15 @@ def test_face_classes_are_those_of_each_face(name: str, rank: int, size: float, 
     arrays) gives each face the class its docstring names, tested face by face from the
     face's own normal and centroid: 1 with every target vertex more than ``tol`` in front of
     the face's plane, -1 with every one more than ``tol`` behind it, 0 otherwise. Targets as
-    in the test above, and one on the face's own plane (all 0 there)."""
+    in the test above; the face they lie on is class 0; the same classes when the faces are
+    taken two at a time."""
     part = real_part(name)
-    face = sorted(part.faces, key=lambda f: (-f.area, f.id))[rank]
-    frame = planner.polygon.plane_frame(face.normal if up else -face.normal, face.centroid)
-    r = size * np.sqrt(face.area)
-    tv = frame.to_3d(r * np.array([[1.0, 0.0], [-0.5, 0.8], [-0.5, -0.8]]))
+    face, tv = _triangle_on_face(part, rank, size, up)
     tol = PLANE_TOL * float(np.linalg.norm(np.ptp(part.bounds, axis=0)))
     got = face_classes(part, tv, tol)
+    with pytest.MonkeyPatch.context() as m:  # blocks of two faces: every seam of the blocks
+        m.setattr(planner.part, "SIDES_BLOCK", 7)
+        assert face_classes(part, tv, tol).tolist() == got.tolist()
     want = []
     for fc in part.faces:
         s = (tv - fc.centroid) @ fc.normal
