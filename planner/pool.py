@@ -7,6 +7,10 @@ Two things make a process pool safe to start from a library:
   module again, so a script without an ``if __name__ == "__main__":`` guard would plan again
   in every worker (and fail there, starting a pool while bootstrapping). The workers only
   ever run functions of ``planner``, so they are started with the main module hidden.
+* *A start in the background.* A worker imports ``planner`` (with trimesh and scipy) before
+  it can run anything: about 1.3 s here. The fork server imports it once (:data:`PRELOAD`),
+  on one core, and :func:`start_soon` has that done by a thread while the plan selects its
+  faces; :func:`shared_map` makes the last chunks in this process until the workers are up.
 * *No orphans.* A worker exits within :data:`WATCH_SECONDS` of the planning process's death
   (a ``kill -9``, a benchmark's time-out): otherwise it would finish every chunk already
   queued to it, taking the cores from whatever runs next.
@@ -19,9 +23,11 @@ import os
 import sys
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
-from typing import Iterator
+from typing import Any, Callable, Iterator, Sequence, TypeVar
+
+R = TypeVar("R")
 
 #: how often (s) a worker checks that the planning process is alive
 WATCH_SECONDS = 0.5
@@ -29,6 +35,14 @@ WATCH_SECONDS = 0.5
 _POOL: ProcessPoolExecutor | None = None
 _POOL_SIZE = 0
 _POOL_PID = 0
+#: one start-up task per worker of the pool: all done once every worker has started
+_STARTED: list[Future[int]] = []
+#: held while a pool is made (by :func:`start_soon`'s thread or a caller)
+_LOCK = threading.RLock()
+_STARTER: threading.Thread | None = None
+#: what the fork server imports before it forks the workers: what a worker runs (the convex
+#: regions, the union's groups), imported once rather than once in every worker
+PRELOAD = ["planner.region"]
 #: True in a pool worker (set by its initializer): a worker never starts a pool of its own
 _IN_WORKER = False
 
@@ -92,20 +106,80 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
     """A pool of ``workers`` processes, started now and kept for the next calls
     (``forkserver`` where it exists, else ``spawn``: never ``fork``, which would copy this
     process's threads' locks)."""
-    global _POOL, _POOL_SIZE, _POOL_PID
-    if _POOL is None or _POOL_SIZE != workers or _POOL_PID != os.getpid():
-        if _POOL is not None and _POOL_PID == os.getpid():
-            _POOL.shutdown(wait=False, cancel_futures=True)
-        method = "forkserver" if "forkserver" in mp.get_all_start_methods() and sys.platform != "darwin" else "spawn"
-        ctx = mp.get_context(method)
-        if method == "forkserver":
-            ctx.set_forkserver_preload([])
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_watch,
-                                   initargs=(os.getpid(),))
-        with main_hidden():
-            # every worker starts here, not lazily at some later submit: a task each,
-            # submitted together, makes the pool start them all
-            for fut in [pool.submit(_ready) for _ in range(workers)]:
-                fut.result()
-        _POOL, _POOL_SIZE, _POOL_PID = pool, workers, os.getpid()
+    global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
+    with _LOCK:
+        if _POOL is None or _POOL_SIZE != workers or _POOL_PID != os.getpid():
+            if _POOL is not None and _POOL_PID == os.getpid():
+                _POOL.shutdown(wait=False, cancel_futures=True)
+            method = "forkserver" if "forkserver" in mp.get_all_start_methods() and sys.platform != "darwin" else "spawn"
+            ctx = mp.get_context(method)
+            if method == "forkserver":
+                ctx.set_forkserver_preload(PRELOAD)
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_watch,
+                                       initargs=(os.getpid(),))
+            with main_hidden():
+                # every worker starts here, not lazily at some later submit: a task each,
+                # submitted together, makes the pool start them all
+                _STARTED = [pool.submit(_ready) for _ in range(workers)]
+            _POOL, _POOL_SIZE, _POOL_PID = pool, workers, os.getpid()
+        started = _STARTED
+    for fut in started:
+        fut.result()
     return _POOL
+
+
+def ready(workers: int) -> bool:
+    """Whether a pool of ``workers`` processes is up: every worker has started."""
+    return (_POOL is not None and _POOL_SIZE == workers and _POOL_PID == os.getpid()
+            and all(f.done() for f in _STARTED))
+
+
+def start_soon(workers: int) -> None:
+    """Start a pool of ``workers`` processes (:func:`worker_pool`) on a thread of its own,
+    unless one is up or starting: this process goes on meanwhile."""
+    global _STARTER
+    if ready(workers) or (_STARTER is not None and _STARTER.is_alive()):
+        return
+    # not a daemon: an interpreter that exits meanwhile waits for the start (about a second)
+    # rather than leave the pool half made
+    _STARTER = threading.Thread(target=_start_quietly, args=(workers,), name="visplan-pool-start")
+    _STARTER.start()
+
+
+def _start_quietly(workers: int) -> None:
+    try:
+        worker_pool(workers)
+    except Exception:  # noqa: BLE001 - the caller finds no pool ready and runs its work itself
+        pass
+
+
+def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: int, size: int,
+               step: int, here: Callable[[R], None] | None = None) -> Iterator[tuple[Sequence[Any], R]]:
+    """``(chunk, fn(chunk))`` for consecutive chunks of ``items``, in order, made on a pool
+    of ``workers`` processes in chunks of ``size``. Until that pool is up (it is started if
+    need be, :func:`start_soon`), this process makes chunks of ``step`` itself, from the end,
+    and calls ``here(result)`` after each (a budget check, say); the rest go to the pool
+    once it is up, or are made here too if it never comes up. ``fn`` must be a pure
+    function of its (picklable) argument: the results are the same wherever it runs."""
+    n = len(items)
+    hi = n
+    tail: list[tuple[Sequence[Any], R]] = []
+    if not ready(workers):
+        start_soon(workers)
+        while hi > 0 and not ready(workers):
+            if _STARTER is None or not _STARTER.is_alive():
+                if not ready(workers):  # the start failed: everything is made here
+                    step = hi
+            lo = max(0, hi - step)
+            chunk = items[lo:hi]
+            result = fn(chunk)
+            tail.append((chunk, result))
+            if here is not None:
+                here(result)
+            hi = lo
+    if hi > 0:
+        runner = worker_pool(workers)
+        chunks = [items[s:min(hi, s + size)] for s in range(0, hi, size)]
+        for chunk, fut in zip(chunks, [runner.submit(fn, c) for c in chunks]):
+            yield chunk, fut.result()
+    yield from reversed(tail)

@@ -230,6 +230,11 @@ def _plan(
     timings: dict[str, float] = {}
 
     all_parts = [part, *occluders]
+    if (joins.cores > 1 and pool.can_start_workers()
+            and sum(len(p.faces) for p in all_parts) * len(target.pieces) >= PARALLEL_MIN_JOBS):
+        # a plan of this many faces is likely to make its convex regions on the pool: its
+        # workers start while the faces are selected
+        pool.start_soon(joins.cores)
     # with a separating face the windows do what the silhouette faces would (cut the faces
     # that matter), and they need every occluded region the silhouette plans leave to cell
     # labelling; "pieces" stays the plain union
@@ -274,6 +279,7 @@ def _plan(
     stats = _stats(part, occluders, target, sel, wplan, out, trees, decomposition, n_convex, prune_depth,
                    bound, timings)
     stats["target_whole"] = any(sd.whole for sd in sides)
+    stats["chunks_here"] = sum(sd.chunks_here for sd in sides)
     stats["split"] = None if split is None else {
         "face": int(split.face.id), "part": all_parts[split.owner].name, "far_fraction": split.far_fraction,
         "far_regions": sides[0].n_convex, "near_regions": sides[1].n_convex,
@@ -317,6 +323,8 @@ class _Side:
     timings: dict[str, float]
     #: the regions were made for the whole target with holes, not per convex piece
     whole: bool = False
+    #: chunks of convex regions made in this process while a new pool's workers started
+    chunks_here: int = 0
 
 
 def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Separator] | None,
@@ -333,6 +341,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         progress(0.05 + (k + (frac - 0.05) / 0.8) * 0.8 / n if frac >= 0.05 else frac, stage)
 
     timings: dict[str, float] = {}
+    pooled: dict[str, int] = {}
     report(0.0 if k == 0 else 0.05, "faces")
     t0 = time.perf_counter()
     sel = _select_jobs(ctx, parts, silhouette=silhouette and prune_depth is None and found is None,
@@ -359,7 +368,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         first, rest = _first_jobs(sel.jobs, _target_regions(ctx, whole)) if not sel.labelled and CULL \
             else (sel.jobs, [])
         regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, first, check, report, joins.cores, whole=whole)
+            ctx, first, check, report, joins.cores, whole=whole, stats=pooled)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -405,7 +414,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
             t1 = time.perf_counter()
             more, more_by_piece, more_convex, more_bound = _convex_regions(
                 ctx, batch, functools.partial(_offset_check, check, n_convex), report, joins.cores,
-                whole=whole)
+                whole=whole, stats=pooled)
             timings["convex_regions"] += time.perf_counter() - t1
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
             occluded = _occluded_solid(more_by_piece, [], reach_box, target, tol, joins,
@@ -415,7 +424,8 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     timings["union"] = time.perf_counter() - t0
     union_check()
     return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
-                 front_box=front_box, timings=timings, whole=whole and wplan is None)
+                 front_box=front_box, timings=timings, whole=whole and wplan is None,
+                 chunks_here=pooled.get("here", 0))
 
 
 def _target_regions(ctx: PlanContext, whole: bool) -> int:
@@ -606,7 +616,8 @@ SEQUENTIAL_CHUNK = 50
 
 
 def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int], None],
-                    report: ProgressFn, workers: int = 1, whole: bool = False
+                    report: ProgressFn, workers: int = 1, whole: bool = False,
+                    stats: dict[str, int] | None = None
                     ) -> tuple[list[Node], dict[int, list[Node]], int, float]:
     """The occluded region of every job for every convex target piece (and the slabs of
     grown silhouette faces): the regions, the same grouped by target piece index, their
@@ -615,7 +626,9 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     With ``workers`` > 1
     and at least :data:`PARALLEL_MIN_JOBS` job-piece pairs the jobs go in chunks to that
     many worker processes (``planner.pool.worker_pool``; :func:`job_regions` is a pure
-    function of picklable input), and the regions come back in the same order."""
+    function of picklable input), and the regions come back in the same order; while a new
+    pool's workers start, this process makes the last chunks (``planner.pool.shared_map``,
+    counted in ``stats["here"]``)."""
     target = ctx.target
     regions: list[Node] = []
     by_piece: dict[int, list[Node]] = {}
@@ -627,19 +640,27 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     pieces: list[int | None] = [None] if whole else list(range(len(target.pieces)))
     total = max(1, len(jobs) * len(pieces))
     done = 0
-    runner = None
-    if workers > 1 and total >= PARALLEL_MIN_JOBS and pool.can_start_workers():
-        runner = pool.worker_pool(workers)
+    pooled = workers > 1 and total >= PARALLEL_MIN_JOBS and pool.can_start_workers()
+    made_here = 0  # convex leaves of this piece made here and not yet counted in n_convex
+
+    def here(per_job: list[list[Node]]) -> None:
+        nonlocal made_here
+        made_here += sum(node.count() for nodes in per_job for node in nodes)
+        check(n_convex + made_here)
+        if stats is not None:
+            stats["here"] = stats.get("here", 0) + 1
+
     for j in pieces:
-        if runner is None:
+        make = functools.partial(job_regions, ctx, j=j)
+        made_here = 0
+        if not pooled:
             chunks = [jobs[s:s + SEQUENTIAL_CHUNK] for s in range(0, len(jobs), SEQUENTIAL_CHUNK)]
-            results: Iterable[list[list[Node]]] = (job_regions(ctx, c, j) for c in chunks)
+            results: Iterable[tuple[Sequence[FaceJob], list[list[Node]]]] = ((c, make(c)) for c in chunks)
         else:
             size = max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers)))
-            chunks = [jobs[s:s + size] for s in range(0, len(jobs), size)]
             # in order: the regions come out as the sequential loop makes them
-            results = (f.result() for f in [runner.submit(job_regions, ctx, c, j) for c in chunks])
-        for chunk, per_job in zip(chunks, results):
+            results = pool.shared_map(make, jobs, workers, size, SEQUENTIAL_CHUNK, here)
+        for chunk, per_job in results:
             for nodes in per_job:
                 for node in nodes:
                     regions.append(node)
@@ -651,7 +672,7 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     return regions, by_piece, n_convex, bound
 
 
-def job_regions(ctx: PlanContext, jobs: list[FaceJob], j: int | None) -> list[list[Node]]:
+def job_regions(ctx: PlanContext, jobs: Sequence[FaceJob], j: int | None) -> list[list[Node]]:
     """For each job, its occluded region for the target piece ``ctx.target.pieces[j]``
     (``j=None``: for the whole target with holes) and, for the first piece, the slabs of a
     grown silhouette face (``FaceJob.grow``): the non-empty ones, in that order. A pure

@@ -489,6 +489,9 @@ class PlanStats(BaseModel):
         None, description="The occluded regions were made for the whole target with holes, a "
                           "region per occluder, rather than for each convex piece of it.")
     convex_regions: Optional[int] = None
+    chunks_here: Optional[int] = Field(
+        None, description="Chunks of convex regions the planning process made itself while a "
+                          "new worker pool was starting (0 when none was starting).")
     solids_removed: Optional[int] = None
     slivers_dropped: Optional[int] = None
     components_filled: Optional[int] = None

@@ -82,3 +82,13 @@ def plate_with_island() -> trimesh.Trimesh:
     plate = prism(square(0, 0, 10), 4.0, 5.0) - prism(square(0, 0, 5), 3.0, 6.0)
     pin = prism(square(0, 0, 2), 4.5, 5.0)
     return manifold_mesh(plate + pin)
+
+
+def pid_and_sum(chunk: Sequence[int]) -> tuple[int, int]:
+    """A pool task for ``planner.pool.shared_map``'s tests: (the pid of the process that ran
+    it, the sum of ``chunk``), after 20 ms per item."""
+    import os
+    import time
+
+    time.sleep(0.02 * len(chunk))
+    return os.getpid(), int(sum(chunk))

@@ -75,3 +75,101 @@ def test_workers_exit_when_the_planning_process_is_killed(tmp_path: Path) -> Non
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+SHARED_SCRIPT = """
+import os, sys
+sys.path.insert(0, {root!r})
+from planner import pool
+from tests.planner.helpers import pid_and_sum
+items = list(range(300))
+calls = []
+out = list(pool.shared_map(pid_and_sum, items, 2, 10, 1, here=calls.append))
+assert [x for chunk, _ in out for x in chunk] == items, "chunks out of order"
+assert all(r[1] == sum(chunk) for chunk, r in out)
+print("main", os.getpid())
+print("pids", *[r[0] for _, r in out])
+print("sizes", *[len(chunk) for chunk, _ in out])
+print("here", len(calls), *sorted(r[0] for r in calls))
+"""
+
+
+def test_shared_map_makes_the_last_chunks_here_while_the_workers_start(tmp_path: Path) -> None:
+    """In a process with no pool yet, ``planner.pool.shared_map`` makes chunks itself, one
+    item at a time from the end, while the pool's workers start, and the workers make the
+    rest: every chunk once, in order, the ones made here a tail of the items, each reported
+    to ``here``. (Alone, this process would take 6 s; a pool starts in 1-2 s here.)"""
+    path = tmp_path / "shared.py"
+    path.write_text(SHARED_SCRIPT.format(root=str(ROOT)))
+    out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = {ln.split()[0]: ln.split()[1:] for ln in out.stdout.splitlines()}
+    main = lines["main"][0]
+    pids = lines["pids"]
+    made_here = [p == main for p in pids]
+    assert any(made_here), "nothing was made while the workers started"
+    assert not all(made_here), "the workers made nothing"
+    first = made_here.index(True)
+    assert all(made_here[first:]), f"the chunks made here are not the last ones: {made_here}"
+    assert int(lines["here"][0]) == sum(made_here) and set(lines["here"][1:]) == {main}
+    # the workers' chunks are of the pool's size (the last one may be shorter), the ones
+    # made here of one item
+    sizes = [int(n) for n in lines["sizes"]]
+    assert set(sizes[:first - 1]) == {10} and 1 <= sizes[first - 1] <= 10 and set(sizes[first:]) == {1}
+
+
+def test_shared_map_makes_everything_here_when_no_pool_starts(monkeypatch) -> None:
+    """A pool that cannot start (here its start raises) leaves the work to this process:
+    every chunk, in order, all reported to ``here``."""
+    from planner import pool
+    from tests.planner.helpers import pid_and_sum
+
+    def broken(workers: int) -> None:
+        raise OSError("no processes here")
+
+    monkeypatch.setattr(pool, "worker_pool", broken)
+    monkeypatch.setattr(pool, "ready", lambda workers: False)
+    calls: list[tuple[int, int]] = []
+    items = list(range(40))
+    out = list(pool.shared_map(pid_and_sum, items, 2, 10, 1, here=calls.append))
+    assert [x for chunk, _ in out for x in chunk] == items
+    assert {r[0] for _, r in out} == {os.getpid()}
+    assert sum(r[1] for r in calls) == sum(items) and all(r[1] == sum(c) for c, r in out)
+
+
+PLAN_SCRIPT = """
+import sys
+sys.path.insert(0, {root!r})
+import planner
+from planner import region, scenes
+part = planner.load_part({mesh!r})
+target, ws = scenes.held_over_target(part, reach=0.3)
+here = planner.plan_visibility(part, target, ws, workers=1)
+region.PARALLEL_MIN_JOBS = 0
+there = planner.plan_visibility(part, target, ws, workers=2)
+from planner import pool
+pool.worker_pool(2)  # up now (a plan this small may end before it is)
+again = planner.plan_visibility(part, target, ws, workers=2)
+print(here.stats["chunks_here"], there.stats["chunks_here"], again.stats["chunks_here"])
+print(repr(here.visible_volume), repr(there.visible_volume), repr(again.visible_volume))
+print(len(here.regions), len(there.regions), len(again.regions))
+"""
+
+
+def test_a_plan_makes_its_regions_here_while_its_pool_starts(tmp_path: Path) -> None:
+    """The first plan on two workers in a new process (plate_holes.STL held over its target)
+    makes some of its convex regions in the planning process while the pool starts
+    (``stats["chunks_here"]``), one once the pool is up none; both equal the plan made on one process,
+    bit for bit."""
+    from tests import MESH_DIR
+
+    path = tmp_path / "plan.py"
+    path.write_text(PLAN_SCRIPT.format(root=str(ROOT), mesh=str(MESH_DIR / "plate_holes.STL")))
+    out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=300,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    counts, volumes, regions = (ln.split() for ln in out.stdout.splitlines()[-3:])
+    assert counts[0] == "0" and int(counts[1]) > 0 and counts[2] == "0", counts
+    assert len(set(volumes)) == 1, volumes
+    assert len(set(regions)) == 1, regions
