@@ -159,7 +159,8 @@ def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: 
     of ``workers`` processes in chunks of ``size``. Until that pool is up (it is started if
     need be, :func:`start_soon`), this process makes chunks of ``step`` itself, from the end,
     and calls ``here(result)`` after each (a budget check, say); the rest go to the pool
-    once it is up, or are made here too if it never comes up. ``fn`` must be a pure
+    once it is up, or are made here too if it never comes up; those not started are
+    cancelled when a chunk fails or the caller stops reading. ``fn`` must be a pure
     function of its (picklable) argument: the results are the same wherever it runs."""
     n = len(items)
     hi = n
@@ -180,6 +181,12 @@ def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: 
     if hi > 0:
         runner = worker_pool(workers)
         chunks = [items[s:min(hi, s + size)] for s in range(0, hi, size)]
-        for chunk, fut in zip(chunks, [runner.submit(fn, c) for c in chunks]):
-            yield chunk, fut.result()
+        futs = [runner.submit(fn, c) for c in chunks]
+        try:
+            for chunk, fut in zip(chunks, futs):
+                yield chunk, fut.result()
+        except BaseException:  # a failed chunk, or the caller stopped (its budget): no more work
+            for fut in futs:
+                fut.cancel()
+            raise
     yield from reversed(tail)
