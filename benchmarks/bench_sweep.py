@@ -12,6 +12,7 @@ when the viewpoint lies farther than 1e-3 × the workspace diagonal from the reg
 boundary.
 
     python benchmarks/bench_sweep.py [--meshes a.STL b.obj] [--timeout 120] [--quick]
+                                     [--targets small face]
 
 Prints one line a case, the slowest five, and the targets' pass/fail: every case exact
 (no refusal), ``cells_uncertain`` 0, 0 far disagreements, at most 30 s each. Not a test:
@@ -131,11 +132,13 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=120.0, help="each plan's time budget (s)")
     ap.add_argument("--points", type=int, default=400, help="oracle viewpoints per case")
     ap.add_argument("--quick", action="store_true", help="one face, small targets, the 1.5 x box only")
+    ap.add_argument("--targets", choices=["small", "face"], nargs="*", default=["small", "face"],
+                    help="the kinds of target (default both)")
     args = ap.parse_args()
     names = args.meshes or sorted(p.name for p in MESHES.iterdir()
                                   if p.suffix.lower() in (".stl", ".obj", ".ply", ".step", ".off"))
     ranks = [0] if args.quick else [0, 1, 2]
-    kinds = ["small"] if args.quick else ["small", "face"]
+    kinds = ["small"] if args.quick else list(args.targets)
     spaces = ["box1.5"] if args.quick else ["around", "box1.5"]
     rows = []
     print(f"{'mesh':24} {'#':>1} {'target':6} {'workspace':9} {'s':>6} {'GiB':>5} {'selection':13} "
