@@ -72,6 +72,41 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
 
 RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
 
+
+def pieces_lower_bound(faces: list[Face], stop: float = np.inf) -> int:
+    """A lower bound on how many convex pieces the faces' polygons split into (the count
+    ``face_jobs(..., "pieces")`` makes, :func:`face_convex_pieces`), or a number past
+    ``stop`` once the sum passes it.
+
+    A convex partition of a polygon with ``h`` holes and ``r`` reflex vertices (the outer
+    loop's vertices turning against it, and every vertex of a hole turning with the hole,
+    since the polygon lies outside it) has at least ``ceil(r / 2) + 1 - h`` pieces: each
+    reflex vertex ends a cut, a cut resolves at most its two ends, and every cut but the
+    (at most ``h``) cuts that join a hole to the rest adds one piece (Chazelle's bound,
+    Steiner points allowed). A face of one triangle is one piece."""
+    total = 0
+    for face in faces:
+        total += _face_pieces_bound(face) if len(face.triangles) > 1 else 1
+        if total > stop:
+            break
+    return total
+
+
+def _face_pieces_bound(face: Face) -> int:
+    frame = plane_frame(face.normal, face.centroid)
+    reflex = 0
+    for k, loop in enumerate(face.loops):
+        p = frame.to_2d(np.asarray(loop, dtype=np.float64))
+        a = p - np.roll(p, 1, axis=0)
+        b = np.roll(p, -1, axis=0) - p
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        area = 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+        # a turn this small against the edges' lengths is a straight vertex, not reflex
+        scale = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+        turn = np.sign(area) * cross
+        reflex += int(np.count_nonzero(turn < -1e-9 * scale if k == 0 else turn > 1e-9 * scale))
+    return max(1, -(-reflex // 2) + 1 - (len(face.loops) - 1))
+
 def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:
     """Rough number of convex regions the jobs will need."""
     cost = 0

@@ -50,7 +50,16 @@ from planner.cells import label_refined
 from planner.convex import box_halfspaces, hull_halfspaces
 from planner.csg import Node, convex_node, union_nodes, union_shrinking
 from planner.errors import PlanError
-from planner.faces import RULE_RANK, FaceJob, cull_hidden, face_jobs, job_vertices, jobs_cost, select_faces
+from planner.faces import (
+    RULE_RANK,
+    FaceJob,
+    cull_hidden,
+    face_jobs,
+    job_vertices,
+    jobs_cost,
+    pieces_lower_bound,
+    select_faces,
+)
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
 from planner.part import Face, Part
 from planner.plan import Component, Plan
@@ -548,10 +557,21 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
             for r in needs_solid:
                 del options[r]  # cannot remove the solid itself: front-facing only
         best = None
+        # the silhouette set costs at least its faces' convex pieces (pieces_lower_bound):
+        # it goes after a set with fewer faces than that, and is not decomposed when the
+        # best cost so far is no more (the 121-hole plate: at least 968 pieces of its 242
+        # faces against 576 regions of the back-facing trees)
+        order = {rule: len(faces) for rule, faces in options.items()}
+        if "silhouette" in order:
+            others = [n for r, n in order.items() if r != "silhouette"]
+            order["silhouette"] = max(order["silhouette"], pieces_lower_bound(
+                options["silhouette"], stop=3 * max(others, default=0)))
         # cheapest first; a set with several times more faces than the best cost so far is
         # not worth decomposing (hiding rarely removes more than a few of them)
-        for rule, faces in sorted(options.items(), key=lambda kv: len(kv[1])):
+        for rule, faces in sorted(options.items(), key=lambda kv: order[kv[0]]):
             if best is not None and len(faces) > 3 * best[0][0]:
+                continue
+            if best is not None and rule == "silhouette" and order[rule] >= best[0][0]:
                 continue
             if check is not None:
                 check()

@@ -16,6 +16,7 @@ from shapely.geometry import Polygon
 import planner
 from planner.part import face_convex_pieces
 from planner.polygon import delaunay_2d, merge_convex, partition_2d, plane_frame, signed_area_2d, triangulate_2d
+from tests import MESH_DIR
 from tests.planner.helpers import real_part
 
 
@@ -91,3 +92,58 @@ def test_a_ring_that_crosses_itself_has_no_delaunay_partition():
     other polygon that shapely would mend it into."""
     bowtie = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
     assert delaunay_2d(bowtie, []) is None
+
+
+def _reflex_by_shapely(poly: Polygon) -> int:
+    """Reflex vertices of ``poly`` counted without cross products: a vertex is reflex when a
+    point just off it along the bisector of its two edges lies outside the polygon."""
+    count = 0
+    for ring in [poly.exterior, *poly.interiors]:
+        p = np.asarray(ring.coords)[:-1]
+        for i in range(len(p)):
+            ua, ub = p[i - 1] - p[i], p[(i + 1) % len(p)] - p[i]
+            ua, ub = ua / np.linalg.norm(ua), ub / np.linalg.norm(ub)
+            if abs(ua[0] * ub[1] - ua[1] * ub[0]) < 1e-9:  # straight: neither
+                continue
+            probe = p[i] + 1e-6 * (ua + ub) / np.linalg.norm(ua + ub)
+            count += not poly.contains(shapely.Point(probe))
+    return count
+
+
+@settings(max_examples=40, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(case=star_polygons())
+def test_pieces_lower_bound_is_the_reflex_bound_and_holds(case):
+    """``planner.faces.pieces_lower_bound`` of the top face of a drawn star prism (with a
+    hole or without) is ``ceil(r / 2) + 1 - h`` for the ``r`` reflex vertices that shapely
+    finds, and no more than the face's convex pieces (``face_convex_pieces``)."""
+    import trimesh
+
+    from planner.faces import pieces_lower_bound
+
+    outer, holes = case
+    poly = Polygon(outer, holes)
+    assume(poly.is_valid and (not holes or Polygon(outer).contains(Polygon(holes[0]))))
+    part = planner.load_part(trimesh.creation.extrude_polygon(shapely.geometry.polygon.orient(poly), 0.3),
+                             name="star")
+    top = max((f for f in part.faces if f.normal[2] > 0.999), key=lambda f: f.area)
+    assert len(top.loops) == 1 + len(holes)
+    bound = pieces_lower_bound([top])
+    assert bound == max(1, -(-_reflex_by_shapely(poly) // 2) + 1 - len(holes))
+    assert bound <= len(face_convex_pieces(part, top))
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in MESH_DIR.iterdir()
+                                        if p.suffix.lower() in (".stl", ".obj", ".ply", ".step")))
+def test_pieces_lower_bound_holds_on_every_face(name: str) -> None:
+    """On every face of every test mesh the bound is no more than the convex pieces the
+    face gets, and on a face's list it is the sum of the faces' bounds."""
+    from planner.faces import pieces_lower_bound
+
+    part = real_part(name)
+    faces = [f for f in part.faces if len(f.triangles) > 1]
+    bounds = [pieces_lower_bound([f]) for f in faces]
+    pieces = [len(face_convex_pieces(part, f)) for f in faces]
+    over = [(f.id, b, p) for f, b, p in zip(faces, bounds, pieces) if b > p]
+    assert not over, f"bound above the pieces (face, bound, pieces): {over[:5]}"
+    assert pieces_lower_bound(part.faces) == sum(bounds) + len(part.faces) - len(faces)

@@ -438,3 +438,42 @@ def test_face_classes_are_those_of_each_face(name: str, rank: int, size: float, 
         want.append(1 if s.min() > tol else -1 if s.max() < -tol else 0)
     assert got.tolist() == want
     assert got[face.id] == 0
+
+
+def test_a_silhouette_set_whose_pieces_cost_more_is_not_decomposed(monkeypatch) -> None:
+    """The 121-hole plate held over its target: its silhouette set (the two holed faces and
+    the holes' walls, 242 faces) needs at least 968 convex pieces by ``pieces_lower_bound``
+    (it gets 976), more than the back-facing trees' 576 regions, so ``_select_jobs`` does not decompose it (no
+    ``"pieces"`` face jobs); the choice and the jobs are those made when every set is
+    decomposed (the bound taken as 0)."""
+    from planner import faces as faces_mod
+    from planner import scenes
+    from planner.occlusion import PlanContext
+
+    part = planner.load_part(scenes.perforated_plate(11), name="plate121")
+    target, ws = scenes.held_over_target(part, reach=0.3)
+    diag = ws.diagonal
+    front = np.vstack([region_mod.box_halfspaces(ws.lo, ws.hi),
+                       np.concatenate([-target.normal, [-target.offset]])])
+    ctx = PlanContext.of(target, front, PLANE_TOL * diag, CLIP_HEIGHT * diag, None)
+    made: list[str] = []
+    real_jobs = region_mod.face_jobs
+
+    def spy(p, fs, tg, clip, decomposition="trees", check=None):
+        made.append(decomposition)
+        return real_jobs(p, fs, tg, clip, decomposition, check=check)
+
+    monkeypatch.setattr(region_mod, "face_jobs", spy)
+
+    def select() -> tuple[dict[str, str], list[list[int]]]:
+        sel = region_mod._select_jobs(ctx, [part], silhouette=True, decomposition="trees",
+                                      seal=region_mod.SEAL * diag)
+        return sel.selection, [j.face_ids for j in sel.jobs]
+
+    bounded = select()
+    assert "pieces" not in made and bounded[0] == {"plate121": "back-facing"}, made
+    assert faces_mod.pieces_lower_bound(silhouette_faces(
+        part, np.vstack(target.pieces), target.normal, target.offset, ctx.tol, ctx.clip)) == 968
+    made.clear()
+    monkeypatch.setattr(region_mod, "pieces_lower_bound", lambda fs, stop=None: 0)
+    assert select() == bounded and "pieces" in made
