@@ -107,6 +107,7 @@ def _face_pieces_bound(face: Face) -> int:
         reflex += int(np.count_nonzero(turn < -1e-9 * scale if k == 0 else turn > 1e-9 * scale))
     return max(1, -(-reflex // 2) + 1 - (len(face.loops) - 1))
 
+
 def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:
     """Rough number of convex regions the jobs will need."""
     cost = 0

@@ -1,7 +1,7 @@
 """The worker processes a large plan runs on (its convex regions and its union), kept from one
 plan to the next.
 
-Two things make a process pool safe to start from a library:
+Three things make a process pool safe, and quick, to start from a library:
 
 * *No re-run of the caller's script.* ``forkserver`` and ``spawn`` children import the main
   module again, so a script without an ``if __name__ == "__main__":`` guard would plan again
