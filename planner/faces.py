@@ -17,7 +17,7 @@ from scipy.spatial import ConvexHull
 
 from planner.convex import viewing_halfspaces
 from planner.part import Face, Part, face_convex_pieces, face_heights, face_sides
-from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame
+from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame, signed_area_2d
 from planner.silhouette import applicable, silhouette_faces
 from planner.target import Target
 from planner.trees import LoopNode, face_loop_trees, plane_key, split_material, tree_face_ids
@@ -100,10 +100,9 @@ def _face_pieces_bound(face: Face) -> int:
         a = p - np.roll(p, 1, axis=0)
         b = np.roll(p, -1, axis=0) - p
         cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        area = 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
         # a turn this small against the edges' lengths is a straight vertex, not reflex
         scale = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
-        turn = np.sign(area) * cross
+        turn = np.sign(signed_area_2d(p)) * cross
         reflex += int(np.count_nonzero(turn < -1e-9 * scale if k == 0 else turn > 1e-9 * scale))
     return max(1, -(-reflex // 2) + 1 - (len(face.loops) - 1))
 

@@ -108,7 +108,7 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
     process's threads' locks)."""
     global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
     with _LOCK:
-        if _POOL is None or _POOL_SIZE != workers or _POOL_PID != os.getpid():
+        if not _made(workers):
             if _POOL is not None and _POOL_PID == os.getpid():
                 _POOL.shutdown(wait=False, cancel_futures=True)
             method = "forkserver" if "forkserver" in mp.get_all_start_methods() and sys.platform != "darwin" else "spawn"
@@ -125,13 +125,18 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
         started = _STARTED
     for fut in started:
         fut.result()
+    assert _POOL is not None  # made above
     return _POOL
+
+
+def _made(workers: int) -> bool:
+    """Whether this process has made a pool of ``workers`` processes (started or not)."""
+    return _POOL is not None and _POOL_SIZE == workers and _POOL_PID == os.getpid()
 
 
 def ready(workers: int) -> bool:
     """Whether a pool of ``workers`` processes is up: every worker has started."""
-    return (_POOL is not None and _POOL_SIZE == workers and _POOL_PID == os.getpid()
-            and all(f.done() for f in _STARTED))
+    return _made(workers) and all(f.done() for f in _STARTED)
 
 
 def start_soon(workers: int) -> None:

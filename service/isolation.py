@@ -138,7 +138,7 @@ class Isolator:
     def _run(self, func: Callable[..., Any], args: tuple[Any, ...], limit: float) -> Any:
         recv, send = self._ctx.Pipe(duplex=False)
         p = self._ctx.Process(target=_child, args=(send, self.memory_bytes, func, args),
-                         name="visplan-parse", daemon=self.daemon)
+                              name="visplan-parse", daemon=self.daemon)
         t0 = time.monotonic()
         try:
             p.start()

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Sequence
 
 import manifold3d
@@ -87,8 +89,5 @@ def plate_with_island() -> trimesh.Trimesh:
 def pid_and_sum(chunk: Sequence[int]) -> tuple[int, int]:
     """A pool task for ``planner.pool.shared_map``'s tests: (the pid of the process that ran
     it, the sum of ``chunk``), after 20 ms per item."""
-    import os
-    import time
-
     time.sleep(0.02 * len(chunk))
     return os.getpid(), int(sum(chunk))
