@@ -114,6 +114,95 @@ def occluded_halfspaces(
     return np.vstack([rows_pos, rows_neg, front])
 
 
+def clip_polytope(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The vertices (j, 3) of the convex hull of ``points`` (k, 3) cut to
+    ``normal · x >= offset``: the points on that side and the crossings of the plane by the
+    segments from each of them to each point beyond (every vertex of the cut hull on the
+    plane lies on an edge of the hull from a point inside to one outside), possibly with
+    points inside the cut hull too; empty when nothing is left."""
+    pts = np.asarray(points, dtype=np.float64)
+    h = pts @ normal - offset
+    if h.min() >= 0:
+        return pts
+    keep = h >= 0
+    if not keep.any():
+        return pts[:0]
+    a, b = pts[keep & (h > 0)], pts[~keep]
+    ha, hb = h[keep & (h > 0)], h[~keep]
+    t = ha[:, None] / (ha[:, None] - hb[None, :])  # (i, o), in (0, 1)
+    crossing = a[:, None, :] + t[:, :, None] * (b[None, :, :] - a[:, None, :])
+    return np.vstack([pts[keep], crossing.reshape(-1, 3)])
+
+
+def solid_occluded_halfspaces(
+    solid: np.ndarray, target: np.ndarray, target_normal: np.ndarray, *, tol: float, clip: float
+) -> np.ndarray | None:
+    """Half-spaces (q, 4) of ``O(C, T)`` for a convex polytope ``C``, the convex hull of the
+    points ``solid`` (k, 3), and a convex target ``T`` (m, 3) with outward unit normal
+    ``target_normal``: the viewpoints ``p`` from which some sight line to ``T`` meets ``C``.
+
+    It is convex: ``p`` sees all of ``T`` past ``C`` exactly when ``conv(T ∪ {p})`` and ``C``
+    are disjoint, which for compact convex sets means that a plane separates them strictly;
+    so the region is the intersection, over the planes separating ``T`` from ``C``, of the
+    closed half-space on ``C``'s side. Those planes ``(a, b)`` (``a · x <= b`` on ``C``,
+    ``>= b`` on ``T``) form a polyhedral cone, and the intersection is that over its extreme
+    rays: planes through three affinely independent vertices of ``T`` and ``C``, i.e. through
+    an edge of one and a vertex of the other, a face of ``C`` or the plane of ``T``, as for
+    a polygon (:func:`occluded_halfspaces`, of which this is the solid case;
+    ``docs/algorithm-notes.md``). ``C`` is first cut to ``clip`` in front of the target plane
+    (:func:`clip_polytope`). Returns None when nothing of ``C`` with volume is left."""
+    t_off = float(target[0] @ target_normal)
+    c = clip_polytope(solid, target_normal, t_off + clip)
+    if len(c) < 4:
+        return None
+    try:
+        hull = ConvexHull(c)
+    except QhullError:
+        return None  # flat: no volume
+    c = hull.points[hull.vertices]
+    at = np.empty(len(hull.points), dtype=np.int64)
+    at[hull.vertices] = np.arange(len(hull.vertices))
+    tri = at[hull.simplices]
+    # the hull's triangles give its edges (and diagonals of its facets, whose planes with a
+    # target vertex either separate nothing or are the facet's own plane: harmless)
+    ends = np.sort(np.vstack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1)
+    key = np.unique(ends[:, 0] * len(c) + ends[:, 1])
+    pairs = np.column_stack([key // len(c), key % len(c)])
+    t = np.asarray(target, dtype=np.float64)
+    nt, nc = len(t), len(c)
+    e_t = (np.roll(t, -1, axis=0) - t)[:, None, :]
+    n1 = cross(e_t, c[None, :, :] - t[:, None, :]).reshape(-1, 3)
+    p1 = np.repeat(t, nc, axis=0)
+    start = c[pairs[:, 0]]
+    e_c = (c[pairs[:, 1]] - start)[:, None, :]
+    n2 = cross(e_c, t[None, :, :] - start[:, None, :]).reshape(-1, 3)
+    p2 = np.repeat(start, nt, axis=0)
+    normals = np.vstack([n1, n2, hull.equations[:, :3], target_normal[None, :]])
+    points = np.vstack([p1, p2, c[tri[:, 0]], t[:1]])
+    n, d, ok = _unit_rows(normals, points)
+    n, d = n[ok], d[ok]
+    s_t = t @ n.T - d  # (m, q)
+    s_c = c @ n.T - d  # (k, q)
+    c_pos = (s_t.max(axis=0) <= tol) & (s_c.min(axis=0) >= -tol) & (
+        (s_c.max(axis=0) > tol) | (s_t.min(axis=0) < -tol)
+    )
+    c_neg = (s_t.min(axis=0) >= -tol) & (s_c.max(axis=0) <= tol) & (
+        (s_c.min(axis=0) < -tol) | (s_t.max(axis=0) > tol)
+    )
+    rows = np.vstack([np.column_stack([-n[c_pos], -d[c_pos]]),
+                      np.column_stack([n[c_neg & ~c_pos], d[c_neg & ~c_pos]])])
+    if len(rows):
+        # a facet split into several triangles gives its plane several times (equal to the
+        # last few bits)
+        scale = max(1.0, float(np.abs(rows[:, 3]).max()))
+        rounded = np.ascontiguousarray(np.column_stack([np.round(rows[:, :3], 12), np.round(rows[:, 3] / scale, 12)]))
+        rounded += 0.0  # -0.0 and 0.0 alike
+        first = np.unique(rounded.view(np.dtype((np.void, 32))).ravel(), return_index=True)[1]
+        rows = rows[np.sort(first)]
+    front = np.concatenate([-target_normal, [-t_off]])[None, :]
+    return np.vstack([rows, front])
+
+
 def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> np.ndarray | None:
     """Half-spaces (q, 4) of ``V(H, T)``: the viewpoints beyond the convex hole ``H`` (k, 3)
     from which every sight line to the convex target ``T`` (m, 3) crosses the hole's plane
@@ -152,7 +241,7 @@ def viewing_halfspaces(hole: np.ndarray, target: np.ndarray, *, tol: float) -> n
 
 
 def inside_halfspaces(occluder: np.ndarray, hole: np.ndarray, target_normal: np.ndarray, *,
-                      tol: float, clip: float) -> np.ndarray | None:
+                      tol: float, clip: float, solid: bool = False) -> np.ndarray | None:
     """Half-spaces (q, 4) of ``S(B, H)``: the viewpoints from which the convex occluder ``B``
     (k, 3) is seen wholly against the convex hole ``H`` (m, 3) of the target, which lies in
     the target plane (outward unit normal ``target_normal``): every ray from the viewpoint
@@ -164,11 +253,15 @@ def inside_halfspaces(occluder: np.ndarray, hole: np.ndarray, target_normal: np.
     the hull of its vertices' projections) and the viewpoint lies beyond ``B`` (higher above
     the plane than its every vertex). The ray from ``p`` through a vertex ``v`` meets the
     plane on the inner side of an edge of ``H`` exactly when ``p`` lies on the far side from
-    ``H``'s interior of the plane through ``v`` and that edge. Returns None when nothing of
-    ``B`` is left."""
+    ``H``'s interior of the plane through ``v`` and that edge. With ``solid``, ``B`` is the
+    convex hull of the points ``occluder`` (its projection is the hull of its vertices' too;
+    cut by :func:`clip_polytope`). Returns None when nothing of ``B`` is left."""
     h = np.asarray(hole, dtype=np.float64)
     t_off = float(h[0] @ target_normal)
-    b = clip_polygon(np.asarray(occluder, dtype=np.float64), target_normal, t_off + clip)
+    if solid:
+        b = clip_polytope(occluder, target_normal, t_off + clip)
+    else:
+        b = clip_polygon(np.asarray(occluder, dtype=np.float64), target_normal, t_off + clip)
     if len(b) < 3:
         return None
     e = (np.roll(h, -1, axis=0) - h)[:, None, :]

@@ -31,6 +31,8 @@ class FaceJob:
     frame: PlaneFrame | None = None
     tree: LoopNode | None = None  # the loop tree, for faces wholly in front of the target
     pieces: list[np.ndarray] = field(default_factory=list)  # else: convex pieces
+    #: convex solids, each the points (k, 3) whose hull it is (``planner.prisms``)
+    solids: list[np.ndarray] = field(default_factory=list)
     grow: float = 0.0  # > 0: the slab that much around each piece counts as occluded too
     owner: int = 0  # index of the part it belongs to: 0 the part, 1... the extra occluders
 
@@ -70,7 +72,7 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     return options
 
 
-RULE_RANK = {"all": 0, "front-facing": 0, "back-facing": 1, "silhouette": 2}
+RULE_RANK = {"all": 0, "front-facing": 0, "prisms": 0, "back-facing": 1, "silhouette": 2}
 
 
 def pieces_lower_bound(faces: list[Face], stop: float = np.inf) -> int:
@@ -112,7 +114,7 @@ def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:
     cost = 0
     for job in jobs:
         if job.tree is None:
-            cost += len(job.pieces) * (2 if job.grow > 0 else 1)
+            cost += len(job.pieces) * (2 if job.grow > 0 else 1) + len(job.solids)
         else:
             c = job.tree.count()
             cost += c["convex_nodes"] if prune_depth is None else 1
@@ -175,10 +177,11 @@ MAX_BLOCKER_HOLES = 8
 
 
 def job_vertices(job: FaceJob) -> np.ndarray:
-    """The job's vertices (k, 3), part units: its tree's outer loop, or all its pieces'."""
+    """The job's vertices (k, 3), part units: its tree's outer loop, or all its pieces' and
+    solids'."""
     if job.tree is not None:
         return job.plane.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
-    return np.vstack(job.pieces)
+    return np.vstack(job.pieces + job.solids)
 
 
 def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,

@@ -42,6 +42,7 @@ from planner.convex import (
     inside_halfspaces,
     occluded_halfspaces,
     polytope_vertices,
+    solid_occluded_halfspaces,
     viewing_halfspaces,
 )
 from planner.csg import Node, convex_node, convex_volume, diff_node, hull_node, union_node
@@ -163,32 +164,35 @@ class PlanContext:
         d = points @ self.sight[:, :3].T - self.sight[:, 3]
         return bool((d > self.tol).all(axis=0).any())
 
-    def occluded(self, poly3d: np.ndarray, piece: np.ndarray | None) -> Node | None:
+    def occluded(self, poly3d: np.ndarray, piece: np.ndarray | None, solid: bool = False) -> Node | None:
         """``O(B, T)`` of the convex polygon ``B`` = ``poly3d`` (k, 3) and the convex target
         piece ``T`` = ``piece`` (j, 3), clipped to the workspace in front of the target
         (grown a little beyond its walls, :attr:`reach`); None when it is empty or ``B``
         lies outside the sight hull. ``piece=None``: the whole target with holes
-        (:attr:`holed`; the module docstring)."""
+        (:attr:`holed`; the module docstring). With ``solid``, ``B`` is the convex hull of
+        the points ``poly3d`` (a convex solid, ``planner.prisms``)."""
         if self.outside_sight(poly3d):
             return None
         if piece is None:
-            return self._occluded_holed(poly3d)
-        rows = occluded_halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
+            return self._occluded_holed(poly3d, solid)
+        halfspaces = solid_occluded_halfspaces if solid else occluded_halfspaces
+        rows = halfspaces(poly3d, piece, self.target.normal, tol=self.tol, clip=self.clip)
         return convex_node(rows, self.reach, self.tol, self.hint(poly3d, piece))
 
-    def _occluded_holed(self, poly3d: np.ndarray) -> Node | None:
-        """``O(B, T) = ∪_j O(B, P_j) − ∪_k S(B, H_k)`` for the target with holes."""
+    def _occluded_holed(self, poly3d: np.ndarray, solid: bool) -> Node | None:
+        """``O(B, T) = ∪_j O(B, P_j) − ∪_k S(B, H_k)`` for the target with holes (the proof
+        holds for a convex solid ``B`` too: what it hides of the plane is convex)."""
         holed = self.holed
         assert holed is not None, "piece=None needs a target with holes"
-        seen = union_node(self.occluded(poly3d, p) for p in holed.outer)
+        seen = union_node(self.occluded(poly3d, p, solid) for p in holed.outer)
         if seen is None:
             return None
         inside = []
         for hull, pockets in holed.holes:
-            rows = inside_halfspaces(poly3d, hull, self.target.normal, tol=self.tol, clip=self.clip)
+            rows = inside_halfspaces(poly3d, hull, self.target.normal, tol=self.tol, clip=self.clip, solid=solid)
             s = convex_node(rows, self.reach, self.tol)
             if s is not None:
-                inside.append(diff_node(s, [self.occluded(poly3d, g) for g in pockets]))
+                inside.append(diff_node(s, [self.occluded(poly3d, g, solid) for g in pockets]))
         return diff_node(seen, inside)
 
     def slab(self, poly3d: np.ndarray, grow: float) -> Node | None:
@@ -277,7 +281,8 @@ def job_region(ctx: PlanContext, job: FaceJob, piece: np.ndarray | None) -> Node
     with holes)."""
     if job.tree is not None:
         return material_region(ctx, job.plane, job.tree, piece)
-    return union_node(ctx.occluded(b, piece) for b in job.pieces)
+    return union_node([*(ctx.occluded(b, piece) for b in job.pieces),
+                       *(ctx.occluded(c, piece, solid=True) for c in job.solids)])
 
 
 def pruned_bound(ctx: PlanContext, frame: PlaneFrame, loop: LoopNode, piece: np.ndarray) -> float:

@@ -37,7 +37,7 @@ import functools
 import time
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Literal, Sequence
 
 import manifold3d
 import numpy as np
@@ -63,6 +63,7 @@ from planner.faces import (
 from planner.occlusion import PlanContext, job_region, low_layer, pruned_bound
 from planner.part import Face, Part
 from planner.plan import Component, Plan
+from planner.prisms import right_prism
 from planner.silhouette import face_classes
 from planner.target import Target
 from planner.window_regions import ProgressFn, WindowPlan, find_separator, find_split, window_plan
@@ -110,6 +111,12 @@ SHRINK = True
 #: its neighbours. Counter face 169: of 2,764 regions left to join 1,126 are slabs; the
 #: union took 7.7 s against 13.3 s, the same visible volume to 1e-15 of itself
 SEAL_WITH_SOLID = True
+#: a part that is a right prism (a perforated plate) may be planned by the convex prisms of
+#: its faces' convex pieces (``planner.prisms``): ``"cheaper"`` when they are fewer than the
+#: regions of the other face sets (the 121-hole plate held over a target: 368 regions against
+#: 576 of its back-facing trees; plan 0.53-0.61 s against 0.89 s), ``"always"`` whenever a
+#: part is one (the tests' comparisons), ``"never"``
+PRISMS: Literal["cheaper", "always", "never"] = "cheaper"
 #: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
 #: HoledTarget), rather than a region per occluder and convex target piece
 HOLED = True
@@ -354,7 +361,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     report(0.0 if k == 0 else 0.05, "faces")
     t0 = time.perf_counter()
     sel = _select_jobs(ctx, parts, silhouette=silhouette and prune_depth is None and found is None,
-                       decomposition=decomposition, seal=seal,
+                       decomposition=decomposition, seal=seal, prisms=prune_depth is None and found is None,
                        check=functools.partial(meter.check, "the face selection"))
     timings["faces"] = time.perf_counter() - t0
 
@@ -456,7 +463,7 @@ def _first_jobs(jobs: list[FaceJob], per_piece: int) -> tuple[list[FaceJob], lis
     Counted in regions, not jobs: on ``featuretype.STEP``'s largest recessed face, whole
     (ten holes, 84 regions per occluding polygon), 124 jobs made 10,412 regions, all built
     (11 s) for a viewing region that the largest of them leave empty."""
-    weight = np.array([max(1, len(j.pieces)) * per_piece for j in jobs])
+    weight = np.array([max(1, len(j.pieces) + len(j.solids)) * per_piece for j in jobs])
     total = int(weight.sum())
     if total < 2 * CULL_MIN:
         return jobs, []
@@ -537,11 +544,13 @@ class _Selection:
 
 
 def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decomposition: str,
-                 seal: float, check: Callable[[], None] | None = None) -> _Selection:
+                 seal: float, prisms: bool = False, check: Callable[[], None] | None = None) -> _Selection:
     """For each part, the cheapest of its candidate face sets (``planner.faces.select_faces``;
-    the silhouette set only with ``silhouette``) as face jobs. Silhouette faces not edge-on
-    to the target get a slab ``seal`` (part units) thick around them. ``check`` (the plan's
-    budget) is called between the sets and every few faces within one."""
+    the silhouette set only with ``silhouette``) as face jobs, and with ``prisms`` (as
+    :data:`PRISMS` says, and with ``decomposition="trees"``) a right prism's convex solids
+    (``planner.prisms``, the set ``"prisms"``: a job per solid). Silhouette faces not
+    edge-on to the target get a slab ``seal`` (part units) thick around them. ``check``
+    (the plan's budget) is called between the sets and every few faces within one."""
     target, tol, clip, prune_depth = ctx.target, ctx.tol, ctx.clip, ctx.prune_depth
     sel = _Selection()
     for owner, p in enumerate(parts):
@@ -551,6 +560,11 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
                 "polygons (no back-face culling)"
             )
         options = select_faces(p, target, tol, clip, silhouette=silhouette)
+        prism = right_prism(p, tol) if prisms and PRISMS != "never" and decomposition == "trees" else None
+        if prism is not None:
+            options["prisms"] = [p.faces[i] for i in prism.face_ids]
+            if PRISMS == "always":
+                options = {"prisms": options["prisms"]}
         needs_solid = [r for r in ("back-facing", "silhouette") if r in options]
         solid = solid_manifold(p.mesh) if needs_solid else None
         if solid is None:
@@ -562,6 +576,8 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         # best cost so far is no more (the 121-hole plate: at least 968 pieces of its 242
         # faces against 576 regions of the back-facing trees)
         order = {rule: len(faces) for rule, faces in options.items()}
+        if prism is not None:
+            order["prisms"] = len(prism.pieces)
         if "silhouette" in order:
             others = [n for r, n in order.items() if r != "silhouette"]
             order["silhouette"] = max(order["silhouette"], pieces_lower_bound(
@@ -586,6 +602,10 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
                 for job in cand:
                     if cls[job.face_ids[0]] != 0:
                         job.grow = seal
+                hidden = 0
+            elif rule == "prisms":
+                assert prism is not None  # the set is offered only with a prism
+                cand = [FaceJob(face_ids=list(prism.face_ids), solids=[c]) for c in prism.pieces]
                 hidden = 0
             else:
                 cand, hidden = cull_hidden(face_jobs(p, faces, target, clip, decomposition, check=check),

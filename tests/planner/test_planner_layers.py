@@ -25,7 +25,7 @@ LAYERS: list[list[str]] = [
     ["io.files", "io.mesh", "polygon", "sheets"],
     ["convex"],
     ["part"],
-    ["target", "workspace", "trees", "silhouette", "windows"],
+    ["target", "workspace", "trees", "silhouette", "windows", "prisms"],
     ["scenes"],
     ["booleans", "subdivide"],
     ["csg"],
