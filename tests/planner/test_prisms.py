@@ -7,8 +7,8 @@ faces and the independent oracle (``tests/oracle.py``)."""
 from __future__ import annotations
 
 import zlib
-from contextlib import contextmanager
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 import manifold3d
 import numpy as np
