@@ -5,7 +5,9 @@ the plate's plane separates the target from part of the workspace only.
 
 For ``plate_holes.STL``, ``fixed_top.ply`` and the 121-hole perforated plate: the exact plan
 as it runs by default, and split by the plate's plane (``planner.region.SPLIT``: the far side
-through the windows, the near side as usual), against the Embree generate-and-test baseline
+through the windows, the near side as usual), and for a plate planned by its convex prisms
+(``planner.prisms``) also by its faces (``planner.region.PRISMS = "never"``), against the
+Embree generate-and-test baseline
 (``bench_planner.baseline``) at grid spacings down to 0.5 % of the workspace diagonal, all in
 one run; the time ratio (target >= 10 at 0.5 %), the two plans' volumes, and each plan's
 disagreements with the independent oracle (``tests/oracle.py``) on random viewpoints farther
@@ -47,15 +49,15 @@ def plate(name: str) -> planner.Part:
 
 
 def timed_plan(part: planner.Part, target: planner.Target, ws: planner.Workspace,
-               split: bool) -> tuple[planner.Plan, float]:
-    saved = region.SPLIT
-    region.SPLIT = split
+               split: bool, prisms: str = "cheaper") -> tuple[planner.Plan, float]:
+    saved = region.SPLIT, region.PRISMS
+    region.SPLIT, region.PRISMS = split, prisms  # type: ignore[assignment]
     try:
         t0 = time.perf_counter()
         plan = planner.plan_visibility(part, target, ws, max_regions=10**7)
         return plan, time.perf_counter() - t0
     finally:
-        region.SPLIT = saved
+        region.SPLIT, region.PRISMS = saved
 
 
 def far_disagreements(plan: planner.Plan, truth: np.ndarray, pts: np.ndarray) -> int:
@@ -78,6 +80,8 @@ def main() -> None:
         part = plate(name)
         target, ws = scenes.held_over_target(part, reach=args.reach)
         plans = {split: timed_plan(part, target, ws, split) for split in (False, True)}
+        if plans[False][0].stats["face_selection"].get(part.name) == "prisms":
+            plans["faces"] = timed_plan(part, target, ws, False, prisms="never")
         pts = np.random.default_rng(0).uniform(ws.lo, ws.hi, size=(args.points, 3))
         samples = oracle.target_samples(target.polygon, target.holes)
         truth = oracle.sees_whole_target(pts, samples, np.asarray(part.mesh.triangles), target.normal,
@@ -89,7 +93,8 @@ def main() -> None:
             how = (f"split by face {sp['face']} ({sp['far_fraction']:.0%} of the workspace beyond: "
                    f"{sp['far_regions']} + {sp['near_regions']} regions)") if sp else \
                 f"whole ({plan.stats['face_selection']})"
-            print(f"   plan {'split' if split else 'default'}: {t:6.2f} s, {plan.stats['convex_regions']} "
+            kind = {False: "default", True: "split", "faces": "by faces, not prisms"}[split]
+            print(f"   plan {kind}: {t:6.2f} s, {plan.stats['convex_regions']} "
                   f"regions, {how}; visible volume {plan.visible_volume:.6g}; oracle disagreements "
                   f"{far_disagreements(plan, truth, pts)} of {len(pts)}")
         t_default = plans[False][1]

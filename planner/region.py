@@ -405,6 +405,7 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
     # its front-facing fallback differed by 1.6e-5 of the workspace, the layer, on a narrow
     # target in a wide workspace)
     extra.extend(low_layer(target, ctx.reach, tol, clip))
+    later = 0.0  # the later rounds' convex regions: timed as such, not as the union
     if wplan is not None:
         occluded = union([reach_box - wplan.seen, *extra])
         front_node = convex_node(np.zeros((0, 4)), ctx.front, tol)
@@ -431,13 +432,14 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
             more, more_by_piece, more_convex, more_bound = _convex_regions(
                 ctx, batch, functools.partial(_offset_check, check, n_convex), report, joins.cores,
                 whole=whole, stats=pooled)
-            timings["convex_regions"] += time.perf_counter() - t1
+            later += time.perf_counter() - t1
             regions, n_convex, bound = regions + more, n_convex + more_convex, bound + more_bound
             occluded = _occluded_solid(more_by_piece, [], reach_box, target, tol, joins,
                                        lambda f, st: report(0.65 + 0.2 * f, st), on_pool=True,
                                        start=occluded, check=union_check)
     occluded.volume()  # force evaluation for the timing
-    timings["union"] = time.perf_counter() - t0
+    timings["union"] = time.perf_counter() - t0 - later
+    timings["convex_regions"] += later
     union_check()
     return _Side(sel=sel, wplan=wplan, regions=regions, n_convex=n_convex, bound=bound, occluded=occluded,
                  front_box=front_box, timings=timings, whole=whole and wplan is None,

@@ -471,8 +471,8 @@ class PlanStats(BaseModel):
     faces: Optional[int] = Field(None, description="Planar faces of the part and occluders.")
     occluding_faces: Optional[int] = Field(None, description="Faces kept as occluders.")
     face_selection: dict[str, str] = Field(
-        default_factory=dict, description="Per part: the face set used (front-facing, "
-        "back-facing or silhouette).")
+        default_factory=dict, description="Per part: the face set used (all, front-facing, "
+        "back-facing, silhouette, or prisms: the convex prisms of a part that is a right prism).")
     face_jobs: Optional[int] = None
     faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden.")
     faces_unreaching: Optional[int] = Field(

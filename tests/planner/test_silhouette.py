@@ -284,8 +284,9 @@ def test_cells_joined_by_rounding_are_caught_and_counted_occluded(counter_stud, 
     assert plan.stats["cells_uncertain"] >= 1 and plan.stats["components_filled"] >= 1
 
 
-def test_a_lone_box_over_a_wider_target_is_labelled_not_replanned() -> None:
-    """A lone box over a wider target (a case the random scenes found): its silhouette
+def test_a_lone_box_over_a_wider_target_is_labelled_not_replanned(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A lone box over a wider target (a case the random scenes found; planned by its
+    silhouette faces, not as the one convex prism it is, ``region.PRISMS``): its silhouette
     faces once left the umbra pocket joined to the visible cell along the slabs' corners
     (their vertices were found by intersecting the slabs' planes), and the refinement
     split it off (``planner.cells``; that path is forced in
@@ -303,6 +304,7 @@ def test_a_lone_box_over_a_wider_target_is_labelled_not_replanned() -> None:
     target = planner.Target.from_polygon(hexagon)
     ws = planner.Workspace([-1.6297657783299941, -1.5477732208062258, -1.0], [1.7505403420752221, 1.5614817437838138, 1.6005859375])
     part = planner.load_part(box)
+    monkeypatch.setattr(region_mod, "PRISMS", "never")
     plan = planner.plan_visibility(part, target, ws)
     assert plan.stats["face_selection"][part.name] == "silhouette"
     assert plan.stats["silhouette_fallback"] == 0 and plan.stats["cells_uncertain"] == 0
