@@ -12,7 +12,7 @@ when the viewpoint lies farther than 1e-3 × the workspace diagonal from the reg
 boundary.
 
     python benchmarks/bench_sweep.py [--meshes a.STL b.obj] [--timeout 120] [--quick]
-                                     [--targets small face]
+                                     [--targets small face] [--prisms cheaper|always|never]
 
 Prints one line a case, the slowest five, and the targets' pass/fail: every case exact
 (no refusal), ``cells_uncertain`` 0, 0 far disagreements, at most 30 s each. Not a test:
@@ -44,6 +44,8 @@ from planner.polygon import plane_frame
 
 path, face_rank, kind, ws_kind, n_pts = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
 budget = planner.Budget(seconds=float(sys.argv[6]))
+from planner import region
+region.PRISMS = sys.argv[7]
 part = planner.load_part(path)
 v = np.asarray(part.mesh.vertices)
 ext = float(np.ptp(part.bounds, axis=0).max())
@@ -109,12 +111,14 @@ print(json.dumps(out))
 CHECK_S = 600.0
 
 
-def run_case(mesh: Path, rank: int, kind: str, ws_kind: str, timeout: float, n_pts: int) -> dict:
-    """One case in a child process: the plan with a budget of ``timeout`` s, then its check."""
+def run_case(mesh: Path, rank: int, kind: str, ws_kind: str, timeout: float, n_pts: int,
+             prisms: str = "cheaper") -> dict:
+    """One case in a child process: the plan with a budget of ``timeout`` s
+    (``planner.region.PRISMS`` = ``prisms``), then its check."""
     t0 = time.perf_counter()
     try:
         res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), str(rank), kind, ws_kind, str(n_pts),
-                              str(timeout)],
+                              str(timeout), prisms],
                              capture_output=True, text=True, timeout=timeout + CHECK_S, cwd=ROOT)
     except subprocess.TimeoutExpired:
         return {"timeout": timeout + CHECK_S, "wall": time.perf_counter() - t0}
@@ -134,6 +138,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one face, small targets, the 1.5 x box only")
     ap.add_argument("--targets", choices=["small", "face"], nargs="*", default=["small", "face"],
                     help="the kinds of target (default both)")
+    ap.add_argument("--prisms", choices=["cheaper", "always", "never"], default="cheaper",
+                    help="planner.region.PRISMS: when a right prism is planned by its convex prisms")
     args = ap.parse_args()
     names = args.meshes or sorted(p.name for p in MESHES.iterdir()
                                   if p.suffix.lower() in (".stl", ".obj", ".ply", ".step", ".off"))
@@ -147,7 +153,7 @@ def main() -> None:
         for rank in ranks:
             for kind in kinds:
                 for ws_kind in spaces:
-                    r = run_case(MESHES / name, rank, kind, ws_kind, args.timeout, args.points)
+                    r = run_case(MESHES / name, rank, kind, ws_kind, args.timeout, args.points, args.prisms)
                     if "skipped" in r:
                         continue
                     r.update(mesh=name, rank=rank, kind=kind, ws=ws_kind)

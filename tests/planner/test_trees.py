@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 import planner
-from planner import scenes
+from planner import region, scenes
 from planner.trees import part_loop_trees
 from tests import oracle
 from tests.planner.helpers import manifold_mesh, oracle_sees, plate_with_island, prism, square
@@ -77,7 +77,10 @@ def test_island_in_a_hole_makes_three_levels() -> None:
 # --- exact evaluation ------------------------------------------------------------------
 
 @pytest.mark.parametrize("scene", ["figure9", "island", "holes", "l_plate"])
-def test_trees_equal_the_union_of_convex_pieces_and_the_oracle(scene: str) -> None:
+def test_trees_equal_the_union_of_convex_pieces_and_the_oracle(scene: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the plates are right prisms, whose convex prisms are the cheaper set (planner.prisms);
+    # here their faces' trees are what is compared
+    monkeypatch.setattr(region, "PRISMS", "never")
     if scene == "figure9":
         part, target, ws = scenes.figure9()
     else:
