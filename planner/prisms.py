@@ -24,10 +24,11 @@ caps'. The caps' areas and the mesh's volume are checked against that polygon to
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from planner.part import Part
+from planner.part import Face, Part
 from planner.polygon import convex_pieces, plane_frame
 
 #: a face whose normal is within this of the axis (|cos| >= 1 - CAP_COS) is a cap candidate,
@@ -45,15 +46,33 @@ class Prism:
     """A part recognised as a right prism (part units).
 
     ``axis`` (3,) the unit sweep direction, from the bottom cap (height ``low`` along it)
-    to the top (``high``); ``face_ids`` the top caps' face ids; ``pieces`` the convex prisms,
-    each (2k, 3): a convex piece of a top cap (k vertices, counter-clockwise seen from above)
-    and its copy in the bottom cap's plane."""
+    to the top (``high``); ``caps`` the top caps (their face ids: :attr:`face_ids`);
+    :attr:`pieces` the convex prisms, made when first read."""
 
     axis: np.ndarray
     low: float
     high: float
-    face_ids: list[int]
-    pieces: list[np.ndarray]
+    caps: list[Face]
+
+    @property
+    def face_ids(self) -> list[int]:
+        """The top caps' face ids."""
+        return [f.id for f in self.caps]
+
+    @cached_property
+    def pieces(self) -> list[np.ndarray]:
+        """The convex prisms, each (2k, 3): a convex piece of a top cap (its k vertices,
+        counter-clockwise seen from above, ``planner.polygon.convex_pieces``) and its copy in
+        the bottom cap's plane."""
+        height = self.high - self.low
+        out: list[np.ndarray] = []
+        for face in self.caps:
+            frame = plane_frame(self.axis, face.centroid)
+            loops = [frame.to_2d(loop) for loop in face.loops]
+            for q in convex_pieces(frame, loops[0], loops[1:]):
+                q = q + (self.high - q @ self.axis)[:, None] * self.axis  # onto the top plane
+                out.append(np.vstack([q, q - height * self.axis]))
+        return out
 
 
 def right_prism(part: Part, tol: float) -> Prism | None:
@@ -98,12 +117,4 @@ def _as_prism(part: Part, axis: np.ndarray, areas: np.ndarray, tol: float) -> Pr
         return None
     if abs(float(part.mesh.volume) - top_area * height) > AREA_RTOL * top_area * height:
         return None
-    pieces: list[np.ndarray] = []
-    for i in top:
-        face = part.faces[int(i)]
-        frame = plane_frame(axis, face.centroid)
-        loops = [frame.to_2d(loop) for loop in face.loops]
-        for q in convex_pieces(frame, loops[0], loops[1:]):
-            q = q + (high - q @ axis)[:, None] * axis  # onto the top plane
-            pieces.append(np.vstack([q, q - height * axis]))
-    return Prism(axis=axis, low=low, high=high, face_ids=[int(i) for i in top], pieces=pieces)
+    return Prism(axis=axis, low=low, high=high, caps=[part.faces[int(i)] for i in top])

@@ -381,8 +381,12 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         n_convex = sum(r.count() for r in wplan.regions)
         bound = wplan.bound
     else:
-        first, rest = _first_jobs(sel.jobs, _target_regions(ctx, whole)) if not sel.labelled and CULL \
-            else (sel.jobs, [])
+        # (not a plate's prisms alone: pieces of one face, of like size, so the first tenth
+        # hides no more than the rest; on the 121-hole plate the rounds culled nothing and
+        # cost 0.08-0.10 s of 0.58 s)
+        prisms_only = all(j.solids for j in sel.jobs)
+        first, rest = _first_jobs(sel.jobs, _target_regions(ctx, whole)) \
+            if not sel.labelled and CULL and not prisms_only else (sel.jobs, [])
         regions, by_piece, n_convex, bound = _convex_regions(
             ctx, first, check, report, joins.cores, whole=whole, stats=pooled)
     timings["convex_regions"] = time.perf_counter() - t0
@@ -578,8 +582,9 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         # best cost so far is no more (the 121-hole plate: at least 968 pieces of its 242
         # faces against 576 regions of the back-facing trees)
         order = {rule: len(faces) for rule, faces in options.items()}
-        if prism is not None:
-            order["prisms"] = len(prism.pieces)
+        if "prisms" in options:
+            # a prism per convex piece of its caps: at least their pieces_lower_bound
+            order["prisms"] = pieces_lower_bound(options["prisms"])
         if "silhouette" in order:
             others = [n for r, n in order.items() if r != "silhouette"]
             order["silhouette"] = max(order["silhouette"], pieces_lower_bound(
@@ -589,7 +594,7 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         for rule, faces in sorted(options.items(), key=lambda kv: order[kv[0]]):
             if best is not None and len(faces) > 3 * best[0][0]:
                 continue
-            if best is not None and rule == "silhouette" and order[rule] >= best[0][0]:
+            if best is not None and rule in ("silhouette", "prisms") and order[rule] >= best[0][0]:
                 continue
             if check is not None:
                 check()
