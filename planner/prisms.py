@@ -18,7 +18,10 @@ back-facing faces' loop trees and hole walls, and their union is the cheaper.
 by no more than the tolerance), and every vertex lies within the tolerance of one of the two
 cap planes. Two walls that meet along an edge lie in different vertical planes, so that
 edge is vertical, and every cross-section between the caps is the same polygon: the top
-caps'. The caps' areas and the mesh's volume are checked against that polygon too.
+caps'. That holds for the walls that bound the caps; a closed sheet of walls alone (no
+volume, no cap) would pass those tests and be left out, so the walls' area must be the
+caps' perimeter times the height, and the bottom caps' area and the mesh's volume must
+agree with the top caps' too.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from functools import cached_property
 import numpy as np
 
 from planner.part import Face, Part
-from planner.polygon import convex_pieces, plane_frame
+from planner.polygon import convex_pieces, plane_frame, signed_area_2d
 
 #: a face whose normal is within this of the axis (|cos| >= 1 - CAP_COS) is a cap candidate,
 #: one within it of the plane across the axis a wall candidate (both then checked to ``tol``)
@@ -60,16 +63,21 @@ class Prism:
         return [f.id for f in self.caps]
 
     @cached_property
-    def pieces(self) -> list[np.ndarray]:
+    def pieces(self) -> list[np.ndarray] | None:
         """The convex prisms, each (2k, 3): a convex piece of a top cap (its k vertices,
         counter-clockwise seen from above, ``planner.polygon.convex_pieces``) and its copy in
-        the bottom cap's plane."""
+        the bottom cap's plane; None when a cap's pieces do not add up to its area (a
+        partition that lost some of it would leave material out)."""
         height = self.high - self.low
         out: list[np.ndarray] = []
         for face in self.caps:
             frame = plane_frame(self.axis, face.centroid)
             loops = [frame.to_2d(loop) for loop in face.loops]
-            for q in convex_pieces(frame, loops[0], loops[1:]):
+            pieces = convex_pieces(frame, loops[0], loops[1:])
+            area = sum(abs(signed_area_2d(frame.to_2d(q))) for q in pieces)
+            if abs(area - face.area) > AREA_RTOL * face.area:
+                return None
+            for q in pieces:
                 q = q + (self.high - q @ self.axis)[:, None] * self.axis  # onto the top plane
                 out.append(np.vstack([q, q - height * self.axis]))
         return out
@@ -77,15 +85,22 @@ class Prism:
 
 def right_prism(part: Part, tol: float) -> Prism | None:
     """The part as a right prism (module docstring), or None when it is not one (an open
-    mesh, a face neither a cap nor a wall, a vertex between the caps' planes, or caps and
-    volume that do not agree). ``tol``: part units."""
+    mesh, a face neither a cap nor a wall, a vertex between the caps' planes, or caps,
+    walls and volume that do not agree). ``tol``: part units. The axes tried are the
+    normals of the :data:`AXES_TRIED` largest faces and the direction across the two largest
+    faces that are not parallel (a long extrusion's largest faces are walls)."""
     if not part.watertight or not part.faces:
         return None
     normals = part.face_normals
     areas = np.array([f.area for f in part.faces])
+    order = np.argsort(-areas)
+    axes = [normals[k] for k in order[:AXES_TRIED]]
+    across = next((np.cross(normals[order[0]], normals[k]) for k in order[1:]
+                   if abs(normals[order[0]] @ normals[k]) < 1 - CAP_COS), None)
+    if across is not None:
+        axes.append(across / np.linalg.norm(across))
     tried: list[np.ndarray] = []
-    for k in np.argsort(-areas)[:AXES_TRIED]:
-        axis = normals[k] * (1.0 if normals[k] @ normals[k] > 0 else -1.0)
+    for axis in axes:
         if any(abs(axis @ t) > 1 - CAP_COS for t in tried):
             continue
         tried.append(axis)
@@ -116,5 +131,11 @@ def _as_prism(part: Part, axis: np.ndarray, areas: np.ndarray, tol: float) -> Pr
     if abs(top_area - bottom_area) > AREA_RTOL * top_area:
         return None
     if abs(float(part.mesh.volume) - top_area * height) > AREA_RTOL * top_area * height:
+        return None
+    # the walls are the caps' outlines swept up: a wall that bounds no cap (a sheet of no
+    # volume standing on its own, which no piece would hold) breaks this
+    perimeter = sum(float(np.linalg.norm(np.roll(loop, -1, axis=0) - loop, axis=1).sum())
+                    for i in top for loop in part.faces[int(i)].loops)
+    if abs(areas[wall].sum() - perimeter * height) > AREA_RTOL * perimeter * height:
         return None
     return Prism(axis=axis, low=low, high=high, caps=[part.faces[int(i)] for i in top])

@@ -569,7 +569,7 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         prism = right_prism(p, tol) if prisms and PRISMS != "never" and decomposition == "trees" else None
         if prism is not None:
             options["prisms"] = [p.faces[i] for i in prism.face_ids]
-            if PRISMS == "always":
+            if PRISMS == "always" and prism.pieces is not None:
                 options = {"prisms": options["prisms"]}
         needs_solid = [r for r in ("back-facing", "silhouette") if r in options]
         solid = solid_manifold(p.mesh) if needs_solid else None
@@ -612,6 +612,8 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
                 hidden = 0
             elif rule == "prisms":
                 assert prism is not None  # the set is offered only with a prism
+                if prism.pieces is None:
+                    continue  # the caps' partition lost area
                 cand = [FaceJob(face_ids=list(prism.face_ids), solids=[c]) for c in prism.pieces]
                 hidden = 0
             else:

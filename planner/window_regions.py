@@ -151,6 +151,9 @@ def window_plan(ctx: PlanContext, parts: list[Part], jobs: list[FaceJob],
     tv = np.vstack(ctx.target.pieces)
     owner, face, sep = found
     part = parts[owner]
+    # the occluders are read as polygons (flat_material, job_vertices' reach tests): a plan
+    # with windows is never given a right prism's solids (region._select_jobs)
+    assert not any(j.solids for j in jobs), "a window plan takes faces, not solids"
     k = next((i for i, j in enumerate(jobs)
               if j.tree is not None and j.owner == owner and face.id in j.face_ids), None)
     if k is not None:  # its loop tree, with any coplanar islands, is a job already

@@ -79,19 +79,72 @@ def test_a_tapered_sheared_or_open_solid_is_not_a_prism():
     tol = 1e-9 * 10
     base = square(0.0, 0.0, 1.0)
     assert right_prism(mesh_part(prism(base, 0.0, 0.5)), tol) is not None
-    # walls tilted: a top scaled by 1 + 1e-6 shifts the walls' ends by 1e-6 > tol
-    assert right_prism(mesh_part(prism(base, 0.0, 0.5, scale_top=1 + 1e-6)), tol) is None
-    # sheared: every wall leans
+    # walls tilted: a top scaled by 1 + 2e-7 leans them by 4e-7 (walls, to CAP_COS) and
+    # shifts their ends by 2e-7 > tol; by 1 + 1e-5 they are not walls at all
+    assert right_prism(mesh_part(prism(base, 0.0, 0.5, scale_top=1 + 2e-7)), tol) is None
+    assert right_prism(mesh_part(prism(base, 0.0, 0.5, scale_top=1 + 1e-5)), tol) is None
+    # sheared in x: a right prism along y, not along z
     sheared = prism(base, 0.0, 0.5).transform(np.array([[1, 0, 0.3, 0], [0, 1, 0, 0], [0, 0, 1, 0.0]]))
+    along = right_prism(mesh_part(sheared), tol)
+    assert along is not None and abs(abs(along.axis[1]) - 1) < 1e-12
+    # sheared in x and y: every wall leans whichever pair of faces is taken as caps
+    sheared = prism(base, 0.0, 0.5).transform(np.array([[1, 0, 0.3, 0], [0, 1, 0.2, 0], [0, 0, 1, 0.0]]))
     assert right_prism(mesh_part(sheared), tol) is None
     # a step: vertices at three heights
     step = prism(base, 0.0, 0.5) + prism(square(0.5, 0.0, 0.5), 0.0, 0.8)
     assert right_prism(mesh_part(step), tol) is None
+    # a closed sheet of no volume beside the box: walls alone, two faces back to back
+    # (triangulated across different diagonals), which no cap's piece would hold
+    assert right_prism(sheet_beside_box(), tol) is None
+    # and lying on the box's top: caps alone, which the volume gives away
+    flat = trimesh.Trimesh([[2, -1, 0.5], [3, -1, 0.5], [3, 1, 0.5], [2, 1, 0.5]],
+                           [[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]], process=False)
+    box = manifold_mesh(prism(base, 0.0, 0.5))
+    assert right_prism(planner.load_part(trimesh.util.concatenate([box, flat]), name="flat sheet"), tol) is None
     # an open mesh: the box less its top
     box = trimesh.creation.box((2, 2, 0.5))
     top = np.flatnonzero(box.face_normals[:, 2] > 0.5)
     box.update_faces(np.setdiff1d(np.arange(len(box.faces)), top))
     assert right_prism(planner.load_part(box), tol) is None
+
+
+def sheet_beside_box() -> planner.Part:
+    """A 2 x 2 x 1 box (x, y in -1..1, z in -0.5..0.5) and a closed sheet at x = 3 of no
+    volume standing beside it: two walls back to back."""
+    box = trimesh.creation.box((2, 2, 1))
+    v = [[3, -1, -0.5], [3, 1, -0.5], [3, 1, 0.5], [3, -1, 0.5]]
+    sheet = trimesh.Trimesh(v, [[0, 1, 2], [0, 2, 3], [1, 0, 3], [1, 3, 2]], process=False)
+    return planner.load_part(trimesh.util.concatenate([box, sheet]), name="box and sheet")
+
+
+def test_a_box_and_a_sheet_beside_it_are_planned_with_the_sheet():
+    """The case a review found: the sheet passed every test but the walls' area, was left
+    out, and the plan called visible what the sheet hides. Now the plan agrees with the plan
+    by faces and with the oracle."""
+    part = sheet_beside_box()
+    assert part.watertight
+    target = planner.Target.from_polygon(np.array([[2, -0.5, -1], [4, -0.5, -1], [4, 0.5, -1], [2, 0.5, -1.0]]))
+    ws = planner.Workspace(np.array([-3.0, -3.0, -0.9]), np.array([6.0, 3.0, 3.0]))
+    plan = planner.plan_visibility(part, target, ws)
+    with prisms("never"):
+        ref = planner.plan_visibility(part, target, ws)
+    assert plan.stats["face_selection"] != {"box and sheet": "prisms"}
+    assert abs(plan.visible_volume - ref.visible_volume) <= 1e-9 * ws.volume
+    hidden = np.array([[3.5, 0.0, 0.8], [2.5, 0.0, 2.5]])
+    assert not plan.contains(hidden).any()
+    rng = np.random.default_rng(3)
+    check_plan_against_oracle(plan, [target.polygon], target.normal, np.asarray(part.mesh.triangles),
+                              [], "box and sheet", rng)
+
+
+def test_a_long_extrusion_is_found_along_its_walls():
+    """A hexagonal bar ten times longer than wide: its largest faces are walls, and the axis
+    is found across the two largest."""
+    hexagon = [(np.cos(a), np.sin(a)) for a in np.arange(6) * np.pi / 3]
+    bar = prism(hexagon, 0.0, 10.0).rotate([90.0, 0.0, 0.0])
+    found = right_prism(mesh_part(bar, "bar"), 1e-9 * 10)
+    assert found is not None and len(found.pieces or []) == 1
+    assert abs(abs(found.axis[1]) - 1) < 1e-9 and abs(found.high - found.low - 10.0) < 1e-9
 
 
 # ------------------------------------------------------------------ a convex solid's region
