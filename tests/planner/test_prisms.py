@@ -149,10 +149,11 @@ def test_a_long_extrusion_is_found_along_its_walls():
 
 # ------------------------------------------------------------------ a convex solid's region
 
-def sees_past(p: np.ndarray, target: np.ndarray, solid: np.ndarray, clip: float) -> bool:
-    """True when no sight line from ``p`` to the convex target (m, 3) meets the hull of
-    ``solid`` (k, 3) cut to z >= clip: no convex combination of the target's vertices and
-    ``p`` equals one of the solid's points there (a feasibility LP)."""
+def sees_past(p: np.ndarray, target: np.ndarray, normal: np.ndarray, solid: np.ndarray, clip: float) -> bool:
+    """True when no sight line from ``p`` to the convex target (m, 3), of unit normal
+    ``normal``, meets the hull of ``solid`` (k, 3) cut to ``clip`` or more in front of the
+    target's plane: no convex combination of the target's vertices and ``p`` equals one of
+    the solid's points there (a feasibility LP)."""
     m, k = len(target), len(solid)
     a_eq = np.zeros((5, m + 1 + k))
     a_eq[:3, :m] = target.T
@@ -161,37 +162,56 @@ def sees_past(p: np.ndarray, target: np.ndarray, solid: np.ndarray, clip: float)
     a_eq[3, :m + 1] = 1
     a_eq[4, m + 1:] = 1
     a_ub = np.zeros((1, m + 1 + k))
-    a_ub[0, m + 1:] = -solid[:, 2]  # the solid's point at z >= clip
-    res = linprog(np.zeros(m + 1 + k), A_ub=a_ub, b_ub=[-clip], A_eq=a_eq, b_eq=[0, 0, 0, 1, 1],
-                  bounds=[(0, None)] * (m + 1 + k), method="highs")
+    a_ub[0, m + 1:] = -(solid @ normal)  # the solid's point at clip or more above the plane
+    res = linprog(np.zeros(m + 1 + k), A_ub=a_ub, b_ub=[-(target[0] @ normal + clip)], A_eq=a_eq,
+                  b_eq=[0, 0, 0, 1, 1], bounds=[(0, None)] * (m + 1 + k), method="highs")
     return res.status == 2  # infeasible
 
 
-@settings(max_examples=40, derandomize=True, deadline=None, database=None)
+@settings(max_examples=50, derandomize=True, deadline=None, database=None)
 @given(target2=rs.convex_polygon_2d(0.3, 1.0), seed=st.integers(0, 2**31 - 1),
-       low=st.floats(-0.5, 1.0), height=st.floats(0.1, 1.5))
-def test_the_occluded_region_of_a_convex_solid_is_what_a_linear_programme_says(target2, seed, low, height):
-    """Random convex solids (the hulls of 4-12 points, some reaching below the target plane
-    and so cut at ``clip``) over a random convex target in z = 0: at 300 random viewpoints
-    farther than 1e-6 from the region's planes, a viewpoint lies in the half-spaces exactly
-    when some sight line from it to the target meets the solid."""
+       low=st.floats(-0.5, 1.0), height=st.floats(0.1, 1.5), kind=st.sampled_from(["hull", "prism", "box"]))
+def test_the_occluded_region_of_a_convex_solid_is_what_a_linear_programme_says(target2, seed, low, height, kind):
+    """Random convex solids over a random convex target, the whole turned and moved at
+    random: the hulls of 4-12 points, convex prisms (faces of many coplanar triangles, edges
+    parallel to one another) and boxes with a face parallel to the target and an edge
+    parallel to one of its edges; some reach below the target plane and are cut at ``clip``.
+    At 300 random viewpoints farther than 1e-6 from the region's planes, a viewpoint lies in
+    the half-spaces exactly when some sight line from it to the target meets the solid."""
     rng = np.random.default_rng(seed)
     target = np.column_stack([target2, np.zeros(len(target2))])
     centre = rng.uniform(-1.0, 1.0, size=2)
-    n = int(rng.integers(4, 13))
-    solid = np.column_stack([centre + rng.uniform(-0.6, 0.6, size=(n, 2)), rng.uniform(low, low + height, size=n)])
+    if kind == "hull":
+        n = int(rng.integers(4, 13))
+        solid = np.column_stack([centre + rng.uniform(-0.6, 0.6, size=(n, 2)), rng.uniform(low, low + height, size=n)])
+    elif kind == "prism":
+        ang = np.sort(rng.uniform(0, 2 * np.pi, size=int(rng.integers(3, 9))))
+        ring = centre + 0.6 * np.column_stack([np.cos(ang), np.sin(ang)])
+        tilt = trimesh.transformations.rotation_matrix(rng.uniform(0, 0.6), [1, 0, 0])[:3, :3]
+        solid = np.vstack([np.column_stack([ring, np.full(len(ring), z)]) for z in (0.0, height)]) @ tilt.T
+        solid[:, 2] += low
+    else:  # a box whose edge runs along the target's first edge
+        e = (target2[1] - target2[0]) / np.linalg.norm(target2[1] - target2[0])
+        f = np.array([-e[1], e[0]])
+        corners = [centre + a * e + b * f for a in (-0.5, 0.5) for b in (-0.3, 0.3)]
+        solid = np.array([[*c, z] for c in corners for z in (low, low + height)])
+    turn = trimesh.transformations.random_rotation_matrix(rng.uniform(size=3))[:3, :3]
+    move = rng.uniform(-3, 3, size=3)
+    target, solid = target @ turn.T + move, solid @ turn.T + move
+    normal = turn @ np.array([0.0, 0.0, 1.0])
     clip = 1e-3
-    rows = solid_occluded_halfspaces(solid, target, np.array([0.0, 0.0, 1.0]), tol=1e-12, clip=clip)
-    if solid[:, 2].max() <= clip + 0.05:
+    rows = solid_occluded_halfspaces(solid, target, normal, tol=1e-12, clip=clip)
+    if ((solid - target[0]) @ normal).max() <= clip + 0.05:
         return  # (next to nothing above the plane)
     assert rows is not None
-    pts = rng.uniform([-4, -4, 0.01], [4, 4, 4], size=(300, 3))
+    local = rng.uniform([-4, -4, 0.01], [4, 4, 4], size=(300, 3))
+    pts = local @ turn.T + move
     dist = pts @ rows[:, :3].T - rows[:, 3]
     clear = np.abs(dist).min(axis=1) > 1e-6
     inside = (dist <= 0).all(axis=1)
     checked = 0
     for p, occ in zip(pts[clear], inside[clear]):
-        assert occ != sees_past(p, target, solid, clip), (p, occ)
+        assert occ != sees_past(p, target, normal, solid, clip), (kind, p, occ)
         checked += 1
     assert checked > 200
 
