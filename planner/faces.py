@@ -17,7 +17,7 @@ from scipy.spatial import ConvexHull
 
 from planner.convex import viewing_halfspaces
 from planner.part import Face, Part, face_convex_pieces, face_heights, face_sides
-from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, plane_frame, signed_area_2d
+from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, pieces_bound_2d, plane_frame
 from planner.silhouette import applicable, silhouette_faces
 from planner.target import Target
 from planner.trees import LoopNode, face_loop_trees, plane_key, split_material, tree_face_ids
@@ -96,17 +96,7 @@ def pieces_lower_bound(faces: list[Face], stop: float = np.inf) -> int:
 
 def _face_pieces_bound(face: Face) -> int:
     frame = plane_frame(face.normal, face.centroid)
-    reflex = 0
-    for k, loop in enumerate(face.loops):
-        p = frame.to_2d(np.asarray(loop, dtype=np.float64))
-        a = p - np.roll(p, 1, axis=0)
-        b = np.roll(p, -1, axis=0) - p
-        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        # a turn this small against the edges' lengths is a straight vertex, not reflex
-        scale = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
-        turn = np.sign(signed_area_2d(p)) * cross
-        reflex += int(np.count_nonzero(turn < -1e-9 * scale if k == 0 else turn > 1e-9 * scale))
-    return max(1, -(-reflex // 2) + 1 - (len(face.loops) - 1))
+    return pieces_bound_2d([frame.to_2d(np.asarray(loop, dtype=np.float64)) for loop in face.loops])
 
 
 def jobs_cost(jobs: list[FaceJob], prune_depth: int | None) -> int:

@@ -221,6 +221,25 @@ def partition_2d(outer: np.ndarray, holes: list[np.ndarray]) -> tuple[np.ndarray
     return verts, best
 
 
+def pieces_bound_2d(loops2d: Sequence[np.ndarray]) -> int:
+    """A lower bound on the convex pieces of a 2-D polygon with holes, ``loops2d[0]`` its
+    outer loop and the rest its holes (either orientation): ``ceil(r / 2) + 1 - h`` for ``r``
+    reflex vertices and ``h`` holes (Chazelle's bound: each reflex vertex ends a cut, a cut
+    resolves at most its two ends, and every cut but those joining a hole adds a piece). A
+    turn smaller than 1e-9 x the product of its edges' lengths is a straight vertex."""
+    reflex = 0
+    for k, loop in enumerate(loops2d):
+        p = np.asarray(loop, dtype=np.float64)
+        a = p - np.roll(p, 1, axis=0)
+        b = np.roll(p, -1, axis=0) - p
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        scale = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+        turn = np.sign(signed_area_2d(p)) * cross
+        # the outer loop's vertices turning against it, a hole's turning with it
+        reflex += int(np.count_nonzero(turn < -1e-9 * scale if k == 0 else turn > 1e-9 * scale))
+    return max(1, -(-reflex // 2) + 1 - (len(loops2d) - 1))
+
+
 def convex_pieces(frame: PlaneFrame, outer2d: np.ndarray, holes2d: list[np.ndarray]) -> list[np.ndarray]:
     """Split a planar polygon with holes into convex pieces (:func:`partition_2d`), each a
     CCW (k, 3) loop in 3-D."""

@@ -582,9 +582,9 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         # best cost so far is no more (the 121-hole plate: at least 968 pieces of its 242
         # faces against 576 regions of the back-facing trees)
         order = {rule: len(faces) for rule, faces in options.items()}
-        if "prisms" in options:
-            # a prism per convex piece of its caps: at least their pieces_lower_bound
-            order["prisms"] = pieces_lower_bound(options["prisms"])
+        if prism is not None and "prisms" in options:
+            # a prism per convex piece of its cross-sections: at least their bound
+            order["prisms"] = prism.pieces_bound()
         if "silhouette" in order:
             others = [n for r, n in order.items() if r != "silhouette"]
             order["silhouette"] = max(order["silhouette"], pieces_lower_bound(

@@ -90,9 +90,14 @@ def test_a_tapered_sheared_or_open_solid_is_not_a_prism():
     # sheared in x and y: every wall leans whichever pair of faces is taken as caps
     sheared = prism(base, 0.0, 0.5).transform(np.array([[1, 0, 0.3, 0], [0, 1, 0.2, 0], [0, 0, 1, 0.0]]))
     assert right_prism(mesh_part(sheared), tol) is None
-    # a step: vertices at three heights
+    # a step is a stack of two prisms, whose pieces fill it
     step = prism(base, 0.0, 0.5) + prism(square(0.5, 0.0, 0.5), 0.0, 0.8)
-    assert right_prism(mesh_part(step), tol) is None
+    stack = right_prism(mesh_part(step), tol)
+    assert stack is not None and len(stack.layers) == 2 and stack.pieces is not None
+    assert abs(sum(manifold3d.Manifold.hull_points(c).volume() for c in stack.pieces) - step.volume()) < 1e-12
+    # and with its top tilted it is none
+    assert right_prism(mesh_part(prism(base, 0.0, 0.5) + prism(square(0.5, 0.0, 0.5), 0.0, 0.8, scale_top=0.9,
+                                                                   centre=(0.5, 0.0))), tol) is None
     # a closed sheet of no volume beside the box: walls alone, two faces back to back
     # (triangulated across different diagonals), which no cap's piece would hold
     assert right_prism(sheet_beside_box(), tol) is None
@@ -222,8 +227,10 @@ def test_the_occluded_region_of_a_convex_solid_is_what_a_linear_programme_says(t
 def plate_scenes(draw):
     """A random plate over a random target: a polygon with 0-4 holes (convex or star-shaped,
     radius 1.5-3) extruded 0.05-0.5 thick from 0.3-1.5 above a convex or star-shaped target
-    (circumradius 0.3-1, with a hole now and then) in z = 0, the workspace a random box around
-    both that reaches below the plate, the whole turned and moved at random."""
+    (circumradius 0.3-1, with a hole now and then) in z = 0, now and then with a step (a boss
+    on its top, a pocket in it, or a counterbore around a hole: a stack of two or three
+    prisms), the workspace a random box around both that reaches below the plate, the
+    whole turned and moved at random."""
     if draw(st.booleans()):
         outer, holes = draw(rs.polygon_with_holes(1.5, 3.0))
     else:
@@ -233,6 +240,17 @@ def plate_scenes(draw):
     z1 = z0 + draw(st.floats(0.05, 0.5))
     cs = manifold3d.CrossSection([outer + shift, *[h + shift for h in holes]])
     plate = manifold3d.Manifold.extrude(cs, z1 - z0).translate([0, 0, z0])
+    step = draw(st.sampled_from(["none", "boss", "pocket", "counterbore"]))
+    if step != "none":
+        shape = draw(rs.convex_polygon_2d(0.3, 0.8)) if step != "counterbore" or not holes else \
+            1.6 * (holes[0] - holes[0].mean(axis=0))[::-1] + holes[0].mean(axis=0)
+        at = shift + (0 if step == "counterbore" and holes else np.array([draw(st.floats(-0.5, 0.5)) for _ in range(2)]))
+        tool = manifold3d.Manifold.extrude(manifold3d.CrossSection([shape + at]), 1.0)
+        depth = draw(st.floats(0.2, 0.8)) * (z1 - z0)
+        if step == "boss":
+            plate = plate + tool.scale([1, 1, depth]).translate([0, 0, z1])
+        else:
+            plate = plate - tool.translate([0, 0, z1 - depth])
     t_outer, t_holes = draw(rs.polygon_with_optional_hole(0.3, 1.0, hole_p=0.3))
     q = np.array([draw(st.floats(-1, 1)) for _ in range(4)])
     rot = trimesh.transformations.quaternion_matrix(q / np.linalg.norm(q))[:3, :3] \
