@@ -3,7 +3,8 @@ beside and below the plate (``planner.scenes.held_over_target(part, reach=0.3)``
 plate's largest extent beyond its footprint, and down to 0.3 x the drop above the target), so
 the plate's plane separates the target from part of the workspace only.
 
-For ``plate_holes.STL``, ``fixed_top.ply`` and the 121-hole perforated plate: the exact plan
+For ``plate_holes.STL``, ``fixed_top.ply``, the 121-hole perforated plate and the same with
+counterbored holes (not one of the issue's three plates: a 2.5-D part): the exact plan
 as it runs by default, and split by the plate's plane (``planner.region.SPLIT``: the far side
 through the windows, the near side as usual), and for a plate planned by its convex prisms
 (``planner.prisms``) also by its faces (``planner.region.PRISMS = "never"``), against the
@@ -42,9 +43,12 @@ MESHES = ROOT / "tests" / "data" / "meshes"
 
 
 def plate(name: str) -> planner.Part:
-    """The plate ``name``: a mesh file in tests/data/meshes, or ``plate121``."""
+    """The plate ``name``: a mesh file in tests/data/meshes, ``plate121``, or ``plate121cb``
+    (its holes counterbored: a stack of two prisms)."""
     if name == "plate121":
         return planner.load_part(scenes.perforated_plate(11), name="plate121")
+    if name == "plate121cb":  # counterbored from the top, half the plate deep
+        return planner.load_part(scenes.perforated_plate(11, counterbore=0.5), name="plate121cb")
     return planner.load_part(MESHES / name)
 
 
@@ -70,7 +74,7 @@ def far_disagreements(plan: planner.Plan, truth: np.ndarray, pts: np.ndarray) ->
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--plates", nargs="*", default=["plate_holes.STL", "fixed_top.ply", "plate121"])
+    ap.add_argument("--plates", nargs="*", default=["plate_holes.STL", "fixed_top.ply", "plate121", "plate121cb"])
     ap.add_argument("--spacings", type=float, nargs="*", default=[0.02, 0.01, 0.005])
     ap.add_argument("--points", type=int, default=1500, help="oracle viewpoints per plate")
     ap.add_argument("--reach", type=float, default=0.3)

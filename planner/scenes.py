@@ -75,9 +75,12 @@ def figure9() -> tuple[Part, Target, Workspace]:
     return part, target, Workspace(*map(np.array, FIGURE9_WORKSPACE))
 
 
-def perforated_plate(n: int, radius: float = 0.35, pitch: float = 1.0, sides: int = 8) -> trimesh.Trimesh:
+def perforated_plate(n: int, radius: float = 0.35, pitch: float = 1.0, sides: int = 8,
+                     counterbore: float = 0.0) -> trimesh.Trimesh:
     """A plate (z 2..2.2, part units) with an ``n`` x ``n`` grid of ``sides``-gon through-holes
-    of circumradius ``radius`` at ``pitch``: the many-holes case for pruning and speed."""
+    of circumradius ``radius`` at ``pitch``: the many-holes case for pruning and speed. With
+    ``counterbore`` > 0 each hole is counterbored from the top, ``counterbore`` x the plate's
+    thickness deep, to 1.3 x its radius (a 2.5-D part: a stack of two prisms)."""
     half = pitch * n / 2 + 1.0
     sq = [(-half, -half), (half, -half), (half, half), (-half, half)]
     plate = _prism(sq, 2.0, 2.2)
@@ -87,6 +90,10 @@ def perforated_plate(n: int, radius: float = 0.35, pitch: float = 1.0, sides: in
         for j in range(n):
             cx, cy = (i - (n - 1) / 2) * pitch, (j - (n - 1) / 2) * pitch
             holes.append(_prism([(cx + radius * np.cos(a), cy + radius * np.sin(a)) for a in ang], 1.0, 3.0))
+            if counterbore > 0:
+                wide = 1.3 * radius
+                holes.append(_prism([(cx + wide * np.cos(a), cy + wide * np.sin(a)) for a in ang],
+                                    2.2 - 0.2 * counterbore, 3.0))
     m = (plate - manifold3d.Manifold.batch_boolean(holes, manifold3d.OpType.Add)).to_mesh64()
     return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts, dtype=np.int64), process=False)
 
