@@ -164,6 +164,8 @@ def _despiked(ring: np.ndarray, tol: float) -> np.ndarray:
     """The loop (k, 2) less its spikes: a vertex whose neighbours lie within ``tol`` of each
     other is the tip of a spike of no area, and it goes with one of them, until none is
     left."""
+    if len(ring) < 3 or (np.linalg.norm(np.roll(ring, 1, axis=0) - np.roll(ring, -1, axis=0), axis=1) > tol).all():
+        return ring  # (most loops: none)
     pts = list(map(tuple, ring))
     changed = True
     while changed and len(pts) >= 3:

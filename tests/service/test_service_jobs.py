@@ -233,8 +233,13 @@ def test_plan_past_its_time_budget_fails_too_complex_with_the_stage(tmp_path: Pa
     import planner
     import planner.scenes
 
-    # 400 holes, the workspace below the plate (no windows): 1,944 convex regions, 36 s here
+    # 400 holes, the workspace below the plate (no windows): 1,944 convex regions, 36 s here;
+    # its top moved 0.02 across, so that its walls lean and it is no right prism (whose 1,200
+    # convex prisms take a few seconds: planner.prisms)
     mesh = planner.scenes.perforated_plate(20)
+    moved = np.array(mesh.vertices)
+    moved[moved[:, 2] > 2.1, 0] += 0.02
+    mesh.vertices = moved
     part = planner.load_part(bytes(mesh.export(file_type="stl")), file_type="stl", units="mm")
     target, _ = planner.scenes.held_over_target(part, drop=3.0)
     b = part.bounds
