@@ -94,6 +94,16 @@ def occluded_halfspaces(
     n3 = newell_normal(b)[None, :]
     normals = np.vstack([n1, n2, n3, target_normal[None, :]])
     points = np.vstack([p1, p2, b[:1], t[:1]])
+    # the plane of T itself: B lies in front, so the region is the front half-space
+    front = np.concatenate([-target_normal, [-t_off]])[None, :]
+    return np.vstack([_separating_rows(normals, points, t, b, tol), front])
+
+
+def _separating_rows(normals: np.ndarray, points: np.ndarray, t: np.ndarray, b: np.ndarray,
+                     tol: float) -> np.ndarray:
+    """Of the candidate planes (normals (q, 3) through points (q, 3)), those that separate
+    the target's vertices ``t`` (m, 3) from the occluder's ``b`` (k, 3), as half-space rows
+    (r, 4) on the occluder's side."""
     n, d, ok = _unit_rows(normals, points)
     n, d = n[ok], d[ok]
     s_t = t @ n.T - d  # (m, q)
@@ -109,9 +119,7 @@ def occluded_halfspaces(
     # B's side: for b_pos that is n · x >= d, i.e. (-n) · x <= -d
     rows_pos = np.column_stack([-n[b_pos], -d[b_pos]])
     rows_neg = np.column_stack([n[b_neg & ~b_pos], d[b_neg & ~b_pos]])
-    # the plane of T itself: B lies in front, so the region is the front half-space
-    front = np.concatenate([-target_normal, [-t_off]])[None, :]
-    return np.vstack([rows_pos, rows_neg, front])
+    return np.vstack([rows_pos, rows_neg])
 
 
 def clip_polytope(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
@@ -179,18 +187,7 @@ def solid_occluded_halfspaces(
     p2 = np.repeat(start, nt, axis=0)
     normals = np.vstack([n1, n2, hull.equations[:, :3], target_normal[None, :]])
     points = np.vstack([p1, p2, c[tri[:, 0]], t[:1]])
-    n, d, ok = _unit_rows(normals, points)
-    n, d = n[ok], d[ok]
-    s_t = t @ n.T - d  # (m, q)
-    s_c = c @ n.T - d  # (k, q)
-    c_pos = (s_t.max(axis=0) <= tol) & (s_c.min(axis=0) >= -tol) & (
-        (s_c.max(axis=0) > tol) | (s_t.min(axis=0) < -tol)
-    )
-    c_neg = (s_t.min(axis=0) >= -tol) & (s_c.max(axis=0) <= tol) & (
-        (s_c.min(axis=0) < -tol) | (s_t.max(axis=0) > tol)
-    )
-    rows = np.vstack([np.column_stack([-n[c_pos], -d[c_pos]]),
-                      np.column_stack([n[c_neg & ~c_pos], d[c_neg & ~c_pos]])])
+    rows = _separating_rows(normals, points, t, c, tol)
     if len(rows):
         # a facet split into several triangles gives its plane several times (equal to the
         # last few bits)

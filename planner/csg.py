@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from planner.booleans import UNION_GROUP, manifold_hull, union, union_local
-from planner.convex import polytope_vertices
+from planner.convex import clip_polytope, polytope_vertices
 from planner.subdivide import clip_solid, serialise
 
 
@@ -137,17 +137,11 @@ def hull_node(points: np.ndarray, front: np.ndarray, tol: float) -> Node | None:
     rows = np.column_stack([hull.equations[:, :3], -hull.equations[:, 3]])
     for n, d in zip(front[:, :3], front[:, 3]):
         pts = hull.points[hull.vertices]
-        r = pts @ n - d
-        if r.max() < -tol:
+        if (pts @ n - d).max() < -tol:
             continue
-        inside = r <= 0
-        if not inside.any():
+        pts = clip_polytope(pts, -n, -d)  # n · x <= d
+        if not len(pts):
             return None
-        a, b = pts[inside & (r < 0)], pts[r > 0]
-        ra, rb = r[inside & (r < 0)], r[r > 0]
-        t = ra[:, None] / (ra[:, None] - rb[None, :])  # (i, o), in (0, 1)
-        cross = a[:, None, :] + t[:, :, None] * (b[None, :, :] - a[:, None, :])
-        pts = np.vstack([pts[inside], cross.reshape(-1, 3)])
         r = pts @ n - d
         on = np.abs(r) <= tol
         pts[on] -= r[on, None] * n

@@ -111,11 +111,11 @@ SHRINK = True
 #: its neighbours. Counter face 169: of 2,764 regions left to join 1,126 are slabs; the
 #: union took 7.7 s against 13.3 s, the same visible volume to 1e-15 of itself
 SEAL_WITH_SOLID = True
-#: a part that is a right prism (a perforated plate) may be planned by the convex prisms of
-#: its faces' convex pieces (``planner.prisms``): ``"cheaper"`` when they are fewer than the
-#: regions of the other face sets (the 121-hole plate held over a target: 368 regions against
-#: 576 of its back-facing trees; plan 0.53-0.61 s against 0.89 s), ``"always"`` whenever a
-#: part is one (the tests' comparisons), ``"never"``
+#: a part that is a right prism or a stack of them (a perforated plate) may be planned by the
+#: convex prisms of its cross-sections' convex pieces (``planner.prisms``): ``"cheaper"`` when
+#: they are fewer than the regions of the other face sets (the 121-hole plate held over a
+#: target: 368 regions against 576 of its back-facing trees; plan 0.53-0.61 s against
+#: 0.89 s), ``"always"`` whenever a part is one (the tests' comparisons), ``"never"``
 PRISMS: Literal["cheaper", "always", "never"] = "cheaper"
 #: plan a target with holes as a whole, a region per occluder (``planner.occlusion``'s
 #: HoledTarget), rather than a region per occluder and convex target piece
@@ -568,7 +568,7 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         options = select_faces(p, target, tol, clip, silhouette=silhouette)
         prism = right_prism(p, tol) if prisms and PRISMS != "never" and decomposition == "trees" else None
         if prism is not None:
-            options["prisms"] = [p.faces[i] for i in prism.face_ids]
+            options["prisms"] = list(prism.caps)
             if PRISMS == "always" and prism.pieces is not None:
                 options = {"prisms": options["prisms"]}
         needs_solid = [r for r in ("back-facing", "silhouette") if r in options]
@@ -582,7 +582,7 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         # best cost so far is no more (the 121-hole plate: at least 968 pieces of its 242
         # faces against 576 regions of the back-facing trees)
         order = {rule: len(faces) for rule, faces in options.items()}
-        if prism is not None and "prisms" in options:
+        if prism is not None:
             # a prism per convex piece of its cross-sections: at least their bound
             order["prisms"] = prism.pieces_bound()
         if "silhouette" in order:
