@@ -265,11 +265,14 @@ def extract_faces(mesh: trimesh.Trimesh) -> list[Face]:
     groups.sort(key=lambda g: int(g.min()))
 
     faces: list[Face] = []
+    multi = [k for k, g in enumerate(groups) if len(g) > 1]
+    boundary = dict(zip(multi, _boundary_edges(f, [groups[k] for k in multi])))
+    centres = tri.mean(axis=1)
     for fid, g in enumerate(groups):
         if len(g) == 1:  # a lone triangle (curved surfaces): no loop search needed
             t = int(g[0])
             faces.append(Face(id=fid, normal=normals[t], area=0.5 * float(area2[t]),
-                              centroid=tri[t].mean(axis=0), loops=[tri[t].copy()], triangles=g))
+                              centroid=centres[t], loops=[tri[t].copy()], triangles=g))
             continue
         g = np.sort(g)
         w = area2[g]
@@ -277,25 +280,52 @@ def extract_faces(mesh: trimesh.Trimesh) -> list[Face]:
         nrm = (cross[g]).sum(axis=0)
         nrm /= np.linalg.norm(nrm)
         cen = (tri[g].mean(axis=1) * w[:, None]).sum(axis=0) / w.sum()
-        loops = _face_loops(v, f[g], nrm, cen)
+        loops = _face_loops(v, boundary[fid], nrm, cen)
         faces.append(Face(id=fid, normal=nrm, area=area, centroid=cen, loops=loops, triangles=g))
     return faces
 
 
-def _face_loops(v: np.ndarray, f: np.ndarray, normal: np.ndarray, centroid: np.ndarray) -> list[np.ndarray]:
-    """Boundary loops of a set of triangles: outer first (CCW from the front), then holes."""
+def _boundary_edges(f: np.ndarray, groups: list[np.ndarray]) -> list[np.ndarray]:
+    """For each group of triangles (indices into ``f`` (n, 3), disjoint), its boundary edges (b, 2):
+    the directed edges no other triangle of the group shares, each triangle's first edges
+    (vertices 0-1) first, then its second, then its third, triangles in index order. All
+    groups at once: one sort of the mesh's edges rather than one per face (the counter's
+    77,000 faces took 2.2 s one by one)."""
+    if not groups:
+        return []
+    mine = np.concatenate(groups)
+    gid = np.repeat(np.arange(len(groups)), [len(g) for g in groups])
+    f = f[mine]
     edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    key = np.sort(edges, axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    boundary = edges[counts[inv.reshape(-1)] == 1]
+    tri_of = np.tile(mine, 3)
+    nth = np.repeat(np.arange(3), len(f))
+    g_of = np.tile(gid, 3)
+    lo, hi = edges.min(axis=1), edges.max(axis=1)
+    order = np.lexsort((hi, lo, g_of))
+    key = np.stack([g_of[order], lo[order], hi[order]], axis=1)
+    start = np.ones(len(order), dtype=bool)
+    start[1:] = (key[1:] != key[:-1]).any(axis=1)
+    run = np.cumsum(start) - 1
+    counts = np.bincount(run)
+    single = np.zeros(len(order), dtype=bool)
+    single[order] = counts[run] == 1
+    keep = np.flatnonzero(single)
+    # within a group: by which edge of its triangle, then by triangle
+    keep = keep[np.lexsort((tri_of[keep], nth[keep], g_of[keep]))]
+    cut = np.searchsorted(g_of[keep], np.arange(len(groups) + 1))
+    return [edges[keep[cut[k]:cut[k + 1]]] for k in range(len(groups))]
+
+
+def _face_loops(v: np.ndarray, boundary: np.ndarray, normal: np.ndarray, centroid: np.ndarray) -> list[np.ndarray]:
+    """Boundary loops of a face from its boundary edges (b, 2) (:func:`_boundary_edges`):
+    outer first (CCW from the front), then holes."""
     frame = plane_frame(normal, centroid)
     nxt: dict[int, list[int]] = {}
-    for a, b in boundary:
-        nxt.setdefault(int(a), []).append(int(b))
+    for a, b in boundary.tolist():
+        nxt.setdefault(a, []).append(b)
     used: set[tuple[int, int]] = set()
     loops: list[list[int]] = []
-    for a0, b0 in boundary:
-        a0, b0 = int(a0), int(b0)
+    for a0, b0 in boundary.tolist():
         if (a0, b0) in used:
             continue
         loop = [a0]
@@ -324,6 +354,8 @@ def _face_loops(v: np.ndarray, f: np.ndarray, normal: np.ndarray, centroid: np.n
         if len(loop) >= 3:
             loops.append(loop)
     pts = [v[lp] for lp in loops]
+    if len(pts) == 1:
+        return pts
     areas = [signed_area_2d(frame.to_2d(p)) for p in pts]
     order = sorted(range(len(pts)), key=lambda k: -areas[k])
     return [pts[k] for k in order]

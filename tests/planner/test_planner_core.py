@@ -103,6 +103,32 @@ def test_face_with_hole_has_two_loops_and_stable_ids() -> None:
     assert all(np.allclose(a.centroid, b.centroid) for a, b in zip(part.faces, again.faces))
 
 
+@pytest.mark.parametrize("name", ["fixed_top.ply", "featuretype.STEP", "ADIS16480.STL", "1002_tray_bottom.STL"])
+def test_face_loops_are_the_edges_their_triangles_use_once(name: str) -> None:
+    """Every face's loops run along exactly the edges that one of its triangles uses and no
+    other of them does, each once and in the triangles' direction (counted face by face here,
+    with a Counter: no code shared with ``planner.part``'s one sort of all edges)."""
+    from collections import Counter
+
+    part = planner.load_part(MESH_DIR / name)
+    v = np.asarray(part.mesh.vertices)
+    f = np.asarray(part.mesh.faces)
+    index = {tuple(p): i for i, p in enumerate(v.tolist())}
+    multi = 0
+    for face in part.faces:
+        tri = f[face.triangles]
+        undirected = Counter(frozenset(e) for t in tri.tolist() for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])))
+        want = sorted((a, b) for t in tri.tolist() for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))
+                      if undirected[frozenset((a, b))] == 1)
+        got = []
+        for loop in face.loops:
+            ids = [index[tuple(p)] for p in loop.tolist()]
+            got.extend(zip(ids, ids[1:] + ids[:1]))
+        assert sorted(got) == want, face.id
+        multi += len(tri) > 1
+    assert multi > 100  # the meshes have many faces of several triangles
+
+
 # --- targets --------------------------------------------------------------------------
 
 def test_polygon_validation_errors() -> None:
