@@ -775,7 +775,7 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     cells are split along the silhouette curves of that surface, and on the counter (face
     2825) it left one cell unsure, so the plan fell back to its front- and back-facing faces
     (22,000 regions, 500 s)."""
-    groups = subdivide.without_contained(list(by_piece.values()), tol)
+    groups = subdivide.without_contained(list(by_piece.values()), tol, check)
     if SEAL_WITH_SOLID and extra and any(n.seal for g in groups for n in g):
         slabs = [n for g in groups for n in g if n.seal]
         groups = [[n for n in g if not n.seal] for g in groups]

@@ -56,6 +56,9 @@ MAX_LEAVES = 8192
 #: a cell narrower than this fraction of the root box's diagonal on its widest side is not
 #: split
 MIN_CELL = 1e-4
+#: sets per block of :func:`contained` (its arrays are (sets so far, block)), and holders
+#: between two of its budget checks
+CONTAIN_BLOCK = 512
 #: fewer regions than this are unioned in this process (worker start-up costs more)
 PARALLEL_MIN_REGIONS = 600
 #: a convex region inside another one but for this fraction of the regions' box diagonal
@@ -250,7 +253,8 @@ def clip_solid(piece: Serial, lo: np.ndarray, hi: np.ndarray) -> manifold3d.Mani
     return head - _add(rest) if rest else head
 
 
-def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float) -> np.ndarray:
+def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
+              check: Callable[[], None] | None = None) -> np.ndarray:
     """(n,) bool: which convex sets can be dropped from a union because another one holds
     them: set ``a`` (the hull of ``points[a]`` (k, 3)) is dropped when all its points lie
     within ``tol`` inside the facets ``eqs[b]`` (f, 4: unit normal and offset, inside where
@@ -260,7 +264,10 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float) -> np
 
     Each holder ``b`` tests the sets whose bounding boxes its box holds first at one point
     each: on counter face 169 only 4 % of those 1,009,000 pairs nest, and 91 % fail at a
-    set's first point already, so only the rest are tested at all their points."""
+    set's first point already, so only the rest are tested at all their points.
+    ``check()`` (a plan's budget, raising to stop) is called before each block of
+    :data:`CONTAIN_BLOCK` sets and every :data:`CONTAIN_BLOCK` holders within one: on the
+    counter's whole face 2825 (30,000 regions) the test ran 80 s past a 40 s budget."""
     n = len(points)
     out = np.zeros(n, dtype=bool)
     if n < 2:
@@ -270,8 +277,10 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float) -> np
     every = np.vstack(points)
     count = np.array([len(p) for p in points])
     first = np.concatenate([[0], np.cumsum(count)[:-1]])
-    for s in range(1, n, 512):  # blocks of a, to bound the (n, block) arrays
-        a_idx = np.arange(s, min(n, s + 512))
+    for s in range(1, n, CONTAIN_BLOCK):  # blocks of a, to bound the (n, block) arrays
+        if check is not None:
+            check()
+        a_idx = np.arange(s, min(n, s + CONTAIN_BLOCK))
         m = int(a_idx[-1])  # the holders b < a: rows 0 .. m - 1
         # candidate pairs by bounding boxes: b's box holds a's, and b comes before a
         holds = np.ones((m, len(a_idx)), dtype=bool)
@@ -280,7 +289,9 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float) -> np
             holds &= hi[None, a_idx, ax] <= hi[:m, None, ax] + tol
         holds &= np.arange(m)[:, None] < a_idx[None, :]
         # one holder b at a time, against all its candidates' points at once
-        for b in np.flatnonzero(holds.any(axis=1)):
+        for j, b in enumerate(np.flatnonzero(holds.any(axis=1))):
+            if check is not None and j % CONTAIN_BLOCK == CONTAIN_BLOCK - 1:
+                check()
             cand = a_idx[holds[b] & ~out[a_idx]]
             if not len(cand):
                 continue
@@ -314,12 +325,14 @@ def _outer_points(node: Any) -> np.ndarray | None:
     return _outer_points(node.parts[0])  # a difference, or an intersection, lies in its first part
 
 
-def without_contained(groups: Sequence[Sequence[Any]], tol: float) -> list[list[Any]]:
+def without_contained(groups: Sequence[Sequence[Any]], tol: float,
+                      check: Callable[[], None] | None = None) -> list[list[Any]]:
     """The groups of region nodes (duck-typed as in :func:`serialise`; e.g. one group per
     target piece) less every node that lies inside a convex node of any group (all of
     its hull's points within ``tol``, part units, inside the convex node's hull facets).
     The union of all the nodes is unchanged (but for ``tol``): of two equal nodes one
-    stays. On the ADIS16480 sweep case 1,253 of 1,980 regions go."""
+    stays. On the ADIS16480 sweep case 1,253 of 1,980 regions go. ``check()``: as in
+    :func:`contained`."""
     flat = [(g, n) for g, nodes in enumerate(groups) for n in nodes]
     out: list[list[Any]] = [[] for _ in groups]
     if len(flat) < 2:
@@ -346,7 +359,7 @@ def without_contained(groups: Sequence[Sequence[Any]], tol: float) -> list[list[
         else:
             piece = convex_piece(p)
             eqs.append(never if piece is None else piece[4])
-    gone = contained(known, eqs, tol)
+    gone = contained(known, eqs, tol, check)
     drop = {usable[k] for k in np.flatnonzero(gone)}
     for i, (g, n) in enumerate(flat):
         if i not in drop:

@@ -123,6 +123,32 @@ def test_the_union_checks_the_budget_between_its_groups_and_inside_a_large_diffe
             csg.union_nodes(nodes, centre, check=_stop_at(k))
 
 
+def test_the_containment_test_checks_the_budget_by_blocks_and_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``subdivide.contained`` (the first step of a large union) calls ``check()`` before
+    each block of sets and every block of holders within one, so a plan stops there within
+    a block of its budget (the counter's whole face 2825: it ran 80 s past a 40 s budget),
+    and the answer with checks is the one without; a check that raises stops it."""
+    from planner import subdivide
+
+    rng = np.random.default_rng(5)
+    pts, eqs = [], []
+    for _ in range(300):  # cubes of random sizes and places, many inside others
+        c, h = rng.uniform(-1, 1, 3), rng.uniform(0.01, 0.8)
+        pts.append(c + h * np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float))
+        eqs.append(np.vstack([np.hstack([np.eye(3), (c + h)[:, None]]), np.hstack([-np.eye(3), -(c - h)[:, None]])]))
+    order = sorted(range(300), key=lambda i: -float(np.ptp(pts[i], axis=0).prod()))
+    pts, eqs = [pts[i] for i in order], [eqs[i] for i in order]
+    monkeypatch.setattr(subdivide, "CONTAIN_BLOCK", 8)
+    calls: list[int] = []
+    got = subdivide.contained(pts, eqs, 1e-12, check=lambda: calls.append(1))
+    assert np.array_equal(got, subdivide.contained(pts, eqs, 1e-12))
+    assert 0 < got.sum() < 299  # some cubes nest, not all
+    # one call per block of sets at least, and more for the blocks' holders
+    assert len(calls) > -(-299 // 8)
+    with pytest.raises(_Stop):
+        subdivide.contained(pts, eqs, 1e-12, check=_stop_at(len(calls)))
+
+
 def _stop_at(k: int) -> Callable[[], None]:
     """A check that raises on its ``k``-th call."""
     n = [0]
