@@ -98,8 +98,8 @@ def test_slabs_joined_with_the_solid_give_the_same_plan(ribbed, monkeypatch):
     seen: list[int] = []
     inner = region_mod.subdivide.without_contained
 
-    def spy(groups, tol):
-        out = inner(groups, tol)
+    def spy(groups, tol, check=None):
+        out = inner(groups, tol, check)
         seen.append(sum(n.seal for g in out for n in g))
         return out
 

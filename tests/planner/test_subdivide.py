@@ -301,7 +301,7 @@ def _plans(make):
     default (contained regions dropped first), and with the kd-tree cells (small leaves
     split whatever the cost, so that the small scenes split too)."""
     with pytest.MonkeyPatch.context() as m:
-        m.setattr(subdivide, "without_contained", lambda groups, tol: [list(g) for g in groups])
+        m.setattr(subdivide, "without_contained", lambda groups, tol, check=None: [list(g) for g in groups])
         old = make("clustered")
     default = make("clustered")
     with pytest.MonkeyPatch.context() as m:
