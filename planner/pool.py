@@ -31,6 +31,8 @@ R = TypeVar("R")
 
 #: how often (s) a worker checks that the planning process is alive
 WATCH_SECONDS = 0.5
+#: how often (s) :func:`shared_map` calls its ``wait`` check while a chunk is awaited
+WAIT_SECONDS = 0.25
 
 _POOL: ProcessPoolExecutor | None = None
 _POOL_SIZE = 0
@@ -158,15 +160,38 @@ def _start_quietly(workers: int) -> None:
         pass
 
 
+def stop_workers() -> None:
+    """Kill this process's pool, its busy workers too, and forget it (the next call that
+    needs one starts a new pool): what a chunk already running would otherwise go on
+    computing after its caller has stopped (a plan past its budget)."""
+    global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
+    with _LOCK:
+        pool, mine = _POOL, _POOL_PID == os.getpid()
+        _POOL, _POOL_SIZE, _POOL_PID, _STARTED = None, 0, 0, []
+    if pool is None or not mine:
+        return
+    # ProcessPoolExecutor has no public way to stop a running task: its processes are killed
+    procs = list(getattr(pool, "_processes", {}).values())
+    for proc in procs:
+        proc.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.join(5)
+
+
 def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: int, size: int,
-               step: int, here: Callable[[R], None] | None = None) -> Iterator[tuple[Sequence[Any], R]]:
+               step: int, here: Callable[[R], None] | None = None,
+               wait: Callable[[], None] | None = None) -> Iterator[tuple[Sequence[Any], R]]:
     """``(chunk, fn(chunk))`` for consecutive chunks of ``items``, in order, made on a pool
     of ``workers`` processes in chunks of ``size``. Until that pool is up (it is started if
     need be, :func:`start_soon`), this process makes chunks of ``step`` itself, from the end,
     and calls ``here(result)`` after each (a budget check, say); the rest go to the pool
     once it is up, or are made here too if it never comes up; those not started are
-    cancelled when a chunk fails or the caller stops reading. ``fn`` must be a pure
-    function of its (picklable) argument: the results are the same wherever it runs."""
+    cancelled when a chunk fails or the caller stops reading. While a chunk on the pool is
+    awaited, ``wait()`` (a budget check, say) is called every :data:`WAIT_SECONDS`; when it
+    raises, the pool is stopped (:func:`stop_workers`: its workers would go on with their
+    chunks) and the exception passes on. ``fn`` must be a pure function of its (picklable)
+    argument: the results are the same wherever it runs."""
     n = len(items)
     hi = n
     tail: list[tuple[Sequence[Any], R]] = []
@@ -189,7 +214,20 @@ def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: 
         futs = [runner.submit(fn, c) for c in chunks]
         try:
             for chunk, fut in zip(chunks, futs):
-                yield chunk, fut.result()
+                if wait is not None:
+                    while True:
+                        try:
+                            result = fut.result(timeout=WAIT_SECONDS)
+                            break
+                        except TimeoutError:
+                            try:
+                                wait()
+                            except BaseException:
+                                stop_workers()
+                                raise
+                else:
+                    result = fut.result()
+                yield chunk, result
         except BaseException:  # a failed chunk, or the caller stopped (its budget): no more work
             for fut in futs:
                 fut.cancel()

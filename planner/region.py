@@ -136,10 +136,6 @@ PARALLEL_MIN_JOBS = 1500
 PARALLEL_MIN_UNION: int | None = None
 #: chunks of jobs per worker process
 CHUNKS_PER_WORKER = 4
-#: most jobs in one chunk on the pool: the budget is checked as each chunk comes back, so a
-#: chunk is about the most a plan can run past it there (the counter's whole face 2825,
-#: 30,000 jobs in chunks of 3,800: refused 3.0 s past a 30 s budget)
-MAX_CHUNK_JOBS = 1000
 
 
 def plan_visibility(
@@ -703,6 +699,10 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
         if stats is not None:
             stats["here"] = stats.get("here", 0) + 1
 
+    def waiting() -> None:
+        # while a chunk is awaited on the pool: the budget, with the count so far
+        check(n_convex + made_here)
+
     for j in pieces:
         make = functools.partial(job_regions, ctx, j=j)
         made_here = 0
@@ -710,9 +710,10 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
             chunks = [jobs[s:s + SEQUENTIAL_CHUNK] for s in range(0, len(jobs), SEQUENTIAL_CHUNK)]
             results: Iterable[tuple[Sequence[FaceJob], list[list[Node]]]] = ((c, make(c)) for c in chunks)
         else:
-            size = min(MAX_CHUNK_JOBS, max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers))))
+            size = max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers)))
             # in order: the regions come out as the sequential loop makes them
-            results = pool.shared_map(make, jobs, workers, size, SEQUENTIAL_CHUNK, here)
+            results = pool.shared_map(make, jobs, workers, size, SEQUENTIAL_CHUNK, here,
+                                      wait=waiting)
         for chunk, per_job in results:
             for nodes in per_job:
                 for node in nodes:

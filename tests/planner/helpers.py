@@ -91,3 +91,10 @@ def pid_and_sum(chunk: Sequence[int]) -> tuple[int, int]:
     it, the sum of ``chunk``), after 20 ms per item."""
     time.sleep(0.02 * len(chunk))
     return os.getpid(), int(sum(chunk))
+
+
+def pid_after(chunk: Sequence[float]) -> int:
+    """A pool task for ``planner.pool.shared_map``'s tests: the pid of the process that ran
+    it, after sleeping the sum of ``chunk`` seconds."""
+    time.sleep(float(sum(chunk)))
+    return os.getpid()

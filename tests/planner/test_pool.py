@@ -173,3 +173,46 @@ def test_a_plan_makes_its_regions_here_while_its_pool_starts(tmp_path: Path) -> 
     assert counts[0] == "0" and int(counts[1]) > 0 and counts[2] == "0", counts
     assert len(set(volumes)) == 1, volumes
     assert len(set(regions)) == 1, regions
+
+
+STOP_SCRIPT = """
+import os, sys, time
+sys.path.insert(0, {root!r})
+from planner import pool
+from tests.planner.helpers import pid_after
+p = pool.worker_pool(2)
+workers = sorted({{p.submit(os.getpid).result() for _ in range(6)}})
+print("workers", *workers, flush=True)
+start = time.monotonic()
+
+def wait():
+    if time.monotonic() - start > 1.0:
+        raise TimeoutError("past the budget")
+
+try:
+    list(pool.shared_map(pid_after, [30.0] * 4, 2, 1, 1, wait=wait))
+except TimeoutError:
+    print("stopped", round(time.monotonic() - start, 2), flush=True)
+print("dead", *[w for w in workers if not os.path.exists(f"/proc/{{w}}") or open(f"/proc/{{w}}/stat").read().split(")")[-1].split()[0] == "Z"], flush=True)
+again = list(pool.shared_map(pid_after, [0.0] * 4, 2, 1, 1, wait=wait))
+print("again", *sorted({{r for _, r in again}}), flush=True)
+"""
+
+
+def test_shared_map_stops_its_busy_workers_when_its_wait_check_raises(tmp_path: Path) -> None:
+    """A chunk on the pool that runs past the caller's budget does not hold it: the ``wait``
+    check, called while the chunk is awaited, raises within a poll of the budget, the map
+    passes it on, and the pool's workers, each 30 s into a chunk, are killed (they would
+    take the cores from what runs next); the next map starts a new pool."""
+    path = tmp_path / "stop.py"
+    path.write_text(STOP_SCRIPT.format(root=str(ROOT)))
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = {ln.split()[0]: ln.split()[1:] for ln in out.stdout.splitlines()}
+    workers = [int(w) for w in lines["workers"]]
+    assert 1.0 <= float(lines["stopped"][0]) < 3.0, out.stdout
+    assert sorted(int(w) for w in lines["dead"]) == workers, out.stdout
+    again = {int(w) for w in lines["again"]}
+    assert again and not again & set(workers), out.stdout  # a new pool's workers
+    assert time.monotonic() - t0 < 30.0  # nobody waited for the 30 s chunks
