@@ -164,6 +164,8 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
 MAX_BLOCKERS = 24
 #: faces with more holes than this offer no blockers (their convex pieces are narrow)
 MAX_BLOCKER_HOLES = 8
+#: most (vertex, row) pairs :func:`cull_hidden` tests at once
+CULL_BLOCK = 2**22
 
 
 def job_vertices(job: FaceJob) -> np.ndarray:
@@ -172,6 +174,17 @@ def job_vertices(job: FaceJob) -> np.ndarray:
     if job.tree is not None:
         return job.plane.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
     return np.vstack(job.pieces + job.solids)
+
+
+def _inside_rows(points: np.ndarray, rows: np.ndarray, tol: float) -> np.ndarray:
+    """(n,) bool: which points (n, 3) lie within ``tol`` inside every half-space of ``rows``
+    (q, 4), in blocks of at most :data:`CULL_BLOCK` (point, row) pairs (the counter's face
+    169 as target made a 7 GiB array at once)."""
+    out = np.empty(len(points), dtype=bool)
+    step = max(1, CULL_BLOCK // max(1, len(rows)))
+    for s in range(0, len(points), step):
+        out[s:s + step] = ((points[s:s + step] @ rows[:, :3].T - rows[:, 3]) <= tol).all(axis=1)
+    return out
 
 
 def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
@@ -212,13 +225,21 @@ def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
     if not blockers:
         return jobs, 0
     verts = [job_vertices(job) for job in jobs]
-    starts = np.cumsum([0] + [len(v) for v in verts[:-1]])
+    counts = np.array([len(v) for v in verts])
+    starts = np.cumsum(np.concatenate([[0], counts[:-1]]))
     allv = np.vstack(verts)
     hidden = np.zeros(len(jobs), dtype=bool)
     for kb, rows in blockers:
-        inside = ((allv @ rows[:, :3].T - rows[:, 3]) <= tol).all(axis=1)
-        whole = np.logical_and.reduceat(inside, starts)
-        whole[kb] = False  # a blocker does not hide itself
-        hidden |= whole
+        # each job's first vertex, then all the vertices of the jobs whose first is inside
+        # (most are not): a whole face as target has blockers of thousands of rows
+        cand = np.flatnonzero(~hidden)
+        cand = cand[cand != kb]  # a blocker does not hide itself
+        cand = cand[_inside_rows(allv[starts[cand]], rows, tol)]
+        if not len(cand):
+            continue
+        k = counts[cand]
+        local = np.concatenate([[0], np.cumsum(k)[:-1]])
+        idx = np.repeat(starts[cand] - local, k) + np.arange(int(k.sum()))
+        hidden[cand[np.logical_and.reduceat(_inside_rows(allv[idx], rows, tol), local)]] = True
     keep = [job for job, h in zip(jobs, hidden) if not h]
     return keep, len(jobs) - len(keep)

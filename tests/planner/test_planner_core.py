@@ -129,6 +129,44 @@ def test_face_loops_are_the_edges_their_triangles_use_once(name: str) -> None:
     assert multi > 100  # the meshes have many faces of several triangles
 
 
+@pytest.mark.parametrize("name, rank", [("octagonal_pocket.stl", 0), ("ADIS16480.STL", 2), ("idler_riser.STL", 2)])
+def test_culled_faces_are_hidden_from_every_target_point(name: str, rank: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``faces.cull_hidden`` drops only faces that no target point sees: from each vertex
+    of a dropped face every segment to the oracle's target samples hits another triangle of
+    the part (``tests/oracle.py``, its own ray test); and its blocked arithmetic (a few
+    (vertex, row) pairs at a time, as a whole face's large blockers need) drops the same
+    faces as one block."""
+    from planner import faces as faces_mod
+    from tests import oracle
+
+    part = planner.load_part(MESH_DIR / name)
+    v = np.asarray(part.mesh.vertices)
+    f = np.asarray(part.mesh.faces)
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    face = sorted((g for g in part.faces if ((v - g.centroid) @ g.normal > 1e-3 * ext).mean() >= 0.01),
+                  key=lambda g: -g.area)[rank]  # a recessed face
+    frame = planner.polygon.plane_frame(face.normal, face.centroid)
+    c2 = frame.to_2d(face.centroid[None])[0]
+    tri = c2 + 0.02 * ext * np.array([[np.cos(a), np.sin(a)] for a in (0.3, 2.4, 4.5)])
+    target = planner.Target.from_polygon(frame.to_3d(tri))
+    tol, clip = 1e-9 * part.scale, 1e-7 * part.scale
+    jobs = faces_mod.face_jobs(part, faces_mod.select_faces(part, target, tol, clip)["front-facing"], target, clip)
+    kept, dropped = faces_mod.cull_hidden(jobs, target, tol, None)
+    assert dropped > 20
+    monkeypatch.setattr(faces_mod, "CULL_BLOCK", 7)
+    assert [id(j) for j in faces_mod.cull_hidden(jobs, target, tol, None)[0]] == [id(j) for j in kept]
+    samples = oracle.target_samples(target.polygon, [])
+    kept_ids = {id(k) for k in kept}
+    gone = [j for j in jobs if id(j) not in kept_ids]
+    for job in gone[:: max(1, len(gone) // 30)]:  # about 30 of them
+        own = np.concatenate([part.faces[i].triangles for i in job.face_ids])
+        for p in np.vstack([part.faces[i].loops[0] for i in job.face_ids]):
+            vid = int(np.argmin(np.linalg.norm(v - p, axis=1)))
+            others = ~np.isin(np.arange(len(f)), own) & ~(f == vid).any(axis=1)
+            hit = oracle.segments_hit_triangles(p, samples, v[f[others]], end_eps=1e-9 * ext)
+            assert hit.all(), (job.face_ids, p)
+
+
 # --- targets --------------------------------------------------------------------------
 
 def test_polygon_validation_errors() -> None:
