@@ -179,7 +179,9 @@ def job_vertices(job: FaceJob) -> np.ndarray:
 def _inside_rows(points: np.ndarray, rows: np.ndarray, tol: float) -> np.ndarray:
     """(n,) bool: which points (n, 3) lie within ``tol`` inside every half-space of ``rows``
     (q, 4), in blocks of at most :data:`CULL_BLOCK` (point, row) pairs (the counter's face
-    169 as target made a 7 GiB array at once)."""
+    169 as target made a 7 GiB array at once). A block of one point may round its products
+    in the last bit unlike a larger one (another BLAS routine): only a point within about
+    1e-13 of ``tol`` from a plane can change side."""
     out = np.empty(len(points), dtype=bool)
     step = max(1, CULL_BLOCK // max(1, len(rows)))
     for s in range(0, len(points), step):

@@ -24,8 +24,9 @@ import sys
 import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import wait as wait_for
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator, Sequence, TypeVar
+from typing import Any, Callable, Generator, Iterator, Sequence, TypeVar
 
 R = TypeVar("R")
 
@@ -163,34 +164,45 @@ def _start_quietly(workers: int) -> None:
 def stop_workers() -> None:
     """Kill this process's pool, its busy workers too, and forget it (the next call that
     needs one starts a new pool): what a chunk already running would otherwise go on
-    computing after its caller has stopped (a plan past its budget)."""
+    computing after its caller has stopped (a plan past its budget). Never raises: it runs
+    while the caller's own exception passes."""
     global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
     with _LOCK:
         pool, mine = _POOL, _POOL_PID == os.getpid()
         _POOL, _POOL_SIZE, _POOL_PID, _STARTED = None, 0, 0, []
     if pool is None or not mine:
         return
-    # ProcessPoolExecutor has no public way to stop a running task: its processes are killed
-    procs = list(getattr(pool, "_processes", {}).values())
-    for proc in procs:
-        proc.kill()
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        proc.join(5)
+    try:
+        # ProcessPoolExecutor has no public way to stop a running task: its processes are
+        # killed
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
+            proc.kill()
+        # a task still being written to the dead workers' pipe would hold the pool's
+        # threads, and so the interpreter's exit, for ever (CPython issue 94777, mended in
+        # 3.11.7 and 3.12, not in 3.10): close the pipe's reading end, as the mend does
+        queue = getattr(pool, "_call_queue", None)
+        if queue is not None:
+            queue._reader.close()
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.join(5)
+    except Exception:  # noqa: BLE001 - the pool is forgotten whatever happens here
+        pass
 
 
 def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: int, size: int,
                step: int, here: Callable[[R], None] | None = None,
-               wait: Callable[[], None] | None = None) -> Iterator[tuple[Sequence[Any], R]]:
+               wait: Callable[[], None] | None = None) -> Generator[tuple[Sequence[Any], R], None, None]:
     """``(chunk, fn(chunk))`` for consecutive chunks of ``items``, in order, made on a pool
     of ``workers`` processes in chunks of ``size``. Until that pool is up (it is started if
     need be, :func:`start_soon`), this process makes chunks of ``step`` itself, from the end,
     and calls ``here(result)`` after each (a budget check, say); the rest go to the pool
     once it is up, or are made here too if it never comes up; those not started are
-    cancelled when a chunk fails or the caller stops reading. While a chunk on the pool is
-    awaited, ``wait()`` (a budget check, say) is called every :data:`WAIT_SECONDS`; when it
-    raises, the pool is stopped (:func:`stop_workers`: its workers would go on with their
-    chunks) and the exception passes on. ``fn`` must be a pure function of its (picklable)
+    cancelled when a chunk fails or the caller stops reading, and when some are running
+    then, the pool is stopped (:func:`stop_workers`: its workers would go on with them).
+    While a chunk on the pool is awaited, ``wait()`` (a budget check, say) is called every
+    :data:`WAIT_SECONDS`; what it raises stops the map so. ``fn`` must be a pure function of its (picklable)
     argument: the results are the same wherever it runs."""
     n = len(items)
     hi = n
@@ -214,22 +226,15 @@ def shared_map(fn: Callable[[Sequence[Any]], R], items: Sequence[Any], workers: 
         futs = [runner.submit(fn, c) for c in chunks]
         try:
             for chunk, fut in zip(chunks, futs):
-                if wait is not None:
-                    while True:
-                        try:
-                            result = fut.result(timeout=WAIT_SECONDS)
-                            break
-                        except TimeoutError:
-                            try:
-                                wait()
-                            except BaseException:
-                                stop_workers()
-                                raise
-                else:
-                    result = fut.result()
-                yield chunk, result
+                while wait is not None and not fut.done():
+                    wait_for([fut], timeout=WAIT_SECONDS)
+                    if not fut.done():
+                        wait()
+                yield chunk, fut.result()
         except BaseException:  # a failed chunk, or the caller stopped (its budget): no more work
             for fut in futs:
                 fut.cancel()
+            if not all(f.done() for f in futs):
+                stop_workers()  # the chunks running would go on for nothing
             raise
     yield from reversed(tail)

@@ -33,11 +33,12 @@ on the plane only and their union is the plan's.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import time
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Literal, Sequence
+from typing import Any, Callable, Generator, Iterable, Literal, Sequence
 
 import manifold3d
 import numpy as np
@@ -596,8 +597,9 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
                 continue
             if best is not None and best[1] == "prisms" and len(faces) > best[0][0]:
                 # a prism set's cost is exact, a region a prism: a face set with more faces
-                # than that would need hiding to drop the difference (the 121-hole plate:
-                # 455 and 519 faces, 576 and 640 regions, against 368 prisms; 0.23 s)
+                # than that would need hiding to drop the difference, which it rarely does,
+                # so (like the rule above) this may pass over a cheaper set (the 121-hole
+                # plate: 455 and 519 faces, 576 and 640 regions, against 368 prisms; 0.23 s)
                 continue
             if best is not None and rule in ("silhouette", "prisms") and order[rule] >= best[0][0]:
                 continue
@@ -713,21 +715,24 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
         made_here = 0
         if not pooled:
             chunks = [jobs[s:s + SEQUENTIAL_CHUNK] for s in range(0, len(jobs), SEQUENTIAL_CHUNK)]
-            results: Iterable[tuple[Sequence[FaceJob], list[list[Node]]]] = ((c, make(c)) for c in chunks)
+            results: Generator[tuple[Sequence[FaceJob], list[list[Node]]], None, None] = (
+                (c, make(c)) for c in chunks)
         else:
             size = max(1, -(-len(jobs) // (CHUNKS_PER_WORKER * workers)))
             # in order: the regions come out as the sequential loop makes them
             results = pool.shared_map(make, jobs, workers, size, SEQUENTIAL_CHUNK, here,
                                       wait=waiting)
-        for chunk, per_job in results:
-            for nodes in per_job:
-                for node in nodes:
-                    regions.append(node)
-                    by_piece.setdefault(j or 0, []).append(node)
-                    n_convex += node.count()
-            done += len(chunk)
-            check(n_convex)
-            report(0.05 + 0.6 * done / total, "convex regions")
+        # closed at once when a check raises: the pool's chunks still running are stopped
+        with contextlib.closing(results) as chunks_made:
+            for chunk, per_job in chunks_made:
+                for nodes in per_job:
+                    for node in nodes:
+                        regions.append(node)
+                        by_piece.setdefault(j or 0, []).append(node)
+                        n_convex += node.count()
+                done += len(chunk)
+                check(n_convex)
+                report(0.05 + 0.6 * done / total, "convex regions")
     return regions, by_piece, n_convex, bound
 
 

@@ -176,12 +176,26 @@ def test_a_plan_makes_its_regions_here_while_its_pool_starts(tmp_path: Path) -> 
 
 
 STOP_SCRIPT = """
-import os, sys, time
+import contextlib, os, sys, time
 sys.path.insert(0, {root!r})
 from planner import pool
 from tests.planner.helpers import pid_after
-p = pool.worker_pool(2)
-workers = sorted({{p.submit(os.getpid).result() for _ in range(6)}})
+
+def alive(pid):
+    try:
+        with open(f"/proc/{{pid}}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+def workers_now():
+    p = pool.worker_pool(2)
+    return sorted({{f.result() for f in [p.submit(pid_after, [0.3]) for _ in range(2)]}})
+
+# chunks of 30 s each, over 64 KiB pickled (a dead worker's pipe then holds a writer), more
+# chunks than workers
+big = ([30.0] + [0.0] * 10000) * 4
+workers = workers_now()
 print("workers", *workers, flush=True)
 start = time.monotonic()
 
@@ -190,29 +204,45 @@ def wait():
         raise TimeoutError("past the budget")
 
 try:
-    list(pool.shared_map(pid_after, [30.0] * 4, 2, 1, 1, wait=wait))
+    list(pool.shared_map(pid_after, big, 2, 10001, 1, wait=wait))
 except TimeoutError:
     print("stopped", round(time.monotonic() - start, 2), flush=True)
-print("dead", *[w for w in workers if not os.path.exists(f"/proc/{{w}}") or open(f"/proc/{{w}}/stat").read().split(")")[-1].split()[0] == "Z"], flush=True)
-again = list(pool.shared_map(pid_after, [0.0] * 4, 2, 1, 1, wait=wait))
-print("again", *sorted({{r for _, r in again}}), flush=True)
+time.sleep(0.5)
+print("dead", *[w for w in workers if not alive(w)], flush=True)
+# the caller stops reading after the first chunk (its own check raised): the rest stop too
+second = workers_now()
+print("second", *second, flush=True)
+start = time.monotonic()
+try:
+    with contextlib.closing(pool.shared_map(pid_after, [0.1] + [0.0] * 10000 + big, 2, 10001, 1)) as made:
+        for chunk, pid in made:
+            raise TimeoutError("past the region limit")
+except TimeoutError:
+    print("closed", round(time.monotonic() - start, 2), flush=True)
+time.sleep(0.5)
+print("dead2", *[w for w in second if not alive(w)], flush=True)
+print("third", *workers_now(), flush=True)
 """
 
 
-def test_shared_map_stops_its_busy_workers_when_its_wait_check_raises(tmp_path: Path) -> None:
+def test_shared_map_stops_its_busy_workers_when_its_caller_stops(tmp_path: Path) -> None:
     """A chunk on the pool that runs past the caller's budget does not hold it: the ``wait``
     check, called while the chunk is awaited, raises within a poll of the budget, the map
-    passes it on, and the pool's workers, each 30 s into a chunk, are killed (they would
-    take the cores from what runs next); the next map starts a new pool."""
+    passes it on, and the pool's workers, each 30 s into a chunk of over 64 KiB, are killed
+    (they would take the cores from what runs next); so are they when the caller stops
+    reading after a chunk; each time the next map starts a new pool, and the interpreter
+    exits (on 3.10 a dead worker's pipe could hold it)."""
     path = tmp_path / "stop.py"
     path.write_text(STOP_SCRIPT.format(root=str(ROOT)))
     t0 = time.monotonic()
     out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     lines = {ln.split()[0]: ln.split()[1:] for ln in out.stdout.splitlines()}
-    workers = [int(w) for w in lines["workers"]]
+    first, second, third = ([int(w) for w in lines[k]] for k in ("workers", "second", "third"))
+    assert len(first) == len(second) == len(third) == 2, out.stdout
     assert 1.0 <= float(lines["stopped"][0]) < 3.0, out.stdout
-    assert sorted(int(w) for w in lines["dead"]) == workers, out.stdout
-    again = {int(w) for w in lines["again"]}
-    assert again and not again & set(workers), out.stdout  # a new pool's workers
+    assert [int(w) for w in lines["dead"]] == first, out.stdout
+    assert float(lines["closed"][0]) < 3.0, out.stdout
+    assert [int(w) for w in lines["dead2"]] == second, out.stdout
+    assert not set(second) & set(first) and not set(third) & set(second), out.stdout  # new pools
     assert time.monotonic() - t0 < 30.0  # nobody waited for the 30 s chunks
