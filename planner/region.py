@@ -595,12 +595,6 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
         for rule, faces in sorted(options.items(), key=lambda kv: order[kv[0]]):
             if best is not None and len(faces) > 3 * best[0][0]:
                 continue
-            if best is not None and best[1] == "prisms" and len(faces) > best[0][0]:
-                # a prism set's cost is exact, a region a prism: a face set with more faces
-                # than that would need hiding to drop the difference, which it rarely does,
-                # so (like the rule above) this may pass over a cheaper set (the 121-hole
-                # plate: 455 and 519 faces, 576 and 640 regions, against 368 prisms; 0.23 s)
-                continue
             if best is not None and rule in ("silhouette", "prisms") and order[rule] >= best[0][0]:
                 continue
             if check is not None:
