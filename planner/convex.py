@@ -289,6 +289,38 @@ def box_halfspaces(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.vstack([np.column_stack([eye, hi]), np.column_stack([-eye, -np.asarray(lo)])])
 
 
+def inside_rows(points: np.ndarray, rows: np.ndarray, tol: float, block: int | None = None) -> np.ndarray:
+    """(n,) bool: which points (n, 3) lie within ``tol`` inside every half-space of ``rows``
+    (q, 4), ``n · x - d <= tol``; in blocks of at most ``block`` (point, row) pairs when
+    given, all at once for None. A block of one point may round its products in the last
+    bit unlike a larger one (another BLAS routine): only a point within about 1e-13 of
+    ``tol`` from a plane can change side."""
+    out = np.empty(len(points), dtype=bool)
+    step = max(1, len(points) if block is None else block // max(1, len(rows)))
+    for s in range(0, len(points), step):
+        out[s:s + step] = ((points[s:s + step] @ rows[:, :3].T - rows[:, 3]) <= tol).all(axis=1)
+    return out
+
+
+def sets_inside(points: np.ndarray, first: np.ndarray, count: np.ndarray, sets: np.ndarray,
+                rows: np.ndarray, tol: float, block: int | None = None) -> np.ndarray:
+    """(m,) bool: which of the point sets ``sets`` (m,) lie wholly within ``tol`` inside
+    every half-space of ``rows`` (q, 4) (:func:`inside_rows`, with ``block``). Set ``i`` is
+    ``points[first[i]:first[i] + count[i]]`` (points (p, 3); ``first``, ``count`` int
+    arrays indexed by set). Each set's first point is tested first, and only the sets
+    whose first point is inside are tested at all their points: most candidates of a
+    containment or a hiding test fail at their first point already."""
+    out = np.zeros(len(sets), dtype=bool)
+    cand = np.flatnonzero(inside_rows(points[first[sets]], rows, tol, block))
+    if not len(cand):
+        return out
+    k = count[sets[cand]]
+    local = np.concatenate([[0], np.cumsum(k)[:-1]])
+    idx = np.repeat(first[sets[cand]] - local, k) + np.arange(int(k.sum()))
+    out[cand[np.logical_and.reduceat(inside_rows(points[idx], rows, tol, block), local)]] = True
+    return out
+
+
 #: least depth (× the plane tolerance) of a hint that Qhull starts from in
 #: :func:`polytope_vertices`: nearer a plane, its dual point is far out and the intersection
 #: loses digits

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from planner.convex import viewing_halfspaces
+from planner.convex import sets_inside, viewing_halfspaces
 from planner.part import Face, Part, face_convex_pieces, face_heights, face_sides
 from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, pieces_bound_2d, plane_frame
 from planner.silhouette import applicable, silhouette_faces
@@ -164,7 +164,8 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
 MAX_BLOCKERS = 24
 #: faces with more holes than this offer no blockers (their convex pieces are narrow)
 MAX_BLOCKER_HOLES = 8
-#: most (vertex, row) pairs :func:`cull_hidden` tests at once
+#: most (vertex, row) pairs :func:`cull_hidden` tests at once (``planner.convex.inside_rows``;
+#: the counter's face 169 as target made a 7 GiB array at once)
 CULL_BLOCK = 2**22
 
 
@@ -174,19 +175,6 @@ def job_vertices(job: FaceJob) -> np.ndarray:
     if job.tree is not None:
         return job.plane.to_3d(np.asarray(job.tree.polygon.exterior.coords)[:-1])
     return np.vstack(job.pieces + job.solids)
-
-
-def _inside_rows(points: np.ndarray, rows: np.ndarray, tol: float) -> np.ndarray:
-    """(n,) bool: which points (n, 3) lie within ``tol`` inside every half-space of ``rows``
-    (q, 4), in blocks of at most :data:`CULL_BLOCK` (point, row) pairs (the counter's face
-    169 as target made a 7 GiB array at once). A block of one point may round its products
-    in the last bit unlike a larger one (another BLAS routine): only a point within about
-    1e-13 of ``tol`` from a plane can change side."""
-    out = np.empty(len(points), dtype=bool)
-    step = max(1, CULL_BLOCK // max(1, len(rows)))
-    for s in range(0, len(points), step):
-        out[s:s + step] = ((points[s:s + step] @ rows[:, :3].T - rows[:, 3]) <= tol).all(axis=1)
-    return out
 
 
 def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
@@ -232,16 +220,9 @@ def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
     allv = np.vstack(verts)
     hidden = np.zeros(len(jobs), dtype=bool)
     for kb, rows in blockers:
-        # each job's first vertex, then all the vertices of the jobs whose first is inside
-        # (most are not): a whole face as target has blockers of thousands of rows
+        # blocked (CULL_BLOCK): a whole face as target has blockers of thousands of rows
         cand = np.flatnonzero(~hidden)
         cand = cand[cand != kb]  # a blocker does not hide itself
-        cand = cand[_inside_rows(allv[starts[cand]], rows, tol)]
-        if not len(cand):
-            continue
-        k = counts[cand]
-        local = np.concatenate([[0], np.cumsum(k)[:-1]])
-        idx = np.repeat(starts[cand] - local, k) + np.arange(int(k.sum()))
-        hidden[cand[np.logical_and.reduceat(_inside_rows(allv[idx], rows, tol), local)]] = True
+        hidden[cand[sets_inside(allv, starts, counts, cand, rows, tol, CULL_BLOCK)]] = True
     keep = [job for job, h in zip(jobs, hidden) if not h]
     return keep, len(jobs) - len(keep)

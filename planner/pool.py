@@ -112,8 +112,9 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
     global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
     with _LOCK:
         if not _made(workers):
-            if _POOL is not None and _POOL_PID == os.getpid():
-                _POOL.shutdown(wait=False, cancel_futures=True)
+            old, mine = _forget()
+            if old is not None and mine:
+                old.shutdown(wait=False, cancel_futures=True)
             method = "forkserver" if "forkserver" in mp.get_all_start_methods() and sys.platform != "darwin" else "spawn"
             ctx = mp.get_context(method)
             if method == "forkserver":
@@ -130,6 +131,16 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
         fut.result()
     assert _POOL is not None  # made above
     return _POOL
+
+
+def _forget() -> tuple[ProcessPoolExecutor | None, bool]:
+    """Forget the pool (the caller holds ``_LOCK``): the pool that was kept, or None, and
+    whether this process made it (a forked child inherits its parent's, which it must not
+    stop)."""
+    global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
+    pool, mine = _POOL, _POOL_PID == os.getpid()
+    _POOL, _POOL_SIZE, _POOL_PID, _STARTED = None, 0, 0, []
+    return pool, mine
 
 
 def _made(workers: int) -> bool:
@@ -166,10 +177,8 @@ def stop_workers() -> None:
     needs one starts a new pool): what a chunk already running would otherwise go on
     computing after its caller has stopped (a plan past its budget). Never raises: it runs
     while the caller's own exception passes."""
-    global _POOL, _POOL_SIZE, _POOL_PID, _STARTED
     with _LOCK:
-        pool, mine = _POOL, _POOL_PID == os.getpid()
-        _POOL, _POOL_SIZE, _POOL_PID, _STARTED = None, 0, 0, []
+        pool, mine = _forget()
     if pool is None or not mine:
         return
     try:

@@ -43,6 +43,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from planner import pool
+from planner.convex import sets_inside
 
 #: a cell reached by more regions than this is split further
 LEAF_REGIONS = 24
@@ -295,15 +296,7 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
             cand = a_idx[holds[b] & ~out[a_idx]]
             if not len(cand):
                 continue
-            e = eqs[b]
-            cand = cand[(every[first[cand]] @ e[:, :3].T - e[:, 3] <= tol).all(axis=1)]
-            if not len(cand):
-                continue
-            k = count[cand]
-            start = np.concatenate([[0], np.cumsum(k)[:-1]])
-            idx = np.repeat(first[cand] - start, k) + np.arange(int(k.sum()))
-            inside = (every[idx] @ e[:, :3].T - e[:, 3] <= tol).all(axis=1)
-            out[cand[np.logical_and.reduceat(inside, start)]] = True
+            out[cand[sets_inside(every, first, count, cand, eqs[b], tol)]] = True
     return out
 
 

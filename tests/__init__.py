@@ -8,6 +8,7 @@ See ``tests/README.md`` for what goes where.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -30,3 +31,16 @@ def assert_valid_gltf_file(path: str | Path) -> dict[str, Any]:
     out: dict[str, Any] = json.loads(report.stdout)
     assert out["issues"]["numErrors"] == 0, out["issues"]
     return out
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs: a zombie (dead, its parent, say a forkserver, has not
+    reaped it yet) counts as gone."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

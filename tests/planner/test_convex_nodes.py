@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 
-from planner.convex import box_halfspaces, polytope_vertices
+from planner.convex import box_halfspaces, polytope_vertices, sets_inside
 from planner.csg import hull_node
 
 
@@ -93,3 +93,32 @@ def test_candidate_hints_give_the_same_polytope(seed: int) -> None:
     # candidates all outside: the search without one, same polytope
     none_inside = polytope_vertices(rows, 1e-12, outside)
     assert none_inside is not None and abs(ConvexHull(none_inside).volume - hull.volume) <= 1e-9 * hull.volume
+
+
+@settings(max_examples=40, derandomize=True, deadline=None, database=None)
+@given(seed=st.integers(0, 2**16), block=st.sampled_from([None, 1, 7, 10**6]))
+def test_sets_inside_is_every_point_of_a_set_inside_every_half_space(seed: int, block: int | None) -> None:
+    """Random point sets of 1-9 points around a random box's walls, a random subset of them
+    asked, and the box's six half-spaces: a set is reported inside exactly when each of its
+    points is within the tolerance of every half-space, counted point by point here; blocks
+    of any size change nothing."""
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-1, 0, 3)
+    hi = lo + rng.uniform(0.5, 2, 3)
+    rows = box_halfspaces(lo, hi)
+    count = rng.integers(1, 10, size=60)
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    # most points inside; some sets get one point just outside, some one within tol of a wall
+    points = rng.uniform(lo, hi, size=(int(count.sum()), 3))
+    tol = 1e-9
+    for i in rng.choice(60, 25, replace=False):
+        j = first[i] + rng.integers(count[i])
+        ax = rng.integers(3)
+        points[j, ax] = hi[ax] + rng.choice([-0.5, 0.5, 2.0]) * tol * rng.choice([1, 1e3])
+    sets = np.sort(rng.choice(60, 40, replace=False))
+    want = np.array([all(float(p @ r[:3] - r[3]) <= tol for p in points[first[i]:first[i] + count[i]] for r in rows)
+                     for i in sets])
+    got = sets_inside(points, first, count, sets, rows, tol, block)
+    assert got.dtype == bool and got.shape == (len(sets),)
+    assert want.any() and not want.all()
+    assert np.array_equal(got, want)

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from tests import ROOT
+from tests import ROOT, process_alive
 
 POOL_SCRIPT = """
 import os, sys, time
@@ -28,19 +28,6 @@ def _script(tmp_path: Path, tail: str) -> Path:
     path = tmp_path / "user_script.py"  # a file, as a user's script is: spawn re-imports those
     path.write_text(POOL_SCRIPT.format(root=str(ROOT), tail=tail))
     return path
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie is gone for our purpose (its parent, the forkserver, has not reaped it yet)
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_a_script_without_a_main_guard_runs_once(tmp_path: Path) -> None:
@@ -64,14 +51,14 @@ def test_workers_exit_when_the_planning_process_is_killed(tmp_path: Path) -> Non
         proc.stdout.readline()
         workers = [int(w) for w in proc.stdout.readline().split()[1:]]
         assert proc.stdout.readline().strip() == "busy"
-        assert workers and all(_alive(w) for w in workers)
+        assert workers and all(process_alive(w) for w in workers)
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
         deadline = time.monotonic() + 10
-        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        while any(process_alive(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.1)
         # each was sleeping in a 60 s task: only the watch on the parent ends it this soon
-        assert not any(_alive(w) for w in workers), "a pool worker outlived its planner"
+        assert not any(process_alive(w) for w in workers), "a pool worker outlived its planner"
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -179,14 +166,8 @@ STOP_SCRIPT = """
 import contextlib, os, sys, time
 sys.path.insert(0, {root!r})
 from planner import pool
+from tests import process_alive as alive
 from tests.planner.helpers import pid_after
-
-def alive(pid):
-    try:
-        with open(f"/proc/{{pid}}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 def workers_now():
     p = pool.worker_pool(2)

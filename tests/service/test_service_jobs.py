@@ -20,7 +20,7 @@ import httpx
 import pytest
 
 from service.testing import ServerProcess
-from tests import MESH_DIR
+from tests import MESH_DIR, process_alive
 from tests.service.helpers import submit, upload, wait_final
 
 DELAY = 2.5
@@ -43,17 +43,6 @@ def running_count(data_dir: Path) -> int:
         return con.execute("SELECT count(*) FROM visplan_jobs WHERE status = 'running'").fetchone()[0]
     finally:
         con.close()
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie is dead too
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def wait_for(pred, timeout: float = 30.0, what: str = "condition"):  # type: ignore[no-untyped-def]
@@ -100,7 +89,7 @@ def test_progress_and_cancel_stop_the_worker(slow: ServerProcess, http: httpx.Cl
     running = submit(http, part_id)
     queued = submit(http, part_id)
     pid = wait_running(http, slow.data_dir, running)
-    assert alive(pid)
+    assert process_alive(pid)
     st = wait_for(lambda: (s := http.get(f"/v1/plans/{running}").json())["progress"]["fraction"] > 0
                   and s, 10, "progress")
     assert st["status"] == "running" and st["progress"]["stage"] == "debug delay"
@@ -112,7 +101,7 @@ def test_progress_and_cancel_stop_the_worker(slow: ServerProcess, http: httpx.Cl
     # cancel the running one: 202, canceled, its worker process is gone
     r = http.post(f"/v1/plans/{running}/cancel")
     assert r.status_code == 202 and r.json()["status"] == "canceled"
-    wait_for(lambda: not alive(pid), 10, f"worker {pid} to be stopped")
+    wait_for(lambda: not process_alive(pid), 10, f"worker {pid} to be stopped")
     again = http.post(f"/v1/plans/{running}/cancel")
     assert again.status_code == 202 and again.json()["status"] == "canceled"
     assert db_row(slow.data_dir, queued)["attempts"] == 0
@@ -185,7 +174,7 @@ def test_server_crash_restart_and_clean_stop(tmp_path: Path, fig9_stl: bytes) ->
             pid = wait_running(http, data, plans[0])
     finally:
         srv.kill()  # a crash: SIGKILL, no shutdown code runs
-    wait_for(lambda: not alive(pid), 10, "the orphaned worker to die with its server")
+    wait_for(lambda: not process_alive(pid), 10, "the orphaned worker to die with its server")
     assert db_row(data, plans[0])["status"] == "running"  # as the crash left it
 
     srv = ServerProcess(data, workers=1, env={"VISPLAN_DEBUG_JOB_DELAY": "1"}).start()
