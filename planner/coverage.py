@@ -65,6 +65,7 @@ from planner.io.gltf import ZUP_TO_YUP, _frustum_marker, scene_to_glb, viewpoint
 from planner.part import Part
 from planner.plan import Plan
 from planner.region import plan_visibility
+from planner.silhouette import merge_close_vertices
 from planner.target import Target
 from planner.units import metres_per_unit, unit_mm_of
 from planner.viewpoints import ViewConstraints, off_workspace_faces
@@ -405,7 +406,7 @@ def _mesh_manifold(mesh: trimesh.Trimesh) -> manifold3d.Manifold:
 
 def _merged(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     m = trimesh.Trimesh(np.array(mesh.vertices), np.array(mesh.faces), process=False)
-    m.merge_vertices()
+    merge_close_vertices(m)
     return m
 
 

@@ -264,11 +264,36 @@ def _pyramid_hits(base: np.ndarray, apex: np.ndarray, tri: np.ndarray, tri_e: np
     return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
 
 
+#: vertices of a boolean result closer than about this fraction of its bounding box's
+#: diagonal are merged (:func:`merge_close_vertices`)
+MERGE_REL = 1e-10
+#: trimesh's own rounding (``trimesh.tol.merge``, 1e-8 part units): the grid is never coarser
+MERGE_DIGITS = 8
+
+
+def merge_close_vertices(mesh: trimesh.Trimesh) -> None:
+    """Merge the vertices of ``mesh`` (in place, triangle order kept) that round to the same
+    point on a grid of ``10**-d`` part units: ``d`` the digits of :data:`MERGE_REL` × the
+    mesh's bounding-box diagonal, at least :data:`MERGE_DIGITS`. trimesh's fixed 1e-8 part
+    units is a millionth of a 10 mm part given in metres, and merged vertices of the
+    booleans' slivers there (``fandisk.obj`` scaled by 1e-3 planned a visible volume 5e-7 of
+    itself off the same part in its own units); on a part of 100 part units or more the
+    grid is trimesh's. The digits stop where the grid's integers would pass 2**62."""
+    v = np.asarray(mesh.vertices)
+    digits = MERGE_DIGITS
+    if len(v):
+        diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+        if diag > 0:
+            digits = max(digits, int(np.floor(-np.log10(MERGE_REL * diag))))
+        digits = min(digits, int(np.floor(np.log10(2.0**62 / max(float(np.abs(v).max()), 1e-300)))))
+    mesh.merge_vertices(digits_vertex=digits)
+
+
 def split_cells(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     """The closed cells of a boolean result's boundary ``mesh``, each closed (every edge
     shared by two of its triangles).
 
-    Coincident vertices are merged first (trimesh's rounding, about 1e-8 part units), so a
+    Coincident vertices are merged first (:func:`merge_close_vertices`), so a
     thin film the booleans leave between two cells collapses onto edges. Cells are the
     triangles joined across edges that exactly two triangles share, so cells that meet only
     along an edge, at a vertex or across a collapsed film come apart (the labels of the
@@ -297,7 +322,7 @@ class CellGroups:
         if len(mesh.faces) == 0:
             return cls(merged=mesh, groups=[], open=set())
         merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
-        merged.merge_vertices()  # keeps the triangle order
+        merge_close_vertices(merged)  # keeps the triangle order
         groups = trimesh.graph.connected_components(merged.face_adjacency, nodes=np.arange(len(merged.faces)),
                                                     min_len=1)
         # the cells not closed: some edge holds other than two of their triangles (a hole where

@@ -1,0 +1,99 @@
+"""A plan does not depend on the part's units or on where the part stands.
+
+The same scene (a real part, a small triangle target inside one of its recessed faces, a
+workspace box around the part) is scaled by ``s`` (the part in metres, in inches, in
+thousandths of a millimetre), turned by a rotation of the cube's symmetry group (so the
+workspace box stays an axis-aligned box) and moved by up to its extent. The moved plan
+must have the visible volume ``s³`` × the first one's, to 1e-9 of the workspace's volume,
+and give the same answer as the first plan at the moved viewpoints farther than 1e-3 × the
+workspace diagonal from the first plan's region boundary. Every tolerance of the planner is
+relative to the part or the workspace; one that is not shows here (the silhouette cells'
+vertex merging once was 1e-8 part units: ``fandisk.obj`` at ``s = 1e-3`` planned a volume
+5e-7 of itself off).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import trimesh
+
+import planner
+from tests import MESH_DIR
+from tests.planner.helpers import triangle_in_face
+
+#: (mesh, rank of the recessed face): plans by the silhouette faces (fandisk, idler_riser),
+#: the back-facing faces (octagonal_pocket) and the front-facing ones (fixed_top)
+CASES = [("fandisk.obj", 2), ("idler_riser.STL", 1), ("octagonal_pocket.stl", 0), ("fixed_top.ply", 0)]
+SCALES = [1e-3, 25.4, 1e3]
+#: the 24 proper rotations that map the axes onto the axes (signed permutation matrices)
+ROTATIONS = [np.eye(3)[list(p)] * np.array(sg)[:, None]
+             for p in itertools.permutations(range(3)) for sg in itertools.product((1, -1), repeat=3)
+             if np.linalg.det(np.eye(3)[list(p)] * np.array(sg)[:, None]) > 0]
+VOLUME_REL = 1e-9
+FAR_REL = 1e-3
+
+_BASE: dict[tuple[str, int], tuple] = {}
+
+
+def _scene(mesh: trimesh.Trimesh, rank: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The target triangle (3, 3) in the ``rank``-th largest recessed face (faces with 1 %
+    of the vertices more than 1e-3 × the extent in front of them) and the workspace box."""
+    part = planner.load_part(mesh.copy())
+    v = np.asarray(part.mesh.vertices)
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    recessed = [f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))
+                if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
+    tri = triangle_in_face(recessed[rank], ext, 0.3)
+    b, e = part.bounds, np.ptp(part.bounds, axis=0)
+    return tri, b[0] - 0.7 * e, b[1] + 0.9 * e
+
+
+def _plan(mesh: trimesh.Trimesh, tri: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> planner.Plan:
+    return planner.plan_visibility(planner.load_part(mesh), planner.Target.from_polygon(tri),
+                                   planner.Workspace(lo, hi), max_regions=10**7)
+
+
+def _base(name: str, rank: int) -> tuple:
+    """The scene as the file has it: its mesh, target, box, plan, viewpoints (300, 3) and
+    the plan's answers there, and which of them lie far from its boundary."""
+    if (name, rank) not in _BASE:
+        mesh = trimesh.load(MESH_DIR / name, force="mesh", process=False)
+        tri, lo, hi = _scene(mesh, rank)
+        plan = _plan(mesh.copy(), tri, lo, hi)
+        pts = np.random.default_rng(rank).uniform(lo, hi, size=(300, 3))
+        dist = np.full(len(pts), np.inf)
+        for region in (plan.visible_region, plan.occluded_region):
+            if len(region.faces):
+                dist = np.minimum(dist, np.abs(trimesh.proximity.signed_distance(region, pts)))
+        _BASE[name, rank] = (mesh, tri, lo, hi, plan, pts, plan.contains(pts), dist > FAR_REL * plan.workspace.diagonal)
+    return _BASE[name, rank]
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("name,rank", CASES)
+def test_a_scaled_turned_and_moved_scene_plans_the_same_region(name: str, rank: int, scale: float) -> None:
+    mesh, tri, lo, hi, plan, pts, seen, far = _base(name, rank)
+    rng = np.random.default_rng(int(scale * 1000) + rank)
+    rot = ROTATIONS[int(rng.integers(len(ROTATIONS)))]
+    # a shift of up to an extent: farther off, manifold3d's tolerance (relative to the
+    # coordinates, not the part) moves the booleans' slivers by more (10 extents: 2e-8 of the
+    # visible volume of the idler riser's silhouette plan)
+    shift = rng.uniform(-1, 1, 3) * float(np.ptp(mesh.vertices, axis=0).max()) * scale
+
+    def move(x: np.ndarray) -> np.ndarray:
+        return (scale * np.asarray(x, dtype=np.float64)) @ rot.T + shift
+
+    moved = mesh.copy()
+    moved.vertices = move(mesh.vertices)
+    corners = move(np.array(list(itertools.product(*zip(lo, hi)))))
+    got = _plan(moved, move(tri), corners.min(axis=0), corners.max(axis=0))
+    label = f"{name} face rank {rank}, scale {scale}, rotation {rot.tolist()}, shift {shift.tolist()}"
+    assert got.stats["cells_uncertain"] == 0, label
+    assert got.workspace.volume == pytest.approx(plan.workspace.volume * scale**3, rel=1e-12)
+    assert abs(got.visible_volume - plan.visible_volume * scale**3) <= VOLUME_REL * got.workspace.volume, (
+        f"{label}: visible volume {got.visible_volume / scale**3!r} / s³ against {plan.visible_volume!r}")
+    assert 0 < seen.sum() < len(seen), f"{label}: the base plan sees all or none of its viewpoints"
+    assert np.array_equal(got.contains(move(pts))[far], seen[far]), label
