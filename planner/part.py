@@ -216,7 +216,8 @@ def load_part(
 
 
 def clean_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Merge duplicate vertices (within 1e-9 × size) and drop zero-area and repeated triangles."""
+    """Merge duplicate vertices (within 1e-9 × size), drop zero-area and repeated triangles,
+    and wind a closed mesh outward (:func:`_outward`)."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     size = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
@@ -233,7 +234,30 @@ def clean_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     f = f[np.sort(uniq)]
     out = trimesh.Trimesh(vertices=v, faces=f, process=False)
     out.remove_unreferenced_vertices()
-    return out
+    return _outward(out)
+
+
+def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The closed mesh with its triangles wound outward: a watertight mesh wound inside out
+    (negative volume; some exporters write mirrored parts so) has every triangle turned,
+    and one body whose triangles are wound some one way, some the other, is wound as its
+    first triangle and then turned if that left it inside out. The face sets read the
+    normals: with them pointing into the material the front-facing faces were the back
+    faces, and the solid was not removed (``angle_block.STL`` inside out counted 48 of 1,275
+    points inside its material as viewpoints). Open meshes, and several bodies wound
+    inconsistently (one may be a cavity, wound inward on purpose), are left as they are."""
+    if not mesh.is_watertight:
+        return mesh
+    if not mesh.is_winding_consistent:
+        if mesh.body_count != 1:
+            return mesh
+        mesh = mesh.copy()
+        trimesh.repair.fix_winding(mesh)
+        if not mesh.is_winding_consistent:
+            return mesh
+    if mesh.volume < 0:
+        return trimesh.Trimesh(vertices=mesh.vertices, faces=np.ascontiguousarray(mesh.faces[:, ::-1]), process=False)
+    return mesh
 
 
 def extract_faces(mesh: trimesh.Trimesh) -> list[Face]:

@@ -1,4 +1,5 @@
-"""A plan does not depend on the part's units or on where the part stands.
+"""A plan does not depend on the part's units, on where the part stands, or on which way
+its file winds the triangles.
 
 The same scene (a real part, a small triangle target inside one of its recessed faces, a
 workspace box around the part) is scaled by ``s`` (the part in metres, in inches, in
@@ -10,6 +11,9 @@ workspace diagonal from the first plan's region boundary. Every tolerance of the
 relative to the part or the workspace; one that is not shows here (the silhouette cells'
 vertex merging once was 1e-8 part units: ``fandisk.obj`` at ``s = 1e-3`` planned a volume
 5e-7 of itself off).
+
+The same closed mesh wound inside out, or with every seventh triangle turned, is the same
+part: same plan, and no viewpoint inside its material.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import pytest
 import trimesh
 
 import planner
-from tests import MESH_DIR
+from tests import MESH_DIR, oracle
 from tests.planner.helpers import triangle_in_face
 
 #: (mesh, rank of the recessed face): plans by the silhouette faces (fandisk, idler_riser),
@@ -97,3 +101,25 @@ def test_a_scaled_turned_and_moved_scene_plans_the_same_region(name: str, rank: 
         f"{label}: visible volume {got.visible_volume / scale**3!r} / s³ against {plan.visible_volume!r}")
     assert 0 < seen.sum() < len(seen), f"{label}: the base plan sees all or none of its viewpoints"
     assert np.array_equal(got.contains(move(pts))[far], seen[far]), label
+
+
+@pytest.mark.parametrize("winding", ["inside out", "every seventh turned"])
+@pytest.mark.parametrize("name,rank", [("angle_block.STL", 0), ("idler_riser.STL", 0)])
+def test_a_mesh_wound_inward_plans_as_the_part(name: str, rank: int, winding: str) -> None:
+    mesh, tri, lo, hi, plan, pts, seen, far = _base(name, rank)
+    faces = np.array(mesh.faces)
+    if winding == "inside out":
+        faces = faces[:, ::-1]
+    else:
+        faces[::7] = faces[::7, ::-1]
+    turned = trimesh.Trimesh(np.array(mesh.vertices), faces, process=False)
+    part = planner.load_part(turned)
+    assert part.watertight and part.mesh.volume == pytest.approx(mesh.volume, rel=1e-12)
+    got = _plan(turned, tri, lo, hi)
+    assert abs(got.visible_volume - plan.visible_volume) <= VOLUME_REL * got.workspace.volume, (
+        f"{name} {winding}: visible volume {got.visible_volume!r} against {plan.visible_volume!r}")
+    # viewpoints inside the material: none is seen
+    box = np.random.default_rng(7).uniform(mesh.bounds[0], mesh.bounds[1], size=(3000, 3))
+    inside = box[oracle.inside_mesh(mesh, box, closed=True)]
+    assert len(inside) > 300
+    assert not got.contains(inside).any(), f"{name} {winding}: viewpoints inside the part counted seen"
