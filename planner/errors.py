@@ -34,10 +34,12 @@ class PartError(VisplanError):
 
 
 class TargetError(VisplanError):
-    """A target that cannot be used: unknown face, non-planar, degenerate, self-intersecting.
+    """A target that cannot be used: unknown face, non-planar, degenerate, self-intersecting,
+    or facing into the part's material (raised by the plan, which reads the part).
 
     ``kind`` is one of ``"unknown_face"``, ``"too_few_vertices"``, ``"non_planar"``,
-    ``"zero_area"``, ``"self_intersecting"``, ``"bad_hole"``, ``"bad_shape"``.
+    ``"zero_area"``, ``"self_intersecting"``, ``"bad_hole"``, ``"bad_shape"``,
+    ``"faces_into_part"``.
     """
 
 

@@ -21,6 +21,7 @@ from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, pieces_boun
 from planner.silhouette import applicable, silhouette_faces
 from planner.target import Target
 from planner.trees import LoopNode, face_loop_trees, plane_key, split_material, tree_face_ids
+from planner.winding import winding_number
 
 
 @dataclass
@@ -70,6 +71,38 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     if silhouette and applicable(part):
         options["silhouette"] = silhouette_faces(part, tv, target.normal, target.offset, tol, clip)
     return options
+
+
+#: most target points :func:`material_in_front` tests (the winding number costs points x
+#: triangles: 8 points against the counter's 84,000 triangles take about 0.15 s)
+FRONT_SAMPLES = 8
+
+
+def material_in_front(part: Part, target: Target, depth: float) -> np.ndarray | None:
+    """A point (3,) of the target with the closed part's material right in front of it
+    (``depth`` part units along the target's normal, inside the solid by its winding
+    number), or None; None for a part that is not a closed solid.
+
+    The face sets of :func:`select_faces` rest on every sight line starting outside the
+    solid: it enters through a front-facing face. A target on a face but wound the other
+    way (facing into the part), or lying inside the material, sends its sight lines out
+    through back faces only, and the front-facing plan would call the far side of the part
+    visible (``angle_block.STL``'s largest recessed face wound backwards: 13.9 cubic units
+    where nothing sees it). Tested at each convex piece's centroid and its vertices drawn a
+    tenth of the way in, at most :data:`FRONT_SAMPLES` of them."""
+    if not part.watertight:
+        return None
+    pts = []
+    for piece in target.pieces:
+        c = piece.mean(axis=0)
+        pts.append(c[None])
+        pts.append(piece + 0.1 * (c - piece))
+    samples = np.vstack(pts)
+    if len(samples) > FRONT_SAMPLES:
+        samples = samples[np.linspace(0, len(samples) - 1, FRONT_SAMPLES).round().astype(np.int64)]
+    probes = samples + depth * target.normal
+    inside = winding_number(part.mesh, probes) > 0.5
+    return samples[int(np.argmax(inside))] if inside.any() else None
 
 
 RULE_RANK = {"all": 0, "front-facing": 0, "prisms": 0, "back-facing": 1, "silhouette": 2}

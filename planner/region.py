@@ -50,7 +50,7 @@ from planner.budget import Budget, Meter
 from planner.cells import label_refined
 from planner.convex import box_halfspaces, hull_halfspaces
 from planner.csg import Node, convex_node, union_nodes, union_shrinking
-from planner.errors import PlanError
+from planner.errors import PlanError, TargetError
 from planner.faces import (
     RULE_RANK,
     FaceJob,
@@ -58,6 +58,7 @@ from planner.faces import (
     face_jobs,
     job_vertices,
     jobs_cost,
+    material_in_front,
     pieces_lower_bound,
     select_faces,
 )
@@ -75,6 +76,10 @@ from planner.workspace import Workspace
 PLANE_TOL = 1e-9
 #: relative height (× workspace diagonal) above the target plane where occluders are clipped
 CLIP_HEIGHT = 1e-7
+#: depth (× the workspace diagonal) in front of the target at which a closed part's material
+#: means the target faces into it (``planner.faces.material_in_front``): ten times the
+#: height within which a face counts as in the target's plane
+FRONT_DEPTH = 1e-6
 #: relative thickness (× workspace diagonal) by which silhouette faces are grown (see
 #: :func:`_select_jobs`)
 SEAL = 1e-6
@@ -247,6 +252,15 @@ def _plan(
     timings: dict[str, float] = {}
 
     all_parts = [part, *occluders]
+    for p in all_parts:
+        at = material_in_front(p, target, FRONT_DEPTH * diag)
+        if at is not None:
+            raise TargetError(
+                f"the target faces into {p.name}: just in front of its point {np.round(at, 6).tolist()} "
+                f"(along its normal {np.round(target.normal, 6).tolist()}) lies the part's material, so no "
+                "viewpoint sees the whole target; give the polygon's points counter-clockwise as seen from "
+                "where the camera is to be (or target a face by its id), on the part's surface",
+                kind="faces_into_part")
     if (joins.cores > 1 and pool.can_start_workers()
             and sum(len(p.faces) for p in all_parts) * len(target.pieces) >= PARALLEL_MIN_JOBS):
         # a plan of this many faces is likely to make its convex regions on the pool: its

@@ -210,6 +210,27 @@ def test_unknown_face_is_refused() -> None:
     assert e.value.kind == "unknown_face"
 
 
+@pytest.mark.parametrize("where", ["on its face, wound backwards", "inside the material"])
+def test_a_target_facing_into_the_part_is_refused(where: str) -> None:
+    """A target whose front lies in a closed part's material has no viewpoint (its sight
+    lines start in the material); the front-facing faces would not block them, as they never
+    enter the solid, so the planner refuses it and says what to do. The same triangle the
+    right way round on the face plans, and an open sheet gives no such error."""
+    part = planner.load_part(trimesh.creation.box(extents=[4, 4, 2]))  # top face at z = 1
+    tri = np.array([[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0.0, 0.5, 1.0]])  # counter-clockwise from above
+    ws = planner.Workspace([-5, -5, -3], [5, 5, 5])
+    plan = planner.plan_visibility(part, planner.Target.from_polygon(tri), ws)
+    assert plan.contains(np.array([[0.0, 0.0, 4.0]])).all()
+    bad = tri[::-1] if where.startswith("on") else tri[::-1] - [0, 0, 1]
+    with pytest.raises(TargetError) as e:
+        planner.plan_visibility(part, planner.Target.from_polygon(bad), ws)
+    assert e.value.kind == "faces_into_part"
+    assert "counter-clockwise" in str(e.value) and "material" in str(e.value)
+    sheet = trimesh.Trimesh([[-2, -2, 1], [2, -2, 1], [2, 2, 1], [-2, 2, 1]], [[0, 2, 1], [0, 3, 2]])
+    assert not planner.load_part(sheet).watertight
+    planner.plan_visibility(planner.load_part(sheet), planner.Target.from_polygon(bad), ws)
+
+
 def test_workspace_validation() -> None:
     with pytest.raises(WorkspaceError):
         planner.Workspace([0, 0, 0], [1, -1, 1])

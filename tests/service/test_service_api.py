@@ -19,7 +19,7 @@ import planner.scenes
 from service.client import ApiError, AsyncClient, Client
 from service.testing import ServerProcess
 from tests import MESH_DIR
-from tests.service.helpers import assert_problem, assert_valid_glb, read_glb
+from tests.service.helpers import assert_problem, assert_valid_glb, read_glb, wait_final
 
 UPLOAD_LIMIT = 1_500_000  # bytes: the 2 MB ADIS16480.STL must be refused with 413
 
@@ -192,6 +192,30 @@ def test_invalid_plans_are_422_at_once(http: httpx.Client, fig9_part: dict, chan
         assert p["kind"] == kind, p
     after = http.get("/v1/plans", params={"limit": 200}).json()["items"]
     assert len(after) == len(before), "an invalid request must not create a job"
+
+
+def test_a_target_facing_into_the_part_fails_its_job_with_the_reason(http: httpx.Client, fig9_part: dict) -> None:
+    """A polygon target on a face but wound backwards (its front in the part's material)
+    passes the request's checks, which do not read the mesh; its job fails with the
+    planner's ``faces_into_part`` and a message that says what to do, and the same polygon
+    the right way round plans."""
+    faces = http.get(f"/v1/parts/{fig9_part['id']}/faces", params={"limit": 200}).json()["items"]
+    face = max((f for f in faces if f["loop_count"] == 1), key=lambda f: f["area"])
+    n, c = np.asarray(face["normal"]), np.asarray(face["centroid"])
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    r = 0.1 * np.sqrt(face["area"])
+    # a small triangle about the face's centroid, counter-clockwise seen from outside
+    polygon = [(c + r * (np.cos(a) * u + np.sin(a) * v)).tolist() for a in (0.0, 2.1, 4.2)]
+    body = {"part_id": fig9_part["id"], "target": {"polygon": polygon[::-1]}}
+    r = http.post("/v1/plans", json=body)
+    assert r.status_code == 202, r.text
+    st = wait_final(http, r.json()["id"])
+    assert st["status"] == "failed" and st["error"]["kind"] == "faces_into_part", st
+    assert "counter-clockwise" in st["error"]["message"], st["error"]
+    ok = http.post("/v1/plans", json={**body, "target": {"polygon": polygon}})
+    assert wait_final(http, ok.json()["id"])["status"] == "succeeded"
 
 
 def test_problem_json_errors(http: httpx.Client, limited: httpx.Client, fig9_part: dict) -> None:
