@@ -238,26 +238,53 @@ def clean_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 
 def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """The closed mesh with its triangles wound outward: a watertight mesh wound inside out
-    (negative volume; some exporters write mirrored parts so) has every triangle turned,
-    and one body whose triangles are wound some one way, some the other, is wound as its
-    first triangle and then turned if that left it inside out. The face sets read the
-    normals: with them pointing into the material the front-facing faces were the back
-    faces, and the solid was not removed (``angle_block.STL`` inside out counted 48 of 1,275
-    points inside its material as viewpoints). Open meshes, and several bodies wound
-    inconsistently (one may be a cavity, wound inward on purpose), are left as they are."""
+    """The closed mesh with its bodies wound outward. The face sets read the normals: with
+    them pointing into the material the front-facing faces were the back faces, and the
+    solid was not removed (``angle_block.STL`` inside out counted 48 of 1,275 points inside
+    its material as viewpoints); some exporters write mirrored parts inside out.
+
+    A *free* body (its bounding box inside no other body's) with a negative volume is
+    turned, and so is every body whose box lies inside the box of one turned: a cavity
+    (a body inside another, wound inward on purpose) keeps its winding relative to the body
+    around it, and a body inside another that was not turned is left as it is (a cavity
+    and a solid overlapping its container cannot be told apart but by their winding). The
+    triangles of a body wound some one way, some the other, are first wound as their body's
+    first triangle; when that leaves a body inside another's box, whose winding then says
+    nothing, the mesh is left as it was (planned as open sheets, with a warning). Open
+    meshes are left as they are."""
     if not mesh.is_watertight:
         return mesh
+    fixed = mesh
     if not mesh.is_winding_consistent:
-        if mesh.body_count != 1:
+        fixed = mesh.copy()
+        trimesh.repair.fix_winding(fixed)
+        if not fixed.is_winding_consistent:
             return mesh
-        mesh = mesh.copy()
-        trimesh.repair.fix_winding(mesh)
-        if not mesh.is_winding_consistent:
-            return mesh
-    if mesh.volume < 0:
-        return trimesh.Trimesh(vertices=mesh.vertices, faces=np.ascontiguousarray(mesh.faces[:, ::-1]), process=False)
-    return mesh
+    f = np.asarray(fixed.faces)
+    v = np.asarray(fixed.vertices)
+    body = trimesh.graph.connected_component_labels(fixed.face_adjacency, node_count=len(f))
+    n = int(body.max()) + 1
+    tri = v[f]
+    volume = np.bincount(body, weights=np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
+                         minlength=n)
+    lo = np.full((n, 3), np.inf)
+    hi = np.full((n, 3), -np.inf)
+    np.minimum.at(lo, body, tri.min(axis=1))
+    np.maximum.at(hi, body, tri.max(axis=1))
+    eps = 1e-9 * float(np.linalg.norm(np.ptp(v, axis=0)))
+    # inside[b, c]: body b's box lies in body c's (b != c)
+    inside = (lo[:, None] >= lo[None] - eps).all(axis=2) & (hi[:, None] <= hi[None] + eps).all(axis=2)
+    np.fill_diagonal(inside, False)
+    free = ~inside.any(axis=1)
+    if fixed is not mesh and not free.all():
+        return mesh
+    turned = free & (volume < 0)
+    turned |= (inside & turned[None, :]).any(axis=1)
+    if not turned.any():
+        return fixed
+    f = f.copy()
+    f[turned[body]] = f[turned[body]][:, ::-1]
+    return trimesh.Trimesh(vertices=v, faces=np.ascontiguousarray(f), process=False)
 
 
 def extract_faces(mesh: trimesh.Trimesh) -> list[Face]:

@@ -123,3 +123,40 @@ def test_a_mesh_wound_inward_plans_as_the_part(name: str, rank: int, winding: st
     inside = box[oracle.inside_mesh(mesh, box, closed=True)]
     assert len(inside) > 300
     assert not got.contains(inside).any(), f"{name} {winding}: viewpoints inside the part counted seen"
+
+
+def _body_volumes(mesh: trimesh.Trimesh) -> list[float]:
+    """Signed volume of each body (connected triangles), in the order of their first triangle."""
+    body = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    tri = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+    return np.round(np.bincount(body, weights=np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6),
+                    9).tolist()
+
+
+def _turned(m: trimesh.Trimesh) -> trimesh.Trimesh:
+    return trimesh.Trimesh(np.array(m.vertices), np.array(m.faces)[:, ::-1], process=False)
+
+
+def test_each_free_body_is_wound_outward_and_a_cavity_keeps_its_winding() -> None:
+    """Bodies of one mesh: a box with a cavity (a box inside it wound inward) is kept; the
+    same mesh inside out is turned whole (the cavity with its box); a box beside them wound
+    inside out (a mirrored part of an assembly) is turned alone. And angle_block inside out
+    beside a larger box (so that the whole mesh's volume is positive) plans as angle_block."""
+    outer = trimesh.creation.box(extents=[4, 4, 4])
+    cavity = _turned(trimesh.creation.box(extents=[2, 2, 2]))
+    beside = trimesh.creation.box(extents=[1, 1, 3])
+    beside.apply_translation([5, 0, 1.5])
+    hollow = trimesh.util.concatenate([outer, cavity])
+    assert _body_volumes(planner.load_part(hollow).mesh) == [64.0, -8.0]
+    assert _body_volumes(planner.load_part(_turned(hollow)).mesh) == [64.0, -8.0]
+    bad = trimesh.util.concatenate([hollow, _turned(beside)])
+    assert _body_volumes(planner.load_part(bad).mesh) == [64.0, -8.0, 3.0]
+
+    mesh, tri, lo, hi, plan, pts, seen, far = _base("angle_block.STL", 0)
+    big = trimesh.creation.box(extents=[2.0, 2.0, 2.0])  # 8 cubic units against angle_block's 1.15
+    big.apply_translation(np.asarray(hi) + 3.0)  # beyond the workspace: it blocks nothing
+    assembly = trimesh.util.concatenate([_turned(mesh), big])
+    assert assembly.volume > 0
+    got = _plan(assembly, tri, lo, hi)
+    assert abs(got.visible_volume - plan.visible_volume) <= VOLUME_REL * got.workspace.volume, (
+        f"visible volume {got.visible_volume!r} against {plan.visible_volume!r}")
