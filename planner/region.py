@@ -301,6 +301,15 @@ def _plan(
                       SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report, meter)
     sel.warnings.extend(out.notes)
     timings["difference"] = time.perf_counter() - t0
+    if ctx.front_vertices is None or float(np.ptp(ctx.front_vertices @ target.normal)) <= clip:
+        # no room in front of the target: "nowhere" is then the workspace's doing, not the part's
+        sel.warnings.insert(0, (
+            f"the workspace lies behind the target's plane (the target faces "
+            f"{np.round(target.normal, 6).tolist()}; the workspace reaches at most "
+            f"{float(np.maximum(target.normal * ws.lo, target.normal * ws.hi).sum() - target.offset):.6g} "
+            "part units in front of it): "
+            "no viewpoint in it can see the target; move the workspace to the side the target faces, "
+            "or give the target's points counter-clockwise as seen from the workspace"))
 
     trees = [
         {"face_ids": job.face_ids, "loop_tree": job.tree.to_dict(), **job.tree.count()}

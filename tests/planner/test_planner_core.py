@@ -231,6 +231,20 @@ def test_a_target_facing_into_the_part_is_refused(where: str) -> None:
     planner.plan_visibility(planner.load_part(sheet), planner.Target.from_polygon(bad), ws)
 
 
+def test_a_workspace_behind_the_target_says_why_nothing_is_seen() -> None:
+    """A workspace wholly behind the target's plane (or only a film of it in front) plans
+    an empty region, and the plan's first warning says the workspace is the reason, not
+    the part; a workspace in front of the target gets no such warning."""
+    part = planner.load_part(trimesh.creation.box(extents=[4, 4, 2]))
+    target = planner.Target.from_polygon([[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0.0, 0.5, 1.0]])
+    for hi_z in (0.5, 1.0 + 1e-9):
+        plan = planner.plan_visibility(part, target, planner.Workspace([-5, -5, -5], [5, 5, hi_z]))
+        assert plan.visible_volume == 0.0
+        assert plan.warnings and "workspace lies behind the target's plane" in plan.warnings[0], plan.warnings
+    plan = planner.plan_visibility(part, target, planner.Workspace([-5, -5, 1.5], [5, 5, 5]))
+    assert plan.visible_volume > 0 and not any("behind the target" in w for w in plan.warnings)
+
+
 def test_workspace_validation() -> None:
     with pytest.raises(WorkspaceError):
         planner.Workspace([0, 0, 0], [1, -1, 1])
