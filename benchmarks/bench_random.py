@@ -125,7 +125,7 @@ out.update(ws=ws_kind, target_size=target.size)
 t0 = time.perf_counter()
 try:
     plan = planner.plan_visibility(part, target, ws, max_regions=10**7, budget=planner.Budget(seconds=budget))
-except planner.PlanError as exc:
+except planner.VisplanError as exc:
     out.update(seconds=time.perf_counter() - t0, refused=f"{exc.kind}: {exc}")
     print(json.dumps(out)); sys.exit(0)
 out["seconds"] = time.perf_counter() - t0

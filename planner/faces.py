@@ -14,7 +14,9 @@ from typing import Callable
 
 import numpy as np
 from scipy.spatial import ConvexHull
+from shapely.geometry import Polygon
 
+from planner.booleans import manifold_hull, solid_manifold, union
 from planner.convex import sets_inside, viewing_halfspaces
 from planner.part import Face, Part, face_convex_pieces, face_heights, face_sides
 from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, pieces_bound_2d, plane_frame
@@ -73,25 +75,59 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     return options
 
 
-#: most target points :func:`material_in_front` tests (the winding number costs points x
-#: triangles: 8 points against the counter's 84,000 triangles take about 0.15 s)
+#: most target points :func:`material_at` tests when the part makes no manifold3d
+#: solid (the winding number costs points x triangles: 8 points against the counter's 84,000
+#: triangles take about 0.15 s)
 FRONT_SAMPLES = 8
+#: share of a slab over the target that material must fill to count (rounding leaves less)
+FRONT_SHARE = 1e-6
 
 
-def material_in_front(part: Part, target: Target, depth: float) -> np.ndarray | None:
-    """A point (3,) of the target with the closed part's material right in front of it
-    (``depth`` part units along the target's normal, inside the solid by its winding
-    number), or None; None for a part that is not a closed solid.
+def material_at(part: Part, target: Target, lo: float, hi: float, margin: float) -> np.ndarray | None:
+    """A target point (3,) over which the closed part's material lies between heights ``lo``
+    and ``hi`` (part units along the target's normal; negative: behind it), or None when no
+    material does, or for a part that is not closed. Tested exactly over the target's convex
+    pieces each shrunk by ``margin`` part units: manifold3d's intersection of the part's
+    solid with that slab fills more than :data:`FRONT_SHARE` of it. The margin leaves out a
+    wall that leans over the target's edge (a dovetail: ``angle_block.STL``'s face 116 has
+    one at 53°, whose material over the face is a strip ``hi`` × cot 53° wide), from which
+    the target is seen at a slant. A part manifold3d refuses is tested at
+    :data:`FRONT_SAMPLES` target points by the winding number instead.
 
     The face sets of :func:`select_faces` rest on every sight line starting outside the
     solid: it enters through a front-facing face. A target on a face but wound the other
-    way (facing into the part), or lying inside the material, sends its sight lines out
-    through back faces only, and the front-facing plan would call the far side of the part
-    visible (``angle_block.STL``'s largest recessed face wound backwards: 13.9 cubic units
-    where nothing sees it). Tested at each convex piece's centroid and its vertices drawn a
-    tenth of the way in, at most :data:`FRONT_SAMPLES` of them."""
+    way (facing into the part), or covered by material, sends its sight lines out through
+    back faces only, and the front-facing plan would call the far side of the part visible
+    (``angle_block.STL``'s largest recessed face wound backwards: 13.9 cubic units where
+    nothing sees it); ``planner.region`` asks this before it plans."""
     if not part.watertight:
         return None
+    solid = solid_manifold(part.mesh)
+    n = target.normal
+    if solid is None:
+        return _sampled_at(part, target, 0.5 * (lo + hi))
+    frame = target.frame
+    shrunk = []
+    for piece in target.pieces:
+        inner = Polygon(frame.to_2d(piece)).buffer(-margin, join_style="mitre")
+        if not inner.is_empty and inner.geom_type == "Polygon":
+            shrunk.append(frame.to_3d(np.asarray(inner.exterior.coords)[:-1]))
+    if not shrunk:
+        return None
+    slab = union([manifold_hull(np.vstack([piece + lo * n, piece + hi * n])) for piece in shrunk])
+    cut = solid ^ slab
+    if cut.volume() <= FRONT_SHARE * slab.volume():
+        return None
+    # a point of the largest piece of material there (convex: its vertices' mean is inside)
+    piece = max(cut.decompose(), key=lambda m: m.volume())
+    c = np.asarray(piece.to_mesh64().vert_properties, dtype=np.float64)[:, :3].mean(axis=0)
+    return np.asarray(c - (c @ n - target.offset) * n)
+
+
+def _sampled_at(part: Part, target: Target, height: float) -> np.ndarray | None:
+    """:func:`material_at` at ``height`` over each convex piece's centroid and its vertices
+    drawn a tenth of the way in, at most :data:`FRONT_SAMPLES` of them, by the winding
+    number."""
     pts = []
     for piece in target.pieces:
         c = piece.mean(axis=0)
@@ -100,8 +136,7 @@ def material_in_front(part: Part, target: Target, depth: float) -> np.ndarray | 
     samples = np.vstack(pts)
     if len(samples) > FRONT_SAMPLES:
         samples = samples[np.linspace(0, len(samples) - 1, FRONT_SAMPLES).round().astype(np.int64)]
-    probes = samples + depth * target.normal
-    inside = winding_number(part.mesh, probes) > 0.5
+    inside = winding_number(part.mesh, samples + height * target.normal) > 0.5
     return samples[int(np.argmax(inside))] if inside.any() else None
 
 

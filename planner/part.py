@@ -21,6 +21,7 @@ from scipy.sparse.csgraph import connected_components
 from planner.errors import PartError
 from planner.io.mesh import read_mesh
 from planner.polygon import merge_convex, partition_2d, plane_frame, signed_area_2d
+from planner.winding import winding_number
 
 #: default limit on the number of triangles of a part (configurable per call)
 DEFAULT_MAX_TRIANGLES = 500_000
@@ -237,21 +238,30 @@ def clean_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return _outward(out)
 
 
+#: most bodies whose nesting :func:`_outward` works out; a mesh of more is turned whole when
+#: its volume is negative (the containment test costs bodies x bodies boxes)
+MAX_BODIES = 2000
+#: vertices of a body tested against another body's winding number
+NEST_PROBES = 8
+
+
 def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """The closed mesh with its bodies wound outward. The face sets read the normals: with
     them pointing into the material the front-facing faces were the back faces, and the
     solid was not removed (``angle_block.STL`` inside out counted 48 of 1,275 points inside
     its material as viewpoints); some exporters write mirrored parts inside out.
 
-    A *free* body (its bounding box inside no other body's) with a negative volume is
-    turned, and so is every body whose box lies inside the box of one turned: a cavity
-    (a body inside another, wound inward on purpose) keeps its winding relative to the body
-    around it, and a body inside another that was not turned is left as it is (a cavity
-    and a solid overlapping its container cannot be told apart but by their winding). The
-    triangles of a body wound some one way, some the other, are first wound as their body's
-    first triangle; when that leaves a body inside another's box, whose winding then says
-    nothing, the mesh is left as it was (planned as open sheets, with a warning). Open
-    meshes are left as they are."""
+    A body lies *inside* another when most of :data:`NEST_PROBES` of its vertices have a
+    winding number above 1/2 in magnitude against the other's triangles (tested only where
+    its bounding box lies in the other's). A *free* body (inside no other) with a negative
+    volume is turned, and so is every body inside one turned: a cavity (wound inward on
+    purpose) keeps its winding relative to the body around it. A body inside another that
+    was not turned is left as it is (a cavity and a solid overlapping its container differ
+    only by their winding). The triangles of a body wound some one way, some the other, are
+    first wound as their body's first triangle; if a body then lies inside another, whose
+    winding then says nothing, the mesh is left as it was (planned as open sheets, with a
+    warning). A mesh of more than :data:`MAX_BODIES` bodies is turned whole when its volume
+    is negative. Open meshes are left as they are."""
     if not mesh.is_watertight:
         return mesh
     fixed = mesh
@@ -267,24 +277,49 @@ def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     tri = v[f]
     volume = np.bincount(body, weights=np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
                          minlength=n)
+    if fixed is mesh and (volume >= 0).all():
+        return mesh
+    if n > MAX_BODIES:
+        if fixed is not mesh and n > 1:
+            return mesh
+        return _turn(fixed, np.ones(len(f), dtype=bool)) if volume.sum() < 0 else fixed
     lo = np.full((n, 3), np.inf)
     hi = np.full((n, 3), -np.inf)
     np.minimum.at(lo, body, tri.min(axis=1))
     np.maximum.at(hi, body, tri.max(axis=1))
     eps = 1e-9 * float(np.linalg.norm(np.ptp(v, axis=0)))
-    # inside[b, c]: body b's box lies in body c's (b != c)
-    inside = (lo[:, None] >= lo[None] - eps).all(axis=2) & (hi[:, None] <= hi[None] + eps).all(axis=2)
-    np.fill_diagonal(inside, False)
-    free = ~inside.any(axis=1)
-    if fixed is not mesh and not free.all():
+    order = np.argsort(body, kind="stable")
+    first = np.searchsorted(body[order], np.arange(n))
+    count = np.bincount(body, minlength=n)
+
+    def inside(b: int, c: int) -> bool:
+        """Whether body ``b`` lies inside body ``c`` (whose box holds ``b``'s)."""
+        verts = np.unique(f[order[first[b]:first[b] + count[b]]].ravel())
+        probes = verts[np.linspace(0, len(verts) - 1, min(NEST_PROBES, len(verts))).round().astype(np.int64)]
+        own = trimesh.Trimesh(v, f[order[first[c]:first[c] + count[c]]], process=False)
+        return bool((np.abs(winding_number(own, v[probes])) > 0.5).mean() > 0.5)
+
+    # boxes first (n x n), the winding numbers only where one box holds another
+    boxed = (lo[:, None] >= lo[None] - eps).all(axis=2) & (hi[:, None] <= hi[None] + eps).all(axis=2)
+    np.fill_diagonal(boxed, False)
+    holders: list[list[int]] = [[] for _ in range(n)]
+    for b, c in np.argwhere(boxed):
+        if inside(int(b), int(c)):
+            holders[int(b)].append(int(c))
+    if fixed is not mesh and any(holders):
         return mesh
-    turned = free & (volume < 0)
-    turned |= (inside & turned[None, :]).any(axis=1)
+    turned = np.array([not holders[b] and volume[b] < 0 for b in range(n)])
+    turned |= np.array([any(turned[c] for c in holders[b]) for b in range(n)], dtype=bool)
     if not turned.any():
         return fixed
-    f = f.copy()
-    f[turned[body]] = f[turned[body]][:, ::-1]
-    return trimesh.Trimesh(vertices=v, faces=np.ascontiguousarray(f), process=False)
+    return _turn(fixed, turned[body])
+
+
+def _turn(mesh: trimesh.Trimesh, which: np.ndarray) -> trimesh.Trimesh:
+    """The mesh with the triangles ``which`` ((m,) bool) wound the other way."""
+    f = np.array(mesh.faces)
+    f[which] = f[which][:, ::-1]
+    return trimesh.Trimesh(vertices=np.asarray(mesh.vertices), faces=np.ascontiguousarray(f), process=False)
 
 
 def extract_faces(mesh: trimesh.Trimesh) -> list[Face]:

@@ -58,7 +58,7 @@ from planner.faces import (
     face_jobs,
     job_vertices,
     jobs_cost,
-    material_in_front,
+    material_at,
     pieces_lower_bound,
     select_faces,
 )
@@ -76,10 +76,13 @@ from planner.workspace import Workspace
 PLANE_TOL = 1e-9
 #: relative height (× workspace diagonal) above the target plane where occluders are clipped
 CLIP_HEIGHT = 1e-7
-#: depth (× the workspace diagonal) in front of the target at which a closed part's material
-#: means the target faces into it (``planner.faces.material_in_front``): ten times the
-#: height within which a face counts as in the target's plane
+#: depth (× the workspace diagonal) from which, up to twice it, a closed part's material in
+#: front of the target covers it (``planner.faces.material_at``, :func:`_covered`): ten times
+#: the height within which a face counts as in the target's plane
 FRONT_DEPTH = 1e-6
+#: margin (× that depth) by which the target is shrunk for that test: a wall leaning over its
+#: edge at more than 1.2° from the target's plane leaves nothing (``planner.faces.material_at``)
+FRONT_MARGIN_DEPTHS = 100.0
 #: relative thickness (× workspace diagonal) by which silhouette faces are grown (see
 #: :func:`_select_jobs`)
 SEAL = 1e-6
@@ -220,6 +223,30 @@ def plan_visibility(
     return again
 
 
+def _covered(parts: list[Part], target: Target, depth: float) -> tuple[Part, np.ndarray] | None:
+    """The first closed part whose material lies right in front of the target (between
+    ``depth`` and ``2 depth`` along its normal: ``planner.faces.material_at``) and a target
+    point it covers, when some part's material lies right behind the target too (the target
+    under or inside material: no viewpoint sees it); raises :class:`TargetError`
+    (``faces_into_part``) when nothing is behind it: a polygon wound backwards on the part's
+    surface. Material nearer the target's plane than ``depth`` does not count (a polygon a
+    rounding error below its own face), nor does a strip along the target's edges
+    (``FRONT_MARGIN_DEPTHS`` × ``depth`` wide)."""
+    margin = FRONT_MARGIN_DEPTHS * depth
+    for p in parts:
+        at = material_at(p, target, depth, 2.0 * depth, margin)
+        if at is None:
+            continue
+        if any(material_at(q, target, -2.0 * depth, -depth, margin) is not None for q in parts):
+            return p, at
+        raise TargetError(
+            f"the target faces into {p.name}: at its point {np.round(at, 6).tolist()} the part's "
+            f"material lies right in front of it (along its normal {np.round(target.normal, 6).tolist()}) "
+            "and nothing behind it, so it is wound backwards: give the polygon's points counter-clockwise "
+            "as seen from where the camera is to be (or target a face by its id)", kind="faces_into_part")
+    return None
+
+
 def _plan(
     part: Part,
     target: Target,
@@ -247,20 +274,17 @@ def _plan(
     diag = ws.diagonal
     tol = PLANE_TOL * diag
     clip = CLIP_HEIGHT * diag
+    all_parts = [part, *occluders]
+    covered = _covered(all_parts, target, FRONT_DEPTH * diag)
     front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
+    whole_front = front
+    if covered is not None:
+        # a target under material has no viewpoint: its faces are planned over an empty front
+        # (at once), and the whole front is then occluded
+        front = np.vstack([front, np.concatenate([target.normal, [target.offset - diag]])])
     ctx = PlanContext.of(target, front, tol, clip, prune_depth)
     timings: dict[str, float] = {}
 
-    all_parts = [part, *occluders]
-    for p in all_parts:
-        at = material_in_front(p, target, FRONT_DEPTH * diag)
-        if at is not None:
-            raise TargetError(
-                f"the target faces into {p.name}: just in front of its point {np.round(at, 6).tolist()} "
-                f"(along its normal {np.round(target.normal, 6).tolist()}) lies the part's material, so no "
-                "viewpoint sees the whole target; give the polygon's points counter-clockwise as seen from "
-                "where the camera is to be (or target a face by its id), on the part's surface",
-                kind="faces_into_part")
     if (joins.cores > 1 and pool.can_start_workers()
             and sum(len(p.faces) for p in all_parts) * len(target.pieces) >= PARALLEL_MIN_JOBS):
         # a plan of this many faces is likely to make its convex regions on the pool: its
@@ -294,6 +318,12 @@ def _plan(
     regions = [r for sd in sides for r in sd.regions]
     n_convex = sum(sd.n_convex for sd in sides)
     bound = sum(sd.bound for sd in sides)
+    if covered is not None:
+        front = whole_front
+        front_box = box_manifold(front, tol)
+        occluded = box_manifold(PlanContext.of(target, front, tol, clip, prune_depth).reach, tol)
+        everything = convex_node(np.zeros((0, 4)), front, tol)
+        regions = [] if everything is None else [everything]
 
     report(0.85, "difference")
     t0 = time.perf_counter()
@@ -301,7 +331,14 @@ def _plan(
                       SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report, meter)
     sel.warnings.extend(out.notes)
     timings["difference"] = time.perf_counter() - t0
-    if ctx.front_vertices is None or float(np.ptp(ctx.front_vertices @ target.normal)) <= clip:
+    if covered is not None:
+        owner, at = covered
+        sel.warnings.insert(0, (
+            f"the target lies under or inside the material of {owner.name}: at its point "
+            f"{np.round(at, 6).tolist()} the part is right in front of it (along its normal "
+            f"{np.round(target.normal, 6).tolist()}), so no viewpoint sees the whole target; put the "
+            "target on the part's surface, clear of what covers it"))
+    elif ctx.front_vertices is None or float(np.ptp(ctx.front_vertices @ target.normal)) <= clip:
         # no room in front of the target: "nowhere" is then the workspace's doing, not the part's
         sel.warnings.insert(0, (
             f"the workspace lies behind the target's plane (the target faces "

@@ -277,15 +277,16 @@ def merge_close_vertices(mesh: trimesh.Trimesh) -> None:
     mesh's bounding-box diagonal, at least :data:`MERGE_DIGITS`. trimesh's fixed 1e-8 part
     units is a millionth of a 10 mm part given in metres, and merged vertices of the
     booleans' slivers there (``fandisk.obj`` scaled by 1e-3 planned a visible volume 5e-7 of
-    itself off the same part in its own units); on a part of 100 part units or more the
-    grid is trimesh's. The digits stop where the grid's integers would pass 2**62."""
+    itself off the same part in its own units); on a mesh of 100 part units across or more
+    (a boolean result: about the workspace's size) the grid is trimesh's. The digits stop
+    where the grid's integers would pass 2**62, and at 300."""
     v = np.asarray(mesh.vertices)
     digits = MERGE_DIGITS
     if len(v):
         diag = float(np.linalg.norm(np.ptp(v, axis=0)))
         if diag > 0:
             digits = max(digits, int(np.floor(-np.log10(MERGE_REL * diag))))
-        digits = min(digits, int(np.floor(np.log10(2.0**62 / max(float(np.abs(v).max()), 1e-300)))))
+        digits = min(digits, 300, int(np.floor(np.log10(2.0**62 / max(float(np.abs(v).max()), 1e-300)))))
     mesh.merge_vertices(digits_vertex=digits)
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 
+import manifold3d
 import numpy as np
 import pytest
 import trimesh
@@ -151,6 +152,16 @@ def test_each_free_body_is_wound_outward_and_a_cavity_keeps_its_winding() -> Non
     assert _body_volumes(planner.load_part(_turned(hollow)).mesh) == [64.0, -8.0]
     bad = trimesh.util.concatenate([hollow, _turned(beside)])
     assert _body_volumes(planner.load_part(bad).mesh) == [64.0, -8.0, 3.0]
+    # a box standing free in the notch of a U (inside its bounding box, not inside it): each
+    # is wound on its own, whichever of them is inside out
+    arms = [([-3, -1, 0], [3, 1, 1]), ([-3, -1, 1], [-2, 1, 5]), ([2, -1, 1], [3, 1, 5])]
+    solid = manifold3d.Manifold.batch_boolean(
+        [manifold3d.Manifold.cube(list(np.subtract(hi, lo))).translate(list(lo)) for lo, hi in arms],
+        manifold3d.OpType.Add).to_mesh()
+    u = trimesh.Trimesh(np.asarray(solid.vert_properties)[:, :3], np.asarray(solid.tri_verts), process=False)
+    notch = trimesh.creation.box(bounds=[[-0.5, -0.5, 1.5], [0.5, 0.5, 2.5]])
+    assert _body_volumes(planner.load_part(trimesh.util.concatenate([_turned(u), notch])).mesh) == [28.0, 1.0]
+    assert _body_volumes(planner.load_part(trimesh.util.concatenate([u, _turned(notch)])).mesh) == [28.0, 1.0]
 
     mesh, tri, lo, hi, plan, pts, seen, far = _base("angle_block.STL", 0)
     big = trimesh.creation.box(extents=[2.0, 2.0, 2.0])  # 8 cubic units against angle_block's 1.15

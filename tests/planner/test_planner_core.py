@@ -210,25 +210,55 @@ def test_unknown_face_is_refused() -> None:
     assert e.value.kind == "unknown_face"
 
 
-@pytest.mark.parametrize("where", ["on its face, wound backwards", "inside the material"])
-def test_a_target_facing_into_the_part_is_refused(where: str) -> None:
-    """A target whose front lies in a closed part's material has no viewpoint (its sight
-    lines start in the material); the front-facing faces would not block them, as they never
-    enter the solid, so the planner refuses it and says what to do. The same triangle the
-    right way round on the face plans, and an open sheet gives no such error."""
+def test_a_target_facing_into_the_part_is_refused() -> None:
+    """A polygon wound backwards on a closed part's face (its front in the material, air
+    behind it) has no viewpoint, and the front-facing faces would not block its sight
+    lines, which never enter the solid: the planner refuses it and says to turn it. The
+    same triangle the right way round plans, and on an open sheet it is not refused."""
     part = planner.load_part(trimesh.creation.box(extents=[4, 4, 2]))  # top face at z = 1
     tri = np.array([[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0.0, 0.5, 1.0]])  # counter-clockwise from above
     ws = planner.Workspace([-5, -5, -3], [5, 5, 5])
     plan = planner.plan_visibility(part, planner.Target.from_polygon(tri), ws)
-    assert plan.contains(np.array([[0.0, 0.0, 4.0]])).all()
-    bad = tri[::-1] if where.startswith("on") else tri[::-1] - [0, 0, 1]
+    assert plan.contains(np.array([[0.0, 0.0, 4.0]])).all() and not plan.warnings
+    # a rounding error below its face is on it
+    low = planner.plan_visibility(part, planner.Target.from_polygon(tri - [0, 0, 1e-8]), ws)
+    assert low.visible_volume == pytest.approx(plan.visible_volume, rel=1e-6)
     with pytest.raises(TargetError) as e:
-        planner.plan_visibility(part, planner.Target.from_polygon(bad), ws)
+        planner.plan_visibility(part, planner.Target.from_polygon(tri[::-1]), ws)
     assert e.value.kind == "faces_into_part"
-    assert "counter-clockwise" in str(e.value) and "material" in str(e.value)
+    assert "counter-clockwise" in str(e.value) and "wound backwards" in str(e.value)
     sheet = trimesh.Trimesh([[-2, -2, 1], [2, -2, 1], [2, 2, 1], [-2, 2, 1]], [[0, 2, 1], [0, 3, 2]])
     assert not planner.load_part(sheet).watertight
-    planner.plan_visibility(planner.load_part(sheet), planner.Target.from_polygon(bad), ws)
+    planner.plan_visibility(planner.load_part(sheet), planner.Target.from_polygon(tri[::-1]), ws)
+
+
+@pytest.mark.parametrize("cover", ["inside the part", "a block on one corner", "a clamp part on one corner"])
+def test_a_covered_target_plans_nothing_and_says_where(cover: str) -> None:
+    """A target under or inside material (material both in front of it and behind it) is
+    seen from nowhere: the plan is empty (the whole workspace in front of it occluded), its
+    first warning names the part that covers it and a covered point, and no viewpoint above
+    the target is counted. A block over one
+    corner, none of the target's vertices or piece centroids under it, is found as well:
+    before, the plan left a film over the target visible there."""
+    box = trimesh.creation.box(extents=[4, 4, 2])
+    tri = np.array([[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0.0, 0.5, 1.0]])
+    corner = trimesh.creation.box(bounds=[[0.47, -0.6, 1.0], [0.6, -0.48, 1.3]])
+    occluders: list[planner.Part] = []
+    if cover == "inside the part":
+        part, tri, who = planner.load_part(box), tri - [0, 0, 1], "part"
+    elif cover == "a block on one corner":
+        part, who = planner.load_part(trimesh.util.concatenate([box, corner])), "part"
+    else:
+        part, who = planner.load_part(box), "clamp"
+        occluders = [planner.load_part(corner, name="clamp")]
+    ws = planner.Workspace([-5, -5, -3], [5, 5, 5])
+    plan = planner.plan_visibility(part, planner.Target.from_polygon(tri), ws, occluders=occluders)
+    assert plan.visible_volume == 0.0
+    # the whole workspace in front of the target is occluded
+    assert plan.occluded_volume == pytest.approx(10 * 10 * (5 - tri[0, 2]), rel=1e-9)
+    assert plan.warnings and f"under or inside the material of {who}" in plan.warnings[0], plan.warnings
+    above = np.column_stack([np.random.default_rng(3).uniform(-4, 4, (200, 2)), np.full(200, 1.001)])
+    assert not plan.contains(np.vstack([above, [[0.0, 0.0, 4.0]]])).any()
 
 
 def test_a_workspace_behind_the_target_says_why_nothing_is_seen() -> None:
