@@ -16,8 +16,8 @@ benchmark was tuned on:
 
 Each case runs in its own child process with a plan budget of ``--timeout`` s and is
 checked at ``--points`` viewpoints drawn in the workspace (outside the part, in front of the
-target): a disagreement counts when the viewpoint lies farther than 1e-3 × the workspace
-diagonal from the region's boundary.
+target) by ``oracle_check.check_plan``: a disagreement counts when the viewpoint lies
+farther than 1e-3 × the workspace diagonal from the region's boundary.
 
     python benchmarks/bench_random.py [--cases 130] [--seed 1000] [--timeout 60] [--points 300]
                                       [--meshes a.STL b.obj] [--counter]
@@ -42,12 +42,11 @@ LIMIT_S = 30.0
 CHILD = r"""
 import json, resource, sys, time
 import numpy as np
-import trimesh
 from shapely.geometry import Point, Polygon
 sys.path.insert(0, ".")
-from tests import oracle
 import planner
 from planner.polygon import plane_frame
+from benchmarks.oracle_check import check_plan
 
 path, seed, budget, n_pts = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 rng = np.random.default_rng(seed)
@@ -133,26 +132,7 @@ out["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 st = plan.stats
 out.update(selection=next(iter(st["face_selection"].values())), regions=st["convex_regions"],
            uncertain=st["cells_uncertain"], visible_fraction=plan.visible_volume / ws.volume)
-pts = rng.uniform(ws.lo, ws.hi, size=(4 * n_pts, 3))
-pts = pts[(pts - target.polygon[0]) @ target.normal > 1e-3 * ws.diagonal]
-pts = pts[~oracle.inside_mesh(part.mesh, pts, closed=True)][:n_pts]
-if len(pts):
-    tris = np.asarray(part.mesh.triangles)
-    tris = tris[((tris - target.polygon[0]) @ target.normal).max(axis=1) > 1e-6 * ws.diagonal]
-    truth = oracle.sees_whole_target(pts, oracle.target_samples(target.polygon, target.holes), tris,
-                                     target.normal, target.polygon[0],
-                                     target_loops=[target.polygon, *target.holes])
-    got = plan.contains(pts)
-    def dist(mesh):
-        if len(mesh.faces) == 0:
-            return np.full(len(pts), np.inf)
-        return np.abs(trimesh.proximity.signed_distance(mesh, pts))
-    far = np.minimum(dist(plan.visible_region), dist(plan.occluded_region)) > 1e-3 * ws.diagonal
-    bad = (got != truth) & far
-    out.update(truth_visible=int(truth.sum()), far_disagree=int(bad.sum()), bad_points=pts[bad][:3].tolist())
-else:
-    out.update(truth_visible=0, far_disagree=0)
-out["oracle_points"] = int(len(pts))
+out.update(check_plan(plan, part, target, ws, rng, n_pts))
 print(json.dumps(out))
 """
 

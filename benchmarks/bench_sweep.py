@@ -38,9 +38,9 @@ import numpy as np
 import trimesh
 from shapely.geometry import Polygon
 sys.path.insert(0, ".")
-from tests import oracle
 import planner
 from planner.polygon import plane_frame
+from benchmarks.oracle_check import check_plan
 
 path, face_rank, kind, ws_kind, n_pts = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
 budget = planner.Budget(seconds=float(sys.argv[6]))
@@ -85,23 +85,7 @@ out.update(selection=next(iter(st["face_selection"].values())), regions=st["conv
            uncertain=st["cells_uncertain"], fallback=st["silhouette_fallback"],
            refined=st.get("cells_refined", {}).get("faces_added", 0),
            visible_fraction=plan.visible_volume / ws.volume)
-rng = np.random.default_rng(face.id)
-pts = rng.uniform(ws.lo, ws.hi, size=(4 * n_pts, 3))
-pts = pts[(pts - target.polygon[0]) @ target.normal > 1e-3 * ws.diagonal]
-pts = pts[~oracle.inside_mesh(part.mesh, pts, closed=True)][:n_pts]
-tris = np.asarray(part.mesh.triangles)
-tris = tris[((tris - target.polygon[0]) @ target.normal).max(axis=1) > 1e-6 * ws.diagonal]
-truth = oracle.sees_whole_target(pts, oracle.target_samples(target.polygon, target.holes), tris,
-                                 target.normal, target.polygon[0],
-                                 target_loops=[target.polygon, *target.holes])
-got = plan.contains(pts)
-def dist(mesh):
-    if len(mesh.faces) == 0:
-        return np.full(len(pts), np.inf)
-    return np.abs(trimesh.proximity.signed_distance(mesh, pts))
-far = np.minimum(dist(plan.visible_region), dist(plan.occluded_region)) > 1e-3 * ws.diagonal
-out.update(oracle_points=int(len(pts)), truth_visible=int(truth.sum()),
-           far_disagree=int(((got != truth) & far).sum()), false_visible=int((got & ~truth).sum()))
+out.update(check_plan(plan, part, target, ws, np.random.default_rng(face.id), n_pts))
 print(json.dumps(out))
 """
 
