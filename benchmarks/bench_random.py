@@ -30,12 +30,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.oracle_check import run_child  # noqa: E402
+
 MESHES = ROOT / "tests" / "data" / "meshes"
 LIMIT_S = 30.0
 
@@ -143,18 +145,7 @@ CHECK_S = 600.0
 def run_case(mesh: Path, seed: int, timeout: float, n_pts: int) -> dict:
     """One case in a child process: the arrangement of ``seed`` on ``mesh``, planned with a
     budget of ``timeout`` s, then checked."""
-    t0 = time.perf_counter()
-    try:
-        res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), str(seed), str(timeout), str(n_pts)],
-                             capture_output=True, text=True, timeout=timeout + CHECK_S, cwd=ROOT)
-    except subprocess.TimeoutExpired:
-        return {"error": f"no answer after {timeout + CHECK_S:.0f} s", "wall": time.perf_counter() - t0}
-    lines = [ln for ln in res.stdout.strip().splitlines() if ln.startswith("{")]
-    if res.returncode != 0 or not lines:
-        return {"error": (res.stderr.strip().splitlines() or ["no output"])[-1], "wall": time.perf_counter() - t0}
-    out = json.loads(lines[-1])
-    out["wall"] = time.perf_counter() - t0
-    return out
+    return run_child(CHILD, [str(mesh), str(seed), str(timeout), str(n_pts)], timeout + CHECK_S, ROOT)
 
 
 def main() -> None:

@@ -22,13 +22,14 @@ nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.oracle_check import run_child  # noqa: E402
+
 MESHES = ROOT / "tests" / "data" / "meshes"
 LIMIT_S = 30.0
 
@@ -99,19 +100,7 @@ def run_case(mesh: Path, rank: int, kind: str, ws_kind: str, timeout: float, n_p
              prisms: str = "cheaper") -> dict:
     """One case in a child process: the plan with a budget of ``timeout`` s
     (``planner.region.PRISMS`` = ``prisms``), then its check."""
-    t0 = time.perf_counter()
-    try:
-        res = subprocess.run([sys.executable, "-c", CHILD, str(mesh), str(rank), kind, ws_kind, str(n_pts),
-                              str(timeout), prisms],
-                             capture_output=True, text=True, timeout=timeout + CHECK_S, cwd=ROOT)
-    except subprocess.TimeoutExpired:
-        return {"timeout": timeout + CHECK_S, "wall": time.perf_counter() - t0}
-    lines = [ln for ln in res.stdout.strip().splitlines() if ln.startswith("{")]
-    if res.returncode != 0 or not lines:
-        return {"error": (res.stderr.strip().splitlines() or ["no output"])[-1], "wall": time.perf_counter() - t0}
-    out = json.loads(lines[-1])
-    out["wall"] = time.perf_counter() - t0
-    return out
+    return run_child(CHILD, [str(mesh), str(rank), kind, ws_kind, str(n_pts), str(timeout), prisms], timeout + CHECK_S, ROOT)
 
 
 def main() -> None:

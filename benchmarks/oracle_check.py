@@ -1,5 +1,5 @@
-"""The oracle's check of one plan, shared by the sweeps' child processes
-(``bench_sweep.py``, ``bench_random.py``).
+"""What the sweeps (``bench_sweep.py``, ``bench_random.py``) share: the child process a case
+runs in (:func:`run_child`), and the oracle's check of its plan (:func:`check_plan`).
 
 Viewpoints are drawn uniformly in the workspace, kept when farther than 1e-3 × the
 workspace diagonal in front of the target's plane and outside the part, and judged by the
@@ -10,6 +10,11 @@ diagonal from the plan's region boundary (its visible and occluded meshes).
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,3 +55,22 @@ def check_plan(plan: planner.Plan, part: planner.Part, target: planner.Target, w
     bad = (got != truth) & far
     return {"oracle_points": int(len(pts)), "truth_visible": int(truth.sum()), "far_disagree": int(bad.sum()),
             "false_visible": int((got & ~truth & far).sum()), "bad_points": pts[bad][:3].tolist()}
+
+
+def run_child(code: str, args: list[str], timeout: float, cwd: Path) -> dict[str, Any]:
+    """Run ``code`` in a child interpreter (``python -c code *args`` in ``cwd``) and return
+    the last JSON object it prints, with ``wall`` (seconds, the child's whole run); ``error``
+    when it stops without one (its last line of stderr) or is still running after
+    ``timeout`` seconds."""
+    t0 = time.perf_counter()
+    try:
+        res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                             timeout=timeout, cwd=cwd)
+    except subprocess.TimeoutExpired:
+        return {"error": f"no answer after {timeout:.0f} s", "wall": time.perf_counter() - t0}
+    lines = [ln for ln in res.stdout.strip().splitlines() if ln.startswith("{")]
+    if res.returncode != 0 or not lines:
+        return {"error": (res.stderr.strip().splitlines() or ["no output"])[-1], "wall": time.perf_counter() - t0}
+    out: dict[str, Any] = json.loads(lines[-1])
+    out["wall"] = time.perf_counter() - t0
+    return out
