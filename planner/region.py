@@ -275,39 +275,37 @@ def _plan(
     tol = PLANE_TOL * diag
     clip = CLIP_HEIGHT * diag
     all_parts = [part, *occluders]
+    # a target under material has no viewpoint: nothing is planned, the whole front occluded
     covered = _covered(all_parts, target, FRONT_DEPTH * diag)
     front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
-    whole_front = front
-    if covered is not None:
-        # a target under material has no viewpoint: its faces are planned over an empty front
-        # (at once), and the whole front is then occluded
-        front = np.vstack([front, np.concatenate([target.normal, [target.offset - diag]])])
     ctx = PlanContext.of(target, front, tol, clip, prune_depth)
     timings: dict[str, float] = {}
 
-    if (joins.cores > 1 and pool.can_start_workers()
-            and sum(len(p.faces) for p in all_parts) * len(target.pieces) >= PARALLEL_MIN_JOBS):
-        # a plan of this many faces is likely to make its convex regions on the pool: its
-        # workers start while the faces are selected
-        pool.start_soon(joins.cores)
-    # with a separating face the windows do what the silhouette faces would (cut the faces
-    # that matter), and they need every occluded region the silhouette plans leave to cell
-    # labelling; "pieces" stays the plain union
-    found = find_separator(ctx, all_parts) if decomposition == "trees" else None
-    split = find_split(ctx, all_parts) if decomposition == "trees" and found is None and SPLIT else None
-    if split is None:
-        sides = [_plan_side(ctx, all_parts, found, silhouette, decomposition, max_regions, meter, joins,
-                            report, 0, 1, SEAL * diag)]
-    else:
-        # the far side through the windows of the split's face, the near side as usual
-        # (planner.window_regions.find_split): the two meet on the plane only
-        sides = []
-        for k, row in enumerate((split.far, split.near)):
-            side_ctx = PlanContext.of(target, np.vstack([front, row]), tol, clip, prune_depth)
-            side_found = find_separator(side_ctx, all_parts) if k == 0 else None
-            left = None if max_regions is None else max_regions - sum(sd.n_convex for sd in sides)
-            sides.append(_plan_side(side_ctx, all_parts, side_found, silhouette, decomposition, left, meter,
-                                    joins, report, k, 2, SEAL * diag))
+    found = split = None
+    sides: list[_Side] = []
+    if covered is None:
+        if (joins.cores > 1 and pool.can_start_workers()
+                and sum(len(p.faces) for p in all_parts) * len(target.pieces) >= PARALLEL_MIN_JOBS):
+            # a plan of this many faces is likely to make its convex regions on the pool: its
+            # workers start while the faces are selected
+            pool.start_soon(joins.cores)
+        # with a separating face the windows do what the silhouette faces would (cut the faces
+        # that matter), and they need every occluded region the silhouette plans leave to cell
+        # labelling; "pieces" stays the plain union
+        found = find_separator(ctx, all_parts) if decomposition == "trees" else None
+        split = find_split(ctx, all_parts) if decomposition == "trees" and found is None and SPLIT else None
+        if split is None:
+            sides = [_plan_side(ctx, all_parts, found, silhouette, decomposition, max_regions, meter, joins,
+                                report, 0, 1, SEAL * diag)]
+        else:
+            # the far side through the windows of the split's face, the near side as usual
+            # (planner.window_regions.find_split): the two meet on the plane only
+            for k, row in enumerate((split.far, split.near)):
+                side_ctx = PlanContext.of(target, np.vstack([front, row]), tol, clip, prune_depth)
+                side_found = find_separator(side_ctx, all_parts) if k == 0 else None
+                left = None if max_regions is None else max_regions - sum(sd.n_convex for sd in sides)
+                sides.append(_plan_side(side_ctx, all_parts, side_found, silhouette, decomposition, left,
+                                        meter, joins, report, k, 2, SEAL * diag))
     for name in ("faces", "convex_regions", "union"):
         timings[name] = sum(sd.timings[name] for sd in sides)
     front_box = sides[0].front_box if len(sides) == 1 else box_manifold(front, tol)
@@ -319,9 +317,8 @@ def _plan(
     n_convex = sum(sd.n_convex for sd in sides)
     bound = sum(sd.bound for sd in sides)
     if covered is not None:
-        front = whole_front
-        front_box = box_manifold(front, tol)
-        occluded = box_manifold(PlanContext.of(target, front, tol, clip, prune_depth).reach, tol)
+        sel.selection = {p.name: "covered" for p in all_parts}  # no face set: nothing to plan
+        occluded = box_manifold(ctx.reach, tol)
         everything = convex_node(np.zeros((0, 4)), front, tol)
         regions = [] if everything is None else [everything]
 

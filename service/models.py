@@ -472,7 +472,8 @@ class PlanStats(BaseModel):
     occluding_faces: Optional[int] = Field(None, description="Faces kept as occluders.")
     face_selection: dict[str, str] = Field(
         default_factory=dict, description="Per part: the face set used (all, front-facing, "
-        "back-facing, silhouette, or prisms: the convex prisms of a part that is a right prism).")
+        "back-facing, silhouette, prisms: the convex prisms of a part that is a right prism, or "
+        "covered: none, the target lies under or inside material and nothing sees it).")
     face_jobs: Optional[int] = None
     faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden.")
     faces_unreaching: Optional[int] = Field(
