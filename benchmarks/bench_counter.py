@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 import planner  # noqa: E402
 from planner import booleans, pool, region  # noqa: E402
 from planner.polygon import plane_frame  # noqa: E402
+from tests.planner.helpers import recessed_faces  # noqa: E402
 
 MESH = ROOT / "tests" / "data" / "meshes" / "counter.unitsmm.STL"
 LIMIT_S = 10.0
@@ -41,11 +42,8 @@ LIMIT_S = 10.0
 def small_target(part: planner.Part, rank: int) -> tuple[int, planner.Target]:
     """The face id and the small triangle target on the ``rank``-th largest recessed face
     (``bench_sweep``'s construction)."""
-    v = np.asarray(part.mesh.vertices)
     ext = float(np.ptp(part.bounds, axis=0).max())
-    recessed = [f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))
-                if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
-    face = recessed[rank]
+    face = recessed_faces(part)[rank]
     fr = plane_frame(face.normal, face.centroid)
     poly = Polygon(fr.to_2d(face.loops[0]), [fr.to_2d(h) for h in face.loops[1:]])
     c = np.array(poly.representative_point().coords[0])

@@ -49,14 +49,14 @@ sys.path.insert(0, ".")
 import planner
 from planner.polygon import plane_frame
 from benchmarks.oracle_check import check_plan
+from tests.planner.helpers import recessed_faces
 
 path, seed, budget, n_pts = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 rng = np.random.default_rng(seed)
 part = planner.load_part(path)
-v = np.asarray(part.mesh.vertices)
 ext = float(np.ptp(part.bounds, axis=0).max())
 faces = sorted(part.faces, key=lambda f: (-f.area, f.id))
-recessed = [f for f in faces if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
+recessed = recessed_faces(part)
 pool = recessed[:60] if rng.random() < 0.8 and recessed else faces[:60]
 face = pool[int(rng.integers(len(pool)))]
 kind = str(rng.choice(["tri", "quad", "star", "holed", "face"], p=[0.25, 0.2, 0.25, 0.15, 0.15]))

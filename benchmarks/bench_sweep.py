@@ -42,16 +42,15 @@ sys.path.insert(0, ".")
 import planner
 from planner.polygon import plane_frame
 from benchmarks.oracle_check import check_plan
+from tests.planner.helpers import recessed_faces
 
 path, face_rank, kind, ws_kind, n_pts = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
 budget = planner.Budget(seconds=float(sys.argv[6]))
 from planner import region
 region.PRISMS = sys.argv[7]
 part = planner.load_part(path)
-v = np.asarray(part.mesh.vertices)
 ext = float(np.ptp(part.bounds, axis=0).max())
-recessed = [f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))
-            if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
+recessed = recessed_faces(part)
 if face_rank >= len(recessed):
     print(json.dumps({"skipped": "fewer recessed faces"})); sys.exit(0)
 face = recessed[face_rank]

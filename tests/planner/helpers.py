@@ -26,6 +26,17 @@ def real_part(name: str) -> planner.Part:
     return _PARTS[name]
 
 
+def recessed_faces(part: planner.Part) -> list[planner.Face]:
+    """The part's *recessed* faces, largest first (ties by id): those with at least 1 % of
+    the part's vertices more than 1e-3 × its largest extent in front of them (some of the
+    part stands in front, so it can hide a target on them). The sweeps' face ranks count
+    these."""
+    v = np.asarray(part.mesh.vertices)
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    return [f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))
+            if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
+
+
 def triangle_in_face(face: planner.Face, ext: float, angle: float) -> np.ndarray:
     """A small triangle (3, 3) inside the planar ``face``: about the face's representative
     point, turned by ``angle`` (radians), at most 0.05 × ``ext`` (the part's extent, part

@@ -27,7 +27,7 @@ import trimesh
 
 import planner
 from tests import MESH_DIR, oracle
-from tests.planner.helpers import triangle_in_face
+from tests.planner.helpers import recessed_faces, triangle_in_face
 
 #: (mesh, rank of the recessed face): plans by the silhouette faces (fandisk, idler_riser),
 #: the back-facing faces (octagonal_pocket) and the front-facing ones (fixed_top)
@@ -44,14 +44,11 @@ _BASE: dict[tuple[str, int], tuple] = {}
 
 
 def _scene(mesh: trimesh.Trimesh, rank: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The target triangle (3, 3) in the ``rank``-th largest recessed face (faces with 1 %
-    of the vertices more than 1e-3 × the extent in front of them) and the workspace box."""
+    """The target triangle (3, 3) in the ``rank``-th largest recessed face
+    (``tests.planner.helpers.recessed_faces``) and the workspace box."""
     part = planner.load_part(mesh.copy())
-    v = np.asarray(part.mesh.vertices)
     ext = float(np.ptp(part.bounds, axis=0).max())
-    recessed = [f for f in sorted(part.faces, key=lambda f: (-f.area, f.id))
-                if ((v - f.centroid) @ f.normal > 1e-3 * ext).mean() >= 0.01]
-    tri = triangle_in_face(recessed[rank], ext, 0.3)
+    tri = triangle_in_face(recessed_faces(part)[rank], ext, 0.3)
     b, e = part.bounds, np.ptp(part.bounds, axis=0)
     return tri, b[0] - 0.7 * e, b[1] + 0.9 * e
 
