@@ -12,8 +12,16 @@ Three things make a process pool safe, and quick, to start from a library:
   on one core, and :func:`start_soon` has that done by a thread while the plan selects its
   faces; :func:`shared_map` makes the last chunks in this process until the workers are up.
 * *No orphans.* A worker exits within :data:`WATCH_SECONDS` of the planning process's death
-  (a ``kill -9``, a benchmark's time-out): otherwise it would finish every chunk already
+  (a ``kill -9``, a benchmark's time-out), even while that process is a zombie that its own
+  parent has not reaped (a worker holds the planning process's stdout, so a parent reading
+  it to its end would wait for the worker): otherwise it would finish every chunk already
   queued to it, taking the cores from whatever runs next.
+* *An exit that does not wait for ever.* ``concurrent.futures`` stops its pools when the
+  interpreter exits, *before* it joins the threads still running, a pool's start
+  (:func:`start_soon`) among them; a worker spawned by that start after the stop had
+  counted the workers got no word to exit, and the stop waited for it for ever (seen once
+  in a benchmark's child, a plan that had ended before its pool was up). So the exit first
+  waits for the start to end (:func:`_finish_start`).
 """
 
 from __future__ import annotations
@@ -75,12 +83,26 @@ def _watch(parent: int) -> None:
     def watch() -> None:
         while True:
             time.sleep(WATCH_SECONDS)
-            try:
-                os.kill(parent, 0)
-            except (ProcessLookupError, PermissionError):  # gone (or its pid reused by another user)
+            if not _alive(parent):
                 os._exit(70)
 
     threading.Thread(target=watch, name="visplan-parent-watch", daemon=True).start()
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs: not gone (nor its pid taken by another user's process),
+    and not a zombie, dead but not yet reaped by its parent (read from ``/proc`` where there
+    is one)."""
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, PermissionError):
+        return False
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            stat = f.read()
+    except OSError:  # no /proc here, or the process just went: os.kill's answer stands
+        return True
+    return stat[stat.rfind(b")") + 2:][:1] not in (b"Z", b"X")
 
 
 def _ready() -> int:
@@ -159,10 +181,24 @@ def start_soon(workers: int) -> None:
     global _STARTER
     if ready(workers) or (_STARTER is not None and _STARTER.is_alive()):
         return
-    # not a daemon: an interpreter that exits meanwhile waits for the start (about a second)
-    # rather than leave the pool half made
+    # not a daemon, and waited for at exit before the pools stop (_finish_start): an
+    # interpreter that exits meanwhile waits for the start (about a second) rather than
+    # leave the pool half made
     _STARTER = threading.Thread(target=_start_quietly, args=(workers,), name="visplan-pool-start")
     _STARTER.start()
+
+
+def _finish_start() -> None:
+    """At the interpreter's exit, before ``concurrent.futures`` stops its pools (see the
+    module docstring): wait for a pool's start still running."""
+    starter = _STARTER
+    if starter is not None and starter.is_alive() and starter is not threading.current_thread():
+        starter.join()
+
+
+# threading's exit hooks run in the reverse order of their registration, before the threads
+# are joined; concurrent.futures.process registered its own when it was imported above
+threading._register_atexit(_finish_start)  # type: ignore[attr-defined]
 
 
 def _start_quietly(workers: int) -> None:

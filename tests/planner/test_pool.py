@@ -64,6 +64,78 @@ def test_workers_exit_when_the_planning_process_is_killed(tmp_path: Path) -> Non
             proc.kill()
 
 
+def test_workers_exit_when_the_planning_process_dies_unreaped(tmp_path: Path) -> None:
+    """Killed and not yet reaped by its parent (a zombie), the planning process still counts
+    as gone: a parent that reads its stdout to the end (the benchmarks' children) would
+    otherwise wait for the workers, which hold that stdout too, and they for the parent."""
+    script = _script(tmp_path, "futs = [p.submit(time.sleep, 60) for _ in range(4)]\n"
+                               "print('busy', flush=True)\ntime.sleep(120)")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
+    try:
+        assert proc.stdout is not None
+        proc.stdout.readline()
+        workers = [int(w) for w in proc.stdout.readline().split()[1:]]
+        assert proc.stdout.readline().strip() == "busy"
+        os.kill(proc.pid, signal.SIGKILL)  # not proc.wait(): it stays a zombie meanwhile
+        deadline = time.monotonic() + 10
+        while any(process_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not process_alive(proc.pid), "the planning process should be a zombie by now"
+        assert not any(process_alive(w) for w in workers), "a pool worker outlived its dead planner"
+    finally:
+        proc.kill()
+        proc.wait(10)
+
+
+EXIT_SCRIPT = """
+import sys, threading, time
+sys.path.insert(0, {root!r})
+from concurrent.futures import process as cf_process
+from planner import pool
+
+spawned = threading.Event()
+count = [0]
+
+
+def spawn(self):
+    # ProcessPoolExecutor._spawn_process of CPython 3.11, with a pause between the second
+    # worker's start and its entry in the pool's table of workers: the window in which an
+    # exit that stops the pool counts one worker too few
+    p = self._mp_context.Process(target=cf_process._process_worker, args=(
+        self._call_queue, self._result_queue, self._initializer, self._initargs, self._max_tasks_per_child))
+    p.start()
+    count[0] += 1
+    if count[0] == 2:
+        spawned.set()
+        time.sleep(1.0)
+    self._processes[p.pid] = p
+
+
+assert hasattr(cf_process.ProcessPoolExecutor, "_spawn_process")
+cf_process.ProcessPoolExecutor._spawn_process = spawn
+pool.start_soon(2)
+assert spawned.wait(120), "the pool's second worker never started"
+print("exiting", flush=True)
+"""
+
+
+def test_an_exit_while_the_pool_starts_does_not_hang(tmp_path: Path) -> None:
+    """A script that ends while its pool is still starting (a plan over before the workers
+    are up) exits: the exit waits for the start to end before the pool is stopped. Without
+    that, the stop counted the workers while the second was being entered and waited for
+    ever for the one it had not told to exit."""
+    path = tmp_path / "exit_script.py"
+    path.write_text(EXIT_SCRIPT.format(root=str(ROOT)))
+    try:
+        out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=60,
+                             cwd=tmp_path)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError("the script did not exit within 60 s of its end") from exc
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "exiting"
+
+
 SHARED_SCRIPT = """
 import os, sys
 sys.path.insert(0, {root!r})
