@@ -51,9 +51,17 @@ from planner.polygon import plane_frame
 from benchmarks.oracle_check import check_plan
 from tests.planner.helpers import recessed_faces
 
-path, seed, budget, n_pts = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+path, seed, budget, n_pts, move = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
 rng = np.random.default_rng(seed)
 part = planner.load_part(path)
+if move >= 0:
+    # the part turned by a random rotation and moved ``move`` of its extents away
+    from scipy.spatial.transform import Rotation
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.random(random_state=seed).as_matrix()
+    way = rng.normal(size=3)
+    pose[:3, 3] = move * float(np.ptp(part.bounds, axis=0).max()) * way / np.linalg.norm(way)
+    part = planner.load_part(part.mesh.copy().apply_transform(pose), name=part.name)
 ext = float(np.ptp(part.bounds, axis=0).max())
 faces = sorted(part.faces, key=lambda f: (-f.area, f.id))
 recessed = recessed_faces(part)
@@ -142,10 +150,11 @@ print(json.dumps(out))
 CHECK_S = 600.0
 
 
-def run_case(mesh: Path, seed: int, timeout: float, n_pts: int) -> dict:
+def run_case(mesh: Path, seed: int, timeout: float, n_pts: int, move: float = -1.0) -> dict:
     """One case in a child process: the arrangement of ``seed`` on ``mesh``, planned with a
-    budget of ``timeout`` s, then checked."""
-    return run_child(CHILD, [str(mesh), str(seed), str(timeout), str(n_pts)], timeout + CHECK_S, ROOT)
+    budget of ``timeout`` s, then checked; with ``move`` >= 0 the part is first turned by a
+    random rotation and moved ``move`` × its largest extent in a random direction."""
+    return run_child(CHILD, [str(mesh), str(seed), str(timeout), str(n_pts), str(move)], timeout + CHECK_S, ROOT)
 
 
 def main() -> None:
@@ -156,6 +165,8 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=300, help="oracle viewpoints per case")
     ap.add_argument("--meshes", nargs="*", help="file names in tests/data/meshes (default: all but the counter)")
     ap.add_argument("--counter", action="store_true", help="take counter.unitsmm.STL in too")
+    ap.add_argument("--move", type=float, default=-1.0,
+                    help="turn each part by a random rotation and move it this many extents away (default: as given)")
     args = ap.parse_args()
     names = args.meshes or sorted(p.name for p in MESHES.iterdir()
                                   if p.suffix.lower() in (".stl", ".obj", ".ply", ".step")
@@ -166,7 +177,7 @@ def main() -> None:
     for k in range(args.cases):
         seed = args.seed + k
         name = names[seed % len(names)]
-        r = run_case(MESHES / name, seed, args.timeout, args.points)
+        r = run_case(MESHES / name, seed, args.timeout, args.points, args.move)
         if "skipped" in r:
             print(f"{seed:5d} {name:22} skipped: {r['skipped']}", flush=True)
             continue

@@ -75,7 +75,16 @@ from planner.workspace import Workspace
 #: relative size (× workspace diagonal) of the plane-side tolerance
 PLANE_TOL = 1e-9
 #: relative height (× workspace diagonal) above the target plane where occluders are clipped
+#: (and below which a face lies in the target's plane), for a target at least
+#: ``CLIP_HEIGHT / CLIP_WIDTH`` (1e-3) × the diagonal wide; see :func:`clip_height`
 CLIP_HEIGHT = 1e-7
+#: for a narrower target the clip height is this fraction of its narrowest piece's width
+#: (:attr:`planner.target.Target.min_width`): the layer :meth:`planner.plan.Plan.contains`
+#: counts as not visible, ``2 clip (1 + D / W)`` high, then stays within ``2e-4`` rad of the
+#: target plane seen from the target, however narrow the target
+CLIP_WIDTH = 1e-4
+#: ... but never lower than this (× workspace diagonal): ten times the plane-side tolerance
+CLIP_FLOOR = 1e-8
 #: depth (× the workspace diagonal) from which, up to twice it, a closed part's material in
 #: front of the target covers it (``planner.faces.material_at``, :func:`_covered`): ten times
 #: the height within which a face counts as in the target's plane
@@ -223,6 +232,21 @@ def plan_visibility(
     return again
 
 
+def clip_height(target: Target, diagonal: float) -> float:
+    """The height (part units) above the target's plane at which a plan clips its occluders:
+    :data:`CLIP_HEIGHT` × the workspace ``diagonal``, lowered for a narrow target to
+    :data:`CLIP_WIDTH` × its narrowest piece's width, never below :data:`CLIP_FLOOR` ×
+    ``diagonal``. Faces reaching no higher lie in the target's plane.
+
+    Why it follows the target: a wall standing on the target's plane beside the target is
+    cut at this height, so sight lines lower than it near the target pass under the cut
+    wall; the plan counts as not visible every point lower than ``2 clip (1 + D / W)`` (``D``
+    its distance from the target, ``W`` the narrowest piece's width). With the clip a fixed
+    share of the diagonal that layer's slope grew as ``1 / W``: for a target 1e-6 of the
+    diagonal wide it was 0.2 rad, and viewpoints that see the target fell in it."""
+    return max(min(CLIP_HEIGHT * diagonal, CLIP_WIDTH * target.min_width), CLIP_FLOOR * diagonal)
+
+
 def _covered(parts: list[Part], target: Target, depth: float) -> tuple[Part, np.ndarray] | None:
     """The first closed part whose material lies right in front of the target (between
     ``depth`` and ``2 depth`` along its normal: ``planner.faces.material_at``) and a target
@@ -273,7 +297,7 @@ def _plan(
     occluders = list(occluders)
     diag = ws.diagonal
     tol = PLANE_TOL * diag
-    clip = CLIP_HEIGHT * diag
+    clip = clip_height(target, diag)
     all_parts = [part, *occluders]
     # a target under material has no viewpoint: nothing is planned, the whole front occluded
     covered = _covered(all_parts, target, FRONT_DEPTH * diag)

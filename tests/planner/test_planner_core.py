@@ -21,7 +21,7 @@ import planner
 from planner import exchange, scenes
 from planner.convex import occluded_halfspaces, viewing_halfspaces
 from planner.errors import PartError, TargetError, WorkspaceError
-from tests import MESH_DIR, assert_valid_gltf_file
+from tests import MESH_DIR, assert_valid_gltf_file, oracle
 
 
 def _plate_with_hole() -> trimesh.Trimesh:
@@ -273,6 +273,42 @@ def test_a_workspace_behind_the_target_says_why_nothing_is_seen() -> None:
         assert plan.warnings and "workspace lies behind the target's plane" in plan.warnings[0], plan.warnings
     plan = planner.plan_visibility(part, target, planner.Workspace([-5, -5, 1.5], [5, 5, 5]))
     assert plan.visible_volume > 0 and not any("behind the target" in w for w in plan.warnings)
+
+
+@pytest.mark.parametrize("width", [1e-5, 3e-5, 1e-4])
+def test_a_narrow_target_beside_a_wall_is_seen_from_low_viewpoints(width: float) -> None:
+    """A target ``width`` wide (1e-6 to 1e-5 of the workspace diagonal) on the floor of a
+    step, beside the wall that rises at its edge, facing up: every viewpoint in front of the
+    wall sees it, down to a few degrees above the floor, and every viewpoint behind the
+    wall's top sees it through the wall's material, so not at all. The planner clips the
+    wall just above the target's plane and counts the thin layer that the clip could open
+    as occluded; that layer followed the workspace's size alone, so for a narrow target it
+    rose at 15°, 5° and 1.5°, and hid all of these viewpoints for the narrowest target and
+    some for the next (now 1.5°, 0.5° and 0.15°). The oracle
+    (``tests/oracle.py``) must agree at every one of them."""
+    wall = manifold3d.Manifold.cube([2.0, 2.0, 3.0]).translate([-2.0, -1.0, -1.0])
+    floor = manifold3d.Manifold.cube([4.0, 2.0, 1.0]).translate([-2.0, -1.0, -1.0])
+    mesh = (wall + floor).to_mesh()
+    part = planner.load_part(trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts)))
+    w = width
+    tri = np.array([[0.1 * w, -0.5 * w, 0.0], [1.1 * w, -0.5 * w, 0.0], [0.6 * w, 0.5 * w, 0.0]])
+    ws = planner.Workspace([-3.0, -3.0, -2.0], [5.0, 3.0, 4.0])
+    assert 0.5e-6 < w / ws.diagonal < 1e-5
+    plan = planner.plan_visibility(part, planner.Target.from_polygon(tri), ws)
+    rng = np.random.default_rng(7)
+    # in front of the wall, 3.4° to 11° above the floor as seen from the target
+    n = 200
+    xy = np.column_stack([rng.uniform(1.0, 4.5, n), rng.uniform(-2.5, 2.5, n)])
+    dist = np.linalg.norm(xy, axis=1)
+    low = np.column_stack([xy, dist * np.tan(rng.uniform(0.06, 0.2, n))])
+    # behind the wall's top: the sight lines pass through the wall
+    behind = np.column_stack([rng.uniform(-2.5, -0.6, n), rng.uniform(-0.8, 0.8, n), rng.uniform(2.2, 3.0, n)])
+    pts = np.vstack([low, behind])
+    truth = oracle.sees_whole_target(pts, oracle.target_samples(tri), np.asarray(part.mesh.triangles),
+                                     np.array([0.0, 0.0, 1.0]), tri[0], target_loops=[tri])
+    assert truth[:n].all() and not truth[n:].any()
+    got = plan.contains(pts)
+    assert np.array_equal(got, truth), f"{np.count_nonzero(got != truth)} of {len(pts)} disagree"
 
 
 def test_workspace_validation() -> None:

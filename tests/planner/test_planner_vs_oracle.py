@@ -32,9 +32,12 @@ DELTA_REL = 1e-3
 #: an oracle-occluded viewpoint farther than this (x diagonal) from the boundary must not be
 #: inside the region (contains() is documented to err on the conservative side)
 CONSERVATIVE_REL = 1e-6
-#: the planner ignores occluder parts within this height (x diagonal) above the target
-#: plane (planner/region.py CLIP_HEIGHT, documented there)
+#: the planner ignores occluder parts within a height above the target plane of this
+#: (x diagonal), lowered to PLANNER_CLIP_WIDTH x the target's width for a narrow target but
+#: never below PLANNER_CLIP_FLOOR x diagonal (planner/region.py clip_height, documented there)
 PLANNER_CLIP_REL = 1e-7
+PLANNER_CLIP_WIDTH = 1e-4
+PLANNER_CLIP_FLOOR = 1e-8
 #: viewpoints per scene: uniform in the workspace front box, plus near the target and the
 #: viewing region, plus close to the viewing region's surface
 N_UNIFORM = 2000
@@ -83,6 +86,14 @@ def min_width(polygon: np.ndarray, normal: np.ndarray) -> float:
     # spans[e, k]: distance of hull vertex k from the line of hull edge e
     spans = np.abs(np.einsum("ekd,ed->ek", hull[None, :, :] - hull[:, None, :], nrm))
     return float(spans.max(axis=1).min())
+
+
+def clip_layer(diag: float, width: float) -> float:
+    """Height (part units) below which a viewpoint at distance ``diag`` may see past an
+    occluder standing at the edge of a target ``width`` wide, through the part of it the
+    planner clips away: the clip height x (1 + diag / width)."""
+    clip = max(min(PLANNER_CLIP_REL * diag, PLANNER_CLIP_WIDTH * width), PLANNER_CLIP_FLOOR * diag)
+    return clip * (1.0 + diag / width)
 
 
 def sample_viewpoints(rng, lo, hi, normal, point, solids, n_uniform=N_UNIFORM, n_near=N_NEAR,
@@ -183,12 +194,12 @@ def check_plan_against_oracle(plan, loops, normal, triangles, solids, label, rng
     # conservative near the boundary: an occlusion the oracle finds is a real one, so no
     # such viewpoint may be in the region unless it is within CONSERVATIVE_REL x diag of
     # the boundary (float noise of both sides) or in the layer above the target plane
-    # where the planner's documented clipping of occluders (parts within PLANNER_CLIP_REL x
-    # diag of the plane are ignored) shows: a sight line from height h at distance D
+    # where the planner's documented clipping of occluders (parts within the clip height of
+    # the plane are ignored: clip_layer) shows: a sight line from height h at distance D
     # crosses an occluder standing at the target's edge below the clip height for every
     # target point when h < clip x (1 + D / W), W the target's width.
     heights = (pts - point) @ (np.asarray(normal, float) / np.linalg.norm(normal))
-    layer = PLANNER_CLIP_REL * diag * (1.0 + diag / min_width(outer, normal))
+    layer = clip_layer(diag, min_width(outer, normal))
     bad = (d > CONSERVATIVE_REL * diag) & (heights > layer) & got & ~truth
     assert not bad.any(), report(bad, "plan.contains (near the boundary)")
     near_band = (d > CONSERVATIVE_REL * diag) & ~far
@@ -693,7 +704,7 @@ def check_pruned_plan(exact, pruned, loops, normal, triangles, solids, label, rn
     d_e = np.minimum(surface_distance(exact.visible_region, pts),
                      surface_distance(exact.occluded_region, pts))
     heights = (pts - point) @ n_unit
-    layer = PLANNER_CLIP_REL * diag * (1.0 + diag / min_width(outer, normal))
+    layer = clip_layer(diag, min_width(outer, normal))
     eps = CONSERVATIVE_REL * diag
 
     bad = got_p & ~truth & (d_p > eps) & (heights > layer)
