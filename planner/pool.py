@@ -229,6 +229,13 @@ def stop_workers() -> None:
         queue = getattr(pool, "_call_queue", None)
         if queue is not None:
             queue._reader.close()
+        # a worker killed while it wrote a result leaves the pool's thread waiting for the
+        # rest of it for ever, and so the interpreter's exit (seen: a test run that had
+        # passed did not end): with this process's end of that pipe closed too, no writer is
+        # left, the thread reads the end of the pipe and gives the pool up as broken
+        results = getattr(pool, "_result_queue", None)
+        if results is not None:
+            results._writer.close()
         pool.shutdown(wait=False, cancel_futures=True)
         for proc in procs:
             proc.join(5)

@@ -109,3 +109,17 @@ def pid_after(chunk: Sequence[float]) -> int:
     it, after sleeping the sum of ``chunk`` seconds."""
     time.sleep(float(sum(chunk)))
     return os.getpid()
+
+
+def half_written(chunk: Sequence[float]) -> int:
+    """A pool task for ``planner.pool.stop_workers``' tests: it writes the first bytes of a
+    1 MiB result to its pool's result pipe, as a worker busy sending a large result has, and
+    then waits ``sum(chunk)`` seconds, where it is to be killed."""
+    import gc
+    import struct
+    from multiprocessing.queues import SimpleQueue
+
+    results = next(o for o in gc.get_objects() if isinstance(o, SimpleQueue))
+    os.write(results._writer.fileno(), struct.pack("!i", 1 << 20) + bytes(100))
+    time.sleep(float(sum(chunk)))
+    return os.getpid()

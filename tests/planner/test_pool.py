@@ -234,6 +234,43 @@ def test_a_plan_makes_its_regions_here_while_its_pool_starts(tmp_path: Path) -> 
     assert len(set(regions)) == 1, regions
 
 
+HALF_SCRIPT = """
+import sys, time
+sys.path.insert(0, {root!r})
+from planner import pool
+from tests.planner.helpers import half_written, pid_after
+
+p = pool.worker_pool(2)
+[f.result() for f in [p.submit(pid_after, [0.3]) for _ in range(2)]]
+start = time.monotonic()
+
+def wait():
+    if time.monotonic() - start > 1.0:
+        raise TimeoutError("past the budget")
+
+try:
+    list(pool.shared_map(half_written, [30.0, 30.0], 2, 1, 1, wait=wait))
+except TimeoutError:
+    print("stopped", round(time.monotonic() - start, 2), flush=True)
+"""
+
+
+def test_a_worker_killed_while_it_sends_a_result_does_not_hold_the_exit(tmp_path: Path) -> None:
+    """The budget stops a map while a worker is sending its result (the first bytes of it
+    written): the worker is killed, and the interpreter still exits. Before, the pool's
+    thread waited for the rest of the result for ever, and the exit waited for that thread
+    (a test run whose tests had all passed never ended)."""
+    path = tmp_path / "half.py"
+    path.write_text(HALF_SCRIPT.format(root=str(ROOT)))
+    try:
+        out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=60,
+                             cwd=tmp_path)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError("the script did not exit within 60 s") from exc
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert 1.0 <= float(out.stdout.split()[1]) < 3.0, out.stdout
+
+
 STOP_SCRIPT = """
 import contextlib, os, sys, time
 sys.path.insert(0, {root!r})
