@@ -9,15 +9,17 @@ from __future__ import annotations
 
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Sequence
 
 import manifold3d
 import numpy as np
+import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
 from planner.booleans import UNION_GROUP, manifold_hull, union, union_local
 from planner.convex import clip_polytope, polytope_vertices
 from planner.subdivide import clip_solid, serialise
+from planner.winding import winding_number
 
 
 @dataclass
@@ -233,6 +235,75 @@ def any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
         worst = np.maximum.reduceat(pts @ r[:, :3].T - r[:, 3], s, axis=1)
         out[chunk] = ((worst <= tol) & near[:, cand]).any(axis=1)
     return out
+
+
+#: most boundary triangles of a union's complement probed by :func:`lost` (beyond the
+#: largest of each component), drawn evenly with a fixed seed
+LOST_PROBES = 128
+#: how far (× ``tol``) inside the complement a probe lies
+LOST_DEPTH = 10.0
+
+
+def lost(free: manifold3d.Manifold, nodes: list[Node], tol: float,
+         solids: Sequence[trimesh.Trimesh] = (), min_volume: float = 0.0) -> tuple[list[Node], list[int]]:
+    """What a union of ``nodes`` (and of the closed meshes ``solids``) lost, found from
+    ``free``, the solid the union should have left out (a workspace less that union): the
+    nodes, and the indices of the solids, that hold a point probed inside ``free``.
+
+    The probes lie :data:`LOST_DEPTH` × ``tol`` inside ``free`` from the centroids of its
+    boundary triangles: the largest of each component (of more than ``min_volume`` cubic
+    part units: a sliver is dropped from the plan anyway) and :data:`LOST_PROBES` more drawn
+    evenly; a probe counts when it lies more than ``tol`` inside a node (or inside a solid,
+    by the winding number). A probe that a sliver thinner than that depth sends outside
+    ``free`` lies where the regions are anyway, so a node it finds is occluded space still.
+    So a piece lost whole (a component of ``free`` of its own) is always found, and a piece
+    lost beside the regions kept (its space bounded by theirs) where a probe falls in it; a
+    lost piece that touches no kept region or free boundary is not.
+
+    Why: manifold3d's union of many convex solids once left out most of one. Ten occluded
+    regions of ``fixed_top.ply`` united in one batch came out 3,300 cubic units short of the
+    same regions united one by one (the part 10,000 extents from the origin, turned), and
+    the plan's meshes called that piece visible. Empty when nothing is lost."""
+    probes = []
+    rng = np.random.default_rng(0)
+    pieces = free.decompose()
+    tris = []
+    for piece in pieces:
+        if piece.volume() <= min_volume:
+            continue
+        mesh = piece.to_mesh64()
+        v = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+        t = v[np.asarray(mesh.tri_verts, dtype=np.int64)]
+        if len(t):
+            cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+            tris.append((t, cross))
+            probes.append(int(np.argmax(np.linalg.norm(cross, axis=1))))
+    if not tris:
+        return [], []
+    t_all = np.concatenate([t for t, _ in tris])
+    cross_all = np.concatenate([c for _, c in tris])
+    starts = np.cumsum([0] + [len(t) for t, _ in tris[:-1]])
+    pick = np.asarray(probes) + starts
+    if len(t_all) > LOST_PROBES:
+        pick = np.union1d(pick, rng.choice(len(t_all), LOST_PROBES, replace=False))
+    else:
+        pick = np.arange(len(t_all))
+    area = np.linalg.norm(cross_all[pick], axis=1)
+    pick, area = pick[area > 0], area[area > 0]
+    q = t_all[pick].mean(axis=1) - cross_all[pick] / area[:, None] * (LOST_DEPTH * tol)
+    convex = [n for n in nodes if n.op == "convex"]
+    hit = any_convex(convex, q, -tol) if convex else np.zeros(len(q), dtype=bool)
+    for n in nodes:
+        if n.op != "convex":
+            hit |= n.holds(q, tol, inclusive=False)
+    inside_solid = [winding_number(m, q) > 0.5 for m in solids]
+    for w in inside_solid:
+        hit |= w
+    if not hit.any():
+        return [], []
+    q = q[hit]
+    return ([n for n in nodes if n.holds(q, tol, inclusive=False).any()],
+            [i for i, w in enumerate(inside_solid) if w[hit].any()])
 
 
 def _rows(node: Node) -> np.ndarray:

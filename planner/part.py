@@ -108,6 +108,16 @@ class Part:
             self._faces = extract_faces(self.mesh)
         return self._faces
 
+    def moved(self, offset: np.ndarray) -> Part:
+        """The same part with every point moved by ``offset`` (3,) part units: the mesh's
+        vertices, and the faces' centroids and loops (carried over, not extracted again, so
+        ids, normals and triangles stay as they are)."""
+        d = np.asarray(offset, dtype=np.float64).reshape(3)
+        mesh = trimesh.Trimesh(np.asarray(self.mesh.vertices) + d, np.asarray(self.mesh.faces), process=False)
+        faces = [Face(f.id, f.normal, f.area, f.centroid + d, [loop + d for loop in f.loops], f.triangles)
+                 for f in self.faces]
+        return Part(mesh=mesh, units=self.units, sha256=self.sha256, name=self.name, _faces=faces)
+
     @cached_property
     def face_normals(self) -> np.ndarray:
         """(n_faces, 3) float64: the faces' outward unit normals, in id order."""

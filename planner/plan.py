@@ -55,6 +55,12 @@ class Plan:
         Counts and timings (seconds) of the stages.
     warnings : list of str
         Notes on the input (e.g. a part that is not watertight).
+    origin : (3,) float64
+        Where the frame the plan was made in has its origin, part coordinates: the
+        workspace's centre for a workspace far from the origin, else zeros
+        (``planner.region.plan_visibility``). ``regions``, ``solids`` and ``front``, the
+        exact description :meth:`contains` evaluates, are in that frame; everything else is
+        in part coordinates.
     """
 
     part: Part
@@ -74,6 +80,7 @@ class Plan:
     prune_depth: int | None = None
     volume_given_up_bound: float = 0.0
     clip: float = 0.0
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def visible_volume(self) -> float:
@@ -95,7 +102,8 @@ class Plan:
         answer errs on the conservative side.
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        inside = (p @ self.front[:, :3].T - self.front[:, 3] <= -self.tol).all(axis=1)
+        local = p - self.origin if self.origin.any() else p  # the frame the plan was made in
+        inside = (local @ self.front[:, :3].T - self.front[:, 3] <= -self.tol).all(axis=1)
         # occluders are clipped ``clip`` above the target plane, so a wall standing on the
         # target could be seen past from points lower than clip * (1 + D / W) (D: distance
         # to the target, W: its narrowest piece's width); those count as not visible
@@ -105,7 +113,7 @@ class Plan:
         idx = np.flatnonzero(inside)
         if len(idx) == 0:
             return np.asarray(inside)
-        q = p[idx]
+        q = local[idx]
         live = np.ones(len(q), dtype=bool)
         convex = [r for r in self.regions if r.op == "convex"]
         if convex:

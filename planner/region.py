@@ -37,7 +37,7 @@ import contextlib
 import functools
 import time
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Generator, Iterable, Literal, Sequence
 
 import manifold3d
@@ -140,6 +140,9 @@ PRISMS: Literal["cheaper", "always", "never"] = "cheaper"
 HOLED = True
 #: components with less volume than this fraction of the workspace are slivers
 SLIVER_VOLUME = 1e-9
+#: a workspace whose centre lies farther than this (× its diagonal) from the origin is planned
+#: in a frame centred on it (:func:`planning_origin`)
+FRAME_SHIFT = 1.0
 #: limit on the number of convex occluded regions of a plan given neither a budget nor
 #: ``max_regions``, and of the front/back-facing attempt made when a silhouette cell stays
 #: unsure (``plan_visibility``): past it a plan can take many minutes
@@ -213,23 +216,64 @@ def plan_visibility(
         # that would run for many minutes is refused at once
         max_regions = DEFAULT_MAX_REGIONS
     meter = (budget or Budget()).meter()
-    args = (part, target, workspace, list(occluders), prune_depth, progress)
+    ws = workspace if workspace is not None else Workspace.around(part)
+    fixtures = list(occluders)
+    origin = planning_origin(ws)
+    scene = (part, target, ws, fixtures) if origin is None else (  # moved into the frame centred on the workspace
+        part.moved(-origin), target.moved(-origin), ws.moved(-origin), [o.moved(-origin) for o in fixtures])
     joins = _Joins(union, workers, union_executor, fan_out_regions)
-    plan = _plan(*args, max_regions, decomposition, meter, joins, silhouette=True)
-    if plan.stats["cells_uncertain"] == 0:
-        return plan
-    try:
-        again = _plan(*args, DEFAULT_MAX_REGIONS if max_regions is None else max_regions, decomposition, meter,
-                      joins, silhouette=False)
-    except PlanError as exc:
-        if exc.kind != "too_complex":
-            raise
-        return plan
-    again.warnings.append(
-        f"{plan.stats['cells_uncertain']} cell(s) left by the silhouette faces could not be labelled "
-        "with certainty; the plan was made again with the front- and back-facing face sets")
-    again.stats["silhouette_fallback"] = plan.stats["cells_uncertain"]
-    return again
+
+    def attempt(limit: int | None, silhouette: bool) -> Plan:
+        return _plan(*scene, prune_depth, progress, limit, decomposition, meter, joins, silhouette=silhouette,
+                     origin=origin)
+
+    plan = attempt(max_regions, True)
+    if plan.stats["cells_uncertain"] > 0:
+        try:
+            again = attempt(DEFAULT_MAX_REGIONS if max_regions is None else max_regions, False)
+        except PlanError as exc:
+            if exc.kind != "too_complex":
+                raise
+        else:
+            again.warnings.append(
+                f"{plan.stats['cells_uncertain']} cell(s) left by the silhouette faces could not be labelled "
+                "with certainty; the plan was made again with the front- and back-facing face sets")
+            again.stats["silhouette_fallback"] = plan.stats["cells_uncertain"]
+            plan = again
+    return plan if origin is None else _moved_back(plan, origin, part, target, ws, fixtures)
+
+
+def planning_origin(workspace: Workspace) -> np.ndarray | None:
+    """The origin (3,) of the frame a plan in ``workspace`` is made in, part coordinates: the
+    workspace's centre when it lies farther than :data:`FRAME_SHIFT` × its diagonal from the
+    part's origin, else None (the part's own frame).
+
+    Why: manifold3d's tolerance, and the rounding of every boolean, follow the size of the
+    coordinates, not of the part. A part 1,000 of its extents from the origin (a part placed
+    in a cell's or an assembly's frame) had its covered-target test fail inside manifold3d,
+    and at 100 extents its silhouette cells needed refinement."""
+    centre = 0.5 * (workspace.lo + workspace.hi)
+    if float(np.linalg.norm(centre)) <= FRAME_SHIFT * workspace.diagonal:
+        return None
+    return np.asarray(centre, dtype=np.float64)
+
+
+def _moved_back(plan: Plan, origin: np.ndarray, part: Part, target: Target, workspace: Workspace,
+                occluders: list[Part]) -> Plan:
+    """``plan``, made in the frame whose origin is ``origin`` (3,), in part coordinates: its
+    meshes and centroids moved back, the scene as the caller gave it; the exact description
+    stays in the planning frame (``Plan.origin`` says where it is)."""
+
+    def back(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+        out = mesh.copy()
+        if len(out.vertices):
+            out.apply_translation(origin)
+        return out
+
+    components = [replace(c, centroid=np.asarray(c.centroid) + origin, mesh=back(c.mesh)) for c in plan.components]
+    return replace(plan, part=part, target=target, workspace=workspace, occluders=occluders,
+                   visible_region=back(plan.visible_region), occluded_region=back(plan.occluded_region),
+                   components=components, origin=origin)
 
 
 def clip_height(target: Target, diagonal: float) -> float:
@@ -247,7 +291,8 @@ def clip_height(target: Target, diagonal: float) -> float:
     return max(min(CLIP_HEIGHT * diagonal, CLIP_WIDTH * target.min_width), CLIP_FLOOR * diagonal)
 
 
-def _covered(parts: list[Part], target: Target, depth: float) -> tuple[Part, np.ndarray] | None:
+def _covered(parts: list[Part], target: Target, depth: float,
+             origin: np.ndarray | None = None) -> tuple[Part, np.ndarray] | None:
     """The first closed part whose material lies right in front of the target (between
     ``depth`` and ``2 depth`` along its normal: ``planner.faces.material_at``) and a target
     point it covers, when some part's material lies right behind the target too (the target
@@ -255,7 +300,8 @@ def _covered(parts: list[Part], target: Target, depth: float) -> tuple[Part, np.
     (``faces_into_part``) when nothing is behind it: a polygon wound backwards on the part's
     surface. Material nearer the target's plane than ``depth`` does not count (a polygon a
     rounding error below its own face), nor does a strip along the target's edges
-    (``FRONT_MARGIN_DEPTHS`` × ``depth`` wide)."""
+    (``FRONT_MARGIN_DEPTHS`` × ``depth`` wide). The point is in the frame of ``parts``; the
+    error names it in part coordinates (``origin`` (3,): where that frame's origin is)."""
     margin = FRONT_MARGIN_DEPTHS * depth
     for p in parts:
         at = material_at(p, target, depth, 2.0 * depth, margin)
@@ -263,8 +309,9 @@ def _covered(parts: list[Part], target: Target, depth: float) -> tuple[Part, np.
             continue
         if any(material_at(q, target, -2.0 * depth, -depth, margin) is not None for q in parts):
             return p, at
+        shown = at if origin is None else at + origin
         raise TargetError(
-            f"the target faces into {p.name}: at its point {np.round(at, 6).tolist()} the part's "
+            f"the target faces into {p.name}: at its point {np.round(shown, 6).tolist()} the part's "
             f"material lies right in front of it (along its normal {np.round(target.normal, 6).tolist()}) "
             "and nothing behind it, so it is wound backwards: give the polygon's points counter-clockwise "
             "as seen from where the camera is to be (or target a face by its id)", kind="faces_into_part")
@@ -283,8 +330,11 @@ def _plan(
     meter: Meter,
     joins: _Joins,
     silhouette: bool,
+    origin: np.ndarray | None = None,
 ) -> Plan:
-    """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``."""
+    """:func:`plan_visibility`, offering the silhouette face set only with ``silhouette``, on
+    a scene given in the frame whose origin is ``origin`` (3,) in part coordinates (None: the
+    part's own); the warnings name points in part coordinates."""
     t_start = time.perf_counter()
     report = progress or (lambda frac, stage: None)
     ws = workspace if workspace is not None else Workspace.around(part)
@@ -300,7 +350,7 @@ def _plan(
     clip = clip_height(target, diag)
     all_parts = [part, *occluders]
     # a target under material has no viewpoint: nothing is planned, the whole front occluded
-    covered = _covered(all_parts, target, FRONT_DEPTH * diag)
+    covered = _covered(all_parts, target, FRONT_DEPTH * diag, origin)
     front = np.vstack([box_halfspaces(ws.lo, ws.hi), np.concatenate([-target.normal, [-target.offset]])])
     ctx = PlanContext.of(target, front, tol, clip, prune_depth)
     timings: dict[str, float] = {}
@@ -348,7 +398,13 @@ def _plan(
 
     report(0.85, "difference")
     t0 = time.perf_counter()
-    out = _components(front_box - occluded, occluded, front_box, sel.labelled, ctx, [part, *occluders],
+    visible = front_box - occluded
+    restored = 0
+    if not sel.labelled and covered is None:
+        # (a plan whose cells are labelled tests each cell exactly: nothing lost stays visible)
+        visible, occluded, restored = _restore_lost(visible, occluded, regions, [p.mesh for p, _ in sel.solids],
+                                                    tol, SLIVER_VOLUME * ws.volume)
+    out = _components(visible, occluded, front_box, sel.labelled, ctx, [part, *occluders],
                       SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report, meter)
     sel.warnings.extend(out.notes)
     timings["difference"] = time.perf_counter() - t0
@@ -356,7 +412,7 @@ def _plan(
         owner, at = covered
         sel.warnings.insert(0, (
             f"the target lies under or inside the material of {owner.name}: at its point "
-            f"{np.round(at, 6).tolist()} the part is right in front of it (along its normal "
+            f"{np.round(at if origin is None else at + origin, 6).tolist()} the part is right in front of it (along its normal "
             f"{np.round(target.normal, 6).tolist()}), so no viewpoint sees the whole target; put the "
             "target on the part's surface, clear of what covers it"))
     elif ctx.front_vertices is None or float(np.ptp(ctx.front_vertices @ target.normal)) <= clip:
@@ -377,6 +433,7 @@ def _plan(
     stats = _stats(part, occluders, target, sel, wplan, out, trees, decomposition, n_convex, prune_depth,
                    bound, timings)
     stats["target_whole"] = any(sd.whole for sd in sides)
+    stats["regions_restored"] = restored
     stats["chunks_here"] = sum(sd.chunks_here for sd in sides)
     stats["split"] = None if split is None else {
         "face": int(split.face.id), "part": all_parts[split.owner].name, "far_fraction": split.far_fraction,
@@ -892,6 +949,38 @@ def _occluded_solid(by_piece: dict[int, list[Node]], extra: list[manifold3d.Mani
     # result in the last bits (and the meshes' triangles) against evaluating it on its own
     occluded.volume()
     return occluded
+
+
+#: most rounds of :func:`_restore_lost`
+LOST_ROUNDS = 3
+
+
+def _restore_lost(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, regions: list[Node],
+                  solids: list[trimesh.Trimesh], tol: float,
+                  min_vol: float) -> tuple[manifold3d.Manifold, manifold3d.Manifold, int]:
+    """``visible`` (the workspace less the union ``occluded`` of ``regions`` and of the
+    ``solids`` removed whole) with what the union lost taken out again, and ``occluded``
+    with it put in, and how many regions and solids that was: the exact description is
+    probed inside every component of ``visible`` larger than ``min_vol`` cubic part units
+    (``planner.csg.lost``), and those holding a probe are subtracted again, for at most
+    :data:`LOST_ROUNDS` rounds (a round that finds what the one before did ends them). A
+    region subtracted again takes out nothing that is visible: a union that lost nothing
+    comes back as it was."""
+    restored = 0
+    seen: set[int] = set()
+    for _ in range(LOST_ROUNDS):
+        nodes, which = csg.lost(visible, regions, tol, solids, min_vol)
+        found = {id(n) for n in nodes} | {-1 - i for i in which}
+        if not found or found <= seen:
+            break
+        seen |= found
+        back = union([n.manifold() for n in nodes]
+                     + [m for i in which if (m := solid_manifold(solids[i])) is not None])
+        back.num_tri()  # on its own: the batch with the rest is what lost them
+        visible, occluded = visible - back, occluded + back
+        visible.num_tri()
+        restored += len(nodes) + len(which)
+    return visible, occluded, restored
 
 
 @dataclass

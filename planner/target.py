@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -80,6 +80,14 @@ class Target:
             widths = np.abs(((q[None, :, :] - q[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
             best = min(best, float(widths.min()))
         return max(best, 1e-300)
+
+    def moved(self, offset: np.ndarray) -> Target:
+        """The same target with every point moved by ``offset`` (3,) part units (its convex
+        pieces carried over, not split again)."""
+        d = np.asarray(offset, dtype=np.float64).reshape(3)
+        f = self.frame
+        return replace(self, polygon=self.polygon + d, holes=tuple(h + d for h in self.holes),
+                       pieces=[p + d for p in self.pieces], frame=PlaneFrame(f.origin + d, f.u, f.v, f.normal))
 
     def mesh(self) -> trimesh.Trimesh:
         """The target as a triangle mesh (front-facing), for display."""

@@ -40,6 +40,11 @@ class Workspace:
         half = 0.5 * factor * float(np.ptp(b, axis=0).max())
         return cls(centre - half, centre + half)
 
+    def moved(self, offset: np.ndarray) -> Workspace:
+        """The same box moved by ``offset`` (3,) part units."""
+        d = np.asarray(offset, dtype=np.float64).reshape(3)
+        return Workspace(self.lo + d, self.hi + d)
+
     @property
     def diagonal(self) -> float:
         """Length of the box diagonal, part units."""

@@ -502,6 +502,10 @@ class PlanStats(BaseModel):
                                                   "whose probes disagreed (planner.cells).")
     silhouette_fallback: Optional[int] = Field(
         None, description="> 0: cells could not be labelled and the plan started again.")
+    regions_restored: Optional[int] = Field(
+        None, description="Occluded regions that the union of regions had lost, found by probing "
+                          "the exact regions inside the viewing region, and subtracted again "
+                          "(planner.csg.lost); 0 when the union lost nothing.")
     prune_depth: Optional[int] = None
     volume_given_up_bound: Optional[float] = None
     timings_s: dict[str, float] = Field(default_factory=dict,

@@ -7,7 +7,8 @@ thousandths of a millimetre), turned by a rotation of the cube's symmetry group 
 workspace box stays an axis-aligned box) and moved by up to its extent. The moved plan
 must have the visible volume ``s³`` × the first one's, to 1e-9 of the workspace's volume,
 and give the same answer as the first plan at the moved viewpoints farther than 1e-3 × the
-workspace diagonal from the first plan's region boundary. Every tolerance of the planner is
+workspace diagonal from the first plan's region boundary; so must the same scene 100 and
+10,000 extents from the origin. Every tolerance of the planner is
 relative to the part or the workspace; one that is not shows here (the silhouette cells'
 vertex merging once was 1e-8 part units: ``fandisk.obj`` at ``s = 1e-3`` planned a volume
 5e-7 of itself off).
@@ -99,6 +100,45 @@ def test_a_scaled_turned_and_moved_scene_plans_the_same_region(name: str, rank: 
         f"{label}: visible volume {got.visible_volume / scale**3!r} / s³ against {plan.visible_volume!r}")
     assert 0 < seen.sum() < len(seen), f"{label}: the base plan sees all or none of its viewpoints"
     assert np.array_equal(got.contains(move(pts))[far], seen[far]), label
+
+
+@pytest.mark.parametrize("extents", [100.0, 1e4])
+@pytest.mark.parametrize("name,rank", CASES)
+def test_a_scene_far_from_the_origin_plans_as_near_it(name: str, rank: int, extents: float) -> None:
+    """The same scene turned and moved ``extents`` × the part's extent away from the origin
+    (a part placed in a robot cell's or an assembly's frame) plans the same region by the
+    same face set, within the same tolerances; its components and meshes come back where
+    the part is. Before plans were made in a frame centred on the workspace, manifold3d's
+    tolerance (relative to the coordinates) made the silhouette plans refine their cells at
+    100 extents and fall back to the front-facing faces or fail at 1,000."""
+    mesh, tri, lo, hi, plan, pts, seen, far = _base(name, rank)
+    rng = np.random.default_rng(int(extents) + rank)
+    rot = ROTATIONS[int(rng.integers(len(ROTATIONS)))]
+    way = rng.normal(size=3)
+    shift = extents * float(np.ptp(mesh.vertices, axis=0).max()) * way / np.linalg.norm(way)
+
+    def move(x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=np.float64) @ rot.T + shift
+
+    moved = mesh.copy()
+    moved.vertices = move(mesh.vertices)
+    corners = move(np.array(list(itertools.product(*zip(lo, hi)))))
+    got = _plan(moved, move(tri), corners.min(axis=0), corners.max(axis=0))
+    label = f"{name} face rank {rank}, {extents} extents away, rotation {rot.tolist()}"
+    assert got.stats["cells_uncertain"] == 0 and got.stats["silhouette_fallback"] == 0, label
+    assert got.stats["face_selection"] == plan.stats["face_selection"], label
+    assert abs(got.visible_volume - plan.visible_volume) <= VOLUME_REL * got.workspace.volume, (
+        f"{label}: visible volume {got.visible_volume!r} against {plan.visible_volume!r}")
+    assert np.array_equal(got.contains(move(pts))[far], seen[far]), label
+    # the outputs are in the part's coordinates, where the moved part is
+    diag = got.workspace.diagonal
+    assert np.allclose(got.workspace.lo, corners.min(axis=0), rtol=0, atol=1e-12 * diag)
+    assert np.allclose(got.part.bounds, moved.bounds, rtol=0, atol=1e-12 * diag)
+    assert np.allclose(got.target.polygon, move(tri), rtol=0, atol=1e-9 * diag)
+    for c, c0 in zip(got.components, plan.components):
+        assert np.linalg.norm(c.centroid - move(c0.centroid)) <= 1e-6 * diag, label
+        assert np.all(c.mesh.bounds[0] >= got.workspace.lo - 1e-6 * diag), label
+        assert np.all(c.mesh.bounds[1] <= got.workspace.hi + 1e-6 * diag), label
 
 
 @pytest.mark.parametrize("winding", ["inside out", "every seventh turned"])
