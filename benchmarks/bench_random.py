@@ -141,7 +141,8 @@ out["seconds"] = time.perf_counter() - t0
 out["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 st = plan.stats
 out.update(selection=next(iter(st["face_selection"].values())), regions=st["convex_regions"],
-           uncertain=st["cells_uncertain"], visible_fraction=plan.visible_volume / ws.volume)
+           uncertain=st["cells_uncertain"], visible_fraction=plan.visible_volume / ws.volume,
+           restored=st["regions_restored"])
 out.update(check_plan(plan, part, target, ws, rng, n_pts))
 print(json.dumps(out))
 """
@@ -199,6 +200,10 @@ def main() -> None:
     for r in failed:
         print("  ", json.dumps({k: r.get(k) for k in ("seed", "mesh", "face", "kind", "ws", "seconds", "refused",
                                                       "error", "uncertain", "far_disagree", "bad_points")}))
+    restored = [r for r in rows if r.get("restored")]
+    print(f"\nplans whose union lost regions, found and put back (stats regions_restored): {len(restored)}")
+    for r in restored:
+        print(f"   seed {r['seed']} {r['mesh']}: {r['restored']} regions")
     timed = sorted((r for r in rows if "seconds" in r and "refused" not in r), key=lambda r: -r["seconds"])
     print("\nslowest five:")
     for r in timed[:5]:

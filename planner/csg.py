@@ -241,7 +241,7 @@ def any_convex(nodes: list[Node], q: np.ndarray, tol: float) -> np.ndarray:
 #: largest of each component), drawn evenly with a fixed seed
 LOST_PROBES = 128
 #: how far (× ``tol``) inside the complement a probe lies
-LOST_DEPTH = 10.0
+LOST_DEPTH = 1000.0
 
 
 def lost(free: manifold3d.Manifold, nodes: list[Node], tol: float,
@@ -253,44 +253,39 @@ def lost(free: manifold3d.Manifold, nodes: list[Node], tol: float,
     The probes lie :data:`LOST_DEPTH` × ``tol`` inside ``free`` from the centroids of its
     boundary triangles: the largest of each component (of more than ``min_volume`` cubic
     part units: a sliver is dropped from the plan anyway) and :data:`LOST_PROBES` more drawn
-    evenly; a probe counts when it lies more than ``tol`` inside a node (or inside a solid,
-    by the winding number). A probe that a sliver thinner than that depth sends outside
-    ``free`` lies where the regions are anyway, so a node it finds is occluded space still.
-    So a piece lost whole (a component of ``free`` of its own) is always found, and a piece
-    lost beside the regions kept (its space bounded by theirs) where a probe falls in it; a
-    lost piece that touches no kept region or free boundary is not.
+    evenly. A probe counts when it lies more than ``tol`` inside a node (or inside a solid,
+    by the winding number) and inside ``free`` (by the winding number of its component): a
+    film of ``free`` thinner than the probe's depth, which the booleans' rounding leaves
+    between regions, does not. So a piece lost whole (a component of ``free`` of its own,
+    thicker than that depth) is always found, and a piece lost beside the regions kept (its
+    space bounded by theirs) where a probe falls in it; a lost piece that touches no kept
+    region nor free boundary is not.
 
     Why: manifold3d's union of many convex solids once left out most of one. Ten occluded
     regions of ``fixed_top.ply`` united in one batch came out 3,300 cubic units short of the
     same regions united one by one (the part 10,000 extents from the origin, turned), and
     the plan's meshes called that piece visible. Empty when nothing is lost."""
-    probes = []
     rng = np.random.default_rng(0)
-    pieces = free.decompose()
-    tris = []
-    for piece in pieces:
+    meshes: list[trimesh.Trimesh] = []
+    for piece in free.decompose():
         if piece.volume() <= min_volume:
             continue
-        mesh = piece.to_mesh64()
-        v = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
-        t = v[np.asarray(mesh.tri_verts, dtype=np.int64)]
-        if len(t):
-            cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-            tris.append((t, cross))
-            probes.append(int(np.argmax(np.linalg.norm(cross, axis=1))))
-    if not tris:
+        m = piece.to_mesh64()
+        if len(m.tri_verts):
+            meshes.append(trimesh.Trimesh(np.asarray(m.vert_properties, dtype=np.float64)[:, :3],
+                                          np.asarray(m.tri_verts, dtype=np.int64), process=False))
+    if not meshes:
         return [], []
-    t_all = np.concatenate([t for t, _ in tris])
-    cross_all = np.concatenate([c for _, c in tris])
-    starts = np.cumsum([0] + [len(t) for t, _ in tris[:-1]])
-    pick = np.asarray(probes) + starts
-    if len(t_all) > LOST_PROBES:
-        pick = np.union1d(pick, rng.choice(len(t_all), LOST_PROBES, replace=False))
-    else:
-        pick = np.arange(len(t_all))
-    area = np.linalg.norm(cross_all[pick], axis=1)
-    pick, area = pick[area > 0], area[area > 0]
-    q = t_all[pick].mean(axis=1) - cross_all[pick] / area[:, None] * (LOST_DEPTH * tol)
+    owner = np.concatenate([np.full(len(m.faces), k) for k, m in enumerate(meshes)])
+    t_all = np.concatenate([np.asarray(m.triangles) for m in meshes])
+    cross = np.cross(t_all[:, 1] - t_all[:, 0], t_all[:, 2] - t_all[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    starts = np.cumsum([0] + [len(m.faces) for m in meshes[:-1]])
+    largest = [int(s + np.argmax(area[s:s + len(m.faces)])) for s, m in zip(starts, meshes)]
+    pick = np.arange(len(t_all)) if len(t_all) <= LOST_PROBES else \
+        np.union1d(largest, rng.choice(len(t_all), LOST_PROBES, replace=False))
+    pick = pick[area[pick] > 0]
+    q = t_all[pick].mean(axis=1) - cross[pick] / area[pick, None] * (LOST_DEPTH * tol)
     convex = [n for n in nodes if n.op == "convex"]
     hit = any_convex(convex, q, -tol) if convex else np.zeros(len(q), dtype=bool)
     for n in nodes:
@@ -299,6 +294,9 @@ def lost(free: manifold3d.Manifold, nodes: list[Node], tol: float,
     inside_solid = [winding_number(m, q) > 0.5 for m in solids]
     for w in inside_solid:
         hit |= w
+    for k in np.unique(owner[pick[hit]]):  # and inside free: not a film thinner than the depth
+        sub = np.flatnonzero(hit & (owner[pick] == k))
+        hit[sub] = winding_number(meshes[k], q[sub]) > 0.5
     if not hit.any():
         return [], []
     q = q[hit]
