@@ -4,7 +4,9 @@
 workspaces). This one draws them, one seed a case, so that a change is tried on scenes no
 benchmark was tuned on:
 
-- a mesh of ``tests/data/meshes/`` (round robin; the counter only with ``--counter``);
+- a mesh of ``tests/data/meshes/`` (round robin; the counter only with ``--counter``), with
+  ``--move K`` turned by a random rotation and moved ``K`` × its largest extent in a random
+  direction (a part placed in a robot cell's or an assembly's frame);
 - a face: among the 60 largest recessed ones (some of the part in front of them), or, one
   case in five, among the 60 largest faces of any kind;
 - a target on it: a triangle, a quadrilateral, a star of 5-8 points, a star with a square
@@ -20,10 +22,11 @@ target) by ``oracle_check.check_plan``: a disagreement counts when the viewpoint
 farther than 1e-3 × the workspace diagonal from the region's boundary.
 
     python benchmarks/bench_random.py [--cases 130] [--seed 1000] [--timeout 60] [--points 300]
-                                      [--meshes a.STL b.obj] [--counter]
+                                      [--meshes a.STL b.obj] [--counter] [--move K]
 
 Prints one line a case, the failures (refused, unsure cells, far disagreements, an error),
-the slowest five and the counts. Not a test: nothing is asserted.
+the plans whose union lost regions that were put back (``stats["regions_restored"]``), the
+slowest five and the counts. Not a test: nothing is asserted.
 """
 
 from __future__ import annotations

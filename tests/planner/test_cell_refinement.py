@@ -212,6 +212,37 @@ def test_random_faces_and_workspaces_leave_no_cell_unlabelled(case):
     _assert_labelled_and_exact(plan, part, target, ws, face_id, label)
 
 
+@pytest.mark.slow
+@settings(max_examples=int(os.environ.get("VISPLAN_SWEEP_EXAMPLES", "8")), derandomize=True, deadline=None,
+          database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(case=arrangements(), turn=st.lists(st.floats(-np.pi, np.pi), min_size=3, max_size=3),
+       way=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda w: np.linalg.norm(w) > 0.1),
+       far=st.floats(0.0, 4.0))
+def test_turned_parts_far_from_the_origin_against_the_oracle(case, turn, way, far):
+    """The same arrangements with the part turned by any rotation (its faces no longer on
+    the axes, the workspace box still axis-aligned around it) and moved up to 10,000 of its
+    extents from the origin, as a part placed in a robot cell's frame: exact by the oracle."""
+    from scipy.spatial.transform import Rotation
+
+    name, part, face_id, target, ws = case
+    ext = float(np.ptp(part.bounds, axis=0).max())
+    rot = Rotation.from_rotvec(turn).as_matrix()
+    shift = (10.0 ** far) * ext * np.asarray(way) / np.linalg.norm(way)
+
+    def move(x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=np.float64) @ rot.T + shift
+
+    moved = planner.load_part(trimesh.Trimesh(move(part.mesh.vertices), np.asarray(part.mesh.faces), process=False),
+                              name=name)
+    tgt = planner.Target.from_polygon(move(target.polygon))
+    b, old = moved.bounds, part.bounds
+    box = planner.Workspace(b[0] - (old[0] - ws.lo), b[1] + (ws.hi - old[1]))
+    plan = planner.plan_visibility(moved, tgt, box)
+    label = f"{name} face {face_id} turned {np.round(turn, 6).tolist()} moved {np.round(shift, 3).tolist()}"
+    _assert_labelled_and_exact(plan, moved, tgt, box, face_id, label)
+
+
 def stud_plate(studs, angle, radius, lo, hi):
     """A plate 80 x 80 x 5 on z = 0 with studs hanging below it, each ``(x, y, r0, r1, h,
     sides)`` (a frustum from radius ``r0`` at the plate to ``r1`` at ``z = -h``), a triangle
