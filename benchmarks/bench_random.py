@@ -6,7 +6,8 @@ benchmark was tuned on:
 
 - a mesh of ``tests/data/meshes/`` (round robin; the counter only with ``--counter``), with
   ``--move K`` turned by a random rotation and moved ``K`` × its largest extent in a random
-  direction (a part placed in a robot cell's or an assembly's frame);
+  direction (a part placed in a robot cell's or an assembly's frame), with ``--gaps F`` a
+  share ``F`` of its triangles left out (an open mesh, as a faulty export gives);
 - a face: among the 60 largest recessed ones (some of the part in front of them), or, one
   case in five, among the 60 largest faces of any kind;
 - a target on it: a triangle, a quadrilateral, a star of 5-8 points, a star with a square
@@ -22,7 +23,7 @@ target) by ``oracle_check.check_plan``: a disagreement counts when the viewpoint
 farther than 1e-3 × the workspace diagonal from the region's boundary.
 
     python benchmarks/bench_random.py [--cases 130] [--seed 1000] [--timeout 60] [--points 300]
-                                      [--meshes a.STL b.obj] [--counter] [--move K]
+                                      [--meshes a.STL b.obj] [--counter] [--move K] [--gaps F]
 
 Prints one line a case, the failures (refused, unsure cells, far disagreements, an error),
 the plans whose union lost regions that were put back (``stats["regions_restored"]``), the
@@ -47,6 +48,7 @@ LIMIT_S = 30.0
 CHILD = r"""
 import json, resource, sys, time
 import numpy as np
+import trimesh
 from shapely.geometry import Point, Polygon
 sys.path.insert(0, ".")
 import planner
@@ -55,14 +57,20 @@ from benchmarks.oracle_check import check_plan
 from tests.planner.helpers import recessed_faces
 
 path, seed, budget, n_pts, move = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
+gaps = float(sys.argv[6])
 rng = np.random.default_rng(seed)
 part = planner.load_part(path)
+if gaps > 0:
+    # an open mesh: that share of its triangles left out, as a faulty export leaves gaps
+    keep = np.random.default_rng(seed + 1).random(len(part.mesh.faces)) >= gaps
+    part = planner.load_part(trimesh.Trimesh(np.asarray(part.mesh.vertices), np.asarray(part.mesh.faces)[keep],
+                                             process=False), name=part.name)
 if move >= 0:
     # the part turned by a random rotation and moved ``move`` of its extents away
     from scipy.spatial.transform import Rotation
     pose = np.eye(4)
     pose[:3, :3] = Rotation.random(random_state=seed).as_matrix()
-    way = rng.normal(size=3)
+    way = np.random.default_rng(seed + 2).normal(size=3)  # (not rng: the same scene as unmoved)
     pose[:3, 3] = move * float(np.ptp(part.bounds, axis=0).max()) * way / np.linalg.norm(way)
     part = planner.load_part(part.mesh.copy().apply_transform(pose), name=part.name)
 ext = float(np.ptp(part.bounds, axis=0).max())
@@ -154,11 +162,13 @@ print(json.dumps(out))
 CHECK_S = 600.0
 
 
-def run_case(mesh: Path, seed: int, timeout: float, n_pts: int, move: float = -1.0) -> dict:
+def run_case(mesh: Path, seed: int, timeout: float, n_pts: int, move: float = -1.0, gaps: float = 0.0) -> dict:
     """One case in a child process: the arrangement of ``seed`` on ``mesh``, planned with a
     budget of ``timeout`` s, then checked; with ``move`` >= 0 the part is first turned by a
-    random rotation and moved ``move`` × its largest extent in a random direction."""
-    return run_child(CHILD, [str(mesh), str(seed), str(timeout), str(n_pts), str(move)], timeout + CHECK_S, ROOT)
+    random rotation and moved ``move`` × its largest extent in a random direction; with
+    ``gaps`` > 0 that share of its triangles is left out (an open mesh)."""
+    return run_child(CHILD, [str(mesh), str(seed), str(timeout), str(n_pts), str(move), str(gaps)],
+                     timeout + CHECK_S, ROOT)
 
 
 def main() -> None:
@@ -171,6 +181,8 @@ def main() -> None:
     ap.add_argument("--counter", action="store_true", help="take counter.unitsmm.STL in too")
     ap.add_argument("--move", type=float, default=-1.0,
                     help="turn each part by a random rotation and move it this many extents away (default: as given)")
+    ap.add_argument("--gaps", type=float, default=0.0,
+                    help="leave out this share of each part's triangles, so that it is an open mesh")
     args = ap.parse_args()
     names = args.meshes or sorted(p.name for p in MESHES.iterdir()
                                   if p.suffix.lower() in (".stl", ".obj", ".ply", ".step")
@@ -181,7 +193,7 @@ def main() -> None:
     for k in range(args.cases):
         seed = args.seed + k
         name = names[seed % len(names)]
-        r = run_case(MESHES / name, seed, args.timeout, args.points, args.move)
+        r = run_case(MESHES / name, seed, args.timeout, args.points, args.move, args.gaps)
         if "skipped" in r:
             print(f"{seed:5d} {name:22} skipped: {r['skipped']}", flush=True)
             continue

@@ -46,11 +46,32 @@ class FaceJob:
         return self.frame
 
 
+def own_faces(part: Part, target: Target, in_plane: float) -> np.ndarray:
+    """(n_faces,) bool: the faces the target lies on: wholly within ``in_plane`` part units
+    of its plane, on either side, and with a bounding box that meets the target's (grown by
+    ``in_plane``). They never block it, whatever the clip height (a polygon given a rounding
+    error below its face)."""
+    lo, hi = face_heights(part, target.normal, target.offset)
+    near = np.flatnonzero((hi <= in_plane) & (lo >= -in_plane))
+    out = np.zeros(len(part.faces), dtype=bool)
+    if len(near) == 0:
+        return out
+    t_lo = np.vstack(target.pieces).min(axis=0) - in_plane
+    t_hi = np.vstack(target.pieces).max(axis=0) + in_plane
+    v = np.asarray(part.mesh.vertices)
+    f = np.asarray(part.mesh.faces)
+    for i in near.tolist():
+        pts = v[f[part.faces[i].triangles].ravel()]
+        out[i] = bool(np.all(pts.min(axis=0) <= t_hi) and np.all(pts.max(axis=0) >= t_lo))
+    return out
+
+
 def select_faces(part: Part, target: Target, tol: float, clip: float,
-                 silhouette: bool = True) -> dict[str, list[Face]]:
+                 silhouette: bool = True, in_plane: float | None = None) -> dict[str, list[Face]]:
     """The candidate sets of faces of ``part`` that can block the target.
 
-    Only faces reaching more than ``clip`` in front of the target plane can block. For an
+    Only faces reaching more than ``clip`` in front of the target plane can block, and none
+    that the target lies on within ``in_plane`` (:func:`own_faces`; default ``clip``). For an
     open mesh every such face is kept (``{"all": ...}``). For a closed solid a blocked sight
     line both enters and leaves the solid, so either the faces whose outward normal points
     toward some target point (``"front-facing"``) suffice, or those pointing away from some
@@ -64,14 +85,16 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     tv = np.vstack(target.pieces)
     reach = face_heights(part, target.normal, target.offset)[1]
     s_min, s_max = face_sides(part, tv)
-    every = [faces[i] for i in np.flatnonzero(reach > clip)]
-    front = [faces[i] for i in np.flatnonzero((reach > clip) & (s_max > tol))]
-    back = [faces[i] for i in np.flatnonzero((reach > clip) & (s_min < -tol))]
+    own = own_faces(part, target, in_plane) if in_plane is not None and in_plane > clip else None
+    above = reach > clip if own is None else (reach > clip) & ~own
+    every = [faces[i] for i in np.flatnonzero(above)]
+    front = [faces[i] for i in np.flatnonzero(above & (s_max > tol))]
+    back = [faces[i] for i in np.flatnonzero(above & (s_min < -tol))]
     if not part.watertight:
         return {"all": every}
     options = {"front-facing": front, "back-facing": back}
     if silhouette and applicable(part):
-        options["silhouette"] = silhouette_faces(part, tv, target.normal, target.offset, tol, clip)
+        options["silhouette"] = silhouette_faces(part, tv, target.normal, target.offset, tol, clip, skip=own)
     return options
 
 

@@ -1,7 +1,7 @@
 """The worker processes a large plan runs on (its convex regions and its union), kept from one
 plan to the next.
 
-Three things make a process pool safe, and quick, to start from a library:
+Four things make a process pool safe, and quick, to start from a library:
 
 * *No re-run of the caller's script.* ``forkserver`` and ``spawn`` children import the main
   module again, so a script without an ``if __name__ == "__main__":`` guard would plan again
@@ -193,12 +193,19 @@ def _finish_start() -> None:
     module docstring): wait for a pool's start still running."""
     starter = _STARTER
     if starter is not None and starter.is_alive() and starter is not threading.current_thread():
-        starter.join()
+        starter.join(FINISH_START_SECONDS)
 
+
+#: longest wait (s) at exit for a pool's start (:func:`_finish_start`); a start takes about a
+#: second here
+FINISH_START_SECONDS = 60.0
 
 # threading's exit hooks run in the reverse order of their registration, before the threads
 # are joined; concurrent.futures.process registered its own when it was imported above
-threading._register_atexit(_finish_start)  # type: ignore[attr-defined]
+try:
+    threading._register_atexit(_finish_start)  # type: ignore[attr-defined]
+except RuntimeError:  # imported while the interpreter already shuts down: no pool will start
+    pass
 
 
 def _start_quietly(workers: int) -> None:

@@ -78,16 +78,19 @@ PLANE_TOL = 1e-9
 #: (and below which a face lies in the target's plane), for a target at least
 #: ``CLIP_HEIGHT / CLIP_WIDTH`` (1e-3) × the diagonal wide; see :func:`clip_height`
 CLIP_HEIGHT = 1e-7
-#: for a narrower target the clip height is this fraction of its narrowest piece's width
-#: (:attr:`planner.target.Target.min_width`): the layer :meth:`planner.plan.Plan.contains`
-#: counts as not visible, ``2 clip (1 + D / W)`` high, then stays within ``2e-4`` rad of the
-#: target plane seen from the target, however narrow the target
+#: for a narrower target the clip height is this fraction of the width of its outline's
+#: convex hull (:attr:`planner.target.Target.hull_width`; a whole face's convex pieces can be
+#: slivers, and its clip stays as it was): the layer :meth:`planner.plan.Plan.contains` counts
+#: as not visible, ``2 clip (1 + D / W)`` high (``W`` the narrowest piece's width), then rises
+#: at ``2e-4 · hull width / W`` rad, for a convex target 2e-4 rad, down to the floor
 CLIP_WIDTH = 1e-4
-#: ... but never lower than this (× workspace diagonal): ten times the plane-side tolerance
+#: ... but never lower than this (× workspace diagonal): ten times the plane-side tolerance.
+#: Below it a convex target narrower than 1e-4 of the diagonal has its layer rise at
+#: ``2e-8 · diagonal / W`` rad (1.5° at 1e-6 of the diagonal, against 15° before)
 CLIP_FLOOR = 1e-8
 #: depth (× the workspace diagonal) from which, up to twice it, a closed part's material in
 #: front of the target covers it (``planner.faces.material_at``, :func:`_covered`): ten times
-#: the height within which a face counts as in the target's plane
+#: the height within which the target's own face counts as in its plane (:data:`CLIP_HEIGHT`)
 FRONT_DEPTH = 1e-6
 #: margin (× that depth) by which the target is shrunk for that test: a wall leaning over its
 #: edge at more than 1.2° from the target's plane leaves nothing (``planner.faces.material_at``)
@@ -279,8 +282,11 @@ def _moved_back(plan: Plan, origin: np.ndarray, part: Part, target: Target, work
 def clip_height(target: Target, diagonal: float) -> float:
     """The height (part units) above the target's plane at which a plan clips its occluders:
     :data:`CLIP_HEIGHT` × the workspace ``diagonal``, lowered for a narrow target to
-    :data:`CLIP_WIDTH` × its narrowest piece's width, never below :data:`CLIP_FLOOR` ×
-    ``diagonal``. Faces reaching no higher lie in the target's plane.
+    :data:`CLIP_WIDTH` × the width of its outline's convex hull, never below
+    :data:`CLIP_FLOOR` × ``diagonal``. Faces reaching no higher lie in the target's plane, and
+    so does the face the target lies on as long as it stays within :data:`CLIP_HEIGHT` ×
+    ``diagonal`` of that plane (``planner.faces.own_faces``: a polygon a rounding error off
+    its face, float32 coordinates say, is not hidden by its own face).
 
     Why it follows the target: a wall standing on the target's plane beside the target is
     cut at this height, so sight lines lower than it near the target pass under the cut
@@ -288,7 +294,7 @@ def clip_height(target: Target, diagonal: float) -> float:
     its distance from the target, ``W`` the narrowest piece's width). With the clip a fixed
     share of the diagonal that layer's slope grew as ``1 / W``: for a target 1e-6 of the
     diagonal wide it was 0.2 rad, and viewpoints that see the target fell in it."""
-    return max(min(CLIP_HEIGHT * diagonal, CLIP_WIDTH * target.min_width), CLIP_FLOOR * diagonal)
+    return max(min(CLIP_HEIGHT * diagonal, CLIP_WIDTH * target.hull_width), CLIP_FLOOR * diagonal)
 
 
 def _covered(parts: list[Part], target: Target, depth: float,
@@ -403,7 +409,8 @@ def _plan(
     if not sel.labelled and covered is None:
         # (a plan whose cells are labelled tests each cell exactly: nothing lost stays visible)
         visible, occluded, restored = _restore_lost(visible, occluded, regions, [p.mesh for p, _ in sel.solids],
-                                                    tol, SLIVER_VOLUME * ws.volume)
+                                                    tol, SLIVER_VOLUME * ws.volume,
+                                                    lambda: meter.check("restoring lost regions"))
     out = _components(visible, occluded, front_box, sel.labelled, ctx, [part, *occluders],
                       SLIVER_VOLUME * ws.volume, 2 * SEAL * diag, report, meter)
     sel.warnings.extend(out.notes)
@@ -704,7 +711,7 @@ def _select_jobs(ctx: PlanContext, parts: list[Part], *, silhouette: bool, decom
                 f"{p.name}: the mesh is not watertight; its faces are used as open occluding "
                 "polygons (no back-face culling)"
             )
-        options = select_faces(p, target, tol, clip, silhouette=silhouette)
+        options = select_faces(p, target, tol, clip, silhouette=silhouette, in_plane=CLIP_HEIGHT / PLANE_TOL * tol)
         prism = right_prism(p, tol) if prisms and PRISMS != "never" and decomposition == "trees" else None
         if prism is not None:
             options["prisms"] = list(prism.caps)
@@ -956,8 +963,8 @@ LOST_ROUNDS = 3
 
 
 def _restore_lost(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, regions: list[Node],
-                  solids: list[trimesh.Trimesh], tol: float,
-                  min_vol: float) -> tuple[manifold3d.Manifold, manifold3d.Manifold, int]:
+                  solids: list[trimesh.Trimesh], tol: float, min_vol: float,
+                  check: Callable[[], None] | None = None) -> tuple[manifold3d.Manifold, manifold3d.Manifold, int]:
     """``visible`` (the workspace less the union ``occluded`` of ``regions`` and of the
     ``solids`` removed whole) with what the union lost taken out again, and ``occluded``
     with it put in, and how many regions and solids that was: the exact description is
@@ -965,10 +972,12 @@ def _restore_lost(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, r
     (``planner.csg.lost``), and those holding a probe are subtracted again, for at most
     :data:`LOST_ROUNDS` rounds (a round that finds what the one before did ends them). A
     region subtracted again takes out nothing that is visible: a union that lost nothing
-    comes back as it was."""
+    comes back as it was. ``check()`` (the plan's budget) is called before each round."""
     restored = 0
     seen: set[int] = set()
     for _ in range(LOST_ROUNDS):
+        if check is not None:
+            check()
         nodes, which = csg.lost(visible, regions, tol, solids, min_vol)
         found = {id(n) for n in nodes} | {-1 - i for i in which}
         if not found or found <= seen:

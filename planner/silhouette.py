@@ -52,15 +52,16 @@ def face_classes(part: Part, target_vertices: np.ndarray, tol: float) -> np.ndar
 
 
 def silhouette_faces(part: Part, target_vertices: np.ndarray, normal: np.ndarray, offset: float,
-                     tol: float, clip: float) -> list[Face]:
+                     tol: float, clip: float, skip: np.ndarray | None = None) -> list[Face]:
     """The silhouette faces of the closed solid ``part`` seen from the target (see the module
     docstring), among the faces reaching more than ``clip`` in front of the target plane
-    ``normal · x = offset``. ``target_vertices`` (k, 3): the target's vertices."""
+    ``normal · x = offset`` and not marked in ``skip`` (n_faces,) bool (the faces the target
+    lies on: they bound no sight line). ``target_vertices`` (k, 3): the target's vertices."""
     mesh = part.mesh
     tf = part.triangle_face
     n_faces = len(part.faces)
     lo, hi = face_heights(part, normal, offset)
-    front = hi > clip
+    front = hi > clip if skip is None else (hi > clip) & ~skip
     crossing = front & (lo <= clip)
     cls = face_classes(part, target_vertices, tol)
     keep = front & ((cls == 0) | (crossing & (cls != 1)))

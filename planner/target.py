@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from planner.errors import TargetError
 from planner.part import Part, face_convex_pieces
@@ -88,6 +89,20 @@ class Target:
         f = self.frame
         return replace(self, polygon=self.polygon + d, holes=tuple(h + d for h in self.holes),
                        pieces=[p + d for p in self.pieces], frame=PlaneFrame(f.origin + d, f.u, f.v, f.normal))
+
+    @property
+    def hull_width(self) -> float:
+        """Width (part units) of the convex hull of the target's outline: over the hull's
+        edges, the smallest of the largest distances of its vertices from the edge's line."""
+        q = self.frame.to_2d(self.polygon)
+        try:
+            hull = q[ConvexHull(q).vertices]
+        except QhullError:
+            return 1e-300
+        e = np.roll(hull, -1, axis=0) - hull
+        n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+        widths = np.abs(((hull[None, :, :] - hull[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
+        return max(float(widths.min()), 1e-300)
 
     def mesh(self) -> trimesh.Trimesh:
         """The target as a triangle mesh (front-facing), for display."""

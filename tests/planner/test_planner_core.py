@@ -311,6 +311,30 @@ def test_a_narrow_target_beside_a_wall_is_seen_from_low_viewpoints(width: float)
     assert np.array_equal(got, truth), f"{np.count_nonzero(got != truth)} of {len(pts)} disagree"
 
 
+@pytest.mark.parametrize("closed", [False, True])
+def test_a_narrow_target_a_rounding_error_off_its_face_plans_as_on_it(closed: bool) -> None:
+    """A target 1.4e-5 of the workspace diagonal wide, given 3e-8 and 7e-8 of the diagonal
+    below the face it lies on (float32 coordinates round so), plans as on the face, on an
+    open sheet and on a closed box: its clip height is lower than the old in-plane height
+    (``planner.region.clip_height``), and its own face within that height is still no
+    occluder (``planner.faces.own_faces``). Before, the sheet hid it from everywhere."""
+    if closed:
+        part = planner.load_part(trimesh.creation.box(bounds=[[0.0, -1.0, -1.0], [2.0, 1.0, 0.0]]))
+    else:
+        part = planner.load_part(trimesh.Trimesh([[0, -1, 0], [2, -1, 0], [2, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]],
+                                                 process=False))
+    ws = planner.Workspace([-1.0, -2.0, -1.0], [3.0, 2.0, 3.0])
+    w = 1e-4
+    volumes = []
+    for dz in (0.0, -2e-7, -5e-7):
+        tri = np.array([[0.5, -0.5 * w, dz], [0.5 + w, -0.5 * w, dz], [0.5 + 0.5 * w, 0.5 * w, dz]])
+        plan = planner.plan_visibility(part, planner.Target.from_polygon(tri), ws)
+        assert plan.clip < 1e-7 * ws.diagonal
+        volumes.append(plan.visible_volume)
+    assert volumes[0] > 0.4 * ws.volume
+    assert volumes[1:] == pytest.approx([volumes[0]] * 2, rel=1e-6)
+
+
 def test_workspace_validation() -> None:
     with pytest.raises(WorkspaceError):
         planner.Workspace([0, 0, 0], [1, -1, 1])

@@ -24,6 +24,7 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 
 import planner
+import planner.region
 from tests import ROOT, oracle
 from tests import random_scenes as rs
 
@@ -35,9 +36,9 @@ CONSERVATIVE_REL = 1e-6
 #: the planner ignores occluder parts within a height above the target plane of this
 #: (x diagonal), lowered to PLANNER_CLIP_WIDTH x the target's width for a narrow target but
 #: never below PLANNER_CLIP_FLOOR x diagonal (planner/region.py clip_height, documented there)
-PLANNER_CLIP_REL = 1e-7
-PLANNER_CLIP_WIDTH = 1e-4
-PLANNER_CLIP_FLOOR = 1e-8
+PLANNER_CLIP_REL = planner.region.CLIP_HEIGHT
+PLANNER_CLIP_WIDTH = planner.region.CLIP_WIDTH
+PLANNER_CLIP_FLOOR = planner.region.CLIP_FLOOR
 #: viewpoints per scene: uniform in the workspace front box, plus near the target and the
 #: viewing region, plus close to the viewing region's surface
 N_UNIFORM = 2000

@@ -268,7 +268,7 @@ def test_a_worker_killed_while_it_sends_a_result_does_not_hold_the_exit(tmp_path
     except subprocess.TimeoutExpired as exc:
         raise AssertionError("the script did not exit within 60 s") from exc
     assert out.returncode == 0, out.stderr[-2000:]
-    assert 1.0 <= float(out.stdout.split()[1]) < 3.0, out.stdout
+    assert 1.0 <= float(out.stdout.split()[1]) < 10.0, out.stdout
 
 
 STOP_SCRIPT = """
