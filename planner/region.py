@@ -218,6 +218,12 @@ def plan_visibility(
         # no limit given at all: the old region cap stands in for one, so that a plan
         # that would run for many minutes is refused at once
         max_regions = DEFAULT_MAX_REGIONS
+    if prune_depth is not None and (not isinstance(prune_depth, (int, np.integer)) or prune_depth < 1):
+        raise PlanError(f"prune_depth must be an integer >= 1 or None, got {prune_depth!r}",
+                        kind="bad_prune_depth")
+    if decomposition not in ("trees", "pieces"):
+        raise PlanError(f"decomposition must be 'trees' or 'pieces', got {decomposition!r}",
+                        kind="bad_decomposition")
     meter = (budget or Budget()).meter()
     ws = workspace if workspace is not None else Workspace.around(part)
     fixtures = list(occluders)
@@ -344,12 +350,6 @@ def _plan(
     t_start = time.perf_counter()
     report = progress or (lambda frac, stage: None)
     ws = workspace if workspace is not None else Workspace.around(part)
-    if prune_depth is not None and (not isinstance(prune_depth, (int, np.integer)) or prune_depth < 1):
-        raise PlanError(f"prune_depth must be an integer >= 1 or None, got {prune_depth!r}",
-                        kind="bad_prune_depth")
-    if decomposition not in ("trees", "pieces"):
-        raise PlanError(f"decomposition must be 'trees' or 'pieces', got {decomposition!r}",
-                        kind="bad_decomposition")
     occluders = list(occluders)
     diag = ws.diagonal
     tol = PLANE_TOL * diag
@@ -970,7 +970,8 @@ def _restore_lost(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, r
     with it put in, and how many regions and solids that was: the exact description is
     probed inside every component of ``visible`` larger than ``min_vol`` cubic part units
     (``planner.csg.lost``), and those holding a probe are subtracted again, for at most
-    :data:`LOST_ROUNDS` rounds (a round that finds what the one before did ends them). A
+    :data:`LOST_ROUNDS` rounds (a round that finds what the one before did, or whose
+    subtraction takes out no more than ``min_vol``, ends them, and the latter is undone). A
     region subtracted again takes out nothing that is visible: a union that lost nothing
     comes back as it was. ``check()`` (the plan's budget) is called before each round."""
     restored = 0
@@ -986,8 +987,13 @@ def _restore_lost(visible: manifold3d.Manifold, occluded: manifold3d.Manifold, r
         back = union([n.manifold() for n in nodes]
                      + [m for i in which if (m := solid_manifold(solids[i])) is not None])
         back.num_tri()  # on its own: the batch with the rest is what lost them
-        visible, occluded = visible - back, occluded + back
-        visible.num_tri()
+        less = visible - back
+        if visible.volume() - less.volume() <= min_vol:
+            # the regions' meshes meet the viewing region in rounding only: a probe inside a
+            # region's half-spaces but outside the hull of its computed vertices (up to 1e-6
+            # of the diagonal off where its planes meet at a grazing angle); nothing was lost
+            break
+        visible, occluded = less, occluded + back
         restored += len(nodes) + len(which)
     return visible, occluded, restored
 
