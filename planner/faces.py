@@ -46,12 +46,14 @@ class FaceJob:
         return self.frame
 
 
-def own_faces(part: Part, target: Target, in_plane: float) -> np.ndarray:
+def own_faces(part: Part, target: Target, in_plane: float,
+              heights: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(n_faces,) bool: the faces the target lies on: wholly within ``in_plane`` part units
     of its plane, on either side, and with a bounding box that meets the target's (grown by
     ``in_plane``). They never block it, whatever the clip height (a polygon given a rounding
-    error below its face)."""
-    lo, hi = face_heights(part, target.normal, target.offset)
+    error below its face). ``heights``: the faces' :func:`planner.part.face_heights` over the
+    target's plane, when the caller has them."""
+    lo, hi = heights if heights is not None else face_heights(part, target.normal, target.offset)
     near = np.flatnonzero((hi <= in_plane) & (lo >= -in_plane))
     out = np.zeros(len(part.faces), dtype=bool)
     if len(near) == 0:
@@ -83,9 +85,10 @@ def select_faces(part: Part, target: Target, tol: float, clip: float,
     """
     faces = part.faces
     tv = np.vstack(target.pieces)
-    reach = face_heights(part, target.normal, target.offset)[1]
+    heights = face_heights(part, target.normal, target.offset)
+    reach = heights[1]
     s_min, s_max = face_sides(part, tv)
-    own = own_faces(part, target, in_plane) if in_plane is not None and in_plane > clip else None
+    own = own_faces(part, target, in_plane, heights) if in_plane is not None and in_plane > clip else None
     above = reach > clip if own is None else (reach > clip) & ~own
     every = [faces[i] for i in np.flatnonzero(above)]
     front = [faces[i] for i in np.flatnonzero(above & (s_max > tol))]

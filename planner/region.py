@@ -312,18 +312,20 @@ def _covered(parts: list[Part], target: Target, depth: float,
     (``faces_into_part``) when nothing is behind it: a polygon wound backwards on the part's
     surface. Material nearer the target's plane than ``depth`` does not count (a polygon a
     rounding error below its own face), nor does a strip along the target's edges
-    (``FRONT_MARGIN_DEPTHS`` × ``depth`` wide). The point is in the frame of ``parts``; the
-    error names it in part coordinates (``origin`` (3,): where that frame's origin is)."""
+    (``FRONT_MARGIN_DEPTHS`` × ``depth`` wide). ``parts`` and ``target`` are in a frame whose
+    origin is ``origin`` (3,) in part coordinates (None: the part's own); the point returned,
+    and the one the error names, are in part coordinates."""
     margin = FRONT_MARGIN_DEPTHS * depth
     for p in parts:
         at = material_at(p, target, depth, 2.0 * depth, margin)
         if at is None:
             continue
+        if origin is not None:
+            at = at + origin
         if any(material_at(q, target, -2.0 * depth, -depth, margin) is not None for q in parts):
             return p, at
-        shown = at if origin is None else at + origin
         raise TargetError(
-            f"the target faces into {p.name}: at its point {np.round(shown, 6).tolist()} the part's "
+            f"the target faces into {p.name}: at its point {np.round(at, 6).tolist()} the part's "
             f"material lies right in front of it (along its normal {np.round(target.normal, 6).tolist()}) "
             "and nothing behind it, so it is wound backwards: give the polygon's points counter-clockwise "
             "as seen from where the camera is to be (or target a face by its id)", kind="faces_into_part")
@@ -419,7 +421,7 @@ def _plan(
         owner, at = covered
         sel.warnings.insert(0, (
             f"the target lies under or inside the material of {owner.name}: at its point "
-            f"{np.round(at if origin is None else at + origin, 6).tolist()} the part is right in front of it (along its normal "
+            f"{np.round(at, 6).tolist()} the part is right in front of it (along its normal "
             f"{np.round(target.normal, 6).tolist()}), so no viewpoint sees the whole target; put the "
             "target on the part's surface, clear of what covers it"))
     elif ctx.front_vertices is None or float(np.ptp(ctx.front_vertices @ target.normal)) <= clip:

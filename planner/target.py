@@ -73,14 +73,7 @@ class Target:
     def min_width(self) -> float:
         """Width (part units) of the target's narrowest convex piece: over its edges, the
         smallest of the largest distances of its vertices from the edge's line."""
-        best = np.inf
-        for piece in self.pieces:
-            q = self.frame.to_2d(piece)
-            e = np.roll(q, -1, axis=0) - q
-            n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
-            widths = np.abs(((q[None, :, :] - q[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
-            best = min(best, float(widths.min()))
-        return max(best, 1e-300)
+        return max(min(_convex_width(self.frame.to_2d(piece)) for piece in self.pieces), 1e-300)
 
     def moved(self, offset: np.ndarray) -> Target:
         """The same target with every point moved by ``offset`` (3,) part units (its convex
@@ -99,10 +92,7 @@ class Target:
             hull = q[ConvexHull(q).vertices]
         except QhullError:
             return 1e-300
-        e = np.roll(hull, -1, axis=0) - hull
-        n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
-        widths = np.abs(((hull[None, :, :] - hull[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1)
-        return max(float(widths.min()), 1e-300)
+        return max(_convex_width(hull), 1e-300)
 
     def mesh(self) -> trimesh.Trimesh:
         """The target as a triangle mesh (front-facing), for display."""
@@ -170,3 +160,11 @@ class Target:
             face_id=int(face_id),
             frame=frame,
         )
+
+
+def _convex_width(q: np.ndarray) -> float:
+    """Width (part units) of the convex polygon ``q`` (k, 2), its vertices in order: over its
+    edges, the smallest of the largest distances of its vertices from the edge's line."""
+    e = np.roll(q, -1, axis=0) - q
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+    return float(np.abs(((q[None, :, :] - q[:, None, :]) * n[:, None, :]).sum(axis=2)).max(axis=1).min())

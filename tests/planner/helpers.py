@@ -75,6 +75,14 @@ def manifold_mesh(m: manifold3d.Manifold, single: bool = False) -> trimesh.Trime
     return trimesh.Trimesh(np.asarray(g.vert_properties)[:, :3], np.asarray(g.tri_verts, dtype=np.int64))
 
 
+def step_part() -> planner.Part:
+    """A step: a floor whose top is z = 0 for x in [0, 2] (y in [-1, 1]), and beside it a
+    wall over x in [-2, 0] rising to z = 2, its face at x = 0 facing +x (float32 vertices)."""
+    wall = manifold3d.Manifold.cube([2.0, 2.0, 3.0]).translate([-2.0, -1.0, -1.0])
+    floor = manifold3d.Manifold.cube([4.0, 2.0, 1.0]).translate([-2.0, -1.0, -1.0])
+    return planner.load_part(manifold_mesh(wall + floor, single=True))
+
+
 def prism(xy: Sequence[tuple[float, float]] | np.ndarray, z0: float, z1: float,
           scale_top: float = 1.0, centre: tuple[float, float] = (0.0, 0.0)) -> manifold3d.Manifold:
     """The polygon ``xy`` extruded from z0 to z1, its top scaled by ``scale_top`` about

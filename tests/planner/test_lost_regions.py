@@ -19,6 +19,7 @@ import planner
 from planner import csg, region
 from planner.booleans import box_manifold, union
 from planner.convex import box_halfspaces
+from tests.planner.helpers import step_part
 
 BOX_LO, BOX_HI = np.zeros(3), np.full(3, 10.0)
 
@@ -62,19 +63,12 @@ def test_lost_names_the_regions_holding_a_piece_the_union_lost(seed: int) -> Non
         assert csg.lost(box - (solid_union - cavity), nodes, 1e-9, [solid])[1] == [0]
 
 
-def _step() -> planner.Part:
-    wall = manifold3d.Manifold.cube([2.0, 2.0, 3.0]).translate([-2.0, -1.0, -1.0])
-    floor = manifold3d.Manifold.cube([4.0, 2.0, 1.0]).translate([-2.0, -1.0, -1.0])
-    m = (wall + floor).to_mesh()
-    return planner.load_part(trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts)))
-
-
 def test_a_plan_whose_union_lost_a_piece_gets_it_back(monkeypatch: pytest.MonkeyPatch) -> None:
     """A piece of the wall's shadow cut out of the occluded union (as a faulty boolean
     would) is put back: the same visible volume and components as the plan without the
     fault, ``regions_restored`` counts what was subtracted again; with the restoring turned
     off the piece shows as a visible component that the exact test calls occluded."""
-    part = _step()
+    part = step_part()
     target = planner.Target.from_polygon([[0.3, -0.3, 0.0], [0.9, -0.3, 0.0], [0.6, 0.3, 0.0]])
     ws = planner.Workspace([-3.0, -3.0, -2.0], [5.0, 3.0, 4.0])
     good = planner.plan_visibility(part, target, ws)

@@ -22,6 +22,7 @@ from planner import exchange, scenes
 from planner.convex import occluded_halfspaces, viewing_halfspaces
 from planner.errors import PartError, TargetError, WorkspaceError
 from tests import MESH_DIR, assert_valid_gltf_file, oracle
+from tests.planner.helpers import step_part
 
 
 def _plate_with_hole() -> trimesh.Trimesh:
@@ -286,10 +287,7 @@ def test_a_narrow_target_beside_a_wall_is_seen_from_low_viewpoints(width: float)
     rose at 15°, 5° and 1.5°, and hid all of these viewpoints for the narrowest target and
     some for the next (now 1.5°, 0.5° and 0.15°). The oracle
     (``tests/oracle.py``) must agree at every one of them."""
-    wall = manifold3d.Manifold.cube([2.0, 2.0, 3.0]).translate([-2.0, -1.0, -1.0])
-    floor = manifold3d.Manifold.cube([4.0, 2.0, 1.0]).translate([-2.0, -1.0, -1.0])
-    mesh = (wall + floor).to_mesh()
-    part = planner.load_part(trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts)))
+    part = step_part()
     w = width
     tri = np.array([[0.1 * w, -0.5 * w, 0.0], [1.1 * w, -0.5 * w, 0.0], [0.6 * w, 0.5 * w, 0.0]])
     ws = planner.Workspace([-3.0, -3.0, -2.0], [5.0, 3.0, 4.0])

@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from tests import ROOT, process_alive
 
 POOL_SCRIPT = """
@@ -41,7 +43,12 @@ def test_a_script_without_a_main_guard_runs_once(tmp_path: Path) -> None:
     assert main_pid not in workers and len(workers) >= 1
 
 
-def test_workers_exit_when_the_planning_process_is_killed(tmp_path: Path) -> None:
+@pytest.mark.parametrize("reaped", [True, False])
+def test_workers_exit_when_the_planning_process_is_killed(tmp_path: Path, reaped: bool) -> None:
+    """Killed, the planning process's workers exit, each 60 s into a task, within 10 s;
+    also while its parent has not reaped it yet (a zombie): a parent that reads its stdout
+    to the end (the benchmarks' children) would otherwise wait for the workers, which hold
+    that stdout too, and they for the parent."""
     script = _script(tmp_path, "futs = [p.submit(time.sleep, 60) for _ in range(4)]\n"
                                "print('busy', flush=True)\ntime.sleep(120)")
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
@@ -52,37 +59,15 @@ def test_workers_exit_when_the_planning_process_is_killed(tmp_path: Path) -> Non
         workers = [int(w) for w in proc.stdout.readline().split()[1:]]
         assert proc.stdout.readline().strip() == "busy"
         assert workers and all(process_alive(w) for w in workers)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
+        os.kill(proc.pid, signal.SIGKILL)
+        if reaped:
+            proc.wait(10)
         deadline = time.monotonic() + 10
         while any(process_alive(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.1)
+        assert not process_alive(proc.pid), "the planning process should be gone (or a zombie) by now"
         # each was sleeping in a 60 s task: only the watch on the parent ends it this soon
         assert not any(process_alive(w) for w in workers), "a pool worker outlived its planner"
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-
-
-def test_workers_exit_when_the_planning_process_dies_unreaped(tmp_path: Path) -> None:
-    """Killed and not yet reaped by its parent (a zombie), the planning process still counts
-    as gone: a parent that reads its stdout to the end (the benchmarks' children) would
-    otherwise wait for the workers, which hold that stdout too, and they for the parent."""
-    script = _script(tmp_path, "futs = [p.submit(time.sleep, 60) for _ in range(4)]\n"
-                               "print('busy', flush=True)\ntime.sleep(120)")
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
-                            cwd=tmp_path)
-    try:
-        assert proc.stdout is not None
-        proc.stdout.readline()
-        workers = [int(w) for w in proc.stdout.readline().split()[1:]]
-        assert proc.stdout.readline().strip() == "busy"
-        os.kill(proc.pid, signal.SIGKILL)  # not proc.wait(): it stays a zombie meanwhile
-        deadline = time.monotonic() + 10
-        while any(process_alive(w) for w in workers) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not process_alive(proc.pid), "the planning process should be a zombie by now"
-        assert not any(process_alive(w) for w in workers), "a pool worker outlived its dead planner"
     finally:
         proc.kill()
         proc.wait(10)
