@@ -57,9 +57,14 @@ MAX_LEAVES = 8192
 #: a cell narrower than this fraction of the root box's diagonal on its widest side is not
 #: split
 MIN_CELL = 1e-4
-#: sets per block of :func:`contained` (its arrays are (sets so far, block)), and holders
-#: between two of its budget checks
-CONTAIN_BLOCK = 512
+#: sets per block of :func:`contained` (its arrays are (sets so far, block)): at most this,
+#: and so many that such an array holds at most :data:`CONTAIN_CELLS` entries (a holder
+#: costs a few array calls per block: on the counter's whole face 2825, 30,333 regions, 512
+#: took 18.5 s against 8.5 s)
+CONTAIN_BLOCK = 4096
+CONTAIN_CELLS = 2**27
+#: holders between two of :func:`contained`'s budget checks within a block
+CONTAIN_CHECK = 512
 #: fewer regions than this are unioned in this process (worker start-up costs more)
 PARALLEL_MIN_REGIONS = 600
 #: a convex region inside another one but for this fraction of the regions' box diagonal
@@ -254,6 +259,13 @@ def clip_solid(piece: Serial, lo: np.ndarray, hi: np.ndarray) -> manifold3d.Mani
     return head - _add(rest) if rest else head
 
 
+#: the 13 directions along which :func:`contained` compares supports (a DOP26: the axes, the
+#: cube's diagonals and its faces' diagonals)
+_DOP_DIRECTIONS = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [1, 1, -1], [1, -1, 1], [-1, 1, 1],
+                            [1, 1, 0], [1, -1, 0], [1, 0, 1], [1, 0, -1], [0, 1, 1], [0, 1, -1]], dtype=np.float64)
+_DOP_DIRECTIONS /= np.linalg.norm(_DOP_DIRECTIONS, axis=1)[:, None]
+
+
 def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
               check: Callable[[], None] | None = None) -> np.ndarray:
     """(n,) bool: which convex sets can be dropped from a union because another one holds
@@ -263,11 +275,19 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
     them, largest first, so that of two equal sets one stays; every dropped set then lies
     in a kept one).
 
-    Each holder ``b`` tests the sets whose bounding boxes its box holds first at one point
-    each: on counter face 169 only 4 % of those 1,009,000 pairs nest, and 91 % fail at a
-    set's first point already, so only the rest are tested at all their points.
+    A set counts as held only when its bounding box, and its supports along 13 directions
+    (:data:`_DOP_DIRECTIONS`, a DOP26 of which the box is three), lie within ``tol`` inside
+    the holder's: a point within ``tol`` of a facet can pass a sharp vertex's support by
+    more, so near-equal sets may stay that the rule alone would drop (the union is the same).
+    Each holder ``b`` tests those sets first at their *probes*, the points extreme along an
+    axis (at most six), and only the sets whose probes are all inside at all their points.
+    Regions of one target reach from it to the workspace's walls and overlap at their first
+    points: on the counter's whole face 2825 in the box 1.5 extents around it (30,333
+    regions, 38 million pairs of nested boxes, 7 million of nested DOPs), 72 % of 484,582
+    sampled pairs passed at a set's first point, 7 % at its probes (87 % of those nest), and
+    the test that filtered by boxes and first points ran past 300 s (now 8.5 s).
     ``check()`` (a plan's budget, raising to stop) is called before each block of
-    :data:`CONTAIN_BLOCK` sets and every :data:`CONTAIN_BLOCK` holders within one: on the
+    :data:`CONTAIN_BLOCK` sets and every :data:`CONTAIN_CHECK` holders within one: on the
     counter's whole face 2825 (30,000 regions) the test ran 80 s past a 40 s budget."""
     n = len(points)
     out = np.zeros(n, dtype=bool)
@@ -278,10 +298,16 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
     every = np.vstack(points)
     count = np.array([len(p) for p in points])
     first = np.concatenate([[0], np.cumsum(count)[:-1]])
-    for s in range(1, n, CONTAIN_BLOCK):  # blocks of a, to bound the (n, block) arrays
+    support = np.array([np.concatenate([(q := p @ _DOP_DIRECTIONS.T).max(axis=0), -q.min(axis=0)]) for p in points])
+    probes = [p[np.unique(np.concatenate([p.argmin(axis=0), p.argmax(axis=0)]))] for p in points]
+    p_every = np.vstack(probes)
+    p_count = np.array([len(p) for p in probes])
+    p_first = np.concatenate([[0], np.cumsum(p_count)[:-1]])
+    block = max(1, min(CONTAIN_BLOCK, CONTAIN_CELLS // n))
+    for s in range(1, n, block):  # blocks of a, to bound the (n, block) arrays
         if check is not None:
             check()
-        a_idx = np.arange(s, min(n, s + CONTAIN_BLOCK))
+        a_idx = np.arange(s, min(n, s + block))
         m = int(a_idx[-1])  # the holders b < a: rows 0 .. m - 1
         # candidate pairs by bounding boxes: b's box holds a's, and b comes before a
         holds = np.ones((m, len(a_idx)), dtype=bool)
@@ -291,12 +317,15 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
         holds &= np.arange(m)[:, None] < a_idx[None, :]
         # one holder b at a time, against all its candidates' points at once
         for j, b in enumerate(np.flatnonzero(holds.any(axis=1))):
-            if check is not None and j % CONTAIN_BLOCK == CONTAIN_BLOCK - 1:
+            if check is not None and j % CONTAIN_CHECK == CONTAIN_CHECK - 1:
                 check()
             cand = a_idx[holds[b] & ~out[a_idx]]
+            cand = cand[(support[cand] <= support[b] + tol).all(axis=1)]
             if not len(cand):
                 continue
-            out[cand[sets_inside(every, first, count, cand, eqs[b], tol)]] = True
+            cand = cand[sets_inside(p_every, p_first, p_count, cand, eqs[b], tol)]
+            if len(cand):
+                out[cand[sets_inside(every, first, count, cand, eqs[b], tol)]] = True
     return out
 
 

@@ -125,7 +125,7 @@ def test_the_union_checks_the_budget_between_its_groups_and_inside_a_large_diffe
 
 def test_the_containment_test_checks_the_budget_by_blocks_and_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
     """``subdivide.contained`` (the first step of a large union) calls ``check()`` before
-    each block of sets and every block of holders within one, so a plan stops there within
+    each block of sets and every few holders within one, so a plan stops there within
     a block of its budget (the counter's whole face 2825: it ran 80 s past a 40 s budget),
     and the answer with checks is the one without; a check that raises stops it."""
     from planner import subdivide
@@ -139,6 +139,7 @@ def test_the_containment_test_checks_the_budget_by_blocks_and_changes_nothing(mo
     order = sorted(range(300), key=lambda i: -float(np.ptp(pts[i], axis=0).prod()))
     pts, eqs = [pts[i] for i in order], [eqs[i] for i in order]
     monkeypatch.setattr(subdivide, "CONTAIN_BLOCK", 8)
+    monkeypatch.setattr(subdivide, "CONTAIN_CHECK", 8)
     calls: list[int] = []
     got = subdivide.contained(pts, eqs, 1e-12, check=lambda: calls.append(1))
     assert np.array_equal(got, subdivide.contained(pts, eqs, 1e-12))

@@ -199,6 +199,49 @@ def test_contained_is_the_pairwise_rule(seed, n):
     assert np.array_equal(got, want), (np.flatnonzero(got != want), int(want.sum()))
 
 
+@settings(max_examples=12, **SETTINGS)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(50, 400), block=st.sampled_from([8, 64, 4096]))
+def test_contained_is_the_pairwise_rule_for_regions_from_one_target(seed: int, n: int, block: int) -> None:
+    """The same rule on sets shaped as a plan's regions: each reaches from the target (a
+    small patch near the origin, its first points) out to far points, so most pairs share
+    their first points and nest by bounding box, and those that nest are cones inside
+    wider cones. ``contained`` filters them by their supports and extreme points before
+    the full test (a set's first point decided almost nothing here, and on the counter the
+    test ran past 300 s); the answer must be the rule's, in blocks of any size."""
+    rng = np.random.default_rng(seed)
+    tol = 1e-9
+    points = []
+    for _ in range(n):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        width = rng.choice([0.05, 0.2, 0.6])
+        near = rng.uniform(-0.1, 0.1, (3, 3))  # on the target
+        far = axis * rng.uniform(5, 20) + width * rng.normal(size=(int(rng.integers(3, 9)), 3)) * 10
+        q = np.vstack([near, far])
+        points.append(q[ConvexHull(q).vertices])
+    for i in range(5, n, 9):  # a set grown from another: it holds it
+        j = int(rng.integers(0, n))
+        c = points[j].mean(axis=0)
+        points[i] = c + (points[j] - c) * rng.uniform(1.01, 1.5)
+    eqs = []
+    for q in points:
+        h = ConvexHull(q).equations
+        eqs.append(np.column_stack([h[:, :3], -h[:, 3]]))
+    order = sorted(range(n), key=lambda i: -float(np.prod(np.ptp(points[i], axis=0))))
+    points = [points[i] for i in order]
+    eqs = [eqs[i] for i in order]
+    want = np.array([any(((points[a] @ eqs[b][:, :3].T - eqs[b][:, 3]) <= tol).all() for b in range(a))
+                     for a in range(n)])
+    saved = subdivide.CONTAIN_BLOCK
+    subdivide.CONTAIN_BLOCK = block
+    try:
+        got = subdivide.contained(points, eqs, tol)
+    finally:
+        subdivide.CONTAIN_BLOCK = saved
+    assert want.sum() >= n // 20, "the draw nests too few sets to test the dropping"
+    assert np.array_equal(got, want), (np.flatnonzero(got != want), int(want.sum()))
+
+
 @st.composite
 def region_sets(draw) -> list[N]:
     """Random convex regions, and CSG nodes over them (unions, intersections, differences)."""
