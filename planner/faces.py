@@ -241,8 +241,11 @@ def face_jobs(part: Part, faces: list[Face], target: Target, clip: float,
                 and (not simple or plane_key(part, face) in holed)):
             treeable.append(face)
         else:
-            # a convex face without holes is its own one piece
-            pieces = [face.loops[0]] if simple else face_convex_pieces(part, face)
+            # a convex face without holes is its own one piece, and so is one triangle
+            # (face_convex_pieces' answer, without its per-face overhead: the counter's
+            # candidate sets hold 104,000 faces)
+            pieces = [face.loops[0]] if simple else \
+                [v[f[face.triangles[0]]]] if len(face.triangles) == 1 else face_convex_pieces(part, face)
             jobs.append(FaceJob(face_ids=[face.id], pieces=pieces))
     if check is not None:
         check()
@@ -271,6 +274,29 @@ def job_vertices(job: FaceJob) -> np.ndarray:
     return np.vstack(job.pieces + job.solids)
 
 
+def _largest(cands: list[tuple[int, np.ndarray]], n: int) -> list[tuple[int, np.ndarray]]:
+    """The ``n`` pieces of ``cands`` (job index, loop (k, 3)) of largest area, largest first
+    and in their order among equal areas, the areas by :func:`planner.polygon.newell_normal`:
+    all areas at once in arrays first, and Newell's method (whose last bits may differ)
+    only for the pieces within 1e-6 of the ``n``-th (the counter's candidate sets hold
+    74,000 pieces, at 16 µs each)."""
+    if len(cands) <= n:
+        picked = list(range(len(cands)))
+    else:
+        loops = [np.asarray(p, dtype=np.float64) for _, p in cands]
+        flat = np.vstack(loops)
+        count = np.array([len(q) for q in loops])
+        start = np.concatenate([[0], np.cumsum(count)[:-1]])
+        flat = flat - np.repeat(flat[start], count, axis=0)  # from each loop's first vertex
+        nxt = np.arange(len(flat)) + 1
+        nxt[start + count - 1] = start  # each loop's last vertex joins its first
+        area = np.linalg.norm(np.add.reduceat(np.cross(flat, flat[nxt]), start, axis=0), axis=1)
+        bar = np.partition(area, len(area) - n)[len(area) - n] * (1.0 - 1e-6)
+        picked = [int(i) for i in np.flatnonzero(area >= bar)]
+    exact = {i: float(np.linalg.norm(newell_normal(cands[i][1]))) for i in picked}
+    return [cands[i] for i in sorted(picked, key=lambda i: -exact[i])[:n]]
+
+
 def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
                 prune_depth: int | None) -> tuple[list[FaceJob], int]:
     """Drop the faces hidden from the whole target behind a solid convex piece of material.
@@ -286,7 +312,7 @@ def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
     frame = target.frame
     pts2d = frame.to_2d(hull_t)
     t_conv = frame.to_3d(pts2d[ConvexHull(pts2d).vertices])
-    cands: list[tuple[float, int, np.ndarray]] = []
+    cands: list[tuple[int, np.ndarray]] = []
     for k, job in enumerate(jobs):
         if job.tree is not None:
             if len(job.tree.children) > MAX_BLOCKER_HOLES:
@@ -295,14 +321,11 @@ def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
             for h in job.tree.children:
                 if not (prune_depth is not None and h.level > prune_depth):
                     kept = kept.difference(h.polygon)
-            for piece in split_material(job.plane, kept):
-                cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
+            cands.extend((k, piece) for piece in split_material(job.plane, kept))
         else:
-            for piece in job.pieces:
-                cands.append((float(np.linalg.norm(newell_normal(piece))), k, piece))
-    cands.sort(key=lambda c: -c[0])
+            cands.extend((k, piece) for piece in job.pieces)
     blockers = []
-    for _, k, piece in cands[:MAX_BLOCKERS]:
+    for k, piece in _largest(cands, MAX_BLOCKERS):
         rows = viewing_halfspaces(piece, t_conv, tol=tol)
         if rows is not None:
             blockers.append((k, rows))

@@ -168,6 +168,32 @@ def test_culled_faces_are_hidden_from_every_target_point(name: str, rank: int, m
             assert hit.all(), (job.face_ids, p)
 
 
+def test_the_largest_blockers_are_those_newell_names_in_their_order() -> None:
+    """``faces._largest`` (the blockers ``cull_hidden`` tries) picks the pieces that sorting
+    by Newell's area picks, in that order, equal areas in the pieces' order: on triangles
+    and polygons of one size far from the origin (100,000 of their extents), with many
+    equal areas (one triangle moved about), and fewer pieces than asked for."""
+    from planner import faces as faces_mod
+    from planner.polygon import newell_normal
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(3, 3))
+    cands = []
+    for k in range(3000):
+        if k % 3 == 0:  # the same triangle in another place: equal areas but for rounding
+            loop = base + rng.uniform(-1, 1, 3)
+        elif k % 3 == 1:
+            loop = rng.normal(size=(3, 3)) * rng.uniform(0.2, 1.2)
+        else:  # a planar polygon
+            a = np.sort(rng.uniform(0, 2 * np.pi, int(rng.integers(4, 9))))
+            r = rng.uniform(0.2, 1.0)
+            loop = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(len(a))]) @ np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        cands.append((k, loop + 1e5 * np.array([1.0, -0.5, 0.25])))
+    for n in (1, 24, 500, 4000):
+        want = sorted(range(len(cands)), key=lambda i: -float(np.linalg.norm(newell_normal(cands[i][1]))))[:n]
+        assert [k for k, _ in faces_mod._largest(cands, n)] == [cands[i][0] for i in want]
+
+
 # --- targets --------------------------------------------------------------------------
 
 def test_polygon_validation_errors() -> None:
