@@ -48,7 +48,7 @@ from planner import csg, pool, subdivide
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
-from planner.convex import box_halfspaces, hull_halfspaces
+from planner.convex import box_halfspaces, hull_halfspaces, sets_inside
 from planner.csg import Node, convex_node, union_nodes, union_shrinking
 from planner.errors import PlanError, TargetError
 from planner.faces import (
@@ -160,6 +160,19 @@ PARALLEL_MIN_JOBS = 1500
 PARALLEL_MIN_UNION: int | None = None
 #: chunks of jobs per worker process
 CHUNKS_PER_WORKER = 4
+#: a plan whose cells are labelled and that has at least this many job-target piece pairs
+#: makes its regions front to back (:func:`_regions_front_first`): nearest the target first,
+#: in rounds, each round less the jobs that lie inside the regions made so far
+BEHIND_MIN_JOBS = 4000
+#: the first round's share of the jobs (and its least number); each later round is twice
+#: the one before
+BEHIND_FIRST = 0.05
+BEHIND_FIRST_MIN = 500
+#: depth (× the plane tolerance) by which a job must lie inside a region to be left out; a
+#: grown silhouette face's by four times its slab's half-side (its slab then lies inside too)
+BEHIND_DEPTH = 100.0
+#: holders per block of that test (its arrays are (holders, sets, 3))
+INSIDE_BLOCK = 64
 
 
 def plan_visibility(
@@ -535,8 +548,13 @@ def _plan_side(ctx: PlanContext, parts: list[Part], found: tuple[int, Face, Sepa
         prisms_only = all(j.solids for j in sel.jobs)
         first, rest = _first_jobs(sel.jobs, _target_regions(ctx, whole)) \
             if not sel.labelled and CULL and not prisms_only else (sel.jobs, [])
-        regions, by_piece, n_convex, bound = _convex_regions(
-            ctx, first, check, report, joins.cores, whole=whole, stats=pooled)
+        if sel.labelled and not whole and len(first) * len(target.pieces) >= BEHIND_MIN_JOBS:
+            regions, by_piece, n_convex, bound, behind = _regions_front_first(
+                ctx, first, check, report, joins.cores, stats=pooled)
+            sel.culled += behind
+        else:
+            regions, by_piece, n_convex, bound = _convex_regions(
+                ctx, first, check, report, joins.cores, whole=whole, stats=pooled)
     timings["convex_regions"] = time.perf_counter() - t0
 
     report(0.65, "union")
@@ -814,8 +832,8 @@ SEQUENTIAL_CHUNK = 50
 
 def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int], None],
                     report: ProgressFn, workers: int = 1, whole: bool = False,
-                    stats: dict[str, int] | None = None
-                    ) -> tuple[list[Node], dict[int, list[Node]], int, float]:
+                    stats: dict[str, int] | None = None, owners: dict[int, list[int]] | None = None,
+                    only: int | None = None) -> tuple[list[Node], dict[int, list[Node]], int, float]:
     """The occluded region of every job for every convex target piece (and the slabs of
     grown silhouette faces): the regions, the same grouped by target piece index, their
     count of convex leaves, and the pruning bound (cubic part units). With ``whole``, for
@@ -825,16 +843,19 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
     many worker processes (``planner.pool.worker_pool``; :func:`job_regions` is a pure
     function of picklable input), and the regions come back in the same order; while a new
     pool's workers start, this process makes the last chunks (``planner.pool.shared_map``,
-    counted in ``stats["here"]``)."""
+    counted in ``stats["here"]``). ``owners``, when given, gets for each piece the index
+    into ``jobs`` of each of its regions, in ``by_piece``'s order; ``only``: for that target
+    piece alone."""
     target = ctx.target
     regions: list[Node] = []
     by_piece: dict[int, list[Node]] = {}
     n_convex = 0
     bound = 0.0
+    pieces: list[int | None] = [None] if whole else list(range(len(target.pieces))) if only is None else [only]
+    bounded = target.pieces if only is None else [target.pieces[only]]
     for job in jobs:
         if job.tree is not None:
-            bound += sum(pruned_bound(ctx, job.plane, job.tree, piece) for piece in target.pieces)
-    pieces: list[int | None] = [None] if whole else list(range(len(target.pieces)))
+            bound += sum(pruned_bound(ctx, job.plane, job.tree, piece) for piece in bounded)
     total = max(1, len(jobs) * len(pieces))
     done = 0
     pooled = workers > 1 and total >= PARALLEL_MIN_JOBS and pool.can_start_workers()
@@ -865,16 +886,128 @@ def _convex_regions(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int]
                                       wait=waiting)
         # closed at once when a check raises: the pool's chunks still running are stopped
         with contextlib.closing(results) as chunks_made:
+            at = 0  # index into jobs of the chunk's first job
             for chunk, per_job in chunks_made:
-                for nodes in per_job:
+                for k, nodes in enumerate(per_job):
                     for node in nodes:
                         regions.append(node)
                         by_piece.setdefault(j or 0, []).append(node)
+                        if owners is not None:
+                            owners.setdefault(j or 0, []).append(at + k)
                         n_convex += node.count()
+                at += len(chunk)
                 done += len(chunk)
                 check(n_convex)
                 report(0.05 + 0.6 * done / total, "convex regions")
     return regions, by_piece, n_convex, bound
+
+
+def _regions_front_first(ctx: PlanContext, jobs: list[FaceJob], check: Callable[[int], None],
+                         report: ProgressFn, workers: int, stats: dict[str, int] | None = None
+                         ) -> tuple[list[Node], dict[int, list[Node]], int, float, int]:
+    """:func:`_convex_regions` of ``jobs`` (each convex target piece apart), front to back:
+    the jobs nearest the target first (by their nearest vertex to its centroid), in rounds
+    (:data:`BEHIND_FIRST` of them, then twice the round before), each round less the jobs
+    that lie inside a convex region made so far for that target piece, by
+    :data:`BEHIND_DEPTH` × the plane tolerance (a grown silhouette face by four times its
+    slab's half-side; its slabs, made with the first piece's regions, then lie inside
+    too). Returns what :func:`_convex_regions` returns, the regions in the jobs' order, and
+    how many jobs were left out for every target piece.
+
+    Exact: the region ``O(B, T) = {b + λ (b − t) : b ∈ B, t ∈ T, λ ≥ 0}`` of a convex
+    occluder ``B`` and a convex target piece ``T`` is closed under moving away from any
+    target point (for ``p = b + d`` with ``d`` in the cone of ``b − T``, ``p − t = d + (b − t)``
+    is in that convex cone too), so an occluder ``A`` inside it has ``O(A, T) ⊂ O(B, T)``:
+    the union, the cells and every point test are unchanged. On the counter's whole face
+    2825, nine in ten of the 30,423 regions lie inside another, and the containment test of
+    the union (``planner.subdivide.without_contained``) found them only after all were made."""
+    verts = [job_vertices(j) for j in jobs]
+    centre = ctx.target.centroid
+    near = np.array([float(np.min(np.linalg.norm(v - centre, axis=1))) for v in verts])
+    order = np.argsort(near, kind="stable")
+    depth = np.array([max(BEHIND_DEPTH * ctx.tol, 4.0 * j.grow) for j in jobs])
+    n_pieces = len(ctx.target.pieces)
+    holders: list[list[np.ndarray]] = [[] for _ in range(n_pieces)]  # unit rows per piece
+    boxes: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(n_pieces)]
+    made: dict[int, list[tuple[int, Node]]] = {}
+    n_convex, bound, done = 0, 0.0, 0
+    held_for = np.zeros(len(jobs), dtype=np.int64)  # the target pieces each job was left out for
+    size = max(BEHIND_FIRST_MIN, int(BEHIND_FIRST * len(jobs)))
+    while done < len(jobs):
+        batch_all = order[done:done + size]
+        frac0, share = done / len(jobs), len(batch_all) / len(jobs) / n_pieces
+        done += size
+        size *= 2
+        for j in range(n_pieces):
+            batch = batch_all
+            if holders[j]:
+                held = _inside_any([verts[i] for i in batch], depth[batch], holders[j], boxes[j],
+                                   functools.partial(check, n_convex))
+                held_for[batch[held]] += 1
+                batch = batch[~held]
+            if not len(batch):
+                continue
+
+            def round_report(f: float, st: str, a: float = frac0 + j * share, w: float = share) -> None:
+                report(0.05 + 0.6 * (a + w * (f - 0.05) / 0.6), st)
+
+            owners: dict[int, list[int]] = {}
+            _, by_piece, count, b = _convex_regions(
+                ctx, [jobs[i] for i in batch], functools.partial(_offset_check, check, n_convex),
+                round_report, workers, stats=stats, owners=owners, only=j)
+            n_convex, bound = n_convex + count, bound + b
+            for node, k in zip(by_piece.get(j, []), owners.get(j, [])):
+                made.setdefault(j, []).append((int(batch[k]), node))
+                if node.op == "convex" and node.rows is not None and not node.seal:
+                    rows = np.asarray(node.rows, dtype=np.float64)
+                    holders[j].append(rows / np.linalg.norm(rows[:, :3], axis=1)[:, None])
+                    boxes[j].append((np.asarray(node.lo), np.asarray(node.hi)))
+    by_piece_all: dict[int, list[Node]] = {}
+    regions: list[Node] = []
+    for j in sorted(made):
+        # in the jobs' order (as without the rounds), each job's nodes in their order
+        nodes = [n for _, n in sorted(made[j], key=lambda kn: kn[0])]
+        by_piece_all[j] = nodes
+        regions.extend(nodes)
+    return regions, by_piece_all, n_convex, bound, int(np.count_nonzero(held_for == n_pieces))
+
+
+def _inside_any(points: list[np.ndarray], depth: np.ndarray, rows: list[np.ndarray],
+                boxes: list[tuple[np.ndarray, np.ndarray]], tick: Callable[[], None] | None = None) -> np.ndarray:
+    """(n,) bool: which point sets (each (k, 3)) lie inside one of the convex sets given by
+    their unit half-spaces ``rows`` (each (q, 4)) and boxes, by at least ``depth`` (n,)
+    part units from every plane. ``tick()`` (a plan's budget) is called before each block
+    of :data:`INSIDE_BLOCK` holders."""
+    n = len(points)
+    out = np.zeros(n, dtype=bool)
+    if not n or not rows:
+        return out
+    lo = np.array([p.min(axis=0) for p in points])
+    hi = np.array([p.max(axis=0) for p in points])
+    every = np.vstack(points)
+    count = np.array([len(p) for p in points])
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    h_lo = np.array([b[0] for b in boxes])
+    h_hi = np.array([b[1] for b in boxes])
+    # the newest holders first (made in the round before: the nearest to these sets), in
+    # blocks, each against the sets not yet found inside (a set inside a holder lies inside
+    # its box): most sets are found by the first blocks
+    for depth_value in np.unique(depth):
+        group = np.flatnonzero(depth == depth_value)
+        for e in range(len(rows), 0, -INSIDE_BLOCK):
+            group = group[~out[group]]
+            if not len(group):
+                break
+            if tick is not None:
+                tick()
+            hs = np.arange(max(0, e - INSIDE_BLOCK), e)[::-1]
+            inbox: np.ndarray = np.asarray(
+                ((lo[group][None] >= h_lo[hs, None]) & (hi[group][None] <= h_hi[hs, None])).all(axis=2))
+            for k in np.flatnonzero(inbox.any(axis=1)):
+                cand = group[inbox[k] & ~out[group]]
+                if len(cand):
+                    out[cand[sets_inside(every, first, count, cand, rows[hs[k]], -float(depth_value))]] = True
+    return out
 
 
 def job_regions(ctx: PlanContext, jobs: Sequence[FaceJob], j: int | None) -> list[list[Node]]:

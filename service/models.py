@@ -475,7 +475,9 @@ class PlanStats(BaseModel):
         "back-facing, silhouette, prisms: the convex prisms of a part that is a right prism, or "
         "covered: none, the target lies under or inside material and nothing sees it).")
     face_jobs: Optional[int] = None
-    faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden.")
+    faces_hidden: Optional[int] = Field(None, description="Faces culled as hidden: behind a convex piece "
+                                                          "of material, or (a plan whose cells are labelled) "
+                                                          "inside a nearer face's occluded region.")
     faces_unreaching: Optional[int] = Field(
         None, description="Face jobs left out because their occluded regions cannot reach what "
                           "the largest faces' regions left visible.")
