@@ -302,12 +302,20 @@ def inside_rows(points: np.ndarray, rows: np.ndarray, tol: float, block: int | N
     return out
 
 
+def point_sets(sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point sets (each (k_i, 3)) in the layout :func:`sets_inside` reads: all their points
+    (sum k_i, 3), each set's first index into them (n,) and its count (n,)."""
+    count = np.array([len(p) for p in sets], dtype=np.int64)
+    first = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
+    return np.vstack(sets), first, count
+
+
 def sets_inside(points: np.ndarray, first: np.ndarray, count: np.ndarray, sets: np.ndarray,
                 rows: np.ndarray, tol: float, block: int | None = None) -> np.ndarray:
     """(m,) bool: which of the point sets ``sets`` (m,) lie wholly within ``tol`` inside
     every half-space of ``rows`` (q, 4) (:func:`inside_rows`, with ``block``). Set ``i`` is
     ``points[first[i]:first[i] + count[i]]`` (points (p, 3); ``first``, ``count`` int
-    arrays indexed by set). Each set's first point is tested first, and only the sets
+    arrays indexed by set: :func:`point_sets`). Each set's first point is tested first, and only the sets
     whose first point is inside are tested at all their points: most candidates of a
     containment or a hiding test fail at their first point already."""
     out = np.zeros(len(sets), dtype=bool)

@@ -17,7 +17,7 @@ from scipy.spatial import ConvexHull
 from shapely.geometry import Polygon
 
 from planner.booleans import manifold_hull, solid_manifold, union
-from planner.convex import sets_inside, viewing_halfspaces
+from planner.convex import point_sets, sets_inside, viewing_halfspaces
 from planner.part import Face, Part, face_convex_pieces, face_heights, face_sides
 from planner.polygon import PlaneFrame, is_convex_2d, newell_normal, pieces_bound_2d, plane_frame
 from planner.silhouette import applicable, silhouette_faces
@@ -283,10 +283,7 @@ def _largest(cands: list[tuple[int, np.ndarray]], n: int) -> list[tuple[int, np.
     if len(cands) <= n:
         picked = list(range(len(cands)))
     else:
-        loops = [np.asarray(p, dtype=np.float64) for _, p in cands]
-        flat = np.vstack(loops)
-        count = np.array([len(q) for q in loops])
-        start = np.concatenate([[0], np.cumsum(count)[:-1]])
+        flat, start, count = point_sets([np.asarray(p, dtype=np.float64) for _, p in cands])
         flat = flat - np.repeat(flat[start], count, axis=0)  # from each loop's first vertex
         nxt = np.arange(len(flat)) + 1
         nxt[start + count - 1] = start  # each loop's last vertex joins its first
@@ -331,10 +328,7 @@ def cull_hidden(jobs: list[FaceJob], target: Target, tol: float,
             blockers.append((k, rows))
     if not blockers:
         return jobs, 0
-    verts = [job_vertices(job) for job in jobs]
-    counts = np.array([len(v) for v in verts])
-    starts = np.cumsum(np.concatenate([[0], counts[:-1]]))
-    allv = np.vstack(verts)
+    allv, starts, counts = point_sets([job_vertices(job) for job in jobs])
     hidden = np.zeros(len(jobs), dtype=bool)
     for kb, rows in blockers:
         # blocked (CULL_BLOCK): a whole face as target has blockers of thousands of rows

@@ -48,7 +48,7 @@ from planner import csg, pool, subdivide
 from planner.booleans import box_manifold, concatenate, solid_manifold, to_trimesh, union
 from planner.budget import Budget, Meter
 from planner.cells import label_refined
-from planner.convex import box_halfspaces, hull_halfspaces, sets_inside
+from planner.convex import box_halfspaces, hull_halfspaces, point_sets, sets_inside
 from planner.csg import Node, convex_node, union_nodes, union_shrinking
 from planner.errors import PlanError, TargetError
 from planner.faces import (
@@ -984,9 +984,7 @@ def _inside_any(points: list[np.ndarray], depth: np.ndarray, rows: list[np.ndarr
         return out
     lo = np.array([p.min(axis=0) for p in points])
     hi = np.array([p.max(axis=0) for p in points])
-    every = np.vstack(points)
-    count = np.array([len(p) for p in points])
-    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    every, first, count = point_sets(points)
     h_lo = np.array([b[0] for b in boxes])
     h_hi = np.array([b[1] for b in boxes])
     # the newest holders first (made in the round before: the nearest to these sets), in

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from planner import pool
-from planner.convex import sets_inside
+from planner.convex import point_sets, sets_inside
 
 #: a cell reached by more regions than this is split further
 LEAF_REGIONS = 24
@@ -295,14 +295,10 @@ def contained(points: list[np.ndarray], eqs: list[np.ndarray], tol: float,
         return out
     lo = np.array([p.min(axis=0) for p in points])
     hi = np.array([p.max(axis=0) for p in points])
-    every = np.vstack(points)
-    count = np.array([len(p) for p in points])
-    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    every, first, count = point_sets(points)
     support = np.array([np.concatenate([(q := p @ _DOP_DIRECTIONS.T).max(axis=0), -q.min(axis=0)]) for p in points])
     probes = [p[np.unique(np.concatenate([p.argmin(axis=0), p.argmax(axis=0)]))] for p in points]
-    p_every = np.vstack(probes)
-    p_count = np.array([len(p) for p in probes])
-    p_first = np.concatenate([[0], np.cumsum(p_count)[:-1]])
+    p_every, p_first, p_count = point_sets(probes)
     block = max(1, min(CONTAIN_BLOCK, CONTAIN_CELLS // n))
     for s in range(1, n, block):  # blocks of a, to bound the (n, block) arrays
         if check is not None:

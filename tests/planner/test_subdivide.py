@@ -163,6 +163,26 @@ def test_contained_regions_go_and_the_union_stays(data):
     assert [len(g) for g in kept] == [sum(id(x) in kept_ids for x in g) for g in groups]
 
 
+def _hull_rows(q: np.ndarray) -> np.ndarray:
+    """The facets (f, 4) of the hull of ``q`` as ``contained`` reads them: unit normal and
+    offset, inside where ``normal · x - offset <= 0``."""
+    h = ConvexHull(q).equations  # unit normals: n · x + d <= 0 inside
+    return np.column_stack([h[:, :3], -h[:, 3]])
+
+
+def _by_the_rule(points: list[np.ndarray], eqs: list[np.ndarray],
+                 tol: float) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    """The sets ordered largest box first (as ``contained``'s caller orders them), and which
+    of them the rule drops, pair by pair: ``a`` when all its points lie within ``tol`` inside
+    the facets of some ``b < a``."""
+    order = sorted(range(len(points)), key=lambda i: -float(np.prod(np.ptp(points[i], axis=0))))
+    points = [points[i] for i in order]
+    eqs = [eqs[i] for i in order]
+    want = np.array([any(((points[a] @ eqs[b][:, :3].T - eqs[b][:, 3]) <= tol).all() for b in range(a))
+                     for a in range(len(points))])
+    return points, eqs, want
+
+
 @settings(max_examples=20, **SETTINGS)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 300))
 def test_contained_is_the_pairwise_rule(seed, n):
@@ -187,13 +207,8 @@ def test_contained_is_the_pairwise_rule(seed, n):
         if i % 17 == 5:
             eqs.append(np.array([[0.0, 0.0, 0.0, -1.0]]))  # holds nothing (a CSG node)
         else:
-            h = ConvexHull(q).equations  # unit normals: n · x + d <= 0 inside
-            eqs.append(np.column_stack([h[:, :3], -h[:, 3]]))
-    order = sorted(range(n), key=lambda i: -float(np.prod(np.ptp(points[i], axis=0))))
-    points = [points[i] for i in order]
-    eqs = [eqs[i] for i in order]
-    want = np.array([any(((points[a] @ eqs[b][:, :3].T - eqs[b][:, 3]) <= tol).all() for b in range(a))
-                     for a in range(n)])
+            eqs.append(_hull_rows(q))
+    points, eqs, want = _by_the_rule(points, eqs, tol)
     got = subdivide.contained(points, eqs, tol)
     assert want.any() or n < 50, "the draw nests no set: the test would not test the dropping"
     assert np.array_equal(got, want), (np.flatnonzero(got != want), int(want.sum()))
@@ -223,15 +238,8 @@ def test_contained_is_the_pairwise_rule_for_regions_from_one_target(seed: int, n
         j = int(rng.integers(0, n))
         c = points[j].mean(axis=0)
         points[i] = c + (points[j] - c) * rng.uniform(1.01, 1.5)
-    eqs = []
-    for q in points:
-        h = ConvexHull(q).equations
-        eqs.append(np.column_stack([h[:, :3], -h[:, 3]]))
-    order = sorted(range(n), key=lambda i: -float(np.prod(np.ptp(points[i], axis=0))))
-    points = [points[i] for i in order]
-    eqs = [eqs[i] for i in order]
-    want = np.array([any(((points[a] @ eqs[b][:, :3].T - eqs[b][:, 3]) <= tol).all() for b in range(a))
-                     for a in range(n)])
+    eqs = [_hull_rows(q) for q in points]
+    points, eqs, want = _by_the_rule(points, eqs, tol)
     saved = subdivide.CONTAIN_BLOCK
     subdivide.CONTAIN_BLOCK = block
     try:
